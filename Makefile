@@ -1,0 +1,54 @@
+# paperkit — see README.md. Every target sets up .venv from environment.lock first.
+SHELL := /bin/bash
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed-lock
+NOTEBOOKS := $(sort $(wildcard notebooks/[0-9][0-9]_*.ipynb))
+PROFILE ?= paper
+export PYTHONHASHSEED := 0
+export MPLBACKEND := Agg
+
+.PHONY: help env lock generate check-generated test test-lib test-notebooks study report bench clean
+
+help:  ## list the targets
+	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-16s %s\n", $$1, $$2}'
+
+env: $(STAMP)  ## create .venv from environment.lock (a no-op while the lock is unchanged)
+
+$(STAMP): environment.lock pyproject.toml
+	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --require-hashes --no-deps -r environment.lock
+	$(PY) -m pip install --quiet --no-deps --no-build-isolation -e .
+	$(PY) -m ipykernel install --sys-prefix --name python3 > /dev/null
+	@touch $(STAMP)
+
+lock:  ## recompile environment.lock from requirements.in (needs pip-tools)
+	@test -x $(VENV)/bin/pip-compile || { test -x $(PY) || $(PYTHON) -m venv $(VENV); $(PY) -m pip install --quiet pip-tools; }
+	$(VENV)/bin/pip-compile --generate-hashes --no-emit-index-url --no-emit-find-links --strip-extras \
+	  --allow-unsafe --output-file=environment.lock requirements.in
+
+generate: $(STAMP)  ## regenerate paperkit/generated/ from the sympy derivation
+	$(PY) -m paperkit generate
+
+check-generated: $(STAMP)  ## fail if paperkit/generated/ is stale
+	$(PY) -m paperkit generate --check
+
+test: $(STAMP)  ## run every test: the library, then the notebooks under nbval (smoke profile)
+	PAPERKIT_PROFILE=smoke $(PY) -m pytest -q tests
+	PAPERKIT_PROFILE=smoke $(PY) -m pytest -q --nbval-lax -p no:randomly $(NOTEBOOKS)
+
+report: $(STAMP)  ## rebuild every output: run the notebooks in order (PROFILE=paper) with papermill
+	@mkdir -p report/notebooks figures
+	@for nb in $(NOTEBOOKS); do \
+	  echo "== $$nb"; \
+	  PAPERKIT_PROFILE=$(PROFILE) $(PY) -m papermill --cwd notebooks -k python3 --no-progress-bar \
+	    "$$nb" "report/notebooks/$$(basename $$nb)" || exit 1; \
+	done
+
+bench: $(STAMP)  ## speed benchmarks against named baselines (not a test)
+	$(PY) -m paperkit bench
+
+clean:  ## remove the environment and caches (keeps committed outputs)
+	rm -rf $(VENV) .pytest_cache .cache build *.egg-info
+	find . -name __pycache__ -type d -prune -exec rm -rf {} +

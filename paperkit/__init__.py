@@ -1,0 +1,26 @@
+"""paperkit: a literate, tested reproduction of Peralta-Cabezas, Torres-Torriti & Guarini-Hermann,
+"A Comparison of Bayesian Prediction Techniques for Mobile Robot Trajectory Tracking",
+Robotica 26(5), 2008.
+
+    import paperkit as pk
+    model = pk.omni_robot()
+    sim = pk.simulate(model, trajectory=2, runs=20, seed=0)
+"""
+
+from .model import StateSpaceModel, linear_gaussian_model, omni_robot, robot_limits
+from .params import (ASSUMPTIONS, PAPER, Assumption, NoiseParams, RobotParams, StudyParams,
+                     assumptions)
+from .simulation import Simulation, simulate
+from .trajectories import TRAJECTORIES
+
+__version__ = "0.1.0"
+
+__all__ = ["StateSpaceModel", "omni_robot", "linear_gaussian_model", "robot_limits", "Assumption",
+           "ASSUMPTIONS", "PAPER", "NoiseParams", "RobotParams", "StudyParams", "assumptions",
+           "Simulation", "simulate", "TRAJECTORIES"]
+
+try:  # the filters arrive with the Gaussian-filter issue; the foundation works without them
+    from .filters import FILTERS, make_filter  # noqa: F401
+    __all__ += ["FILTERS", "make_filter"]
+except ImportError:  # pragma: no cover
+    pass

@@ -1,0 +1,47 @@
+r"""Browning's Improbability Filter (paper §2.3, eqs. IF and MD): a Mahalanobis gate.
+
+After the time update of any filter, the measurement is taken as locally Gaussian around the
+predicted measurement :math:`\hat y_k^-` with the filter's own innovation covariance
+:math:`S_k = H P_k^- H^T + R` (or its sigma-point equivalent, R included). With the wrapped
+innovation :math:`\nu_k = y_k - \hat y_k^-`,
+
+.. math:: d_M = \nu_k^T S_k^{-1} \nu_k ,
+
+and the measurement is *rejected* when :math:`d_M > \tau`: no update is made, so the covariance
+keeps growing through the time update until measurements become likely again. Under the Gaussian
+hypothesis :math:`d_M \sim \chi^2_p`, so :math:`\tau` is set from a quantile; the paper tuned it
+"empirically" and does not give it (see :mod:`paperkit.params`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..params import chi2_quantile
+
+__all__ = ["DEFAULT_GATE_PROBABILITY", "gate_threshold", "mahalanobis_sq", "gate"]
+
+DEFAULT_GATE_PROBABILITY = 0.999
+
+
+def gate_threshold(p: int, probability: float | None = None, threshold: float | None = None) -> float:
+    """τ: an explicit ``threshold`` > 0, or the χ²_p quantile of ``probability`` in (0, 1)."""
+    if threshold is not None:
+        if not np.isfinite(threshold) or threshold <= 0:
+            raise ValueError(f"gate_threshold={threshold!r} is not allowed: expected a number > 0")
+        return float(threshold)
+    probability = DEFAULT_GATE_PROBABILITY if probability is None else probability
+    if not (0.0 < probability < 1.0):
+        raise ValueError(f"gate_probability={probability!r} is not allowed: expected a probability in (0, 1)")
+    return chi2_quantile(probability, p)
+
+
+def mahalanobis_sq(nu: np.ndarray, S: np.ndarray) -> np.ndarray:
+    """νᵀ S⁻¹ ν for ν (..., p) and a covariance S (..., p, p)."""
+    return np.einsum("...i,...i->...", nu, np.linalg.solve(S, nu[..., None])[..., 0])
+
+
+def gate(nu: np.ndarray, S: np.ndarray, tau: float) -> tuple[np.ndarray, np.ndarray]:
+    """(accept, d_M): accept where d_M ≤ τ."""
+    d2 = mahalanobis_sq(nu, S)
+    return d2 <= tau, d2

@@ -1,0 +1,1 @@
+"""Code generated from paperkit.symbolic; see `make generate`."""

@@ -1,0 +1,78 @@
+"""Per-run random streams, drawn in a vectorized way.
+
+The study's design (DESIGN.md, *Randomness*) gives every Monte Carlo run its own
+``numpy.random.Generator``: one stream per (trajectory, run) for the measurements and one per
+(filter, trajectory, run) for a filter's own sampling. A batch of R runs must produce the same
+numbers as R single runs, so the draws of run r may only come from run r's stream.
+
+:class:`BatchRNG` keeps R generators and serves draws of shape ``(R, *shape)``. To keep the Python
+loop over runs out of the time loop, each generator pre-draws a *chunk* of standard normals and
+uniforms; the per-step call only slices the buffers, and the loop over runs happens once per chunk.
+Normals and uniforms come from separate buffers, so the numbers a run sees depend only on its own
+seed and on the sequence of calls, never on the batch it was run in.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["BatchRNG", "spawn_streams"]
+
+
+def spawn_streams(seed, *keys: int) -> np.random.SeedSequence:
+    """SeedSequence for ``(seed, *keys)``: independent for every distinct key tuple."""
+    if isinstance(seed, np.random.SeedSequence):
+        return np.random.SeedSequence(seed.entropy, spawn_key=tuple(seed.spawn_key) + tuple(keys))
+    return np.random.SeedSequence(int(seed), spawn_key=tuple(int(k) for k in keys))
+
+
+class _Buffer:
+    def __init__(self, gens, draw, chunk):
+        self._gens, self._draw, self._chunk = gens, draw, int(chunk)
+        self._buf = np.empty((len(gens), 0))
+        self._pos = 0
+
+    def take(self, count: int) -> np.ndarray:
+        if self._pos + count > self._buf.shape[1]:
+            need = max(self._chunk, count)
+            fresh = np.stack([self._draw(g, need) for g in self._gens])
+            self._buf = np.concatenate([self._buf[:, self._pos:], fresh], axis=1)
+            self._pos = 0
+        out = self._buf[:, self._pos:self._pos + count]
+        self._pos += count
+        return out
+
+
+class BatchRNG:
+    """R independent generators that serve vectorized draws of shape ``(R, *shape)``.
+
+    Parameters
+    ----------
+    seeds : sequence of SeedSequence or int
+        One seed per run.
+    chunk : int
+        How many numbers each run pre-draws at a time (per kind: normal, uniform).
+    """
+
+    def __init__(self, seeds, chunk: int = 1 << 15):
+        seeds = list(seeds)
+        if not seeds:
+            raise ValueError("seeds: need at least one seed (one per run), got none")
+        self.generators = [np.random.default_rng(s) for s in seeds]
+        self._normal = _Buffer(self.generators, lambda g, n: g.standard_normal(n), chunk)
+        self._uniform = _Buffer(self.generators, lambda g, n: g.random(n), chunk)
+
+    @property
+    def runs(self) -> int:
+        return len(self.generators)
+
+    def standard_normal(self, shape=()) -> np.ndarray:
+        shape = tuple(np.atleast_1d(shape)) if np.ndim(shape) else ((shape,) if shape != () else ())
+        count = int(np.prod(shape, dtype=int))
+        return self._normal.take(count).reshape((self.runs,) + shape)
+
+    def random(self, shape=()) -> np.ndarray:
+        """Uniform draws on [0, 1)."""
+        shape = tuple(np.atleast_1d(shape)) if np.ndim(shape) else ((shape,) if shape != () else ())
+        count = int(np.prod(shape, dtype=int))
+        return self._uniform.take(count).reshape((self.runs,) + shape)
