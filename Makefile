@@ -36,7 +36,8 @@ check-generated: $(STAMP)  ## fail if paperkit/generated/ is stale
 
 test: $(STAMP)  ## run every test: the library, then the notebooks under nbval (smoke profile)
 	PAPERKIT_PROFILE=smoke $(PY) -m pytest -q tests
-	PAPERKIT_PROFILE=smoke $(PY) -m pytest -q --nbval-lax -p no:randomly $(NOTEBOOKS)
+	@out=$$(mktemp -d); echo "notebooks (smoke profile; their outputs go to $$out)"; \
+	  PAPERKIT_PROFILE=smoke PAPERKIT_OUTPUT=$$out $(PY) -m pytest -q --nbval-lax $(NOTEBOOKS)
 
 report: $(STAMP)  ## rebuild every output: run the notebooks in order (PROFILE=paper) with papermill
 	@mkdir -p report/notebooks figures
