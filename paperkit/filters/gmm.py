@@ -38,11 +38,13 @@ of all particles, regularized if it is itself singular); a component with (near)
 keeps its previous mean. The first three tests are applied even with ``check_cov=False``, because
 they would otherwise produce NaN.
 
-**Initialization without ``init``**: deterministic k-means in *whitened* coordinates (the pooled
-factor makes the distance unit-free): farthest-point seeding (first centre = the particle nearest to
-the weighted mean, each next one the particle farthest from the chosen centres), then 5 weighted
-Lloyd iterations (as Netlab's ``kmeans`` in ReBEL's ``gmminitialize``); component weights are the
-cluster masses, factors the cluster covariances (collapsed ones reset as above).
+**Initialization without ``init``**: deterministic weighted k-means with the Euclidean distance in
+the data's own units, as Netlab's ``kmeans`` in ReBEL's ``gmminitialize`` (which seeds with random
+points; here: farthest-point seeding, first centre = the particle nearest to the weighted mean,
+each next one the particle farthest from the centres chosen so far), then 5 weighted Lloyd
+iterations; component weights are the cluster masses, factors the cluster covariances (collapsed
+ones reset as above). Whitening by the pooled covariance was tried and rejected: it inflates the
+within-cluster spread in the directions the clusters do not separate, and k-means then fails.
 """
 
 from __future__ import annotations
@@ -92,13 +94,6 @@ def _tril_inv(S: np.ndarray) -> np.ndarray:
     return inv
 
 
-def _logsumexp(a: np.ndarray, axis: int) -> np.ndarray:
-    m = np.max(a, axis=axis, keepdims=True)
-    m = np.where(np.isfinite(m), m, 0.0)
-    with np.errstate(divide="ignore"):
-        return np.squeeze(m, axis) + np.log(np.sum(np.exp(a - m), axis=axis))
-
-
 def _log(x):
     with np.errstate(divide="ignore"):
         return np.log(x)
@@ -121,12 +116,12 @@ def _check_mixture(alpha, mu, S, R=None, n=None):
     nn = mu.shape[-1] if mu.ndim == 3 else None
     if mu.ndim != 3 or mu.shape[:2] != (Rr, G):
         raise ValueError(f"mu: expected shape ({Rr}, {G}, n), got {mu.shape}")
-    if S.shape != (Rr, G, nn, nn):
-        raise ValueError(f"S: expected shape ({Rr}, {G}, {nn}, {nn}), got {S.shape}")
     if R is not None and Rr != R:
         raise ValueError(f"alpha, mu, S: mixture has {Rr} runs but X has {R}")
     if n is not None and nn != n:
-        raise ValueError(f"mu, S: mixture has dimension {nn} but X has dimension {n}")
+        raise ValueError(f"mu: mixture has dimension {nn} but X has dimension {n}")
+    if S.shape != (Rr, G, nn, nn):
+        raise ValueError(f"S: expected shape ({Rr}, {G}, {nn}, {nn}), got {S.shape}")
     return alpha, mu, S
 
 
@@ -136,25 +131,28 @@ def _component_logpdf_T(XT, mu, S):
     dT = XT[:, None, :, :] - mu[..., None]                      # (R, G, n, N)
     z = _tril_inv(S) @ dT                                       # S^{-1} (x - mu), columns
     logdet = np.sum(_log(np.abs(np.diagonal(S, axis1=-2, axis2=-1))), axis=-1)   # (R, G)
-    return -0.5 * np.sum(z * z, axis=-2) - (logdet[..., None] + 0.5 * XT.shape[1] * _LOG2PI)
+    maha = np.einsum("rgin,rgin->rgn", z, z)
+    return -0.5 * maha - (logdet[..., None] + 0.5 * XT.shape[1] * _LOG2PI)
 
 
 def _mixture_terms(lcT, alpha, floor):
     """Shifted mixture terms for component log densities lcT (R, G, N).
 
-    Returns ``(e, m, s)`` with ``alpha_g (N_g + floor) = exp(m) e_g`` and the evidence
-    ``sum_g alpha_g (N_g + floor) + floor = exp(m) s``: one exp per term, floors in closed form.
+    Returns ``(e, m, s, f)`` with ``alpha_g (N_g + floor) = exp(m) e_g`` (R, G, N),
+    ``sum_g alpha_g (N_g + floor) = exp(m) s`` (R, N) and ``floor = exp(m) f`` (R, N; 0 without a
+    floor). The shift m is the largest term (or log floor), so nothing overflows.
     """
     joint = _log(alpha)[..., None] + lcT
-    m = np.max(joint, axis=1, keepdims=True)                    # (R, 1, N)
-    m = np.where(np.isfinite(m), m, 0.0)
-    e = np.exp(joint - m)
-    s = e.sum(axis=1)
+    m = np.max(joint, axis=1)                                   # (R, N)
     if floor is not None:
-        fl = np.exp(np.log(floor) - m)                         # floor in shifted units
-        e = e + alpha[..., None] * fl
-        s = s + fl[:, 0] * (1.0 + alpha.sum(axis=1, keepdims=True))
-    return e, m[:, 0], s
+        m = np.maximum(m, np.log(floor))
+    m = np.where(np.isfinite(m), m, 0.0)
+    e = np.exp(joint - m[:, None, :])
+    if floor is None:
+        return e, m, e.sum(axis=1), 0.0
+    f = np.exp(np.log(floor) - m)
+    e = e + alpha[..., None] * f[:, None, :]
+    return e, m, e.sum(axis=1), f
 
 
 def component_logpdf(X, mu, S) -> np.ndarray:
@@ -179,9 +177,7 @@ def gmm_logpdf(X, alpha, mu, S, floor=None) -> np.ndarray:
     X = _check_points(X)
     alpha, mu, S = _check_mixture(alpha, mu, S, R=X.shape[0], n=X.shape[2])
     lcT = _component_logpdf_T(np.swapaxes(X, 1, 2), mu, S)
-    e, m, s = _mixture_terms(lcT, alpha, floor)
-    if floor is not None:                                      # drop the evidence floor
-        s = s - np.exp(np.log(floor) - m)
+    _, m, s, _ = _mixture_terms(lcT, alpha, floor)
     return m + _log(s)
 
 
@@ -253,8 +249,9 @@ def _collapsed(S, ok, mass, scale, check_cov):
 
 
 def _kmeans_init(X, XT, w, G, L_pool, m_pool, scale, check_cov):
+    """Deterministic weighted k-means (Euclidean, raw units) -> (alpha, mu, S)."""
     R, N, n = X.shape
-    ZT = _tril_inv(L_pool) @ (XT - m_pool[..., None])          # whitened points, (R, n, N)
+    ZT = XT - m_pool[..., None]                                 # centred points, (R, n, N)
     live = w > 0
     rows = np.arange(R)
 
@@ -278,8 +275,7 @@ def _kmeans_init(X, XT, w, G, L_pool, m_pool, scale, check_cov):
         new = (onehot @ Z) / np.where(mass > 0, mass, 1.0)[..., None]
         centers = np.where((mass > 0)[..., None], new, centers)   # an empty cluster keeps its centre
     mass, mu, P = _weighted_moments(X, XT, onehot)
-    back = centers @ np.swapaxes(L_pool, -1, -2) + m_pool[:, None, :]
-    mu = np.where((mass > 0)[..., None], mu, back)             # empty cluster: its centre
+    mu = np.where((mass > 0)[..., None], mu, centers + m_pool[:, None, :])   # empty: its centre
     S, ok = _chol(P)
     bad = _collapsed(S, ok, mass, scale, check_cov)
     S = np.where(bad[..., None, None], L_pool[:, None], S)
@@ -362,7 +358,8 @@ def gmm_fit(X, G=None, weights=None, init=None, tol=1e-3, max_iter=10, check_cov
     ll_old = np.full(R, -np.inf)
     for it in range(max_iter):
         # E-step: responsibilities and log evidence under the current model
-        e, m, s = _mixture_terms(_component_logpdf_T(XT, mu, S), alpha, floor)
+        e, m, s, f = _mixture_terms(_component_logpdf_T(XT, mu, S), alpha, floor)
+        s = s + f                                               # evidence (+ floor)
         ll = N * np.sum(w * (m + np.log(s)), axis=1)
         if it > 0:
             with np.errstate(invalid="ignore"):
