@@ -115,7 +115,7 @@ def save_figure(fig, name: str, notebook: str, params: Any = None, caption: str 
         raise ValueError(f"name={name!r}: expected a plain file stem such as 'diff_traj'")
     d = figures_dir()
     stamp = provenance(params, notebook=notebook, figure=name, caption=caption,
-                       params=_jsonable(params) if params is not None else None)
+                       parameters=_jsonable(params) if params is not None else None)
     fig.savefig(d / f"{name}.png", metadata={"Software": f"paperkit ({notebook})"})
     fig.savefig(d / f"{name}.pdf", metadata={"Creator": f"paperkit ({notebook})", "CreationDate": None})
     (d / f"{name}.json").write_text(json.dumps(stamp, indent=1, sort_keys=True) + "\n")

@@ -1,0 +1,107 @@
+"""Plotting helpers for the notebooks (kept out of them, as in Labbe's book): each returns a figure."""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["court_axes", "trajectory_grid", "noisy_grid", "path_figure", "prediction_figure",
+           "components_figure"]
+
+
+def court_axes(ax, court=(4.9, 3.4)):
+    """Square axes showing the court outline (metres)."""
+    L, W = court
+    ax.plot([-L / 2, L / 2, L / 2, -L / 2, -L / 2], [-W / 2, -W / 2, W / 2, W / 2, -W / 2], color="0.6", lw=0.8)
+    ax.set_aspect("equal")
+    ax.set_xlim(-L / 2 - 0.1, L / 2 + 0.1)
+    ax.set_ylim(-W / 2 - 0.1, W / 2 + 0.1)
+    ax.set_xlabel("$x^w$ [m]")
+    ax.set_ylabel("$y^w$ [m]")
+    return ax
+
+
+def _heading_ticks(ax, x, every=30, scale=0.12, **kw):
+    idx = np.arange(0, x.shape[0], every)
+    ax.quiver(x[idx, 0], x[idx, 1], np.cos(x[idx, 2]), np.sin(x[idx, 2]), angles="xy", scale_units="xy",
+              scale=1 / scale, width=0.004, **kw)
+
+
+def trajectory_grid(refs: dict, names: dict, court=(4.9, 3.4)):
+    """The six references in a 3×2 grid (paper figure diff_traj); arrows show the heading."""
+    import matplotlib.pyplot as plt
+    fig, axes = plt.subplots(3, 2, figsize=(7.5, 8.5))
+    for ax, (num, x) in zip(axes.flat, sorted(refs.items())):
+        court_axes(ax, court)
+        ax.plot(x[:, 0], x[:, 1], lw=1.2)
+        ax.plot(*x[0, :2], "go", ms=4)
+        _heading_ticks(ax, x, color="C3")
+        ax.set_title(f"{num}: {names[num]}")
+    return fig
+
+
+def noisy_grid(sim, runs=(0, 1, 2, 3), court=(4.9, 3.4)):
+    """Measured positions of several runs of one trajectory (paper figure Ntrj)."""
+    import matplotlib.pyplot as plt
+    fig, axes = plt.subplots(2, 2, figsize=(7.5, 5.6))
+    for ax, r in zip(axes.flat, runs):
+        court_axes(ax, court)
+        ax.plot(sim.x_true[r, :, 0], sim.x_true[r, :, 1], color="0.5", lw=0.8, label="reference")
+        ax.plot(sim.y[r, :, 0], sim.y[r, :, 1], ".", ms=2, color="C0", label="measured")
+        o = sim.outlier[r]
+        ax.plot(sim.y[r, o, 0], sim.y[r, o, 1], "x", ms=4, color="C3", label="relocations")
+        ax.set_title(f"run {r + 1}: {o.sum()} relocations")
+    axes.flat[0].legend(loc="upper right", fontsize=7)
+    return fig
+
+
+def path_figure(x, title="", court=(4.9, 3.4), style="-", label=None, ax=None):
+    """One path in the court (figures cln_trj, noisy_trj)."""
+    import matplotlib.pyplot as plt
+    fig = None
+    if ax is None:
+        fig, ax = plt.subplots(figsize=(5.5, 4.0))
+    court_axes(ax, court)
+    ax.plot(x[:, 0], x[:, 1], style, ms=2, lw=1.0, label=label)
+    ax.set_title(title)
+    return fig if fig is not None else ax.figure
+
+
+def components_figure(t, series: dict, labels=("$x^w$ [m]", "$y^w$ [m]", r"$\theta$ [rad]"), title=""):
+    """Time series of x^w, y^w, θ for several named (K, ≥3) arrays or (style, array) pairs."""
+    import matplotlib.pyplot as plt
+    fig, axes = plt.subplots(3, 1, figsize=(7.0, 6.0), sharex=True)
+    for name, val in series.items():
+        style, arr = val if isinstance(val, tuple) else ("-", val)
+        for i, ax in enumerate(axes):
+            ax.plot(t, arr[:, i], style, ms=2, lw=1.0, label=name)
+    for ax, lab in zip(axes, labels):
+        ax.set_ylabel(lab)
+    axes[-1].set_xlabel("t [s]")
+    axes[0].legend(loc="upper right", fontsize=7, ncol=3)
+    axes[0].set_title(title)
+    return fig
+
+
+def prediction_figure(sim, res, horizon: int, run: int = 0, title="", court=(4.9, 3.4)):
+    """Reference, measurements and the h-frame prediction of one run (figures EKF_woIF, EKF_wIF, PF_4fr).
+
+    The prediction made at frame k is drawn at frame k + h, where it is compared with the reference.
+    """
+    import matplotlib.pyplot as plt
+    fig, axes = plt.subplots(1, 2, figsize=(9.0, 3.8), gridspec_kw={"width_ratios": [1.25, 1]})
+    ax = court_axes(axes[0], court)
+    ax.plot(sim.y[run, :, 0], sim.y[run, :, 1], ".", ms=2, color="0.65", label="measured")
+    ax.plot(sim.x_true[run, :, 0], sim.x_true[run, :, 1], color="k", lw=1.0, label="reference")
+    p = res.pred[horizon][run, :-horizon]
+    ax.plot(p[:, 0], p[:, 1], color="C3", lw=1.0, label=f"{horizon}-frame prediction")
+    if res.rejected[run].any():
+        rj = res.rejected[run]
+        ax.plot(sim.y[run, rj, 0], sim.y[run, rj, 1], "x", ms=4, color="C0", label="rejected by IF")
+    ax.legend(loc="upper right", fontsize=7)
+    ax.set_title(title)
+    err = np.linalg.norm(p[:, :2] - sim.x_true[run, horizon:, :2], axis=-1)
+    axes[1].semilogy(sim.t[horizon:], np.maximum(err, 1e-5), lw=0.8, color="C3")
+    axes[1].set_xlabel("t [s]")
+    axes[1].set_ylabel("position error [m]")
+    axes[1].set_title(f"RMSE {np.sqrt(np.mean(err**2)):.4f} m")
+    return fig
