@@ -15,12 +15,9 @@ from .trajectories import TRAJECTORIES
 
 __version__ = "0.1.0"
 
+from .filters import FILTERS, FilterResult, make_filter
+from . import metrics
+
 __all__ = ["StateSpaceModel", "omni_robot", "linear_gaussian_model", "robot_limits", "Assumption",
            "ASSUMPTIONS", "PAPER", "NoiseParams", "RobotParams", "StudyParams", "assumptions",
-           "Simulation", "simulate", "TRAJECTORIES"]
-
-try:  # the filters arrive with the Gaussian-filter issue; the foundation works without them
-    from .filters import FILTERS, make_filter  # noqa: F401
-    __all__ += ["FILTERS", "make_filter"]
-except ImportError:  # pragma: no cover
-    pass
+           "Simulation", "simulate", "TRAJECTORIES", "FILTERS", "FilterResult", "make_filter", "metrics"]

@@ -1,0 +1,88 @@
+r"""Error metrics (paper §4.3), confidence intervals and filter consistency (NEES, NIS).
+
+Position RMSE of the h-frame prediction of one run, against the noise-free reference:
+
+.. math:: e_p = \sqrt{\tfrac1K \sum_k \|\hat p_{k+h|k} - \check p_{k+h}\|^2}, \qquad
+          e_\theta = \sqrt{\tfrac1K \sum_k \mathrm{wrap}(\hat\theta_{k+h|k} - \check\theta_{k+h})^2},
+
+computed for every run and then averaged over runs, as the paper does. Consistency: the normalized
+estimation error squared :math:`\epsilon_k = e_k^T P_k^{-1} e_k` (NEES, needs the truth) and the
+normalized innovation squared (NIS, ``FilterResult.nis``) are :math:`\chi^2` with n and p degrees of
+freedom for a consistent filter; averaged over R runs their two-sided bounds are
+:math:`\chi^2_{Rn}(\alpha/2)/R,\ \chi^2_{Rn}(1-\alpha/2)/R` (Bar-Shalom, Li & Kirubarajan §5.4).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy import stats
+
+from .filters.linalg import wrap_angle
+
+__all__ = ["prediction_errors", "rmse", "mean_ci", "nees", "chi2_bounds", "consistency"]
+
+
+def prediction_errors(pred: np.ndarray, x_true: np.ndarray, horizon: int, heading: int = 2):
+    """Per-step position error norms and wrapped heading errors of an h-frame prediction.
+
+    pred (R, K, n) holds x_(k+h)|k at index k; x_true (R, K, n). Returns (e_pos, e_theta), each
+    (R, K − h), comparing pred[:, k] with x_true[:, k + h].
+    """
+    if horizon < 0 or horizon >= pred.shape[1]:
+        raise ValueError(f"horizon={horizon}: expected an integer in [0, {pred.shape[1] - 1}]")
+    p = pred[:, : pred.shape[1] - horizon] if horizon else pred
+    t = x_true[:, horizon:]
+    e_pos = np.linalg.norm(p[..., :2] - t[..., :2], axis=-1)
+    e_th = wrap_angle(p[..., heading] - t[..., heading])
+    return e_pos, e_th
+
+
+def rmse(pred: np.ndarray, x_true: np.ndarray, horizon: int):
+    """(position RMSE (R,), heading RMSE (R,)) per run, as the paper defines them."""
+    e_pos, e_th = prediction_errors(pred, x_true, horizon)
+    return np.sqrt(np.mean(e_pos**2, axis=1)), np.sqrt(np.mean(e_th**2, axis=1))
+
+
+def mean_ci(values, confidence: float = 0.95, axis: int = 0):
+    """(mean, half-width) of a Student-t confidence interval over ``axis``."""
+    v = np.asarray(values, dtype=float)
+    n = v.shape[axis]
+    mean = v.mean(axis=axis)
+    if n < 2:
+        return mean, np.full_like(mean, np.nan)
+    half = stats.t.ppf(0.5 + confidence / 2, n - 1) * v.std(axis=axis, ddof=1) / np.sqrt(n)
+    return mean, half
+
+
+def nees(x_est: np.ndarray, P: np.ndarray, x_true: np.ndarray, angles=(2,), components=None):
+    """NEES (R, K) of estimates x_est (R, K, n) with covariances P (R, K, n, n).
+
+    ``components`` selects a sub-state (e.g. (0, 1, 2) for the pose); angle errors are wrapped.
+    """
+    e = x_est - x_true
+    for a in angles:
+        if a < e.shape[-1]:
+            e[..., a] = wrap_angle(e[..., a])
+    if components is not None:
+        idx = np.asarray(components)
+        e = e[..., idx]
+        P = P[..., idx[:, None], idx[None, :]]
+    return np.einsum("...i,...i->...", e, np.linalg.solve(P, e[..., None])[..., 0])
+
+
+def chi2_bounds(dof: int, runs: int, confidence: float = 0.95):
+    """Two-sided bounds of the run-average of ``runs`` χ²_dof variables."""
+    a = (1 - confidence) / 2
+    return stats.chi2.ppf(a, dof * runs) / runs, stats.chi2.ppf(1 - a, dof * runs) / runs
+
+
+def consistency(values: np.ndarray, dof: int, confidence: float = 0.95) -> dict:
+    """Fraction of steps whose run-averaged NEES/NIS lies inside the χ² bounds, and its mean."""
+    v = np.asarray(values, dtype=float)
+    avg = np.nanmean(v, axis=0)
+    runs = v.shape[0]
+    lo, hi = chi2_bounds(dof, runs, confidence)
+    ok = np.isfinite(avg)
+    inside = (avg[ok] >= lo) & (avg[ok] <= hi)
+    return {"mean": float(np.nanmean(avg)), "lower": lo, "upper": hi, "dof": dof,
+            "inside": float(inside.mean()) if inside.size else float("nan")}

@@ -1,0 +1,187 @@
+"""EKF and the Improbability Filter: oracles (exact KF, FilterPy), gate statistics, consistency."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+from scipy.stats import binom, chi2
+
+import paperkit as pk
+import paperkit.trajectories
+from paperkit import metrics
+from paperkit.params import NoiseParams
+
+MODEL = pk.omni_robot()
+
+
+def kalman_filter(model, y, u):
+    """Exact Kalman filter for a linear model (reference implementation written in the test)."""
+    A, B, H, Q, Rm = model.info["A"], model.info["B"], model.H, model.Q, model.R
+    R_, K, _ = y.shape
+    xs, Ps = [], []
+    for r in range(R_):
+        x = model.x0(y[r, 0]); P = model.P0.copy()
+        xr, Pr = [x], [P]
+        for k in range(1, K):
+            x = A @ x + B @ u[k - 1]; P = A @ P @ A.T + Q
+            S = H @ P @ H.T + Rm; G = P @ H.T @ np.linalg.inv(S)
+            x = x + G @ (y[r, k] - H @ x); P = (np.eye(len(x)) - G @ H) @ P
+            xr.append(x); Pr.append(P)
+        xs.append(xr); Ps.append(Pr)
+    return np.array(xs), np.array(Ps)
+
+
+def linear_data(model, R=3, K=60, seed=0):
+    rng = np.random.default_rng(seed)
+    u = rng.normal(size=(K, 2))
+    x = np.zeros((R, K, 4)); y = np.zeros((R, K, 2))
+    for k in range(K):
+        if k:
+            x[:, k] = model.f(x[:, k - 1], u[k - 1]) + rng.multivariate_normal(np.zeros(4), model.Q, R)
+        y[:, k] = x[:, k] @ model.H.T + rng.multivariate_normal(np.zeros(2), model.R, R)
+    return x, y, u
+
+
+def test_ekf_equals_kalman_filter_on_linear_model():
+    """On a linear-Gaussian model the EKF is the exact Kalman filter (x, P, 3-step prediction)."""
+    lg = pk.linear_gaussian_model()
+    _, y, u = linear_data(lg)
+    res = pk.make_filter("ekf", lg).run(y, u, horizons=(3,))
+    xk, Pk = kalman_filter(lg, y, u)
+    np.testing.assert_allclose(res.x, xk, atol=1e-10)
+    np.testing.assert_allclose(res.P, Pk, atol=1e-10)
+    A, B = lg.info["A"], lg.info["B"]
+    want = xk[:, :-3].copy()
+    for j in range(3):
+        want = want @ A.T + u[j:j + want.shape[1]] @ B.T
+    np.testing.assert_allclose(res.pred[3][:, :-3], want, atol=1e-10)
+    assert np.isnan(res.pred[3][:, -3:]).all()
+
+
+def test_ekf_equals_filterpy():
+    """The EKF equals FilterPy's ExtendedKalmanFilter on robot data (no outliers) to 1e-9."""
+    from filterpy.kalman import ExtendedKalmanFilter
+    sim = pk.simulate(MODEL, 5, runs=1, seed=2, noise=NoiseParams(outlier_prob=0.0))
+    res = pk.make_filter("ekf", MODEL).run(sim.y, sim.u, horizons=())
+    ekf = ExtendedKalmanFilter(dim_x=6, dim_z=3)
+    ekf.x = MODEL.x0(sim.y[0, 0]).copy(); ekf.P = MODEL.P0.copy(); ekf.Q = MODEL.Q; ekf.R = MODEL.R
+    out = [ekf.x.copy()]
+    H = MODEL.H
+    for k in range(1, sim.steps):
+        ekf.F = MODEL.F(ekf.x, sim.u[k - 1])
+        ekf.x = MODEL.f(ekf.x, sim.u[k - 1])
+        ekf.P = ekf.F @ ekf.P @ ekf.F.T + ekf.Q
+        def resid(a, b):
+            d = a - b; d[2] = np.angle(np.exp(1j * d[2])); return d
+        ekf.update(sim.y[0, k], HJacobian=lambda x: H, Hx=lambda x: H @ x, residual=resid)
+        out.append(ekf.x.copy())
+    np.testing.assert_allclose(res.x[0], np.array(out), atol=1e-9)
+
+
+def test_ekf_A_only_jacobian_option_differs():
+    """jacobian='A' (the printed A(θ)) runs and gives a different covariance from the full Jacobian."""
+    sim = pk.simulate(MODEL, 2, runs=2, seed=0)
+    full = pk.make_filter("ekf", MODEL).run(sim.y, sim.u, horizons=())
+    a_only = pk.make_filter("ekf", MODEL, jacobian="A").run(sim.y, sim.u, horizons=())
+    assert not np.allclose(full.P, a_only.P)
+
+
+def test_batch_equals_single_runs():
+    """A batch of R runs gives the same numbers as R single runs."""
+    sim = pk.simulate(MODEL, 6, runs=4, seed=1)
+    flt = pk.make_filter("ekf", MODEL, gate=True)
+    batch = flt.run(sim.y, sim.u)
+    for r in range(4):
+        one = flt.run(sim.y[r:r + 1], sim.u)
+        np.testing.assert_allclose(one.x[0], batch.x[r], rtol=0, atol=1e-12)
+        np.testing.assert_array_equal(one.rejected[0], batch.rejected[r])
+        np.testing.assert_allclose(one.pred[8][0], batch.pred[8][r], atol=1e-12, equal_nan=True)
+
+
+def consistent_data(R=40, K=200, seed=11):
+    """Truth simulated from the filter's own noise model (process noise Q·T², no outliers)."""
+    model = pk.omni_robot(noise=NoiseParams(outlier_prob=0.0, q_mode="rate_T2"))
+    rng = np.random.default_rng(seed)
+    u, xr = pk.trajectories.reference(2, model.robot, K)
+    x = np.zeros((R, K, 6))
+    x[:, 0] = xr[0] + rng.multivariate_normal(np.zeros(6), model.P0, R)
+    for k in range(1, K):
+        x[:, k] = model.f(x[:, k - 1], u[k - 1]) + rng.multivariate_normal(np.zeros(6), model.Q, R)
+    y = x[..., :3] + rng.multivariate_normal(np.zeros(3), model.R, (R, K))
+    y[..., 2] = np.angle(np.exp(1j * y[..., 2]))
+    x0 = x[:, 0] + rng.multivariate_normal(np.zeros(6), model.P0, R)
+    return model, x, y, u, x0
+
+
+def test_gate_false_rejection_rate_matches_quantile():
+    """On data from the filter's own model the gate rejects ≈ 1 − q (binomial 99.9% bound)."""
+    model, x, y, u, x0 = consistent_data(R=60, K=300, seed=5)
+    q = 0.99
+    res = pk.make_filter("ekf", model, gate=True, gate_probability=q).run(y, u, horizons=(), x0=x0)
+    n = res.rejected[:, 1:].size
+    lo, hi = binom.interval(0.999, n, 1 - q)
+    assert lo <= res.rejected[:, 1:].sum() <= hi
+    assert res.threshold == pytest.approx(chi2.ppf(q, 3))
+
+
+def test_gate_rejects_outliers_and_improves_rmse():
+    """With the default outlier model the gate rejects most outliers and lowers the position RMSE."""
+    sim = pk.simulate(MODEL, 2, runs=10, seed=6)
+    plain = pk.make_filter("ekf", MODEL).run(sim.y, sim.u, horizons=(1, 4))
+    gated = pk.make_filter("ekf", MODEL, gate=True).run(sim.y, sim.u, horizons=(1, 4))
+    caught = gated.rejected[sim.outlier].mean()
+    false = gated.rejected[~sim.outlier].mean()
+    assert caught > 0.95 and false < 0.05
+    assert not plain.rejected.any()
+    for h in (1, 4):
+        assert metrics.rmse(gated.pred[h], sim.x_true, h)[0].mean() < metrics.rmse(plain.pred[h], sim.x_true, h)[0].mean()
+
+
+def test_explicit_threshold_and_bad_values():
+    """An explicit threshold is used as given; bad thresholds, names and options raise ValueError."""
+    assert pk.make_filter("ekf", MODEL, gate=True, gate_threshold=9.0).threshold == 9.0
+    with pytest.raises(ValueError, match="gate_threshold"):
+        pk.make_filter("ekf", MODEL, gate=True, gate_threshold=-1.0)
+    with pytest.raises(ValueError, match="gate_probability"):
+        pk.make_filter("ekf", MODEL, gate=True, gate_probability=1.5)
+    with pytest.raises(ValueError, match="bogus"):
+        pk.make_filter("bogus", MODEL)
+    with pytest.raises(ValueError, match="colour"):
+        pk.make_filter("ekf", MODEL, colour="red")
+    with pytest.raises(ValueError, match="jacobian"):
+        pk.make_filter("ekf", MODEL, jacobian="numerical")
+
+
+def test_ekf_nees_and_nis_consistent_without_outliers():
+    """Without outliers and with the truth simulated from the filter's own noise model, NEES and NIS
+    stay inside their χ² bounds on most steps."""
+    model, x, y, u, x0 = consistent_data()
+    res = pk.make_filter("ekf", model).run(y, u, horizons=(), x0=x0)
+    e = metrics.nees(res.x, res.P, x)
+    c = metrics.consistency(e[:, 1:], dof=6)
+    assert c["inside"] > 0.9, c
+    n = metrics.consistency(res.nis[:, 1:], dof=3)
+    assert n["inside"] > 0.9, n
+
+
+def test_nan_measurement_means_predict_only():
+    """A NaN frame is skipped: no update, not counted as rejected, covariance grows."""
+    sim = pk.simulate(MODEL, 1, runs=2, seed=0)
+    y = sim.y.copy(); y[:, 50:53] = np.nan
+    res = pk.make_filter("ekf", MODEL, gate=True).run(y, sim.u, horizons=(1,))
+    assert res.missing[:, 50:53].all() and not res.rejected[:, 50:53].any()
+    assert np.isnan(res.nis[:, 50:53]).all()
+    assert np.all(np.trace(res.P[:, 52], axis1=-2, axis2=-1) > np.trace(res.P[:, 49], axis1=-2, axis2=-1))
+    assert np.isfinite(res.x).all()
+
+
+def test_bad_run_inputs():
+    """Malformed arrays and horizons raise ValueError naming them."""
+    sim = pk.simulate(MODEL, 1, runs=1, seed=0)
+    flt = pk.make_filter("ekf", MODEL)
+    with pytest.raises(ValueError, match="y"):
+        flt.run(sim.y[..., :2], sim.u)
+    with pytest.raises(ValueError, match="u"):
+        flt.run(sim.y, sim.u[:10])
+    with pytest.raises(ValueError, match="horizons"):
+        flt.run(sim.y, sim.u, horizons=(0,))
