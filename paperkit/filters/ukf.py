@@ -1,0 +1,386 @@
+r"""Unscented Kalman filter (UKF) and its square-root form (SR-UKF), after ReBEL ``ukf.m``/``srukf.m``.
+
+**Scaled unscented transform** (Julier 2002). For a Gaussian of dimension L with mean z̄ and lower
+factor S (P = S Sᵀ), the 2L+1 points are z̄, z̄ ± γ S[:, i] with γ = √(L+λ), λ = α²(L+κ) − L, and
+weights Wm0 = λ/(L+λ), Wc0 = Wm0 + 1 − α² + β, Wi = 1/(2(L+λ)). A function g is pushed through the
+points and ȳ = Σ Wm_j g(Z_j), P_y = Σ Wc_j dY_j dY_jᵀ with dY_j = g(Z_j) − ȳ.
+
+**Augmented form** (``augmented=True``, ReBEL). The points cover z = [x; v; w] (L = n + n + p;
+15 for the robot, 31 points), z̄ = [x̂; 0; 0], S_z = blockdiag(S_x, √Q, √R). The time update is
+
+.. math:: X_j = f(Z_j^x, u) + Z_j^v,\quad \hat x^- = \sum W^m_j X_j,\quad
+          P^- = \sum W^c_j\,dX_j dX_j^T,
+
+and the measurement update uses the *same* propagated points, Y_j = h(X_j) + Z_j^w:
+
+.. math:: \hat y = \sum W^m_j Y_j,\quad P_{yy} = \sum W^c_j\,dY_j dY_j^T,\quad
+          P_{xy} = \sum W^c_j\,dX_j dY_j^T,
+
+.. math:: K = P_{xy}P_{yy}^{-1},\quad \hat x = \hat x^- + K\nu,\quad P = P^- - K P_{yy} K^T.
+
+**Additive form** (``augmented=False``, as FilterPy's ``UnscentedKalmanFilter``): L = n, the noises
+enter as P⁻ = Σ Wc dX dXᵀ + Q and P_yy = Σ Wc dY dYᵀ + R, and the measurement update draws new
+points from (x̂⁻, P⁻).
+
+**Square root** (SR-UKF, van der Merwe & Wan 2001). The lower factor S is carried instead of P:
+S⁻ = tria(√Wi dX_{1..2L} [, √Q]) followed by a rank-one update (Wc0 > 0) or downdate (Wc0 < 0) with
+√|Wc0| dX_0; S_y likewise; K = (P_xy / S_yᵀ) / S_y by two triangular solves; and the posterior
+factor is S⁻ downdated by each column of K S_y. It equals the UKF up to rounding.
+
+Innovation and measurement-point deviations wrap their heading component (model.obs_angles); the
+state heading is never wrapped. A failed Cholesky factorization (UKF) or downdate (SR-UKF) resets
+that run's covariance to P0 and counts it in ``state.resets``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .base import Filter, Option
+from .linalg import cholesky_or_reset, cholupdate, right_chol_solve, symmetrize, tria, wrap_angle
+from .sigma_points import ScaledUnscented
+
+__all__ = ["UKF", "SRUKF", "UKFState", "SRUKFState", "SRUKFStep"]
+
+
+def _real(v) -> bool:
+    return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, (bool, np.bool_)) \
+        and bool(np.isfinite(v))
+
+
+_OPTIONS = {
+    "alpha": Option(1.0, lambda v: _real(v) and v > 0, "a finite real number > 0",
+                    "spread of the sigma points; 1 in ReBEL's state-estimation demos (demse1-5)"),
+    "beta": Option(2.0, _real, "a finite real number",
+                   "prior-knowledge weight; 2 (optimal for Gaussian priors) in ReBEL's demos"),
+    "kappa": Option(0.0, _real, "a finite real number with L + kappa > 0",
+                    "secondary scaling; 0 in ReBEL's demos"),
+    "augmented": Option(True, lambda v: isinstance(v, (bool, np.bool_)), "True or False",
+                        "True: ReBEL's augmented points over [x; v; w]; False: additive noise (FilterPy)"),
+}
+
+
+def _swap(A):
+    return np.swapaxes(A, -1, -2)
+
+
+@dataclass
+class UKFState:
+    """UKF state for a batch (..., n). X/dX: the points the measurement update uses, if predicted."""
+
+    x: np.ndarray                   # (..., n)
+    P: np.ndarray                   # (..., n, n)
+    resets: np.ndarray              # (...,)
+    S: np.ndarray | None = None     # lower factor of P when known (additive form after predict)
+    X: np.ndarray | None = None     # (..., 2L+1, n) measurement-update points
+    dX: np.ndarray | None = None    # (..., 2L+1, n) their deviations from x
+
+
+@dataclass
+class SRUKFState:
+    """SR-UKF state for a batch (..., n): the mean and the lower factor S (P = S Sᵀ)."""
+
+    x: np.ndarray
+    S: np.ndarray
+    resets: np.ndarray
+    X: np.ndarray | None = None
+    dX: np.ndarray | None = None
+
+
+@dataclass
+class SRUKFStep:
+    """What :meth:`SRUKF.step` computed besides the posterior (ReBEL's internal variables)."""
+
+    x_pred: np.ndarray      # x⁻ (..., n)
+    S_pred: np.ndarray      # S⁻ (..., n, n), the predicted factor
+    y_hat: np.ndarray       # ŷ (..., p)
+    Sy: np.ndarray          # innovation factor (..., p, p), Sy Syᵀ = P_yy
+    nu: np.ndarray          # wrapped innovation (..., p)
+    resets: np.ndarray      # (...,) int: resets in this step
+
+
+class _Unscented(Filter):
+    """What the UKF and SR-UKF share: weights, the augmented point layout, the time propagation."""
+
+    OPTIONS = _OPTIONS
+
+    def _configure(self):
+        m = self.model
+        n, p = m.n, m.p
+        aug = bool(self.options["augmented"])
+        L = n + n + p if aug else n
+        self._sp = sp = ScaledUnscented(self.options["alpha"], self.options["beta"], self.options["kappa"])
+        if L + self.options["kappa"] <= 0:
+            raise ValueError(f"{self.name}: option kappa={self.options['kappa']!r} is not allowed: "
+                             f"expected L + kappa > 0 with L = {L} (augmented={aug})")
+        self._aug, self._L = aug, L
+        Wm, Wc = sp.weights(L)
+        self._Wm, self._Wc = np.array(Wm), np.array(Wc)
+        self._Wc_col = self._Wc[:, None]
+        self._gamma = g = sp.gamma(L)
+        self._Wi = float(Wc[1])
+        self._sqrtWi = np.sqrt(self._Wi)
+        self._Wc0 = float(Wc[0])
+        self._sqrtWc0 = np.sqrt(abs(self._Wc0))
+        self._sign0 = 1 if self._Wc0 > 0 else -1
+        self._S0 = np.linalg.cholesky(m.P0)
+        self._Sq = np.linalg.cholesky(m.Q)
+        self._Sr = np.linalg.cholesky(m.R)
+        self._H = m.H
+        self._obs_angles = tuple(m.obs_angles)
+        # offsets of the 2n+1 state points: [0; γSᵀ; −γSᵀ] is built from this sign pattern
+        self._pm = np.concatenate([np.zeros((1, n)), g * np.eye(n), -g * np.eye(n)])   # (2n+1, n)
+        if aug:
+            # augmented point j uses state point idx[j]; Voff/Noff are its process/measurement noise
+            P = 2 * L + 1
+            idx = np.zeros(P, np.intp)
+            idx[1:n + 1] = np.arange(1, n + 1)
+            idx[L + 1:L + n + 1] = np.arange(n + 1, 2 * n + 1)
+            Voff = np.zeros((P, n))
+            Voff[n + 1:2 * n + 1] = g * self._Sq.T
+            Voff[L + n + 1:L + 2 * n + 1] = -g * self._Sq.T
+            Noff = np.zeros((P, p))
+            Noff[2 * n + 1:L + 1] = g * self._Sr.T
+            Noff[L + 2 * n + 1:] = -g * self._Sr.T
+            self._idx, self._Voff, self._Noff = idx, Voff, Noff
+        else:
+            self._idx = self._Voff = self._Noff = None
+
+    # ---- shared pieces ----------------------------------------------------------------------------
+    def _points(self, x, S):
+        """The 2n+1 state points x, x ± γ S[:, i] (ReBEL order), shape (..., 2n+1, n)."""
+        return x[..., None, :] + self._pm @ _swap(S)
+
+    def _propagate(self, x, S, u):
+        """Time propagation of the points: (x⁻, X, dX) with X (..., 2L+1, n)."""
+        u = np.asarray(u, dtype=float)
+        Xs = self.model.f(self._points(x, S), u[..., None, :])
+        X = Xs[..., self._idx, :] + self._Voff if self._aug else Xs
+        xm = np.einsum("j,...jn->...n", self._Wm, X)
+        return xm, X, X - xm[..., None, :]
+
+    def _redraw(self, x, S):
+        """Additive form: new points from (x⁻, S⁻) for the measurement update (as FilterPy)."""
+        X = self._points(x, S)
+        return X, X - x[..., None, :]
+
+    def _meas_points(self, X):
+        Y = self.model.h(X)
+        if self._aug:
+            Y = Y + self._Noff
+        ym = np.einsum("j,...jp->...p", self._Wm, Y)
+        dY = Y - ym[..., None, :]
+        if self._obs_angles:
+            dY = _wrap_cols(dY, self._obs_angles)
+        return ym, dY
+
+    def _wcov(self, dA, dB):
+        """Σ Wc_j dA_j dB_jᵀ over the points axis."""
+        return _swap(dA * self._Wc_col) @ dB
+
+    def _resets0(self, x0):
+        return np.zeros(x0.shape[:-1], int)
+
+
+def _wrap_cols(d, idx):
+    """Wrap the columns idx of d (a copy); a no-op copy when they already lie in (−π, π]."""
+    sub = d[..., idx]
+    if np.all(np.abs(sub) < np.pi):
+        return d
+    d = d.copy()
+    d[..., idx] = wrap_angle(sub)
+    return d
+
+
+class UKF(_Unscented):
+    """Unscented Kalman filter (paper Algorithm 2; ReBEL ``ukf.m``).
+
+    Options (defaults with their source):
+
+    * ``alpha=1.0``, ``beta=2.0``, ``kappa=0.0``: the scaled unscented parameters of every ReBEL
+      state-estimation demo (demse1-5; ReBEL has no built-in default). With L = 15 this gives
+      λ = 0, Wm0 = 0, Wc0 = 2.
+    * ``augmented=True``: ReBEL's augmented sigma points over [x; v; w] (L = 2n + p = 15, 31
+      points), measurement points from the same propagated points. ``False``: the additive-noise
+      UKF (L = n, 13 points, new points for the measurement update, as FilterPy does).
+    """
+
+    name = "ukf"
+
+    def initialize(self, x0, rng=None):
+        x0 = np.asarray(x0, dtype=float)
+        P = np.broadcast_to(self.model.P0, x0.shape[:-1] + self.model.P0.shape).copy()
+        return UKFState(x=x0.copy(), P=P, resets=self._resets0(x0))
+
+    def _factor(self, P, resets):
+        """chol(P), resetting non-PD runs to P0; returns (S, P, resets)."""
+        try:
+            S = np.linalg.cholesky(P)
+            if np.isfinite(S).all():
+                return S, P, resets
+        except np.linalg.LinAlgError:
+            pass
+        S, failed = cholesky_or_reset(P, self._S0)
+        P = np.where(failed[..., None, None], self.model.P0, P)
+        return S, P, resets + failed
+
+    def predict(self, st, u):
+        resets = st.resets
+        if st.S is not None:
+            S = st.S
+        else:
+            S, _, resets = self._factor(st.P, resets)
+        xm, X, dX = self._propagate(st.x, S, u)
+        Pm = self._wcov(dX, dX)
+        if self._aug:
+            return UKFState(x=xm, P=symmetrize(Pm), resets=resets, X=X, dX=dX)
+        Pm = symmetrize(Pm + self.model.Q)
+        Sm, Pm, resets = self._factor(Pm, resets)
+        X, dX = self._redraw(xm, Sm)
+        return UKFState(x=xm, P=Pm, resets=resets, S=Sm, X=X, dX=dX)
+
+    def moments(self, st):
+        if st.X is None:
+            raise ValueError(f"{self.name}: moments() needs a predicted state (call predict first)")
+        ym, dY = self._meas_points(st.X)
+        Pyy = self._wcov(dY, dY)
+        if not self._aug:
+            Pyy = Pyy + self.model.R
+        Pyy = symmetrize(Pyy)
+        Pxy = self._wcov(st.dX, dY)
+        return ym, Pyy, (Pxy, Pyy)
+
+    def correct(self, st, y, nu, aux, accept):
+        if aux is None or nu is None:
+            ym, _, aux = self.moments(st)
+            nu = y - ym
+            if self._obs_angles:
+                nu = _wrap_cols(nu, self._obs_angles)
+        Pxy, Pyy = aux
+        K = _swap(np.linalg.solve(Pyy, _swap(Pxy)))            # Pxy Pyy⁻¹ (Pyy symmetric)
+        x = st.x + (K @ nu[..., None])[..., 0]
+        P = symmetrize(st.P - K @ Pyy @ _swap(K))
+        a = np.asarray(accept, bool)[..., None]
+        return UKFState(x=np.where(a, x, st.x), P=np.where(a[..., None], P, st.P), resets=st.resets)
+
+    def mean(self, st):
+        return st.x
+
+    def covariance(self, st):
+        return st.P
+
+
+class SRUKF(_Unscented):
+    """Square-root unscented Kalman filter (ReBEL ``srukf.m``); the same options as :class:`UKF`.
+
+    Works on any leading batch shape (..., n). Besides the Filter contract it offers
+    :meth:`time_update` and :meth:`step` (one ungated time + measurement update) for the SPPF and
+    GMSPPF, which run one SR-UKF per particle; a model with other Q, R is made with
+    ``dataclasses.replace(model, Q=..., R=...)``.
+
+    Defaults as :class:`UKF`: α = 1, β = 2, κ = 0 (ReBEL demos), ``augmented=True`` (ReBEL).
+    """
+
+    name = "srukf"
+
+    def initialize(self, x0, rng=None):
+        x0 = np.asarray(x0, dtype=float)
+        S = np.broadcast_to(self._S0, x0.shape[:-1] + self._S0.shape).copy()
+        return SRUKFState(x=x0.copy(), S=S, resets=self._resets0(x0))
+
+    # ---- the two halves ---------------------------------------------------------------------------
+    def _time(self, x, S, u):
+        """x⁻, S⁻, the measurement points X, dX, and the reset mask (failed S⁻ downdate)."""
+        xm, X, dX = self._propagate(x, S, u)
+        M = self._sqrtWi * _swap(dX[..., 1:, :])                              # (..., n, 2L)
+        if not self._aug:
+            M = np.concatenate([M, np.broadcast_to(self._Sq, M.shape[:-1] + (self.model.n,))], axis=-1)
+        Sm = tria(M)
+        failed = np.zeros(x.shape[:-1], bool)
+        if self._Wc0 != 0:
+            Sm, ok = cholupdate(Sm, self._sqrtWc0 * dX[..., 0, :], self._sign0)
+            failed = ~ok
+            if failed.any():
+                Sm = np.where(failed[..., None, None], self._S0, Sm)
+        if not self._aug:
+            X, dX = self._redraw(xm, Sm)
+        return xm, Sm, X, dX, failed
+
+    def _measurement(self, X, dX):
+        """ŷ, Sy, Pxy and the mask where the Sy downdate (Wc0 < 0) failed."""
+        ym, dY = self._meas_points(X)
+        M = self._sqrtWi * _swap(dY[..., 1:, :])                              # (..., p, 2L)
+        if not self._aug:
+            M = np.concatenate([M, np.broadcast_to(self._Sr, M.shape[:-1] + (self.model.p,))], axis=-1)
+        Sy = tria(M)
+        failed = np.zeros(X.shape[:-2], bool)
+        if self._Wc0 != 0:
+            Sy1, ok = cholupdate(Sy, self._sqrtWc0 * dY[..., 0, :], self._sign0)
+            failed = ~ok                      # fallback: keep the outer-point factor, count a reset
+            Sy = Sy1
+        Pxy = self._wcov(dX, dY)
+        return ym, Sy, Pxy, failed
+
+    def _update(self, x, Sm, Pxy, Sy, nu):
+        """Posterior (x, S) and the failed-downdate mask (those runs get S = chol(P0))."""
+        K = right_chol_solve(Pxy, Sy)                                          # (Pxy / Syᵀ) / Sy
+        xp = x + (K @ nu[..., None])[..., 0]
+        S, ok = cholupdate(Sm, K @ Sy, -1)
+        failed = ~ok
+        if failed.any():
+            S = np.where(failed[..., None, None], self._S0, S)
+        return xp, S, failed
+
+    def _nu(self, y, ym):
+        nu = np.asarray(y, dtype=float) - ym
+        return _wrap_cols(nu, self._obs_angles) if self._obs_angles else nu
+
+    # ---- public batch API (SPPF / GMSPPF) ---------------------------------------------------------
+    def time_update(self, x, S, u):
+        """x⁻, S⁻ from x (..., n), lower S (..., n, n), u broadcastable to (..., m)."""
+        xm, Sm, _, _, _ = self._time(np.asarray(x, float), np.asarray(S, float), u)
+        return xm, Sm
+
+    def step(self, x, S, y, u):
+        """One ungated time + measurement update on a batch: ``(x_post, S_post, info)``.
+
+        x (..., n), S (..., n, n) lower, y (..., p), u broadcastable to (..., m); ``info`` is a
+        :class:`SRUKFStep` with x⁻, S⁻, ŷ, Sy, ν and the resets of this step.
+        """
+        xm, Sm, X, dX, f1 = self._time(np.asarray(x, float), np.asarray(S, float), u)
+        ym, Sy, Pxy, f2 = self._measurement(X, dX)
+        nu = self._nu(y, ym)
+        xp, Sp, f3 = self._update(xm, Sm, Pxy, Sy, nu)
+        info = SRUKFStep(x_pred=xm, S_pred=Sm, y_hat=ym, Sy=Sy, nu=nu,
+                         resets=f1.astype(int) + f2 + f3)
+        return xp, Sp, info
+
+    # ---- Filter contract --------------------------------------------------------------------------
+    def predict(self, st, u):
+        xm, Sm, X, dX, failed = self._time(st.x, st.S, u)
+        return SRUKFState(x=xm, S=Sm, resets=st.resets + failed, X=X, dX=dX)
+
+    def moments(self, st):
+        if st.X is None:
+            raise ValueError(f"{self.name}: moments() needs a predicted state (call predict first)")
+        ym, Sy, Pxy, failed = self._measurement(st.X, st.dX)
+        return ym, Sy @ _swap(Sy), (Pxy, Sy, failed)
+
+    def correct(self, st, y, nu, aux, accept):
+        if aux is None or nu is None:
+            ym, _, aux = self.moments(st)
+            nu = self._nu(y, ym)
+        Pxy, Sy, f_sy = aux
+        xp, Sp, failed = self._update(st.x, st.S, Pxy, Sy, nu)
+        a = np.asarray(accept, bool)
+        resets = st.resets + (a & (failed | f_sy))
+        return SRUKFState(x=np.where(a[..., None], xp, st.x), S=np.where(a[..., None, None], Sp, st.S),
+                          resets=resets)
+
+    def mean(self, st):
+        return st.x
+
+    def covariance(self, st):
+        return st.S @ _swap(st.S)
