@@ -48,7 +48,7 @@ report: $(STAMP)  ## rebuild every output: run the notebooks in order (PROFILE=p
 	done
 
 bench: $(STAMP)  ## speed benchmarks against named baselines (not a test)
-	$(PY) -m paperkit bench
+	$(PY) benchmarks/run.py $(BENCH_ARGS)
 
 clean:  ## remove the environment and caches (keeps committed outputs)
 	rm -rf $(VENV) .pytest_cache .cache build *.egg-info

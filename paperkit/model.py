@@ -40,6 +40,7 @@ class StateSpaceModel:
     obs_angles: tuple = ()
     init_from_measurement: Callable[[np.ndarray], np.ndarray] | None = None
     F_A: Callable | None = None        # optional alternative Jacobian (robot: A(θ) alone)
+    f_and_F: Callable | None = None    # optional (f(x, u), F(x, u)) in one call, for speed
     robot: RobotParams | None = None
     noise: NoiseParams | None = None
     info: dict = field(default_factory=dict)
@@ -71,6 +72,14 @@ class StateSpaceModel:
 
     def h(self, x: np.ndarray) -> np.ndarray:
         return x @ self.H.T
+
+    @property
+    def measured_states(self) -> tuple | None:
+        """Indices i with y_j = x_i when H is a selection of state components (rows of the identity), else None."""
+        H = self.H
+        if np.all((H == 0) | (H == 1)) and np.all(H.sum(axis=1) == 1) and np.all(H.sum(axis=0) <= 1):
+            return tuple(int(i) for i in H.argmax(axis=1))
+        return None
 
     def x0(self, y0: np.ndarray) -> np.ndarray:
         """Initial state estimate from the first measurement y0 (..., p)."""
@@ -104,11 +113,13 @@ def omni_robot(robot: RobotParams | None = None, noise: NoiseParams | None = Non
     def F_A(x, u=None):
         return gen.A(x, **kw)
 
+    fF = partial(gen.f_and_F, **kw)
+
     H = np.hstack([np.eye(3), np.zeros((3, 3))])
     return StateSpaceModel(
         name="omni_robot", f=lambda x, u: f(x, u), F=F, H=H, Q=noise.Q(robot.T), R=noise.R(),
         P0=noise.P0(robot.T), T=robot.T, state_angles=(2,), obs_angles=(2,),
-        init_from_measurement=_robot_x0, F_A=F_A, robot=robot, noise=noise,
+        init_from_measurement=_robot_x0, F_A=F_A, f_and_F=lambda x, u: fF(x, u), robot=robot, noise=noise,
         info={"B": gen.B(**kw), "q_mode": noise.q_mode})
 
 

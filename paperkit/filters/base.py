@@ -144,6 +144,10 @@ class Filter:
             out.append(self.mean(state))
         return out
 
+    def innovation_distance(self, nu: np.ndarray, S: np.ndarray, aux) -> np.ndarray:
+        """νᵀ S⁻¹ ν (the NIS and the IF's d_M); a filter that already holds S⁻¹ may override this."""
+        return gating.mahalanobis_sq(nu, S)
+
     def wants_moments(self) -> bool:
         """Whether moments() is needed when there is no gate (Gaussian filters: always)."""
         return True
@@ -184,10 +188,12 @@ class Filter:
         t0 = time.perf_counter()
         x0 = self.model.x0(y[:, 0]) if x0 is None else np.broadcast_to(np.asarray(x0, float), (R, n))
         state = self.initialize(np.array(x0, dtype=float), rng)
-        xs = np.full((R, K, n), np.nan)
-        Ps = np.full((R, K, n, n), np.nan)
+        xs = np.empty((R, K, n))          # every step is written below
+        Ps = np.empty((R, K, n, n))
         H = max(horizons) if horizons else 0
-        pred = {h: np.full((R, K, n), np.nan) for h in horizons}
+        pred = {h: np.empty((R, K, n)) for h in horizons}
+        for h in horizons:
+            pred[h][:, K - h:] = np.nan      # x_(k+h)|k past the end of the data
         rejected = np.zeros((R, K), bool)
         missing = np.zeros((R, K), bool)
         nis = np.full((R, K), np.nan)
@@ -215,7 +221,7 @@ class Filter:
                 y_hat, S, aux = self.moments(state)
                 yk = np.where(have[:, None], yk, y_hat)
                 nu = wrap_components(yk - y_hat, obs_angles)
-                d2 = gating.mahalanobis_sq(nu, S)
+                d2 = self.innovation_distance(nu, S, aux)
                 nis[:, k] = np.where(have, d2, np.nan)
                 accept = have & (d2 <= tau) if gate_on else have
             else:

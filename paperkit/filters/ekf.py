@@ -7,10 +7,10 @@ Time update with the Jacobian :math:`F_x = \partial f/\partial x` at the previou
 and measurement update with :math:`H = [\mathbb I_3\ 0]` (eq. MESE),
 
 .. math:: S_k = H P_k^- H^T + R,\quad K_k = P_k^- H^T S_k^{-1},\quad
-          \hat x_k = \hat x_k^- + K_k \nu_k,\quad P_k = (I - K_kH)P_k^-(I - K_kH)^T + K_kRK_k^T,
+          \hat x_k = \hat x_k^- + K_k \nu_k,\quad P_k = P_k^- - K_k S_k K_k^T,
 
-the Joseph form of the paper's :math:`(I - K_kH)P_k^-`, equal to it for the optimal gain and
-symmetric by construction. The innovation :math:`\nu_k` wraps its heading component.
+which equals the paper's :math:`(I - K_kH)P_k^-` for the optimal gain; it is symmetrized after each
+update. The innovation :math:`\nu_k` wraps its heading component.
 
 ``jacobian="full"`` (default) uses the generated :math:`\partial f/\partial x`, which includes the θ
 column :math:`T\,\partial(P_0(\theta)\mathbf v^r)/\partial\theta`; ``jacobian="A"`` uses
@@ -24,7 +24,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from .base import Filter, Option
-from .linalg import symmetrize
+from .linalg import inv_small, symmetrize
 
 __all__ = ["EKF"]
 
@@ -53,6 +53,8 @@ class EKF(Filter):
             self._jac = m.F
         self._H = m.H
         self._I = np.eye(m.n)
+        self._sel = m.measured_states            # H = rows of the identity: slice instead of multiply
+        self._fF = m.f_and_F if self.options["jacobian"] == "full" else None
 
     def initialize(self, x0, rng=None):
         R = x0.shape[0]
@@ -60,23 +62,37 @@ class EKF(Filter):
                              resets=np.zeros(R, int))
 
     def predict(self, st, u):
-        F = self._jac(st.x, u)
-        x = self.model.f(st.x, u)
-        P = F @ st.P @ np.swapaxes(F, -1, -2) + self.model.Q
+        if self._fF is not None:
+            x, F = self._fF(st.x, u)
+        else:
+            F = self._jac(st.x, u)
+            x = self.model.f(st.x, u)
+        P = F @ st.P @ np.swapaxes(F, -1, -2)
+        P += self.model.Q
         return replace(st, x=x, P=P)
 
     def moments(self, st):
-        H = self._H
-        PHt = st.P @ H.T
-        S = H @ PHt + self.model.R
-        return st.x @ H.T, S, PHt
+        if self._sel is not None:
+            idx = list(self._sel)
+            PHt = st.P[..., :, idx]
+            S = PHt[..., idx, :] + self.model.R
+            y_hat = st.x[..., idx]
+        else:
+            PHt = st.P @ self._H.T
+            S = self._H @ PHt + self.model.R
+            y_hat = st.x @ self._H.T
+        return y_hat, S, (PHt, inv_small(S))
 
-    def correct(self, st, y, nu, PHt, accept):
-        S = self._H @ PHt + self.model.R
-        K = np.swapaxes(np.linalg.solve(S, np.swapaxes(PHt, -1, -2)), -1, -2)      # P Hᵀ S⁻¹
+    def innovation_distance(self, nu, S, aux):
+        return np.einsum("...i,...ij,...j->...", nu, aux[1], nu)
+
+    def correct(self, st, y, nu, aux, accept):
+        PHt, S_inv = aux
+        K = PHt @ S_inv                                              # P Hᵀ S⁻¹
         x = st.x + np.einsum("rij,rj->ri", K, nu)
-        IKH = self._I - K @ self._H
-        P = symmetrize(IKH @ st.P @ np.swapaxes(IKH, -1, -2) + K @ self.model.R @ np.swapaxes(K, -1, -2))
+        P = symmetrize(st.P - K @ np.swapaxes(PHt, -1, -2))          # P⁻ − K S Kᵀ = (I − KH) P⁻
+        if accept.all():
+            return replace(st, x=x, P=P)
         a = accept[:, None]
         return replace(st, x=np.where(a, x, st.x), P=np.where(a[..., None], P, st.P))
 

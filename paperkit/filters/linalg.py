@@ -408,3 +408,41 @@ def gaussian_logpdf(d, S):
     z = solve_lower(S, d[..., None])[..., 0]
     logdet = np.sum(np.log(np.abs(np.diagonal(S, axis1=-2, axis2=-1))), axis=-1)
     return -0.5 * np.einsum("...i,...i->...", z, z) - logdet - 0.5 * n * _LOG_2PI
+
+
+def inv_small(S):
+    """Batched inverse of small matrices (..., p, p): closed-form adjugate for p ≤ 3, else LAPACK.
+
+    For the 3×3 innovation covariances of the robot, the adjugate on (R,) arrays is several times
+    faster than ``np.linalg.inv`` on a batch of tiny matrices.
+    """
+    S = np.asarray(S, dtype=float)
+    p = S.shape[-1]
+    if S.size <= 8 * p * p:              # a handful of matrices: LAPACK's per-call cost is lower
+        return np.linalg.inv(S)
+    if p == 1:
+        return 1.0 / S
+    if p == 2:
+        a, b, c, d = S[..., 0, 0], S[..., 0, 1], S[..., 1, 0], S[..., 1, 1]
+        det = a * d - b * c
+        out = np.empty_like(S)
+        out[..., 0, 0], out[..., 0, 1], out[..., 1, 0], out[..., 1, 1] = d / det, -b / det, -c / det, a / det
+        return out
+    if p == 3:
+        a = S
+        c00 = a[..., 1, 1] * a[..., 2, 2] - a[..., 1, 2] * a[..., 2, 1]
+        c01 = a[..., 1, 2] * a[..., 2, 0] - a[..., 1, 0] * a[..., 2, 2]
+        c02 = a[..., 1, 0] * a[..., 2, 1] - a[..., 1, 1] * a[..., 2, 0]
+        det = a[..., 0, 0] * c00 + a[..., 0, 1] * c01 + a[..., 0, 2] * c02
+        inv = np.empty_like(S)
+        inv[..., 0, 0] = c00
+        inv[..., 1, 0] = c01
+        inv[..., 2, 0] = c02
+        inv[..., 0, 1] = a[..., 0, 2] * a[..., 2, 1] - a[..., 0, 1] * a[..., 2, 2]
+        inv[..., 1, 1] = a[..., 0, 0] * a[..., 2, 2] - a[..., 0, 2] * a[..., 2, 0]
+        inv[..., 2, 1] = a[..., 0, 1] * a[..., 2, 0] - a[..., 0, 0] * a[..., 2, 1]
+        inv[..., 0, 2] = a[..., 0, 1] * a[..., 1, 2] - a[..., 0, 2] * a[..., 1, 1]
+        inv[..., 1, 2] = a[..., 0, 2] * a[..., 1, 0] - a[..., 0, 0] * a[..., 1, 2]
+        inv[..., 2, 2] = a[..., 0, 0] * a[..., 1, 1] - a[..., 0, 1] * a[..., 1, 0]
+        return inv / det[..., None, None]
+    return np.linalg.inv(S)

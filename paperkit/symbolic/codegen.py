@@ -50,9 +50,13 @@ for _s, _n in zip(INPUT, _INPUT_NAMES):
     _RENAME[_s] = _n
 
 
-def _function(name: str, doc: str, matrix: sp.Matrix, uses_x: bool, uses_u: bool, vector: bool) -> str:
+def _function(name: str, doc: str, matrix, uses_x: bool, uses_u: bool, vector) -> str:
+    """Source of one generated function; ``matrix`` may be a list of matrices (returned as a tuple),
+    with ``vector`` a matching list of flags (True: a (..., rows) vector)."""
     printer = _Printer({"fully_qualified_modules": False, "inline": True})
-    flat = list(matrix) if not vector else list(matrix)
+    mats = matrix if isinstance(matrix, (list, tuple)) else [matrix]
+    vecs = vector if isinstance(vector, (list, tuple)) else [vector]
+    flat = [e for M in mats for e in M]
     syms = iter(sp.numbered_symbols("c"))
     repl, reduced = sp.cse(flat, symbols=syms, optimizations="basic")
     args = []
@@ -84,14 +88,20 @@ def _function(name: str, doc: str, matrix: sp.Matrix, uses_x: bool, uses_u: bool
                 lines.append(f"    {_INPUT_NAMES[i]} = u[..., {i}]")
     for sym, expr in repl:
         lines.append(f"    {sym} = {printer.doprint(expr)}")
-    shape = f"({matrix.rows},)" if vector else f"({matrix.rows}, {matrix.cols})"
-    lines.append(f"    out = np.zeros(batch + {shape})")
-    for idx, expr in enumerate(reduced):
-        if expr == 0:
-            continue
-        pos = f"{idx}" if vector else f"{idx // matrix.cols}, {idx % matrix.cols}"
-        lines.append(f"    out[..., {pos}] = {printer.doprint(expr)}")
-    lines.append("    return out")
+    start = 0
+    names = []
+    for j, (M, vec) in enumerate(zip(mats, vecs)):
+        out = "out" if len(mats) == 1 else f"out{j}"
+        names.append(out)
+        shape = f"({M.rows},)" if vec else f"({M.rows}, {M.cols})"
+        lines.append(f"    {out} = np.zeros(batch + {shape})")
+        for idx, expr in enumerate(reduced[start:start + len(M)]):
+            if expr == 0:
+                continue
+            pos = f"{idx}" if vec else f"{idx // M.cols}, {idx % M.cols}"
+            lines.append(f"    {out}[..., {pos}] = {printer.doprint(expr)}")
+        start += len(M)
+    lines.append(f"    return {', '.join(names)}")
     return "\n".join(lines)
 
 
@@ -121,6 +131,8 @@ SYMPY_VERSION = "{sp.__version__}"
                   d.A, True, False, False),
         _function("B", "Discrete input matrix B (DEM1) with the corrected B2, shape (6, 3).",
                   d.B, False, False, False),
+        _function("f_and_F", "(f(x, u), df/dx) together, sharing their subexpressions (the EKF's time update).",
+                  [d.f, d.F], True, True, [True, False]),
     ]
     return header + "\n\n" + "\n\n\n".join(funcs) + "\n"
 
