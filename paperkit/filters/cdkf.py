@@ -47,7 +47,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .base import Filter, Option
-from .linalg import cholesky_or_reset, right_chol_solve, symmetrize, tria, wrap_components
+from .linalg import cholesky_or_reset, right_chol_solve, symmetrize, tria, wrap_angle, wrap_components
 from .sigma_points import CentralDifference
 
 __all__ = ["CDKF", "SRCDKF"]
@@ -107,6 +107,7 @@ class _CentralDifferenceCore(Filter):
         self._hSwT = h * self._Sw.T
         self._S0 = np.linalg.cholesky(m.P0)
         self._Ht = m.H.T
+        self._ang = list(m.obs_angles)
 
     # ---- time update -----------------------------------------------------------------------
     def _time_update(self, x, S, u):
@@ -128,7 +129,9 @@ class _CentralDifferenceCore(Filter):
         Ys = self._cd.points(x, S) @ self._Ht                 # h at the state points (R, 2n+1, p)
         Y0 = Ys[:, :1]
         Y = np.concatenate([Ys[:, 1:n + 1], Y0 + self._hSwT, Ys[:, n + 1:], Y0 - self._hSwT], axis=1)
-        dev = wrap_components(Y - Y0, self.model.obs_angles)   # wrap the deviations, not the points
+        dev = Y - Y0                                           # wrap the deviations, not the points
+        if self._ang:
+            dev[..., self._ang] = wrap_angle(dev[..., self._ang])
         dp, dm = dev[:, :Ly], dev[:, Ly:]
         y_hat = Y0[:, 0] + self._wi * dev.sum(axis=1)          # = w0 Y0 + wi Σ Yi (pivot form)
         C = np.swapaxes(self._c1 * (dp - dm), -1, -2)          # (R, p, Ly)
