@@ -1,0 +1,122 @@
+"""Tests of the sigma-point particle filter (SPPF) and the Gaussian-mixture SPPF (GMSPPF)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import paperkit as pk
+from paperkit.params import NoiseParams
+from paperkit.rng import BatchRNG, spawn_streams
+
+
+def _clean(steps=120, runs=4, seed=3, trajectory=2):
+    m = pk.omni_robot(noise=NoiseParams(outlier_prob=0.0))
+    return m, pk.simulate(m, trajectory, runs=runs, seed=seed, steps=steps)
+
+
+def test_sppf_one_particle_proposal_is_its_srukf():
+    """SPPF, N = 1, carry='mean', no resampling: the proposal means and gate moments equal an SR-UKF's."""
+    m, sim = _clean(steps=60, runs=3)
+    R = 3
+    flt = pk.make_filter("sppf", m, particles=1, carry="mean", resample_threshold=1e-6)
+    ref_f = pk.make_filter("srukf", m)
+    ref = ref_f.run(sim.y, sim.u, horizons=())
+    st = flt.initialize(m.x0(sim.y[:, 0]), BatchRNG([spawn_streams(2, r) for r in range(R)]))
+    rs = ref_f.initialize(m.x0(sim.y[:, 0]))
+    for k in range(1, sim.y.shape[1]):
+        u = np.broadcast_to(sim.u[k - 1], (R, 3))
+        st = flt.predict(st, u)
+        rs = ref_f.predict(rs, u)
+        y_hat, S, aux = flt.moments(st)
+        y_ref, S_ref, _ = ref_f.moments(rs)
+        np.testing.assert_allclose(y_hat, y_ref, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(S, S_ref, rtol=1e-10, atol=1e-16)
+        st = flt.correct(st, sim.y[:, k], None, aux, np.ones(R, bool))
+        rs = ref_f.correct(rs, sim.y[:, k], None, None, np.ones(R, bool))
+        np.testing.assert_allclose(st.m[:, 0], ref.x[:, k], rtol=0, atol=1e-9)
+    # the default (ReBEL) carries the sampled point: then the SR-UKF mean is not reproduced
+    st2 = pk.make_filter("sppf", m, particles=1).run(sim.y, sim.u, horizons=(), rng=2)
+    assert not np.allclose(st2.x[:, 1:], ref.x[:, 1:], atol=1e-6)
+
+
+def test_gmsppf_one_component_tracks_like_the_srukf():
+    """GMSPPF with G = 1 on outlier-free data: position RMSE within 20% of the SR-UKF's."""
+    m, sim = _clean(steps=120, runs=6)
+    rmse = {}
+    for name, kw in (("gmsppf", dict(components=1, particles=300)), ("srukf", {})):
+        res = pk.make_filter(name, m, **kw).run(sim.y, sim.u, horizons=(), rng=1)
+        e = res.x[:, 1:, :2] - sim.x_true[:, 1:, :2]
+        rmse[name] = np.sqrt(np.mean(np.sum(e ** 2, axis=-1)))
+    assert abs(rmse["gmsppf"] / rmse["srukf"] - 1) < 0.2, rmse
+
+
+def test_gmsppf_weighted_em_tracks_too():
+    """GMSPPF with the paper's weighted EM (no resampling) also tracks clean data like the SR-UKF."""
+    m, sim = _clean(steps=80, runs=4)
+    res = pk.make_filter("gmsppf", m, components=2, particles=200, em="weighted").run(
+        sim.y, sim.u, horizons=(), rng=1)
+    ref = pk.make_filter("srukf", m).run(sim.y, sim.u, horizons=())
+    e = [np.sqrt(np.mean(np.sum((r.x[:, 1:, :2] - sim.x_true[:, 1:, :2]) ** 2, -1))) for r in (res, ref)]
+    assert e[0] < 1.3 * e[1], e
+
+
+@pytest.mark.parametrize("name, kw", [("sppf", dict(particles=8)), ("gmsppf", dict(particles=100))])
+def test_batch_equals_single_runs(name, kw):
+    """Same seed, same numbers; a batch of R runs equals R single runs."""
+    m = pk.omni_robot()
+    sim = pk.simulate(m, 2, runs=2, seed=4, steps=30)
+    flt = pk.make_filter(name, m, gate=True, **kw)
+    streams = [spawn_streams(5, r) for r in range(2)]
+    a = flt.run(sim.y, sim.u, horizons=(1, 4), rng=BatchRNG(streams))
+    b = flt.run(sim.y, sim.u, horizons=(1, 4), rng=BatchRNG(streams))
+    np.testing.assert_array_equal(a.x, b.x)
+    for r in range(2):
+        s = flt.run(sim.y[r:r + 1], sim.u, horizons=(1, 4), rng=BatchRNG([streams[r]]))
+        np.testing.assert_allclose(s.x[0], a.x[r], rtol=0, atol=1e-10)
+        np.testing.assert_allclose(s.pred[4][0], a.pred[4][r], rtol=0, atol=1e-10, equal_nan=True)
+
+
+@pytest.mark.parametrize("gate", [False, True])
+@pytest.mark.parametrize("name, kw", [("sppf", dict(particles=10)), ("gmsppf", dict(particles=100)),
+                                      ("gmsppf", dict(particles=100, em="weighted", floor=False))])
+def test_stress_outliers_and_missing_frames(name, kw, gate):
+    """30% outliers and NaN frames over many seeds: no exception, no NaN in any estimate."""
+    m = pk.omni_robot(noise=NoiseParams(outlier_prob=0.3))
+    sim = pk.simulate(m, 5, runs=10, seed=6, steps=60)
+    y = sim.y.copy()
+    y[::2, 20:23] = np.nan
+    res = pk.make_filter(name, m, gate=gate, **kw).run(y, sim.u, horizons=(1, 4), rng=3)
+    assert np.all(np.isfinite(res.x)) and np.all(np.isfinite(res.P))
+    assert np.all(np.isfinite(res.pred[4][:, :-4]))
+    if gate:
+        assert res.rejected.sum() > 0
+
+
+def test_gate_rejection_keeps_weights_and_grows_the_factors():
+    """A rejected measurement leaves SPPF weights as they were and grows every particle's factor."""
+    m, sim = _clean(steps=10, runs=2)
+    flt = pk.make_filter("sppf", m, particles=6, resample_threshold=1e-6)
+    st = flt.initialize(m.x0(sim.y[:, 0]), BatchRNG([spawn_streams(1, r) for r in range(2)]))
+    for k in range(1, 6):
+        st = flt.correct(flt.predict(st, np.broadcast_to(sim.u[k - 1], (2, 3))), sim.y[:, k], None, None,
+                         np.ones(2, bool))
+    pred = flt.predict(st, np.broadcast_to(sim.u[5], (2, 3)))
+    new = flt.correct(pred, sim.y[:, 6], None, None, np.zeros(2, bool))
+    np.testing.assert_array_equal(new.w, st.w)
+    tr = lambda S: np.trace(S @ np.swapaxes(S, -1, -2), axis1=-2, axis2=-1)   # noqa: E731
+    assert np.all(tr(new.S) > tr(st.S))
+
+
+@pytest.mark.parametrize("name, opt, value", [
+    ("sppf", "particles", 0), ("sppf", "resample_threshold", 0.0), ("sppf", "resample_threshold", 2.0),
+    ("sppf", "resampling", "bogus"), ("sppf", "carry", "x"), ("gmsppf", "components", 0),
+    ("gmsppf", "particles", 0), ("gmsppf", "em", "bogus"), ("gmsppf", "resampling", "bogus"),
+    ("gmsppf", "components", 7)])
+def test_bad_options_raise(name, opt, value):
+    """Out-of-range options raise ValueError naming the option."""
+    kw = {opt: value}
+    if opt == "components" and value == 7:
+        kw["particles"] = 5
+    with pytest.raises(ValueError, match=opt):
+        pk.make_filter(name, pk.omni_robot(), **kw)
