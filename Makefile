@@ -47,6 +47,9 @@ report: $(STAMP)  ## rebuild every output: run the notebooks in order (PROFILE=p
 	    "$$nb" "report/notebooks/$$(basename $$nb)" || exit 1; \
 	done
 
+study: $(STAMP)  ## run the simulation study alone (PROFILE=paper|smoke; cached, resumable)
+	$(PY) -m paperkit study --profile $(PROFILE)
+
 bench: $(STAMP)  ## speed benchmarks against named baselines (not a test)
 	$(PY) benchmarks/run.py $(BENCH_ARGS)
 
