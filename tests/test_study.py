@@ -1,0 +1,168 @@
+"""The study runner (paperkit.study): cache, resume, stale and corrupted files, input checks, a cheap slice."""
+
+import shutil
+import warnings
+
+import numpy as np
+import pytest
+
+import paperkit as pk
+from paperkit import study as st
+
+FAST = ("ekf", "dd1")
+_REAL_RUN_CELL = st.run_cell
+
+
+@pytest.fixture(autouse=True)
+def _quiet():
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        yield
+
+
+@pytest.fixture
+def settings():
+    return st.settings_for("smoke", filters=FAST)
+
+
+def _counting(monkeypatch, fail_on=None):
+    """Wrap run_cell: record the cells it computes; raise for filter ``fail_on``."""
+    calls = []
+    real = _REAL_RUN_CELL
+
+    def wrapped(s, name, gate):
+        calls.append((name, gate))
+        if name == fail_on:
+            raise RuntimeError(f"interrupted at {name}")
+        return real(s, name, gate)
+
+    monkeypatch.setattr(st, "run_cell", wrapped)
+    return calls
+
+
+def _refuse(*args, **kwargs):
+    raise AssertionError("recomputed although the cache holds the result")
+
+
+def _same(a: dict, b: dict, skip=()):
+    assert set(a) == set(b)
+    for k in set(a) - set(skip):
+        np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+
+
+def test_rerun_recomputes_nothing(settings, tmp_path, monkeypatch):
+    """A second run_study over the same cache computes no cell and no timing, and returns the same arrays."""
+    first = st.run_study(settings, cache=tmp_path, jobs=1, progress=False)
+    assert set(first.cells) == set(settings.configs()) == set(first.timings)
+    monkeypatch.setattr(st, "run_cell", _refuse)
+    monkeypatch.setattr(st, "time_config", _refuse)
+    second = st.run_study(settings, cache=tmp_path, jobs=1, progress=False)
+    for cfg in settings.configs():
+        _same(first.cells[cfg], second.cells[cfg])
+        _same(first.timings[cfg], second.timings[cfg])
+    assert np.isfinite(second.wall) and second.wall >= 0
+
+
+def test_corrupted_file_is_recomputed(settings, tmp_path, monkeypatch):
+    """Overwritten bytes in a cache file are detected and only that cell is recomputed, to the same numbers."""
+    first = st.run_study(settings, cache=tmp_path, jobs=1, timing=False, progress=False)
+    path = st._cache_file(tmp_path, settings, "dd1", True, "rmse")
+    raw = bytearray(path.read_bytes())
+    mid = len(raw) // 2
+    raw[mid:mid + 64] = bytes(64)
+    path.write_bytes(bytes(raw))
+    assert st.load_cell(path, st.cell_key(settings, "dd1", True)) is None
+    calls = _counting(monkeypatch)
+    second = st.run_study(settings, cache=tmp_path, jobs=1, timing=False, progress=False)
+    assert calls == [("dd1", True)]
+    _same(first.cells[("dd1", True)], second.cells[("dd1", True)], skip=("elapsed",))   # wall time differs
+
+
+def test_tampered_values_fail_the_checksum(settings, tmp_path):
+    """A cache file whose arrays were changed but whose key is right fails the checksum."""
+    st.run_study(settings, cache=tmp_path, jobs=1, timing=False, progress=False)
+    path = st._cache_file(tmp_path, settings, "ekf", False, "rmse")
+    key = st.cell_key(settings, "ekf", False)
+    data = st.load_cell(path, key)
+    with np.load(path) as z:
+        stored = {k: z[k] for k in z.files}
+    stored["pos_4"] = data["pos_4"] * 0.5
+    np.savez(path, **stored)
+    assert st.load_cell(path, key) is None
+
+
+def test_stale_file_is_not_used(settings, tmp_path, monkeypatch):
+    """A file of other settings (different key), even under the new file name, is not used."""
+    old = st.run_study(settings, cache=tmp_path, jobs=1, timing=False, progress=False)
+    other = st.settings_for("smoke", filters=FAST, seed=settings.seed + 1)
+    assert st.cell_key(other, "ekf", True) != st.cell_key(settings, "ekf", True)
+    for name, gate in other.configs():                     # plant the old files under the new names
+        shutil.copy(st._cache_file(tmp_path, settings, name, gate, "rmse"),
+                    st._cache_file(tmp_path, other, name, gate, "rmse"))
+    calls = _counting(monkeypatch)
+    new = st.run_study(other, cache=tmp_path, jobs=1, timing=False, progress=False)
+    assert sorted(calls) == sorted(other.configs())
+    assert not np.array_equal(new.cells[("ekf", True)]["pos_4"], old.cells[("ekf", True)]["pos_4"])
+
+
+def test_interrupted_run_keeps_finished_cells(settings, tmp_path, monkeypatch):
+    """When a cell fails mid-study, the cells finished before it stay cached and are not recomputed."""
+    calls = _counting(monkeypatch, fail_on="ekf")      # dd1 runs first (cheaper filters last)
+    with pytest.raises(RuntimeError, match="interrupted"):
+        st.run_study(settings, cache=tmp_path, jobs=1, timing=False, progress=False)
+    assert ("dd1", True) in calls and ("dd1", False) in calls
+    calls = _counting(monkeypatch)
+    res = st.run_study(settings, cache=tmp_path, jobs=1, timing=False, progress=False)
+    assert sorted(calls) == [("ekf", False), ("ekf", True)]
+    assert set(res.cells) == set(settings.configs())
+
+
+@pytest.mark.parametrize("kwargs,match", [
+    (dict(profile="huge"), "profile"),
+    (dict(filters=("ekf", "kalman")), "kalman"),
+    (dict(horizons=(0, 4)), "horizons"),
+    (dict(horizons=(1, 500)), "horizons"),
+    (dict(trajectories=(2, 7)), "trajectories"),
+    (dict(runs=0), "runs"),
+])
+def test_bad_input_fails_before_computing(kwargs, match, monkeypatch):
+    """An unknown filter, profile, horizon, trajectory or run count fails in settings_for, before any cell."""
+    monkeypatch.setattr(st, "run_cell", _refuse)
+    kwargs = dict(kwargs)
+    profile = kwargs.pop("profile", "smoke")
+    with pytest.raises(ValueError, match=match):
+        st.settings_for(profile, **kwargs)
+
+
+def test_cheap_slice_matches_cache(tmp_path):
+    """EKF+IF on every run of trajectory 2: run_cell, the cached study and a direct computation agree."""
+    s = st.settings_for("smoke", filters=("ekf",), trajectories=(2,))
+    st.run_study(s, cache=tmp_path, jobs=1, timing=False, progress=False)
+    loaded = st.run_study(s, cache=tmp_path, jobs=1, timing=False, progress=False)   # from the cache
+    fresh = st.run_cell(s, "ekf", True)
+    cached = loaded.cells[("ekf", True)]
+    for h in (0,) + s.horizons:
+        for what in ("pos", "head"):
+            np.testing.assert_array_equal(fresh[f"{what}_{h}"], cached[f"{what}_{h}"])
+    # an independent computation through the public API
+    model = pk.omni_robot(s.robot, s.noise)
+    sim = pk.simulate(model, 2, runs=s.runs, seed=s.seed, steps=s.steps)
+    res = pk.make_filter("ekf", model, gate=True, gate_probability=s.gate_probability).run(
+        sim.y, sim.u, horizons=s.horizons)
+    for h in s.horizons:
+        ep, eth = pk.metrics.rmse(res.pred[h], sim.x_true, h)
+        np.testing.assert_allclose(cached[f"pos_{h}"], ep, rtol=1e-12)
+        np.testing.assert_allclose(cached[f"head_{h}"], eth, rtol=1e-12)
+    np.testing.assert_allclose(cached["rejected"], res.rejected.mean(axis=1))
+    assert loaded.rmse_by_trajectory("ekf", True, 4).shape == (1, s.runs)
+    m, ci = loaded.summary("ekf", True, 4)
+    assert np.isclose(m, cached["pos_4"].mean())
+
+
+def test_results_helpers(settings, tmp_path):
+    """Tc/Tc_min is 1 for the fastest of a column; batched µs per run-step is positive."""
+    res = st.run_study(settings, cache=tmp_path, jobs=1, progress=False)
+    for gate in (True, False):
+        ratios = [res.tc_ratio(n, gate, 4) for n in FAST]
+        assert min(ratios) == 1.0 and all(r >= 1.0 for r in ratios)
+        assert all(res.batched_us_per_run_step(n, gate) > 0 for n in FAST)
