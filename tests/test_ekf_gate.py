@@ -152,11 +152,12 @@ def test_explicit_threshold_and_bad_values():
         pk.make_filter("ekf", MODEL, jacobian="numerical")
 
 
-def test_ekf_nees_and_nis_consistent_without_outliers():
-    """Without outliers and with the truth simulated from the filter's own noise model, NEES and NIS
-    stay inside their χ² bounds on most steps."""
+@pytest.mark.parametrize("name", ["ekf", "ukf"])
+def test_nees_and_nis_consistent_without_outliers(name):
+    """Without outliers and with the truth simulated from the filter's own noise model, the EKF's and
+    the UKF's NEES and NIS stay inside their χ² bounds on most steps."""
     model, x, y, u, x0 = consistent_data()
-    res = pk.make_filter("ekf", model).run(y, u, horizons=(), x0=x0)
+    res = pk.make_filter(name, model).run(y, u, horizons=(), x0=x0)
     e = metrics.nees(res.x, res.P, x)
     c = metrics.consistency(e[:, 1:], dof=6)
     assert c["inside"] > 0.9, c
@@ -185,3 +186,12 @@ def test_bad_run_inputs():
         flt.run(sim.y, sim.u[:10])
     with pytest.raises(ValueError, match="horizons"):
         flt.run(sim.y, sim.u, horizons=(0,))
+
+
+def test_nees_detects_an_inconsistent_filter():
+    """The NEES check can fail: a filter that believes Q is 100× smaller than it is leaves the bounds."""
+    model, x, y, u, x0 = consistent_data()
+    wrong = dataclasses.replace(model, Q=model.Q / 100)
+    res = pk.make_filter("ekf", wrong).run(y, u, horizons=(), x0=x0)
+    c = metrics.consistency(metrics.nees(res.x, res.P, x)[:, 1:], dof=6)
+    assert c["inside"] < 0.5 and c["mean"] > c["upper"]
