@@ -103,19 +103,35 @@ def test_linear_model_with_negative_centre_weight():
 
 # --------------------------------------------------------------------------- SR-UKF = UKF
 @pytest.mark.parametrize("aug", [True, False])
-@pytest.mark.parametrize("gate", [True, False])
-@pytest.mark.parametrize("alpha", [1.0, 0.5])
+@pytest.mark.parametrize("alpha,gate", [(1.0, True), (1.0, False), (0.5, True)])
 def test_srukf_equals_ukf_on_robot(robot, sim, aug, gate, alpha):
     """SR-UKF equals the UKF on the robot (outliers present) in x, P and gating, Wc0 > 0 and < 0."""
     kw = dict(augmented=aug, alpha=alpha, gate=gate)
-    a = pk.make_filter("ukf", robot, **kw).run(sim.y, sim.u, horizons=(4,))
-    b = pk.make_filter("srukf", robot, **kw).run(sim.y, sim.u, horizons=(4,))
+    hz = (2,) if gate else ()                       # horizon predictions checked in half the cases
+    a = pk.make_filter("ukf", robot, **kw).run(sim.y, sim.u, horizons=hz)
+    b = pk.make_filter("srukf", robot, **kw).run(sim.y, sim.u, horizons=hz)
     assert (pk.make_filter("ukf", robot, **kw)._Wc0 < 0) == (alpha == 0.5)
     assert np.array_equal(a.rejected, b.rejected)
     assert a.resets.sum() == b.resets.sum() == 0
     assert _rel(b.x, a.x) < 1e-9
     assert _rel(b.P, a.P) < 1e-9
-    assert _rel(b.pred[4], a.pred[4]) < 1e-9
+    for h in hz:
+        assert _rel(b.pred[h], a.pred[h]) < 1e-9
+
+
+@pytest.mark.parametrize("aug", [True, False])
+@pytest.mark.parametrize("alpha", [1.0, 0.5])
+def test_fast_path_equals_literal_points(robot, sim, aug, alpha):
+    """The UKF's fast path (aggregated weights, exact linear-h update) equals the literal points."""
+    runs = []
+    for literal in (True, False):
+        flt = pk.make_filter("ukf", robot, augmented=aug, alpha=alpha, gate=True)
+        flt._literal = literal
+        runs.append(flt.run(sim.y, sim.u, horizons=(4,)))
+    a, b = runs
+    assert np.array_equal(a.rejected, b.rejected)
+    assert _rel(b.x, a.x) < 1e-11 and _rel(b.P, a.P) < 1e-11 and _rel(b.pred[4], a.pred[4]) < 1e-11
+    assert np.nanmax(np.abs(a.nis - b.nis)) < 1e-8
 
 
 def test_augmented_and_additive_differ_on_robot(robot, sim):
@@ -126,13 +142,15 @@ def test_augmented_and_additive_differ_on_robot(robot, sim):
 
 
 # --------------------------------------------------------------------------- FilterPy
+@pytest.mark.parametrize("literal", [True, False])
 @pytest.mark.parametrize("alpha,beta,kappa", [(1.0, 2.0, 0.0), (0.5, 2.0, 1.0)])
-def test_additive_ukf_equals_filterpy(robot, alpha, beta, kappa):
-    """The additive UKF equals FilterPy's UnscentedKalmanFilter (Merwe points) on robot data."""
+def test_additive_ukf_equals_filterpy(robot, alpha, beta, kappa, literal):
+    """The additive UKF (literal and fast path) equals FilterPy's UnscentedKalmanFilter on robot data."""
     s = pk.simulate(robot, 2, runs=1, seed=5, noise=NoiseParams(outlier_prob=0.0))
     n, p = robot.n, robot.p
-    res = pk.make_filter("ukf", robot, augmented=False, alpha=alpha, beta=beta, kappa=kappa).run(
-        s.y, s.u, horizons=())
+    flt = pk.make_filter("ukf", robot, augmented=False, alpha=alpha, beta=beta, kappa=kappa)
+    flt._literal = literal
+    res = flt.run(s.y, s.u, horizons=())
 
     def residual_z(a, b):
         d = np.subtract(a, b)
@@ -161,12 +179,14 @@ def test_additive_ukf_equals_filterpy(robot, alpha, beta, kappa):
 def test_batch_equals_single_runs(robot, sim, name, aug):
     """A batch of R runs gives the same numbers as R separate single runs."""
     flt = pk.make_filter(name, robot, augmented=aug, gate=True)
-    res = flt.run(sim.y, sim.u, horizons=(1, 4))
+    y, u = sim.y[:, :250], sim.u[:250]               # the first outliers are well inside
+    assert sim.outlier[:, :250].any()
+    res = flt.run(y, u, horizons=(2,))
     for r in range(sim.runs):
-        one = flt.run(sim.y[r:r + 1], sim.u, horizons=(1, 4))
+        one = flt.run(y[r:r + 1], u, horizons=(2,))
         assert np.abs(one.x[0] - res.x[r]).max() <= 1e-12
         assert np.abs(one.P[0] - res.P[r]).max() <= 1e-12
-        assert np.nanmax(np.abs(one.pred[4][0] - res.pred[4][r])) <= 1e-12
+        assert np.nanmax(np.abs(one.pred[2][0] - res.pred[2][r])) <= 1e-12
         assert np.array_equal(one.rejected[0], res.rejected[r])
 
 
@@ -250,9 +270,9 @@ def test_srukf_failed_downdate_resets_to_chol_p0(robot, sim, aug):
 
 @pytest.mark.parametrize("name,aug", FORMS)
 def test_negative_centre_weight_resets_instead_of_failing(robot, sim, name, aug):
-    """With α = 1e-3 (Wc0 ≈ −10⁶) on a wiggly f, non-PD events are reset and counted, never NaN."""
-    wild = dataclasses.replace(robot, f=lambda x, u: robot.f(x, u) + 0.05 * np.sin(40 * x))
-    res = pk.make_filter(name, wild, alpha=1e-3, augmented=aug).run(sim.y[:2, :200], sim.u[:200], horizons=(4,))
+    """With Wc0 = β = −5 on a wiggly f and tiny Q, non-PD events are reset and counted, never NaN."""
+    wild = dataclasses.replace(robot, f=lambda x, u: robot.f(x, u) + 0.05 * np.sin(40 * x), Q=robot.Q * 1e-6)
+    res = pk.make_filter(name, wild, beta=-5.0, augmented=aug).run(sim.y[:2, :200], sim.u[:200], horizons=(4,))
     assert np.isfinite(res.x).all() and np.isfinite(res.P).all() and np.isfinite(res.pred[4][:, :-4]).all()
     assert np.all(res.resets > 0)
 

@@ -39,7 +39,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .base import Filter, Option
-from .linalg import cholesky_or_reset, cholupdate, right_chol_solve, symmetrize, tria, wrap_angle
+from .linalg import cholesky_or_reset, cholupdate, inv_small, right_chol_solve, symmetrize, tria, wrap_angle
 from .sigma_points import ScaledUnscented
 
 __all__ = ["UKF", "SRUKF", "UKFState", "SRUKFState", "SRUKFStep"]
@@ -64,6 +64,11 @@ _OPTIONS = {
 
 def _swap(A):
     return np.swapaxes(A, -1, -2)
+
+
+def _sym(P):
+    """(P + Pᵀ)/2 without the argument checks of linalg.symmetrize (hot path)."""
+    return 0.5 * (P + _swap(P))
 
 
 @dataclass
@@ -129,9 +134,11 @@ class _Unscented(Filter):
         self._Sq = np.linalg.cholesky(m.Q)
         self._Sr = np.linalg.cholesky(m.R)
         self._H = m.H
+        sel = m.measured_states                  # H = rows of the identity: slice instead of multiply
+        if sel is not None and tuple(sel) == tuple(range(sel[0], sel[0] + len(sel))):
+            sel = slice(sel[0], sel[0] + len(sel))
+        self._sel = None if sel is None else (sel if isinstance(sel, slice) else list(sel))
         self._obs_angles = tuple(m.obs_angles)
-        # offsets of the 2n+1 state points: [0; γSᵀ; −γSᵀ] is built from this sign pattern
-        self._pm = np.concatenate([np.zeros((1, n)), g * np.eye(n), -g * np.eye(n)])   # (2n+1, n)
         if aug:
             # augmented point j uses state point idx[j]; Voff/Noff are its process/measurement noise
             P = 2 * L + 1
@@ -145,13 +152,21 @@ class _Unscented(Filter):
             Noff[2 * n + 1:L + 1] = g * self._Sr.T
             Noff[L + 2 * n + 1:] = -g * self._Sr.T
             self._idx, self._Voff, self._Noff = idx, Voff, Noff
+            # the fast path: every augmented point is a state point plus a ± noise offset, so the
+            # weights of the points sharing a state point add up (bincount), and the ± noise offsets
+            # contribute exactly Q to P⁻ and R to P_yy (their cross terms cancel in pairs)
+            self._wm = np.bincount(idx, weights=self._Wm, minlength=2 * n + 1)
+            self._wc = np.bincount(idx, weights=self._Wc, minlength=2 * n + 1)
         else:
             self._idx = self._Voff = self._Noff = None
+            self._wm, self._wc = self._Wm, self._Wc
 
     # ---- shared pieces ----------------------------------------------------------------------------
     def _points(self, x, S):
         """The 2n+1 state points x, x ± γ S[:, i] (ReBEL order), shape (..., 2n+1, n)."""
-        return x[..., None, :] + self._pm @ _swap(S)
+        gS = self._gamma * _swap(S)
+        xc = np.broadcast_to(x[..., None, :], gS.shape[:-2] + (1, x.shape[-1]))
+        return np.concatenate([xc, xc + gS, xc - gS], axis=-2)
 
     def _propagate(self, x, S, u):
         """Time propagation of the points: (x⁻, X, dX) with X (..., 2L+1, n)."""
@@ -178,7 +193,7 @@ class _Unscented(Filter):
 
     def _wcov(self, dA, dB):
         """Σ Wc_j dA_j dB_jᵀ over the points axis."""
-        return _swap(dA * self._Wc_col) @ dB
+        return (_swap(dA) * self._Wc) @ dB
 
     def _resets0(self, x0):
         return np.zeros(x0.shape[:-1], int)
@@ -208,6 +223,9 @@ class UKF(_Unscented):
     """
 
     name = "ukf"
+    #: True: ReBEL's/FilterPy's literal point computations (the reference the fast path is tested
+    #: against); False: the algebraically equal fast path described in :meth:`predict`/:meth:`moments`
+    _literal = False
 
     def initialize(self, x0, rng=None):
         x0 = np.asarray(x0, dtype=float)
@@ -232,25 +250,51 @@ class UKF(_Unscented):
             S = st.S
         else:
             S, _, resets = self._factor(st.P, resets)
+        if not self._literal:
+            # fast path: f on the 2n+1 distinct state points with the aggregated weights
+            u = np.asarray(u, dtype=float)
+            Xs = self.model.f(self._points(st.x, S), u[..., None, :])
+            xm = self._wm @ Xs
+            dXt = _swap(Xs - xm[..., None, :])
+            Pm = _sym((dXt * self._wc) @ _swap(dXt) + self.model.Q)
+            return UKFState(x=xm, P=Pm, resets=resets)
         xm, X, dX = self._propagate(st.x, S, u)
         Pm = self._wcov(dX, dX)
         if self._aug:
-            return UKFState(x=xm, P=symmetrize(Pm), resets=resets, X=X, dX=dX)
-        Pm = symmetrize(Pm + self.model.Q)
+            return UKFState(x=xm, P=_sym(Pm), resets=resets, X=X, dX=dX)
+        Pm = _sym(Pm + self.model.Q)
         Sm, Pm, resets = self._factor(Pm, resets)
         X, dX = self._redraw(xm, Sm)
         return UKFState(x=xm, P=Pm, resets=resets, S=Sm, X=X, dX=dX)
 
     def moments(self, st):
+        if not self._literal:
+            # h is linear (StateSpaceModel: h(x) = H x), so the unscented transform of the
+            # measurement is exact: ŷ = H x⁻, P_xy = P⁻Hᵀ, P_yy = H P⁻ Hᵀ + R, in both forms
+            P = st.P
+            if self._sel is not None:
+                sel = self._sel
+                Pxy = P[..., :, sel]
+                Pyy = Pxy[..., sel, :] + self.model.R
+                y_hat = st.x[..., sel]
+            else:
+                H = self._H
+                Pxy = P @ H.T
+                Pyy = _sym(H @ Pxy + self.model.R)
+                y_hat = st.x @ H.T
+            return y_hat, Pyy, (Pxy, inv_small(Pyy))
         if st.X is None:
             raise ValueError(f"{self.name}: moments() needs a predicted state (call predict first)")
         ym, dY = self._meas_points(st.X)
         Pyy = self._wcov(dY, dY)
         if not self._aug:
             Pyy = Pyy + self.model.R
-        Pyy = symmetrize(Pyy)
+        Pyy = _sym(Pyy)
         Pxy = self._wcov(st.dX, dY)
-        return ym, Pyy, (Pxy, Pyy)
+        return ym, Pyy, (Pxy, inv_small(Pyy))
+
+    def innovation_distance(self, nu, S, aux):
+        return np.einsum("...i,...ij,...j->...", nu, aux[1], nu)
 
     def correct(self, st, y, nu, aux, accept):
         if aux is None or nu is None:
@@ -258,12 +302,15 @@ class UKF(_Unscented):
             nu = y - ym
             if self._obs_angles:
                 nu = _wrap_cols(nu, self._obs_angles)
-        Pxy, Pyy = aux
-        K = _swap(np.linalg.solve(Pyy, _swap(Pxy)))            # Pxy Pyy⁻¹ (Pyy symmetric)
+        Pxy, Pyy_inv = aux
+        K = Pxy @ Pyy_inv                                      # Pxy Pyy⁻¹
         x = st.x + (K @ nu[..., None])[..., 0]
-        P = symmetrize(st.P - K @ Pyy @ _swap(K))
-        a = np.asarray(accept, bool)[..., None]
-        return UKFState(x=np.where(a, x, st.x), P=np.where(a[..., None], P, st.P), resets=st.resets)
+        P = _sym(st.P - K @ _swap(Pxy))                  # P⁻ − K Pyy Kᵀ = P⁻ − K Pxyᵀ
+        accept = np.asarray(accept, bool)
+        if not accept.all():
+            a = accept[..., None]
+            x, P = np.where(a, x, st.x), np.where(a[..., None], P, st.P)
+        return UKFState(x=x, P=P, resets=st.resets)
 
     def mean(self, st):
         return st.x
