@@ -39,7 +39,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .base import Filter, Option
-from .linalg import cholesky_or_reset, cholupdate, inv_small, right_chol_solve, symmetrize, tria, wrap_angle
+from .linalg import cholesky_or_reset, cholupdate, inv_small, right_chol_solve, tria, wrap_angle
 from .sigma_points import ScaledUnscented
 
 __all__ = ["UKF", "SRUKF", "UKFState", "SRUKFState", "SRUKFStep"]
@@ -123,7 +123,6 @@ class _Unscented(Filter):
         self._aug, self._L = aug, L
         Wm, Wc = sp.weights(L)
         self._Wm, self._Wc = np.array(Wm), np.array(Wc)
-        self._Wc_col = self._Wc[:, None]
         self._gamma = g = sp.gamma(L)
         self._Wi = float(Wc[1])
         self._sqrtWi = np.sqrt(self._Wi)
@@ -220,6 +219,12 @@ class UKF(_Unscented):
     * ``augmented=True``: ReBEL's augmented sigma points over [x; v; w] (L = 2n + p = 15, 31
       points), measurement points from the same propagated points. ``False``: the additive-noise
       UKF (L = n, 13 points, new points for the measurement update, as FilterPy does).
+
+    Computation: with additive noise, the augmented points share only 2n+1 distinct state points,
+    so f is evaluated on those with their weights summed (the ± noise offsets add exactly Q), and
+    because h(x) = H x is linear the measurement transform is exact (ŷ = H x⁻, P_xy = P⁻Hᵀ,
+    P_yy = H P⁻Hᵀ + R) in both forms. Setting ``_literal = True`` runs ReBEL's / FilterPy's
+    literal point computations instead; the tests check both agree to rounding.
     """
 
     name = "ukf"
