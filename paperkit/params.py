@@ -66,13 +66,18 @@ ASSUMPTIONS: dict[str, Assumption] = {a.name: a for a in [
     _A("u_max", 6.0, "V", "Voltage limit. With the values above the model's worst-direction top speed "
        "is 1.25 m/s and its peak acceleration from rest 1.5 m/s², the limits the paper states (§4)."),
     _A("court", (4.9, 3.4), "m", "2006-era RoboCup SSL field; outliers relocate the robot uniformly on it."),
-    _A("outlier_prob", 0.05, "–", "Bernoulli probability of an 'instantaneous relocation' per frame; "
-       "the paper gives none. Sensitivity is studied over 0.01–0.10."),
+    _A("outlier_prob", 0.01, "–", "Bernoulli probability of an 'instantaneous relocation' per frame; "
+       "the paper gives none. 0.01 gives about six visible jumps per 20 s run, as in its figure Ntrj, and an "
+       "EKF-without-IF error of the order of the paper's; 0.05 (ALGORITHMS.md's proposal) makes every Gaussian "
+       "filter without the IF an order of magnitude worse than the paper reports. Notebook 05 sweeps 0.002–0.05."),
     _A("first_frame_clean", True, "–", "The first frame initializes every filter (x0 = measured pose, §4.2), "
        "so it is taken free of outliers: a tracker starts on a confirmed detection."),
-    _A("q_mode", "literal", "–", "§4.2 gives Q's entries as rates (m/s, m/s²). 'literal' uses Q as the "
-       "per-step covariance, as the paper writes it and as its growth of RMSE with horizon suggests; "
-       "'rate_T2' uses Q·T², unit-consistent and matching P0 = Q·T²."),
+    _A("q_mode", "rate_T2", "–", "§4.2 gives Q's entries as rates (m/s, m/s²): 0.067 m/s is 'the largest "
+       "change in velocity over T'. 'rate_T2' uses Q·T² as the per-step covariance: unit-consistent, the same "
+       "scaling as the paper's P0 = Q·T², and the only reading under which the 600-particle PF tracks the robot at "
+       "all (with Q taken literally, 2 m/s of velocity noise per frame leaves the PF 1–3 effective particles and it "
+       "loses the robot, RMSE ≈ 3 m), whereas the paper's PF is its most accurate filter. 'literal' is offered "
+       "and compared in notebook 05."),
     _A("if_threshold", "chi2(0.999, 3)", "–", "IF gate on the squared Mahalanobis distance: the 99.9% "
        "quantile of χ²₃ (16.27). The paper found its threshold 'empirically' and does not give it."),
     _A("sppf_particles", 20, "–", "SPPF particle count: the paper's Tc ratio SPPF/SR-UKF ≈ 11 suggests "
