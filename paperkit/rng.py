@@ -35,8 +35,12 @@ class _Buffer:
     def take(self, count: int) -> np.ndarray:
         if self._pos + count > self._buf.shape[1]:
             need = max(self._chunk, count)
-            fresh = np.stack([self._draw(g, need) for g in self._gens])
-            self._buf = np.concatenate([self._buf[:, self._pos:], fresh], axis=1)
+            left = self._buf.shape[1] - self._pos
+            buf = np.empty((len(self._gens), left + need))
+            buf[:, :left] = self._buf[:, self._pos:]
+            for r, g in enumerate(self._gens):          # the one loop over runs: once per chunk
+                self._draw(g, buf[r, left:])
+            self._buf = buf
             self._pos = 0
         out = self._buf[:, self._pos:self._pos + count]
         self._pos += count
@@ -59,8 +63,8 @@ class BatchRNG:
         if not seeds:
             raise ValueError("seeds: need at least one seed (one per run), got none")
         self.generators = [np.random.default_rng(s) for s in seeds]
-        self._normal = _Buffer(self.generators, lambda g, n: g.standard_normal(n), chunk)
-        self._uniform = _Buffer(self.generators, lambda g, n: g.random(n), chunk)
+        self._normal = _Buffer(self.generators, lambda g, out: g.standard_normal(out=out), chunk)
+        self._uniform = _Buffer(self.generators, lambda g, out: g.random(out=out), chunk)
 
     @property
     def runs(self) -> int:
