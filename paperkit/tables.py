@@ -1,0 +1,256 @@
+"""The paper's tables 1–3 rebuilt from a study, beside the published values.
+
+Every function takes a :class:`paperkit.study.Results` and returns a list of dicts (one per row), so
+the notebooks can display them and :func:`write_all` can write them through
+:func:`paperkit.report.write_table` (CSV, Markdown, LaTeX under ``report/tables/``).
+
+Layout (tables tab:result1–3): one row per filter in the paper's order, six columns — position and
+heading RMSE with the IF, the same without, and Tc/Tc_min with and without. Each of our cells is
+"mean ± half-width of the 95% Student-t interval" over all trajectories × runs, marked ᵃ/ᵇ/ᶜ when it
+is the best, second or third *of our means* in its column (lower is better; compared as printed, to
+4 decimals for RMSE and 3 for Tc, so ties share a rank); the
+paper's value and its printed rank sit beside it. The PF has no IF, so its w/IF cells are "---".
+
+Rank agreement: Kendall's τ between our means and the paper's values over the filters present in
+both (``scipy.stats.kendalltau``, τ-b, with its two-sided p-value); τ = 1 means the same order.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Sequence
+
+import numpy as np
+from scipy import stats
+
+from . import paper
+from .filters import FILTERS  # noqa: F401  (the names used as row keys)
+
+__all__ = ["COLUMNS", "COLUMN_TITLES", "our_value", "ranks", "results_table", "results_values",
+           "display_columns", "rank_agreement", "trajectory_table", "assumptions_table",
+           "errata_table", "paper_rank_check", "write_all", "SUPERSCRIPT"]
+
+# (key, quantity, gate) in the paper's column order
+COLUMNS = (("pos_if", "pos", True), ("head_if", "head", True), ("pos", "pos", False),
+           ("head", "head", False), ("tc_if", "tc", True), ("tc", "tc", False))
+COLUMN_TITLES = {"pos_if": "pos w/IF [m]", "head_if": "head w/IF [rad]", "pos": "pos wo/IF [m]",
+                 "head": "head wo/IF [rad]", "tc_if": "Tc/Tcmin w/IF", "tc": "Tc/Tcmin wo/IF"}
+SUPERSCRIPT = {"a": "ᵃ", "b": "ᵇ", "c": "ᶜ", "": ""}
+DASH = "---"
+ABSENT = "n/a"
+
+
+def _present(results, name: str, gate: bool) -> bool:
+    return (name, gate) in results.cells
+
+
+def our_value(results, name: str, column: str, horizon: int) -> tuple[float, float]:
+    """(mean, 95% CI half-width) of one of our cells; (nan, nan) when not computed.
+
+    For the Tc columns the value is Tc/Tc_min within the column and the half-width is nan.
+    """
+    key = dict((k, (q, g)) for k, q, g in COLUMNS)[column]
+    quantity, gate = key
+    if not _present(results, name, gate):
+        return math.nan, math.nan
+    if quantity == "tc":
+        return results.tc_ratio(name, gate, horizon), math.nan
+    m, ci = results.summary(name, gate, horizon, quantity)
+    return m, ci
+
+
+def ranks(values: dict, decimals: int | None = None) -> dict:
+    """'a', 'b', 'c' for the smallest, second and third finite values, else ''.
+
+    Competition ranking (1 + the number of strictly smaller values), so ties share a rank; with
+    ``decimals`` the values are compared as printed (rounded), as the paper does.
+    """
+    def key(v):
+        if v is None or not np.isfinite(v):
+            return None
+        return round(float(v), decimals) if decimals is not None else float(v)
+
+    k = {n: key(v) for n, v in values.items()}
+    finite = [v for v in k.values() if v is not None]
+    out = {}
+    for n, v in k.items():
+        r = None if v is None else sum(1 for w in finite if w < v)
+        out[n] = "abc"[r] if r is not None and r < 3 else ""
+    return out
+
+
+DECIMALS = {"pos": 4, "head": 4, "tc": 3}     # as the paper prints them; ranks compare these
+_QUANTITY = {k: q for k, q, _ in COLUMNS}
+
+
+def results_values(results, horizon: int) -> list[dict]:
+    """Numeric table: per filter and column our mean, CI, rank and the paper's value and rank."""
+    cols = {}
+    for key, _, _ in COLUMNS:
+        means = {n: our_value(results, n, key, horizon) for n in paper.FILTER_ORDER}
+        rk = ranks({n: m for n, (m, _) in means.items()}, DECIMALS[_QUANTITY[key]])
+        cols[key] = (means, rk)
+    rows = []
+    for n in paper.FILTER_ORDER:
+        row = {"filter": paper.LABELS[n], "name": n}
+        for key, _, _ in COLUMNS:
+            (m, ci), r = cols[key][0][n], cols[key][1][n]
+            pc = paper.TABLES[horizon][n][key]
+            row.update({f"{key}_mean": m, f"{key}_ci": ci, f"{key}_rank": r,
+                        f"{key}_paper": pc.value, f"{key}_paper_rank": pc.rank})
+        rows.append(row)
+    return rows
+
+
+def _fmt_ours(m: float, ci: float, rank: str, tc: bool) -> str:
+    if not np.isfinite(m):
+        return ABSENT
+    s = f"{m:.3f}" if tc else (f"{m:.4f} ± {ci:.4f}" if np.isfinite(ci) else f"{m:.4f}")
+    return s + SUPERSCRIPT[rank]
+
+
+def _fmt_paper(v, rank: str, tc: bool) -> str:
+    if v is None:
+        return DASH
+    return (f"{v:.3f}" if tc else f"{v:.4f}") + SUPERSCRIPT[rank]
+
+
+def display_columns() -> list[str]:
+    cols = ["Filter"]
+    for key, _, _ in COLUMNS:
+        cols += [COLUMN_TITLES[key], "paper " + COLUMN_TITLES[key].split(" [")[0]]
+    return cols
+
+
+def results_table(results, horizon: int) -> list[dict]:
+    """Table ``horizon`` (1, 4 or 8) in the paper's layout, our cell then the paper's, as strings."""
+    if horizon not in paper.TABLES:
+        raise ValueError(f"horizon={horizon!r}: the paper has tables for horizons {sorted(paper.TABLES)}")
+    rows = []
+    for v in results_values(results, horizon):
+        row = {"Filter": v["filter"]}
+        for key, q, gate in COLUMNS:
+            tc = q == "tc"
+            if v["name"] == "pf" and gate:
+                ours = DASH
+            else:
+                ours = _fmt_ours(v[f"{key}_mean"], v[f"{key}_ci"], v[f"{key}_rank"], tc)
+            row[COLUMN_TITLES[key]] = ours
+            row["paper " + COLUMN_TITLES[key].split(" [")[0]] = _fmt_paper(v[f"{key}_paper"],
+                                                                         v[f"{key}_paper_rank"], tc)
+        rows.append(row)
+    return rows
+
+
+def rank_agreement(results, horizons: Sequence[int] | None = None) -> list[dict]:
+    """Kendall τ (and p-value) between our means and the paper's values, per horizon and column."""
+    horizons = [h for h in (horizons or results.settings.horizons) if h in paper.TABLES]
+    out = []
+    for h in horizons:
+        for v_key, _, _ in COLUMNS:
+            pairs = []
+            for n in paper.FILTER_ORDER:
+                m, _ = our_value(results, n, v_key, h)
+                p = paper.TABLES[h][n][v_key].value
+                if p is not None and np.isfinite(m):
+                    pairs.append((n, m, p))
+            if len(pairs) >= 2:
+                res = stats.kendalltau([a for _, a, _ in pairs], [b for _, _, b in pairs])
+                tau, pval = float(res.statistic), float(res.pvalue)
+            else:
+                tau = pval = math.nan
+            out.append({"horizon": h, "column": COLUMN_TITLES[v_key], "key": v_key, "filters": len(pairs),
+                        "tau": tau, "p": pval,
+                        "our best": paper.LABELS[min(pairs, key=lambda t: t[1])[0]] if pairs else "",
+                        "paper best": paper.LABELS[min(pairs, key=lambda t: t[2])[0]] if pairs else ""})
+    return out
+
+
+def trajectory_table(results, horizon: int, what: str = "pos") -> list[dict]:
+    """Mean ± 95% CI over runs, per trajectory (columns) and configuration (rows)."""
+    from .metrics import mean_ci
+    if what not in ("pos", "head"):
+        raise ValueError(f"what={what!r}: expected 'pos' or 'head'")
+    trajs = results.settings.trajectories
+    rows = []
+    for n in paper.FILTER_ORDER:
+        for gate in (True, False):
+            if not _present(results, n, gate):
+                continue
+            v = results.rmse_by_trajectory(n, gate, horizon, what)
+            m, ci = mean_ci(v, axis=1)
+            row = {"configuration": paper.LABELS[n] + (" + IF" if gate else "")}
+            for t, mm, cc in zip(trajs, np.atleast_1d(m), np.atleast_1d(ci)):
+                row[f"trajectory {t}"] = f"{mm:.4f} ± {cc:.4f}" if np.isfinite(cc) else f"{mm:.4f}"
+            rows.append(row)
+    return rows
+
+
+def assumptions_table() -> list[dict]:
+    """Every value the paper does not give (paperkit.params.assumptions())."""
+    from .params import assumptions
+    return [{"name": a.name, "value": a.value if isinstance(a.value, (int, float, str)) else str(a.value),
+             "unit": a.unit, "rationale": a.rationale} for a in assumptions()]
+
+
+def errata_table() -> list[dict]:
+    """The paper's printed equations against the derivation (paperkit.symbolic.errata)."""
+    from .symbolic.errata import errata_table as _errata
+    return _errata()
+
+
+def paper_rank_check() -> list[dict]:
+    """Cells where the paper's printed rank differs from the rank of its own printed values."""
+    out = []
+    for h, table in paper.TABLES.items():
+        for key, _, _ in COLUMNS:
+            vals = {n: table[n][key].value for n in paper.FILTER_ORDER}
+            rk = ranks(vals, DECIMALS[_QUANTITY[key]])
+            for n in paper.FILTER_ORDER:
+                printed = table[n][key].rank
+                if (printed and printed != rk[n]) or (not printed and rk[n] and not key.startswith("tc")):
+                    out.append({"horizon": h, "column": COLUMN_TITLES[key], "filter": paper.LABELS[n],
+                                "value": vals[n], "printed rank": printed or "none",
+                                "rank of the printed values": rk[n] or "none"})
+    return out
+
+
+def _horizon_title(h: int) -> str:
+    return {1: "Table 1", 4: "Table 2", 8: "Table 3"}.get(h, f"horizon {h}")
+
+
+def write_all(results) -> dict:
+    """Write every table under report/tables/; returns {name: rows}."""
+    from .report import write_table
+    s = results.settings
+    params = s.as_dict()
+    written = {}
+
+    def put(rows, name, caption, columns=None):
+        if rows:
+            write_table(rows, name, columns=columns, caption=caption, params=params)
+        written[name] = rows
+
+    for h in s.horizons:
+        if h not in paper.TABLES:
+            continue
+        num = {1: 1, 4: 2, 8: 3}[h]
+        put(results_table(results, h), f"table{num}",
+            f"{_horizon_title(h)}: {h}-frame prediction, ours (mean ± 95% CI over {len(s.trajectories)} "
+            f"trajectories × {s.runs} runs, profile {s.profile}) beside the paper's. ᵃ/ᵇ/ᶜ: best, second, "
+            f"third in the column.", display_columns())
+        put(results_values(results, h), f"table{num}_values",
+            f"{_horizon_title(h)} as numbers (ours and the paper's).")
+    put(rank_agreement(results), "rank_agreement",
+        "Kendall τ between our means and the paper's values per column, over the filters in both.")
+    for h in s.horizons:
+        for what in ("pos", "head"):
+            put(trajectory_table(results, h, what), f"trajectories_{what}_{h}",
+                f"{'Position' if what == 'pos' else 'Heading'} RMSE per trajectory, {h}-frame prediction "
+                "(mean ± 95% CI over runs).")
+    put(assumptions_table(), "assumptions", "Values the paper does not give, as used here.",
+        ["name", "value", "unit", "rationale"])
+    put(errata_table(), "errata", "The paper's printed equations against the derivation.")
+    put(paper_rank_check(), "paper_rank_check",
+        "Cells where the paper's printed rank disagrees with its own printed values.")
+    return written

@@ -1,0 +1,78 @@
+"""paperkit/paper.py against the paper's LaTeX source: every published value and rank."""
+
+import re
+from pathlib import Path
+
+import pytest
+
+import paperkit
+from paperkit import paper
+
+TEX = "robotica2008-bayesian-prediction.tex"
+COLUMNS = ("pos_if", "head_if", "pos", "head", "tc_if", "tc")
+
+
+def _tex_path() -> Path | None:
+    here = Path(paperkit.__file__).resolve()
+    for base in (here.parents[2], here.parents[1].parent):
+        p = base / "shared" / "paper" / TEX
+        if p.exists():
+            return p
+    return None
+
+
+def parse_tables(text: str) -> dict:
+    """{horizon: {label: [(value or None, rank), ...6]}} from the tabulars labelled tab:result1–3."""
+    out = {}
+    for num, h in ((1, 1), (2, 4), (3, 8)):
+        m = re.search(r"\\label\{tab:result%d\}(.*?)\\end\{tabular\}" % num, text, re.S)
+        assert m, f"tab:result{num} not found"
+        rows = {}
+        for line in m.group(1).splitlines():
+            cells = [c.strip() for c in line.replace(r"\\", "").split("&")]
+            if len(cells) != 7 or cells[0] not in paper.LABELS.values():
+                continue
+            parsed = []
+            for c in cells[1:]:
+                c = c.replace(r"\hline", "").strip()
+                if c == "---":
+                    parsed.append((None, ""))
+                    continue
+                v = re.fullmatch(r"([0-9.]+)\s*(?:\$\^([abc])\$)?", c)
+                assert v, f"cannot read cell {c!r} of table {num}"
+                parsed.append((float(v.group(1)), v.group(2) or ""))
+            rows[cells[0]] = parsed
+        out[h] = rows
+    return out
+
+
+@pytest.fixture(scope="module")
+def published():
+    p = _tex_path()
+    if p is None:
+        pytest.skip(f"the paper's LaTeX source ({TEX}) is not next to the repository")
+    return parse_tables(p.read_text(encoding="utf-8", errors="replace"))
+
+
+def test_every_filter_row_is_in_the_source(published):
+    """Each of the three tables has exactly the ten filter rows of paper.py, in the same order."""
+    for h, rows in published.items():
+        assert list(rows) == [paper.LABELS[n] for n in paper.FILTER_ORDER], h
+
+
+@pytest.mark.parametrize("h", [1, 4, 8])
+def test_values_and_ranks_match_the_source(published, h):
+    """Every value and every a/b/c rank of paper.TABLES equals the LaTeX source's."""
+    diffs = []
+    for n in paper.FILTER_ORDER:
+        for col, (v, r) in zip(COLUMNS, published[h][paper.LABELS[n]]):
+            cell = paper.TABLES[h][n][col]
+            if cell.value != v or cell.rank != r:
+                diffs.append((n, col, (cell.value, cell.rank), (v, r)))
+    assert not diffs
+
+
+def test_parser_reads_a_known_cell(published):
+    """The parser itself: table 2, SPPF, position w/IF is 0.0192 with rank a (the text's 'slightly better')."""
+    assert published[4]["SPPF"][0] == (0.0192, "a")
+    assert published[1]["PF"][0] == (None, "")

@@ -1,0 +1,247 @@
+"""Tables 1–3, the claims and the report pages, on synthetic Results with known numbers."""
+
+import re
+
+import numpy as np
+import pytest
+
+from paperkit import claims, paper, report_html, tables
+from paperkit import study as st
+
+CONFIGS = st.CONFIGS
+GAUSS = claims.GAUSSIAN_FILTERS
+
+
+def fake_results(pos, head, tc, filters=None, runs=5, jitter=1e-6):
+    """A Results whose per-run RMSE is pos(name, gate, h) (+ tiny jitter) and Tc seconds tc(name, gate, h)."""
+    s = st.settings_for("smoke", runs=runs, filters=filters)
+    n = len(s.trajectories) * s.runs
+    rng = np.random.default_rng(0)
+    cells, timings = {}, {}
+    for name, gate in s.configs():
+        c = {}
+        for h in s.horizons:
+            c[f"pos_{h}"] = pos(name, gate, h) + jitter * rng.standard_normal(n)
+            c[f"head_{h}"] = head(name, gate, h) + jitter * rng.standard_normal(n)
+        cells[(name, gate)] = c
+        timings[(name, gate)] = {f"tc_{h}": np.array(tc(name, gate, h)) for h in s.horizons}
+    return st.Results(settings=s, cells=cells, timings=timings, wall=1.0)
+
+
+def paper_results():
+    """Our values equal the paper's (Tc seconds = the paper's ratios; absent PF w/IF cells left out)."""
+    def val(col):
+        return lambda n, g, h: paper.value(h, n, col + ("_if" if g else ""))
+    return fake_results(val("pos"), val("head"), val("tc"), jitter=0.0)
+
+
+# ---- a study built to satisfy every claim, and one built to violate every claim -------------
+def good_pos(n, g, h):
+    if n == "pf":
+        return 0.01 if h < 8 else 0.05
+    if n == "sppf":
+        return (0.02 if h < 8 else 0.03) if g else 0.2
+    if n == "ekf":
+        return (0.025 if h < 8 else 0.035) if g else 0.1
+    if n == "gmsppf":
+        return 0.03 if g else 0.2
+    return (0.04 + 0.001 * GAUSS.index(n)) if g else 0.1 + 0.001 * GAUSS.index(n)
+
+
+def good_head(n, g, h):
+    return {"gmsppf": 0.3, "sppf": 0.3, "cdkf": 0.05, "srukf": 0.05, "srcdkf": 0.05}.get(n, 0.1)
+
+
+def good_tc(n, g, h):
+    base = {"ekf": 1.0, "pf": 5.0, "gmsppf": 30.0, "sppf": 40.0}.get(n, 3.0)
+    over = {"ekf": 0.07, "sppf": 0.025}.get(n, 0.03)
+    return base * (1 + over) if g else base
+
+
+def bad_pos(n, g, h):
+    if n == "pf":
+        return 1.0
+    if n == "sppf" and g:
+        return 2.0
+    if n == "ekf" and g:
+        return 0.9
+    return 0.2 if g else 0.1            # the IF makes every Gaussian filter worse
+
+
+def bad_head(n, g, h):
+    return 0.01 if n in ("gmsppf", "sppf") else 0.5
+
+
+def bad_tc(n, g, h):
+    base = {"ekf": 3.0, "pf": 600.0, "gmsppf": 0.1, "sppf": 0.1}.get(n, 1.0)
+    return base * 2 if g else base      # the IF doubles the cost
+
+
+def smooth_and_rough(pf_rough: bool):
+    """4-frame 'predictions': a straight line and the same line with frame-to-frame jitter."""
+    k = np.arange(121.0)
+    line = np.zeros((2, 121, 6))
+    line[..., 0] = 0.01 * k
+    rough = line.copy()
+    rough[..., :2] += 0.05 * np.random.default_rng(1).standard_normal((2, 121, 2))
+    return {("pf", False): rough if pf_rough else line, ("ekf", True): line if pf_rough else rough}
+
+
+# ---- tables --------------------------------------------------------------------------------
+def test_ranks_function():
+    """'a', 'b', 'c' go to the three smallest finite values; ties share a rank; NaN and None get none."""
+    r = tables.ranks({"p": 0.3, "q": 0.1, "r": 0.2, "s": 0.4, "t": float("nan"), "u": None})
+    assert r == {"p": "c", "q": "a", "r": "b", "s": "", "t": "", "u": ""}
+    r = tables.ranks({"p": 0.10001, "q": 0.1, "r": 0.2}, decimals=4)
+    assert r == {"p": "a", "q": "a", "r": "c"}
+
+
+def test_table_ranks_and_layout():
+    """On known numbers the table marks the right cells ᵃ/ᵇ/ᶜ, prints '---' for the PF w/IF and the paper beside."""
+    res = fake_results(good_pos, good_head, good_tc)
+    rows = {r["Filter"]: r for r in tables.results_table(res, 4)}
+    assert list(rows) == [paper.LABELS[n] for n in paper.FILTER_ORDER]
+    col = "pos w/IF [m]"
+    assert rows["SPPF"][col].endswith("ᵃ") and rows["SPPF"][col].startswith("0.0200 ± ")
+    assert rows["EKF"][col].endswith("ᵇ")
+    assert rows["GMSPPF"][col].endswith("ᶜ")
+    assert not rows["DD1"][col][-1] in "ᵃᵇᶜ"
+    assert rows["PF"][col] == "---" and rows["PF"]["paper pos w/IF"] == "---"
+    assert rows["PF"]["pos wo/IF [m]"].endswith("ᵃ")
+    assert rows["EKF"]["paper pos w/IF"] == "0.0234ᵇ"
+    assert rows["EKF"]["Tc/Tcmin w/IF"] == "1.000ᵃ"
+    # three Gaussian filters tie in heading wo/IF at 0.05 → all 'a', and the next value is 'd' (no mark)
+    head = [r["head wo/IF [rad]"][-1] for r in rows.values()]
+    assert head.count("ᵃ") == 3 and "ᵇ" not in head and "ᶜ" not in head
+
+
+def test_absent_filter_is_na():
+    """A filter outside Settings.filters shows 'n/a' in our cells and still shows the paper's value."""
+    res = fake_results(good_pos, good_head, good_tc, filters=("ekf", "cdkf"))
+    rows = {r["Filter"]: r for r in tables.results_table(res, 1)}
+    assert rows["UKF"]["pos w/IF [m]"] == "n/a" and rows["UKF"]["paper pos w/IF"] == "0.0379"
+
+
+def test_kendall_tau_is_one_on_the_papers_values():
+    """With our values equal to the paper's, Kendall τ is 1 in every column and horizon."""
+    agree = tables.rank_agreement(paper_results())
+    assert len(agree) == 18
+    for row in agree:
+        assert row["tau"] == pytest.approx(1.0), row
+        assert row["filters"] == (9 if row["key"].endswith("if") else 10)
+
+
+def test_kendall_tau_detects_reversal():
+    """Reversing the order of one column gives τ = −1 there."""
+    res = fake_results(lambda n, g, h: 1.0 - paper.value(h, n, "pos_if") if g else good_pos(n, g, h),
+                       good_head, good_tc, jitter=0.0)
+    row = [r for r in tables.rank_agreement(res) if r["horizon"] == 4 and r["key"] == "pos_if"][0]
+    assert row["tau"] == pytest.approx(-1.0) and row["filters"] == 9
+
+
+def test_trajectory_assumption_errata_tables():
+    """Per-trajectory rows per configuration; every assumption listed; errata carry verdicts."""
+    res = fake_results(good_pos, good_head, good_tc)
+    rows = tables.trajectory_table(res, 4)
+    assert len(rows) == 19 and set(rows[0]) == {"configuration", "trajectory 2", "trajectory 5"}
+    assert rows[0]["configuration"] == "EKF + IF" and rows[0]["trajectory 2"].startswith("0.0250 ± ")
+    from paperkit.params import assumptions
+    a = tables.assumptions_table()
+    assert [r["name"] for r in a] == [x.name for x in assumptions()]
+    assert all(set(r) == {"name", "value", "unit", "rationale"} for r in a)
+
+
+def test_paper_rank_check_finds_the_papers_own_inconsistency():
+    """Table 2, heading wo/IF: the paper marks DD2 (0.1360) second although DD1 (0.1351) is lower."""
+    rows = tables.paper_rank_check()
+    assert any(r["horizon"] == 4 and r["filter"] == "DD2" and r["printed rank"] == "b" for r in rows)
+    assert not any(r["horizon"] == 8 and r["column"].startswith("pos w/IF") for r in rows)
+
+
+# ---- claims --------------------------------------------------------------------------------
+def test_claims_reproduced_when_satisfied():
+    """Every claim is 'reproduced' on a study built to satisfy it."""
+    out = claims.evaluate(fake_results(good_pos, good_head, good_tc), smooth_and_rough(pf_rough=True))
+    assert [r["id"] for r in out] == list(paper.TEXT_CLAIMS)
+    bad = {r["id"]: (r["verdict"], r["reason"]) for r in out if r["verdict"] != "reproduced"}
+    assert not bad
+
+
+def test_claims_not_reproduced_when_violated():
+    """Every claim is 'not reproduced' on a study built to violate it."""
+    out = claims.evaluate(fake_results(bad_pos, bad_head, bad_tc), smooth_and_rough(pf_rough=False))
+    bad = {r["id"]: (r["verdict"], r["reason"]) for r in out if r["verdict"] != "not reproduced"}
+    assert not bad
+
+
+def test_claims_not_testable_without_filters_or_predictions():
+    """Claims about absent filters, or needing predictions not given, are 'not testable' with a reason."""
+    out = {r["id"]: r for r in claims.evaluate(fake_results(good_pos, good_head, good_tc, filters=("ekf", "dd1")))}
+    for cid in ("pf_best_1_4", "sppf_if_best_8", "pf_5x_ekf_if", "sppf_gmsppf_costliest", "if_overhead_sppf",
+                "sppf_gmsppf_heading", "pf_not_smooth"):
+        assert out[cid]["verdict"] == "not testable" and out[cid]["reason"], cid
+    assert "PF" in out["pf_best_1_4"]["reason"]
+    assert out["ekf_realtime"]["verdict"] == "reproduced"
+    assert out["if_improves_gaussian"]["verdict"] == "reproduced"
+
+
+def test_claims_partly():
+    """PF lowest at one horizon only, and an IF overhead of 25–∞% at none → 'partly' / 'not reproduced'."""
+    res = fake_results(lambda n, g, h: (0.5 if h == 4 else good_pos(n, g, h)) if n == "pf" else good_pos(n, g, h),
+                       good_head, good_tc)
+    out = {r["id"]: r for r in claims.evaluate(res)}
+    assert out["pf_best_1_4"]["verdict"] == "partly"
+    assert out["pf_best_1_4"]["numbers"]["pf_4"] == pytest.approx(0.5, abs=1e-4)
+
+
+def test_roughness():
+    """Second differences vanish on a straight line and equal 6σ² per axis pair for white jitter."""
+    k = np.arange(2000.0)
+    line = np.stack([0.01 * k, -0.02 * k, 0 * k], -1)[None]
+    assert claims.roughness(line) == pytest.approx(0.0, abs=1e-20)
+    jit = line + 0.1 * np.random.default_rng(0).standard_normal(line.shape)
+    assert claims.roughness(jit) == pytest.approx(2 * 6 * 0.01, rel=0.1)
+
+
+# ---- the pages -----------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def pages(tmp_path_factory):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    d = tmp_path_factory.mktemp("figs")
+    fig, ax = plt.subplots(figsize=(1, 1))
+    ax.plot([0, 1])
+    fig.savefig(d / "demo.png")
+    plt.close(fig)
+    (d / "demo.json").write_text('{"caption": "A demo figure."}')
+    res = fake_results(good_pos, good_head, good_tc)
+    rows = claims.evaluate(res)
+    prov = {"commit": "abc", "dirty": False, "params_hash": "h", "date": "today", "machine": {"cpus": 1},
+            "versions": {"numpy": "x"}, "study_wall_s": 1.0}
+    secs = report_html.report_sections(res, rows, report_html.figures_from(d), prov)
+    return res, report_html.render_html(secs, "t"), report_html.render_markdown(secs, "t")
+
+
+def test_html_is_self_contained(pages):
+    """No external src/href (http, //, or a file path): the figure is a base64 data URI; CSS is inline."""
+    _, page, _ = pages
+    refs = re.findall(r'(?:src|href)\s*=\s*"([^"]*)"', page)
+    assert refs and all(r.startswith(("data:", "#")) for r in refs), [r for r in refs if not r.startswith(("data:", "#"))]
+    assert "data:image/png;base64," in page and "A demo figure." in page
+    assert "<link" not in page and "<script" not in page and "@import" not in page and "url(" not in page
+    assert '<td class="ok">reproduced</td>' in page
+
+
+def test_markdown_has_headline_table_and_links(pages):
+    """README: table 2 (4 frames) with our cells beside the paper's, figures linked from ../figures/."""
+    res, _, md = pages
+    assert "## Table 2 (4 frames) beside the paper" in md
+    head = md.split("## Table 2 (4 frames) beside the paper", 1)[1].split("\n## ", 1)[0]
+    assert "| " + " | ".join(tables.display_columns()) + " |" in head
+    for row in tables.results_table(res, 4):
+        assert "| " + " | ".join(row[c] for c in tables.display_columns()) + " |" in head
+    assert "| EKF | 0.0250 ± 0.0000ᵇ | 0.0234ᵇ |" in head
+    assert "](../figures/demo.png)" in md
+    assert "## Claims of §5 and §6" in md and "reproduced" in md
+    assert "## Assumptions" in md and "## Errata" in md and "## Provenance" in md
