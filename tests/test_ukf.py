@@ -64,8 +64,9 @@ def robot():
 
 @pytest.fixture(scope="module")
 def sim(robot):
-    s = pk.simulate(robot, 2, runs=3, seed=0)
-    assert s.outlier[:, 1:].sum() > 20          # the data do contain outliers
+    # outlier rate pinned (not the package default) so the data surely contain outliers
+    s = pk.simulate(robot, 2, runs=3, seed=0, noise=dataclasses.replace(robot.noise, outlier_prob=0.05))
+    assert s.outlier[:, 1:].sum() > 20
     return s
 
 
