@@ -131,13 +131,19 @@ def filter_options(name: str, s: Settings) -> dict:
 _CODE_HASH = None
 
 
+# modules that only present results: editing them does not change a number of the study
+_PRESENTATION = {"tables.py", "claims.py", "report_html.py", "report.py", "paper.py", "plots.py",
+                 "plots_filters.py", "decoy.py", "__main__.py"}
+
+
 def code_hash() -> str:
-    """sha256 of paperkit's source files: any change to the code invalidates the cache."""
+    """sha256 of the source files that compute the study's numbers (all of paperkit but the modules
+    that only present results): a change to any of them invalidates the cache."""
     global _CODE_HASH
     if _CODE_HASH is None:
         h = hashlib.sha256()
         pkg = Path(__file__).resolve().parent
-        for f in sorted(pkg.rglob("*.py")):
+        for f in sorted(p for p in pkg.rglob("*.py") if p.relative_to(pkg).as_posix() not in _PRESENTATION):
             h.update(str(f.relative_to(pkg)).encode())
             h.update(f.read_bytes())
         _CODE_HASH = h.hexdigest()[:16]
