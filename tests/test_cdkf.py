@@ -65,7 +65,7 @@ def linear_data(R=3, K=60, seed=7):
 
 @pytest.fixture(scope="module")
 def robot_sim():
-    m = pk.omni_robot()
+    m = pk.omni_robot(noise=pk.NoiseParams(q_mode="literal", outlier_prob=0.05))  # the noise these checks were sized for
     return m, pk.simulate(m, 2, runs=4, seed=3)
 
 

@@ -65,13 +65,13 @@ def linear_data(R=3, K=60, seed=11):
 
 @pytest.fixture(scope="module")
 def robot():
-    m = pk.omni_robot()
+    m = pk.omni_robot(noise=pk.NoiseParams(q_mode="literal", outlier_prob=0.05))  # the noise these checks were sized for
     return m, pk.simulate(m, 2, runs=4, seed=3)
 
 
 @pytest.fixture(scope="module")
 def robot_clean():
-    m = pk.omni_robot()
+    m = pk.omni_robot(noise=pk.NoiseParams(q_mode="literal", outlier_prob=0.05))  # the noise these checks were sized for
     return m, pk.simulate(m, 2, runs=4, seed=5, noise=replace(m.noise, outlier_prob=0.0))
 
 
