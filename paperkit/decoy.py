@@ -11,7 +11,7 @@ assumption (:class:`DecoyParams`, each field documented).
 :math:`\pm v_c` with ``round_trips`` periods in ``duration`` seconds (the heading fixed), limited to
 the acceleration ``accel`` per axis (:func:`paperkit.trajectories._rate_limit`), integrated to the
 designed path and turned into a motor-voltage program by the same tracking controller as the six
-study trajectories (:func:`track`, gains :data:`paperkit.trajectories.K_POS`, ``K_HEAD``). The
+study trajectories (:func:`paperkit.trajectories.track`, gains :data:`paperkit.trajectories.K_POS`, ``K_HEAD``). The
 reference is the noise-free generated model driven by those voltages, so it is exactly a
 trajectory of the model the filter uses.
 
@@ -48,7 +48,7 @@ from .noise import measurement_seeds
 from .params import RobotParams
 from .rng import BatchRNG
 from .simulation import Simulation
-from .trajectories import K_HEAD, K_POS, _rate_limit, simulate_noise_free
+from .trajectories import _rate_limit, simulate_noise_free, track
 
 __all__ = ["DECOY_TRAJECTORY", "DecoyParams", "DecoySimulation", "line_design", "track", "line_reference",
            "decoy_path", "decoy_probability", "simulate_decoy", "decoy_figure"]
@@ -165,36 +165,6 @@ def line_design(params: DecoyParams | None = None, T: float = 1.0 / 30.0):
     pos -= (pos.min() + pos.max()) / 2
     p_d = np.column_stack([np.full(K, p.line_x), p.line_y + pos])
     return p_d, v_d, np.full(K, p.heading), np.zeros(K)
-
-
-def track(p_d, v_d, th_d, w_d, robot: RobotParams | None = None):
-    """Voltages u (K, 3) and the model's response x (K, 6) along a designed path.
-
-    The tracking controller of :func:`paperkit.trajectories.voltage_program` (same gains), for a
-    path given as arrays: body velocity v^r = P_0(θ)^T (v_d + K_pos (p_d − p)), heading rate
-    w_d + K_head (θ_d − θ), the discrete model inverted for the voltages, scaled into
-    |u_i| ≤ u_max when they saturate.
-    """
-    from .generated import omni_robot as gen
-    robot = robot or RobotParams()
-    kw = robot.codegen_args()
-    steps = p_d.shape[0]
-    Ad = gen.A(np.zeros(6), **kw)[3:, 3:]
-    Bd_inv = np.linalg.inv(gen.B(**kw)[3:])
-    x = np.zeros((steps, 6))
-    u = np.zeros((steps, 3))
-    x[0, :2], x[0, 2] = p_d[0], th_d[0]
-    for k in range(steps - 1):
-        x[k + 1] = gen.f(x[k], u[k], **kw)
-        j = min(k + 2, steps - 1)
-        vw = v_d[k + 1] + K_POS * (p_d[j] - x[k + 1, :2])
-        th = x[k + 1, 2]
-        s, c = np.sin(th), np.cos(th)
-        want = np.array([s * vw[0] - c * vw[1], c * vw[0] + s * vw[1], w_d[k + 1] + K_HEAD * (th_d[j] - th)])
-        uk = Bd_inv @ (want - Ad @ x[k + 1, 3:])
-        peak = np.abs(uk).max()
-        u[k + 1] = uk if peak <= robot.u_max else uk * (robot.u_max / peak)
-    return u, x
 
 
 def line_reference(params: DecoyParams | None = None, robot: RobotParams | None = None):

@@ -22,7 +22,7 @@ import numpy as np
 
 from .params import PAPER, RobotParams
 
-__all__ = ["TRAJECTORIES", "Trajectory", "design", "voltage_program", "reference", "simulate_noise_free"]
+__all__ = ["TRAJECTORIES", "Trajectory", "design", "track", "voltage_program", "reference", "simulate_noise_free"]
 
 A_LIN = 1.0     # m/s², linear-acceleration limit used when designing the programs
 A_ANG = 1.0     # rad/s², angular-acceleration limit
@@ -130,19 +130,19 @@ K_POS = 2.0     # 1/s, position feedback of the tracking controller that makes t
 K_HEAD = 2.0    # 1/s, heading feedback
 
 
-def voltage_program(number: int, robot: RobotParams | None = None, steps: int = PAPER["steps"]):
-    """Motor voltages u (K, 3) and the model's response x (K, 6) along trajectory ``number``.
+def track(p_d, v_d, th_d, w_d, robot: RobotParams | None = None):
+    """Motor voltages u (K, 3) and the model's response x (K, 6) along a designed path.
 
-    A tracking controller follows the designed path: it asks for the body velocity
-    v^r = P_0(θ)^T (v_d + K_pos (p_d − p)) and heading rate w_d + K_head (θ_d − θ), inverts the
-    discrete model for the voltages, and scales them into |u_i| ≤ u_max when they saturate. The
-    voltages are then a feasible program for the model, and x its exact response.
+    A tracking controller follows the designed path (p_d (K, 2), v_d (K, 2), θ_d (K,), w_d (K,)):
+    it asks for the body velocity v^r = P_0(θ)^T (v_d + K_pos (p_d − p)) and heading rate
+    w_d + K_head (θ_d − θ), inverts the discrete model for the voltages, and scales them into
+    |u_i| ≤ u_max when they saturate. The voltages are then a feasible program for the model, and x
+    its exact response.
     """
     from .generated import omni_robot as gen
     robot = robot or RobotParams()
-    T = robot.T
-    p_d, v_d, th_d, w_d = design(number, T, steps)
     kw = robot.codegen_args()
+    steps = p_d.shape[0]
     Ad = gen.A(np.zeros(6), **kw)[3:, 3:]
     Bd_inv = np.linalg.inv(gen.B(**kw)[3:])
     x = np.zeros((steps, 6))
@@ -160,6 +160,13 @@ def voltage_program(number: int, robot: RobotParams | None = None, steps: int = 
         peak = np.abs(uk).max()
         u[k + 1] = uk if peak <= robot.u_max else uk * (robot.u_max / peak)
     return u, x
+
+
+def voltage_program(number: int, robot: RobotParams | None = None, steps: int = PAPER["steps"]):
+    """Motor voltages u (K, 3) and the model's response x (K, 6) along trajectory ``number``
+    (the designed path of :func:`design` followed by :func:`track`)."""
+    robot = robot or RobotParams()
+    return track(*design(number, robot.T, steps), robot)
 
 
 def simulate_noise_free(f, x0: np.ndarray, u: np.ndarray) -> np.ndarray:
