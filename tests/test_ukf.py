@@ -126,8 +126,7 @@ def test_fast_path_equals_literal_points(robot, sim, aug, alpha):
     """The UKF's fast path (aggregated weights, exact linear-h update) equals the literal points."""
     runs = []
     for literal in (True, False):
-        flt = pk.make_filter("ukf", robot, augmented=aug, alpha=alpha, gate=True)
-        flt._literal = literal
+        flt = pk.make_filter("ukf", robot, augmented=aug, alpha=alpha, gate=True, literal=literal)
         runs.append(flt.run(sim.y, sim.u, horizons=(4,)))
     a, b = runs
     assert np.array_equal(a.rejected, b.rejected)
@@ -149,8 +148,7 @@ def test_additive_ukf_equals_filterpy(robot, alpha, beta, kappa, literal):
     """The additive UKF (literal and fast path) equals FilterPy's UnscentedKalmanFilter on robot data."""
     s = pk.simulate(robot, 2, runs=1, seed=5, noise=NoiseParams(outlier_prob=0.0))
     n, p = robot.n, robot.p
-    flt = pk.make_filter("ukf", robot, augmented=False, alpha=alpha, beta=beta, kappa=kappa)
-    flt._literal = literal
+    flt = pk.make_filter("ukf", robot, augmented=False, alpha=alpha, beta=beta, kappa=kappa, literal=literal)
     res = flt.run(s.y, s.u, horizons=())
 
     def residual_z(a, b):
@@ -294,7 +292,7 @@ def test_bad_options_raise(robot, name, opts, word):
 def test_defaults_and_weights(robot):
     """Defaults α=1, β=2, κ=0, augmented: L = 15, 31 points, Wm0 = 0, Wc0 = 2; additive L = 6."""
     flt = pk.make_filter("ukf", robot)
-    assert flt.options == dict(alpha=1.0, beta=2.0, kappa=0.0, augmented=True)
+    assert flt.options == dict(alpha=1.0, beta=2.0, kappa=0.0, augmented=True, literal=False)
     assert flt._L == 15 and flt._Wm.size == 31 and flt._Wm[0] == 0 and flt._Wc0 == 2.0
     assert pk.make_filter("srukf", robot, augmented=False)._L == 6
     assert pk.make_filter("ukf", robot, kappa=-10.0)._L == 15     # L + κ = 5 > 0 is fine

@@ -223,14 +223,19 @@ class UKF(_Unscented):
     Computation: with additive noise, the augmented points share only 2n+1 distinct state points,
     so f is evaluated on those with their weights summed (the ± noise offsets add exactly Q), and
     because h(x) = H x is linear the measurement transform is exact (ŷ = H x⁻, P_xy = P⁻Hᵀ,
-    P_yy = H P⁻Hᵀ + R) in both forms. Setting ``_literal = True`` runs ReBEL's / FilterPy's
-    literal point computations instead; the tests check both agree to rounding.
+    P_yy = H P⁻Hᵀ + R) in both forms. ``literal=True`` runs ReBEL's / FilterPy's literal point
+    computations instead (every sigma point through f and h); the tests check both agree to rounding.
     """
 
     name = "ukf"
-    #: True: ReBEL's/FilterPy's literal point computations (the reference the fast path is tested
-    #: against); False: the algebraically equal fast path described in :meth:`predict`/:meth:`moments`
-    _literal = False
+    OPTIONS = {**_OPTIONS, "literal": Option(
+        False, lambda v: isinstance(v, (bool, np.bool_)), "True or False",
+        "True: every sigma point through f and h, as ReBEL and FilterPy compute them; False: the "
+        "algebraically equal fast path (f on the distinct points, exact linear measurement transform)")}
+
+    def _configure(self):
+        super()._configure()
+        self._literal = bool(self.options["literal"])
 
     def initialize(self, x0, rng=None):
         x0 = np.asarray(x0, dtype=float)
