@@ -1,0 +1,117 @@
+"""Plotting helpers for the filter notebooks (03 sigma-point filters, 04 particle filters).
+
+Each function takes arrays the library computed and returns a matplotlib figure; nothing here
+filters or estimates anything.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["cov_ellipse", "sigma_point_figure", "offspring_figure", "weights_figure"]
+
+
+def cov_ellipse(ax, mean, cov, nsig: float = 2.0, **kw):
+    """Draw the nsig-σ ellipse {x : (x−m)ᵀ P⁻¹ (x−m) = nsig²} of a 2-D Gaussian on ``ax``."""
+    vals, vecs = np.linalg.eigh(np.asarray(cov, float))
+    t = np.linspace(0.0, 2.0 * np.pi, 181)
+    circle = np.stack([np.cos(t), np.sin(t)])
+    pts = np.asarray(mean, float)[:, None] + nsig * vecs @ (np.sqrt(np.maximum(vals, 0.0))[:, None] * circle)
+    return ax.plot(pts[0], pts[1], **kw)[0]
+
+
+def sigma_point_figure(Z_mc, Y_mc, point_sets: dict, estimates: dict, in_labels=("z1", "z2"),
+                       out_labels=("y1", "y2"), nsig=2.0, max_cloud=4000):
+    """Two panels: the input Gaussian with the point sets, and their images under the map.
+
+    ``point_sets``: name -> (Z (P, 2) input points, Y (P, 2) mapped points, style dict);
+    ``estimates``: name -> (mean (2,), cov (2, 2), style dict) of the mapped distribution, drawn as
+    nsig-σ ellipses over a sub-sample of the Monte Carlo cloud ``Y_mc``.
+    """
+    import matplotlib.pyplot as plt
+    fig, axes = plt.subplots(1, 2, figsize=(9.5, 4.2))
+    sub = slice(0, min(max_cloud, len(Z_mc)))
+    axes[0].plot(Z_mc[sub, 0], Z_mc[sub, 1], ".", ms=1, color="0.75", label="samples")
+    axes[1].plot(Y_mc[sub, 0], Y_mc[sub, 1], ".", ms=1, color="0.75", label="Monte Carlo")
+    for name, (Z, Y, st) in point_sets.items():
+        axes[0].plot(Z[:, 0], Z[:, 1], ls="none", label=name, **st)
+        axes[1].plot(Y[:, 0], Y[:, 1], ls="none", label=f"{name} points", **st)
+    for name, (m, P, st) in estimates.items():
+        cov_ellipse(axes[1], m, P, nsig, label=f"{name} ({nsig:g}σ)", **st)
+        axes[1].plot(*m, marker="+", ms=9, color=st.get("color", "k"))
+    axes[0].set_xlabel(in_labels[0])
+    axes[0].set_ylabel(in_labels[1])
+    axes[0].set_title("input Gaussian and point sets")
+    axes[1].set_xlabel(out_labels[0])
+    axes[1].set_ylabel(out_labels[1])
+    axes[1].set_title("mapped points and moment estimates")
+    axes[1].set_aspect("equal", adjustable="datalim")
+    for ax in axes:
+        ax.legend(fontsize=7, loc="best")
+    return fig
+
+
+def offspring_figure(w, counts: dict):
+    """Mean ± std of the offspring count of every particle per resampling scheme, and the std alone.
+
+    ``w`` (N,) the fixed weights; ``counts``: scheme -> (repetitions, N) offspring counts.
+    """
+    import matplotlib.pyplot as plt
+    N = len(w)
+    fig, axes = plt.subplots(1, 2, figsize=(9.5, 3.4))
+    i = np.arange(N)
+    k = len(counts)
+    width = 0.8 / max(k, 1)
+    axes[0].plot(i, N * np.asarray(w), "k_", ms=12, mew=2, label="N·w (expected)")
+    for j, (name, c) in enumerate(counts.items()):
+        axes[0].errorbar(i + (j - (k - 1) / 2) * width, c.mean(0), yerr=c.std(0), fmt=".", ms=3,
+                         lw=0.8, label=name)
+        axes[1].bar(i + (j - (k - 1) / 2) * width, c.std(0), width=width, label=name)
+    axes[0].set_xlabel("particle i")
+    axes[0].set_ylabel("offspring count $c_i$")
+    axes[0].set_title("mean ± std over repetitions")
+    axes[1].set_xlabel("particle i")
+    axes[1].set_ylabel("std of $c_i$")
+    axes[1].set_title("offspring-count spread")
+    for ax in axes:
+        ax.legend(fontsize=7)
+    return fig
+
+
+def weights_figure(panels: dict, truth=None, measurement=None):
+    """Particle clouds coloured by weight, one panel per case.
+
+    ``panels``: title -> (particles (N, ≥2), weights (N,), estimate (≥2,)); ``truth`` and
+    ``measurement`` (≥2,) are marked in every panel (the measurement may lie outside the view).
+    """
+    import matplotlib.pyplot as plt
+    n = len(panels)
+    fig, axes = plt.subplots(1, n, figsize=(3.3 * n, 3.4), squeeze=False)
+    for ax, (title, (X, w, est)) in zip(axes[0], panels.items()):
+        order = np.argsort(w)
+        sc = ax.scatter(X[order, 0], X[order, 1], c=np.log10(np.maximum(w[order], 1e-300)), s=6,
+                        cmap="viridis", vmin=-8, vmax=0)
+        if truth is not None:
+            ax.plot(*truth[:2], "r*", ms=10, label="true position")
+        ax.plot(*est[:2], "kx", ms=8, mew=2, label="estimate")
+        span = np.ptp(X[:, :2], axis=0).max() * 0.6 + 1e-3
+        c = np.median(X[:, :2], axis=0)
+        ax.set_xlim(c[0] - span, c[0] + span)
+        ax.set_ylim(c[1] - span, c[1] + span)
+        if measurement is not None:
+            m = np.asarray(measurement)[:2]
+            inside = np.all(np.abs(m - c) < span)
+            if inside:
+                ax.plot(*m, "bs", ms=6, label="measurement")
+            else:
+                d = m - c
+                tip = c + 0.85 * span * d / np.abs(d).max()
+                ax.annotate(f"measurement {np.linalg.norm(d):.2f} m away", xy=tip, xytext=c + 0.2 * span * d / np.abs(d).max(),
+                            fontsize=7, color="b", arrowprops=dict(arrowstyle="->", color="b"))
+        ax.set_aspect("equal")
+        ax.set_title(title, fontsize=8)
+        ax.set_xlabel("$x^w$ [m]")
+    axes[0][0].set_ylabel("$y^w$ [m]")
+    axes[0][0].legend(fontsize=6, loc="lower left")
+    fig.colorbar(sc, ax=axes[0].tolist(), label="log10 weight", shrink=0.85)
+    return fig
