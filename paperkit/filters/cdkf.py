@@ -15,8 +15,9 @@ a mean :math:`\bar z` and a lower factor :math:`S_z` of dimension L is
           S_x^- = \mathrm{tria}\big([\,c_1(X^+ - X^-),\ c_2(X^+ + X^- - 2X_0)\,]\big).
 
 **Measurement update** over NEW points :math:`z = [\hat x^-; w]` from :math:`S_x^-`
-(:math:`L_y = n + p`), :math:`Y_i = h(Z_i^x) + Z_i^w`, with the θ row of every deviation
-:math:`Y_i - Y_0` wrapped (the points themselves are not):
+(:math:`L_y = n + p`), :math:`Y_i = h(Z_i^x) + Z_i^w`. The state heading is continuous, so the
+deviations :math:`Y_i - Y_0` are not wrapped (only the innovation is); wrapping them would corrupt
+the covariance whenever the points spread over more than π:
 
 .. math:: \hat y = Y_0 + w_i\textstyle\sum_i (Y_i - Y_0),\quad C = c_1(Y^+ - Y^-),\quad
           D = c_2(Y^+ + Y^- - 2Y_0),\quad S_y = \mathrm{tria}([C\ D]),
@@ -47,7 +48,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .base import Filter, Option
-from .linalg import cholesky_or_reset, right_chol_solve, symmetrize, tria, wrap_angle, wrap_components
+from .linalg import cholesky_or_reset, right_chol_solve, symmetrize, tria, wrap_components
 from .sigma_points import CentralDifference
 
 __all__ = ["CDKF", "SRCDKF"]
@@ -129,9 +130,7 @@ class _CentralDifferenceCore(Filter):
         Ys = self._cd.points(x, S) @ self._Ht                 # h at the state points (R, 2n+1, p)
         Y0 = Ys[:, :1]
         Y = np.concatenate([Ys[:, 1:n + 1], Y0 + self._hSwT, Ys[:, n + 1:], Y0 - self._hSwT], axis=1)
-        dev = Y - Y0                                           # wrap the deviations, not the points
-        if self._ang:
-            dev[..., self._ang] = wrap_angle(dev[..., self._ang])
+        dev = Y - Y0           # not wrapped: the state heading is continuous (see the module docstring)
         dp, dm = dev[:, :Ly], dev[:, Ly:]
         y_hat = Y0[:, 0] + self._wi * dev.sum(axis=1)          # = w0 Y0 + wi Σ Yi (pivot form)
         C = np.swapaxes(self._c1 * (dp - dm), -1, -2)          # (R, p, Ly)

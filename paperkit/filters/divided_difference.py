@@ -23,7 +23,7 @@ our models this is :math:`f_0 \pm h S_v[:, j]`, so its first-order columns are e
 :math:`\bar S_x = \mathrm{tria}([S^{(1)}_{x\hat x}\ S_v\ S^{(2)}_{x\hat x}])`.
 
 **Measurement update** (both): :math:`\bar y` and the columns :math:`S_{y\bar x}` of h over
-:math:`\bar S_x` (first and, for DD2, second order; θ deviations wrapped), :math:`S_{yw} = S_w =
+:math:`\bar S_x` (first and, for DD2, second order; the state heading is continuous, so the deviations are not wrapped), :math:`S_{yw} = S_w =
 \mathrm{chol}(R)`, :math:`S_y = \mathrm{tria}([S_{y\bar x}\ S_{yw}\ S^{(2)}_{y\bar x}])`,
 :math:`K = \bar S_x S^{(1)T}_{y\bar x}(S_yS_y^T)^{-1}`, :math:`\hat x = \bar x + K\nu`,
 :math:`S_x = \mathrm{tria}([\bar S_x - KS^{(1)}_{y\bar x},\ KS_{yw},\ KS^{(2)}_{y\bar x}])`.
@@ -142,7 +142,7 @@ class _DividedDifference(Filter):
         else:
             Y = self._perturbations(x, S) @ self._H.T
             y0 = Y[:, :1]
-            dev = wrap_components(Y[:, 1:] - y0, self.model.obs_angles)
+            dev = Y[:, 1:] - y0          # not wrapped: the state heading is continuous
             dp, dm = dev[:, :n], dev[:, n:]
             Syx1 = np.swapaxes(self._c1 * (dp - dm), -1, -2)
             if self.second_order:

@@ -141,7 +141,7 @@ class GMSPPF(Filter):
         Sy = aux[1]
         p = ym.shape[-1]
         y_hat, S = mixture_moments(st.alpha, ym.reshape(R, G, p),
-                                   (Sy @ np.swapaxes(Sy, -1, -2)).reshape(R, G, p, p), self.model.obs_angles)
+                                   (Sy @ np.swapaxes(Sy, -1, -2)).reshape(R, G, p, p))
         return y_hat, S, (ym, aux)
 
     def correct(self, st, y, nu, aux, accept):

@@ -27,7 +27,8 @@ the filtering numbers unchanged.
 **With the Improbability Filter** (not in the paper) the gate uses the moment-matched predictive
 measurement distribution of the predicted cloud,
 :math:`\hat y = \sum_i w^{(i)} h(x^{(i)})`,
-:math:`S = \sum_i w^{(i)} (h^{(i)} - \hat y)(h^{(i)} - \hat y)^T + R` (heading deviations wrapped).
+:math:`S = \sum_i w^{(i)} (h^{(i)} - \hat y)(h^{(i)} - \hat y)^T + R` (the particles' heading is
+continuous, so the deviations are not wrapped; only the innovation is).
 The predicted particles already carry the process noise, so :math:`HQH^T` is *not* added again.
 """
 
@@ -203,7 +204,7 @@ class PF(Filter):
     def moments(self, st):
         Y = st.particles @ self._HT                               # (R, N, p)
         y_hat = weighted_mean(st.w, Y)
-        S = weighted_cov(st.w, Y, y_hat, self.model.obs_angles) + self.model.R
+        S = weighted_cov(st.w, Y, y_hat) + self.model.R          # continuous heading: no wrap
         return y_hat, S, None
 
     def correct(self, st, y, nu, aux, accept):

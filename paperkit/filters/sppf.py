@@ -155,8 +155,7 @@ class SPPF(Filter):
         ym, aux = self._inner_moments(st)
         Sy = aux[1]
         p = ym.shape[-1]
-        y_hat, S = mixture_moments(st.w, ym.reshape(R, N, p), (Sy @ np.swapaxes(Sy, -1, -2)).reshape(R, N, p, p),
-                                   self.model.obs_angles)
+        y_hat, S = mixture_moments(st.w, ym.reshape(R, N, p), (Sy @ np.swapaxes(Sy, -1, -2)).reshape(R, N, p, p))
         return y_hat, S, (ym, aux)
 
     def correct(self, st, y, nu, aux, accept):

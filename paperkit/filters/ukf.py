@@ -27,8 +27,10 @@ S⁻ = tria(√Wi dX_{1..2L} [, √Q]) followed by a rank-one update (Wc0 > 0) o
 √|Wc0| dX_0; S_y likewise; K = (P_xy / S_yᵀ) / S_y by two triangular solves; and the posterior
 factor is S⁻ downdated by each column of K S_y. It equals the UKF up to rounding.
 
-Innovation and measurement-point deviations wrap their heading component (model.obs_angles); the
-state heading is never wrapped. A failed Cholesky factorization (UKF) or downdate (SR-UKF) resets
+Innovations wrap their heading component (model.obs_angles). The state heading is never wrapped,
+so the deviations of the sigma points from their mean are not wrapped either: with a continuous
+heading they only cross ±π if the spread itself exceeds π, and wrapping them then corrupts the
+covariance. A failed Cholesky factorization (UKF) or downdate (SR-UKF) resets
 that run's covariance to P0 and counts it in ``state.resets``.
 """
 
@@ -185,9 +187,7 @@ class _Unscented(Filter):
         if self._aug:
             Y = Y + self._Noff
         ym = np.einsum("j,...jp->...p", self._Wm, Y)
-        dY = Y - ym[..., None, :]
-        if self._obs_angles:
-            dY = _wrap_cols(dY, self._obs_angles)
+        dY = Y - ym[..., None, :]       # not wrapped: the state heading is continuous and h is linear, so these deviations never cross ±π; wrapping them would break once the spread itself exceeds π
         return ym, dY
 
     def _wcov(self, dA, dB):
