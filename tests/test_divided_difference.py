@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 import paperkit as pk
+from oracles import kalman, linear_data as _linear_data
 from paperkit.filters import make_filter
 from paperkit.filters.base import Filter
 from paperkit.filters.divided_difference import DD1, DD2, DDState
@@ -14,53 +15,8 @@ NAMES = ("dd1", "dd2")
 VARIANTS = [{}, {"linear_measurement": False}, {"factor": "lower"}, {"h": 2.0}]
 
 
-def kalman(model, y, u, horizons=()):
-    """Exact Kalman filter on a linear model (A, B in model.info); NaN rows skip the update."""
-    A, B, H, Q, Rm = model.info["A"], model.info["B"], model.H, model.Q, model.R
-    R, K, _ = y.shape
-    n = model.n
-    x = model.x0(y[:, 0])
-    P = np.broadcast_to(model.P0, (R, n, n)).copy()
-    xs, Ps = np.full((R, K, n), np.nan), np.full((R, K, n, n), np.nan)
-    pred = {h: np.full((R, K, n), np.nan) for h in horizons}
-
-    def record(k):
-        xs[:, k], Ps[:, k] = x, P
-        z = x
-        for j in range(1, max(horizons, default=0) + 1):
-            if k + j >= K:
-                break
-            z = z @ A.T + u[k + j - 1] @ B.T
-            if j in pred:
-                pred[j][:, k] = z
-
-    record(0)
-    for k in range(1, K):
-        x = x @ A.T + u[k - 1] @ B.T
-        P = A @ P @ A.T + Q
-        S = H @ P @ H.T + Rm
-        G = P @ H.T @ np.linalg.inv(S)
-        have = np.isfinite(y[:, k]).all(-1)
-        nu = np.where(have[:, None], y[:, k], 0.0) - x @ H.T
-        x = np.where(have[:, None], x + np.einsum("rij,rj->ri", G, nu), x)
-        P = np.where(have[:, None, None], P - G @ S @ np.swapaxes(G, -1, -2), P)
-        record(k)
-    return xs, Ps, pred
-
-
 def linear_data(R=3, K=60, seed=11):
-    m = pk.linear_gaussian_model()
-    rng = np.random.default_rng(seed)
-    u = rng.standard_normal((K, 2))
-    A, B = m.info["A"], m.info["B"]
-    x = np.zeros((R, 4))
-    ys = []
-    for k in range(K):
-        ys.append(x @ m.H.T + rng.multivariate_normal(np.zeros(2), m.R, size=R))
-        x = x @ A.T + u[k] @ B.T + rng.multivariate_normal(np.zeros(4), m.Q, size=R)
-    y = np.stack(ys, 1)
-    y[2, 20] = np.nan
-    return m, y, u
+    return _linear_data(R, K, seed)
 
 
 @pytest.fixture(scope="module")

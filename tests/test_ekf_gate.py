@@ -7,6 +7,7 @@ import pytest
 from scipy.stats import binom, chi2
 
 import paperkit as pk
+from oracles import kalman, linear_data
 import paperkit.trajectories
 from paperkit import metrics
 from paperkit.params import NoiseParams
@@ -14,47 +15,14 @@ from paperkit.params import NoiseParams
 MODEL = pk.omni_robot()
 
 
-def kalman_filter(model, y, u):
-    """Exact Kalman filter for a linear model (reference implementation written in the test)."""
-    A, B, H, Q, Rm = model.info["A"], model.info["B"], model.H, model.Q, model.R
-    R_, K, _ = y.shape
-    xs, Ps = [], []
-    for r in range(R_):
-        x = model.x0(y[r, 0]); P = model.P0.copy()
-        xr, Pr = [x], [P]
-        for k in range(1, K):
-            x = A @ x + B @ u[k - 1]; P = A @ P @ A.T + Q
-            S = H @ P @ H.T + Rm; G = P @ H.T @ np.linalg.inv(S)
-            x = x + G @ (y[r, k] - H @ x); P = (np.eye(len(x)) - G @ H) @ P
-            xr.append(x); Pr.append(P)
-        xs.append(xr); Ps.append(Pr)
-    return np.array(xs), np.array(Ps)
-
-
-def linear_data(model, R=3, K=60, seed=0):
-    rng = np.random.default_rng(seed)
-    u = rng.normal(size=(K, 2))
-    x = np.zeros((R, K, 4)); y = np.zeros((R, K, 2))
-    for k in range(K):
-        if k:
-            x[:, k] = model.f(x[:, k - 1], u[k - 1]) + rng.multivariate_normal(np.zeros(4), model.Q, R)
-        y[:, k] = x[:, k] @ model.H.T + rng.multivariate_normal(np.zeros(2), model.R, R)
-    return x, y, u
-
-
 def test_ekf_equals_kalman_filter_on_linear_model():
     """On a linear-Gaussian model the EKF is the exact Kalman filter (x, P, 3-step prediction)."""
-    lg = pk.linear_gaussian_model()
-    _, y, u = linear_data(lg)
+    lg, y, u = linear_data()
     res = pk.make_filter("ekf", lg).run(y, u, horizons=(3,))
-    xk, Pk = kalman_filter(lg, y, u)
+    xk, Pk, pred = kalman(lg, y, u, horizons=(3,))
     np.testing.assert_allclose(res.x, xk, atol=1e-10)
     np.testing.assert_allclose(res.P, Pk, atol=1e-10)
-    A, B = lg.info["A"], lg.info["B"]
-    want = xk[:, :-3].copy()
-    for j in range(3):
-        want = want @ A.T + u[j:j + want.shape[1]] @ B.T
-    np.testing.assert_allclose(res.pred[3][:, :-3], want, atol=1e-10)
+    np.testing.assert_allclose(res.pred[3], pred[3], atol=1e-10)
     assert np.isnan(res.pred[3][:, -3:]).all()
 
 
