@@ -267,3 +267,48 @@ def report_sections(results, claim_rows: Sequence[dict], figures: Sequence[Figur
     if prov is not None:
         secs.append(Section("Provenance", [Table(provenance_rows(prov))]))
     return secs
+
+
+HEADLINE_START = "<!-- headline:start (written by notebooks/06_report.ipynb; do not edit) -->"
+HEADLINE_END = "<!-- headline:end -->"
+
+
+def headline_markdown(results, claim_rows: Sequence[dict], horizon: int = 4) -> str:
+    """The repository README's headline: table 2 (4 frames) in brief, beside the paper, and the verdicts."""
+    from . import tables
+    from .paper import LABELS
+    rows = []
+    for r in tables.results_values(results, horizon):
+        def cell(col):
+            m, ci, paper = r.get(f"{col}_mean"), r.get(f"{col}_ci"), r.get(f"{col}_paper")
+            ours = "—" if m is None or m != m else (f"{m:.3f}" if col.startswith("tc") else f"{m:.4f} ± {ci:.4f}")
+            return ours, "—" if paper is None or paper != paper else f"{paper:g}"
+        row = {"filter": LABELS.get(r["filter"], r["filter"])}
+        for col, title in (("pos_if", "position w/IF [m]"), ("pos", "position wo/IF [m]"), ("tc_if", "Tc/Tcmin w/IF")):
+            ours, paper = cell(col)
+            row[f"{title}"] = ours
+            row[f"paper {title.split(' [')[0]}"] = paper
+        rows.append(row)
+    counts = {}
+    for c in claim_rows:
+        counts[c["verdict"]] = counts.get(c["verdict"], 0) + 1
+    s = results.settings
+    lines = [f"**{horizon}-frame prediction** ({len(s.trajectories)} trajectories × {s.runs} runs, profile "
+             f"`{s.profile}`; ours: mean ± 95% CI over runs; the paper's value beside it):", "",
+             _md_table(Table(rows)), "",
+             "Claims of §5–§6: " + ", ".join(f"{v} {k}" for k, v in sorted(counts.items())) +
+             ". Everything else — tables 1–3, every figure, the claims with their numbers, the assumptions and the "
+             "errata — is in [report/README.md](report/README.md) (and `report/index.html`)."]
+    return "\n".join(lines)
+
+
+def update_readme(path: Path, block: str) -> bool:
+    """Replace the text between the headline markers of ``path``; False when the markers are absent."""
+    path = Path(path)
+    text = path.read_text() if path.exists() else ""
+    if HEADLINE_START not in text or HEADLINE_END not in text:
+        return False
+    head, rest = text.split(HEADLINE_START, 1)
+    _, tail = rest.split(HEADLINE_END, 1)
+    path.write_text(head + HEADLINE_START + "\n" + block.strip() + "\n" + HEADLINE_END + tail)
+    return True
