@@ -151,7 +151,13 @@ def code_hash() -> str:
 
 
 def cell_key(s: Settings, name: str, gate: bool, kind: str = "rmse") -> str:
-    blob = json.dumps({"settings": s.as_dict(), "filter": name, "gate": gate, "kind": kind,
+    """Hash of what determines one cell: the settings (less the list of filters, which does not change
+    a cell's numbers, since every filter has its own streams), the configuration and the code."""
+    d = s.as_dict()
+    d.pop("filters")
+    if kind != "timing":
+        d.pop("timing_repeats")
+    blob = json.dumps({"settings": d, "filter": name, "gate": gate, "kind": kind,
                        "code": code_hash()}, sort_keys=True, default=repr)
     return hashlib.sha256(blob.encode()).hexdigest()
 
