@@ -128,6 +128,35 @@ def test_cholupdate_failed_downdate_flags_exactly_those():
     assert np.allclose(S_new[good], np.linalg.cholesky(target), atol=1e-10)
 
 
+def _sequential_rank1(S, W, sign):
+    """Reference: one vector after the other, column by column (the textbook rank-one loop)."""
+    S = S.copy()
+    W = W.copy()
+    n = S.shape[-1]
+    for i in range(W.shape[-1]):
+        w = W[..., i].copy()
+        for j in range(n):
+            d, x = S[..., j, j].copy(), w[..., j].copy()
+            r = np.hypot(d, x) if sign > 0 else np.sqrt((d - x) * (d + x))
+            c, s = (d / r)[..., None], (x / r)[..., None]
+            col, wr = S[..., j + 1:, j].copy(), w[..., j + 1:].copy()
+            S[..., j, j] = r
+            S[..., j + 1:, j] = c * col + s * wr if sign > 0 else c * col - s * wr
+            w[..., j + 1:] = c * wr - s * col
+    return S
+
+
+@pytest.mark.parametrize("n,k,sign", [(6, 1, 1), (6, 1, -1), (6, 3, -1), (3, 4, -1), (1, 2, -1)])
+def test_cholupdate_wavefront_equals_sequential_rotations_bitwise(n, k, sign):
+    """The staged (wavefront) rotations give bit-for-bit the sequential rank-one loop's factor."""
+    rng = np.random.default_rng(9)
+    S = _rand_lower(rng, (40,), n)
+    W = S @ ((0.4 / np.sqrt(n * k) if sign < 0 else 1.0) * rng.standard_normal((40, n, k)))
+    S_new, ok = la.cholupdate(S, W, sign)
+    assert ok.all()
+    assert np.array_equal(S_new, _sequential_rank1(S, W, sign))
+
+
 def test_cholupdate_negative_diagonal_input_and_bad_sign():
     """A factor with a negative diagonal is accepted; sign must be ±1."""
     rng = np.random.default_rng(8)

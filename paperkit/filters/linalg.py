@@ -37,9 +37,9 @@ __all__ = [
 _TWO_PI = 2.0 * np.pi
 _LOG_2PI = np.log(_TWO_PI)
 
-# Up to this many update vectors (sign = +1) the rank-one Givens loop is used;
-# beyond, one QR of [S W] is faster.  Measured for batch 120, n = 6: k = 1
-# Givens 154 µs vs QR 171 µs; k = 2: 236 vs 176; k = 13: 1117 vs 189.
+# Up to this many update vectors (sign = +1) the rank-one Givens rotations are used;
+# beyond, one QR of [S W] is about as fast or faster.  Measured for batch 120, n = 6
+# (staged rotations): k = 1 Givens 131 µs vs QR 173 µs; k = 3: 295 vs 354; k = 13: 549 vs 356.
 _GIVENS_MAX_K = 1
 
 
@@ -143,37 +143,81 @@ def tria(M):
     return _flip_to_nonneg_diag(S)
 
 
-def _rank1(St, w, sign):
-    """In-place rank-one update (sign>0) or downdate of factors stored TRANSPOSED.
+_PLANS: dict = {}
 
-    ``St`` (B, n, n) holds Sᵀ (row k of St is column k of the lower factor S, so
-    the slices below are contiguous); ``w`` (B, n) is consumed.  Returns the ok
-    mask (B,); failed elements hold garbage in ``St``.
+
+def _upper(n):
+    """Index of the strict upper triangle of an (n, n, ...) array."""
+    return np.triu_indices(n, 1)
+
+
+def _diag(n):
+    r = np.arange(n)
+    return r, r
+
+
+def _wavefront(n, k):
+    """Schedule of the n·k rotations (vector i, column j) in n + k − 1 stages t = i + j.
+
+    Rotation (i, j) needs (i − 1, j) (same column j of S) and (i, j − 1) (same vector i), both of
+    stage t − 1, and the rotations of one stage touch disjoint columns and vectors, so each stage
+    is one batched operation and the arithmetic is exactly that of the sequential loop (vector
+    after vector, column after column).
+    Per stage: (vector slice, vector indices, columns, column slice, first column j0).
     """
-    n = St.shape[-1]
-    ok = np.ones(St.shape[0], dtype=bool)
-    for k in range(n):
-        skk = St[:, k, k]
-        wk = w[:, k]
+    plan = _PLANS.get((n, k))
+    if plan is None:
+        plan = []
+        for t in range(n + k - 1):
+            i0, i1 = max(0, t - n + 1), min(k, t + 1)
+            stop = t - i1
+            plan.append((slice(i0, i1), np.arange(i0, i1), np.arange(t - i0, stop, -1),
+                         slice(t - i0, stop if stop >= 0 else None, -1), stop + 1))
+        _PLANS[(n, k)] = plan
+    return plan
+
+
+def _rotate(L, V, sign):
+    """In-place rank-k update (sign>0) or downdate, batch axis LAST.
+
+    ``L`` (n, n, B) holds the lower factors (L[:, j] is column j of S) and ``V`` (n, k, B) the k
+    vectors as columns; V is consumed. With the batch innermost every operation below runs over
+    contiguous runs of length B. Each rotation (i, j) acts on (column j of S, vector i): a Givens
+    rotation for an update (keeps s sᵀ + v vᵀ), a hyperbolic one for a downdate (keeps s sᵀ − v vᵀ).
+    Returns the ok mask (B,); failed elements hold garbage (possibly NaN) in ``L``.
+    """
+    n, k, B = V.shape
+    ok = np.ones(B, dtype=bool)
+    for isl, iv, js, jsl, j0 in _wavefront(n, k):
+        d = L[js, js]                          # (m, B) diagonal entries S_jj
+        w = V[js, iv]                          # (m, B) entries v_ij
         if sign > 0:
-            r = np.hypot(skk, wk)
+            r = np.hypot(d, w)
+            if not r.all():                    # S_jj = v_ij = 0: identity rotation
+                rs = np.where(r > 0, r, 1.0)
+                c, s = np.where(r > 0, d / rs, 1.0), w / rs
+            else:
+                c, s = d / r, w / r
         else:
-            r2 = (skk - wk) * (skk + wk)
-            ok &= r2 > 0
-            r = np.sqrt(np.where(r2 > 0, r2, 0.0))
-        good = r > 0
-        rs = np.where(good, r, 1.0)
-        c = np.where(good, skk / rs, 1.0)[:, None]
-        s = (wk / rs)[:, None]
-        St[:, k, k] = r
-        if k + 1 < n:
-            col = St[:, k, k + 1:].copy()
-            wr = w[:, k + 1:]
-            if sign > 0:  # Givens rotation of (column, w): keeps col colᵀ + w wᵀ
-                St[:, k, k + 1:] = c * col + s * wr
-            else:  # hyperbolic rotation: keeps col colᵀ − w wᵀ
-                St[:, k, k + 1:] = c * col - s * wr
-            w[:, k + 1:] = c * wr - s * col
+            r2 = (d - w) * (d + w)
+            ok &= np.all(r2 > 0, axis=0)
+            r = np.sqrt(r2)                    # NaN where the downdate fails (ok is False there)
+            c, s = d / r, w / r
+        a = L[j0:, jsl]                        # (n − j0, m, B): the stage's columns of S
+        b = V[j0:, isl]                        # (n − j0, m, B): the stage's vectors
+        na = c * a
+        if sign > 0:
+            na += s * b
+        else:
+            na -= s * b
+        nb = c * b
+        nb -= s * a
+        a[...] = na
+        b[...] = nb
+        # rows < j of both columns are exactly zero, so rotating from row j0 leaves them zero;
+        # the pivot row is set exactly (r, and 0 for the consumed vector entry)
+        L[js, js] = r
+        V[js, iv] = 0.0
     return ok
 
 
@@ -211,24 +255,29 @@ def cholupdate(S, W, sign):
     if W.ndim < 2 or W.shape[-2] != n:
         raise ValueError(f"W must have shape (..., {n}) or (..., {n}, k) to match S {S.shape}, got {W.shape}")
     batch = np.broadcast_shapes(S.shape[:-2], W.shape[:-2])
-    S = _flip_to_nonneg_diag(np.tril(np.broadcast_to(S, batch + (n, n))))
-    W = np.broadcast_to(W, batch + W.shape[-2:])
     k = W.shape[-1]
-
     if sign > 0 and k > _GIVENS_MAX_K:
-        S_new = tria(np.concatenate([S, W], axis=-1))
+        S = _flip_to_nonneg_diag(np.tril(np.broadcast_to(S, batch + (n, n))))
+        S_new = tria(np.concatenate([S, np.broadcast_to(W, batch + W.shape[-2:])], axis=-1))
         ok = np.all(np.isfinite(S_new), axis=(-2, -1))
         return np.where(ok[..., None, None], S_new, S), ok
 
+    # batch axis last: (n, n, B) and (n, k, B); tril and the sign normalization happen there
     B = int(np.prod(batch, dtype=np.int64))
-    St = np.swapaxes(S.reshape(B, n, n), -1, -2).copy()
-    Wf = W.reshape(B, n, k)
-    ok = np.all(np.isfinite(St), axis=(-2, -1)) & np.all(np.isfinite(Wf), axis=(-2, -1))
+    L = np.broadcast_to(S, batch + (n, n)).reshape(B, n, n).transpose(1, 2, 0).copy()   # never a view
+    V = np.broadcast_to(W, batch + (n, k)).reshape(B, n, k).transpose(1, 2, 0).copy()
+    L[_upper(n)] = 0.0
+    neg = L[_diag(n)] < 0                                       # (n, B)
+    if neg.any():
+        L *= np.where(neg, -1.0, 1.0)
+    ok = np.isfinite(L).all(axis=(0, 1)) & np.isfinite(V).all(axis=(0, 1))
     with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-        for j in range(k):
-            ok &= _rank1(St, Wf[:, :, j].copy(), sign)
-    Sf = np.swapaxes(St, -1, -2).reshape(batch + (n, n))
+        ok &= _rotate(L, V, sign)
+    Sf = np.ascontiguousarray(L.transpose(2, 0, 1)).reshape(batch + (n, n))
     ok = ok.reshape(batch)
+    if ok.all():
+        return Sf, ok
+    S = _flip_to_nonneg_diag(np.tril(np.broadcast_to(S, batch + (n, n))))
     return np.where(ok[..., None, None], Sf, S), ok
 
 
