@@ -128,11 +128,15 @@ def _check_mixture(alpha, mu, S, R=None, n=None):
 # --------------------------------------------------------------------------------------- densities
 def _component_logpdf_T(XT, mu, S):
     """Component log densities (R, G, N) for points given transposed, XT (R, n, N)."""
-    dT = XT[:, None, :, :] - mu[..., None]                      # (R, G, n, N)
+    return _logpdf_from_dev(XT[:, None, :, :] - mu[..., None], S)
+
+
+def _logpdf_from_dev(dT, S):
+    """Component log densities (R, G, N) from the deviations dT = x - mu_g, (R, G, n, N)."""
     z = _tril_inv(S) @ dT                                       # S^{-1} (x - mu), columns
     logdet = np.sum(_log(np.abs(np.diagonal(S, axis1=-2, axis2=-1))), axis=-1)   # (R, G)
     maha = np.einsum("rgin,rgin->rgn", z, z)
-    return -0.5 * maha - (logdet[..., None] + 0.5 * XT.shape[1] * _LOG2PI)
+    return -0.5 * maha - (logdet[..., None] + 0.5 * dT.shape[2] * _LOG2PI)
 
 
 def _mixture_terms(lcT, alpha, floor):
@@ -354,31 +358,53 @@ def gmm_fit(X, G=None, weights=None, init=None, tol=1e-3, max_iter=10, check_cov
         alpha, mu, S = _kmeans_init(X, XT, w, G, L_pool, m_pool, scale, check_cov)
         S_reset = np.broadcast_to(L_pool[:, None], (R, G, n, n))
 
-    active = np.ones(R, dtype=bool)                             # runs still iterating
+    # EM on the runs still iterating only: a run whose log evidence has converged is written to
+    # the output and dropped from the working arrays (after a few iterations most runs are done,
+    # so the batch shrinks quickly). Per run the arithmetic is that of a full-batch loop.
+    alpha, mu, S = alpha.copy(), mu.copy(), np.array(S)
+    run = np.arange(R)                                          # working row -> run
+    a, m_, S_, S_res, Xa, XTa, wa, sc = alpha, mu, S, S_reset, X, XT, w, scale
+    D = XT[:, None, :, :] - mu[..., None]                       # (R, G, n, N) deviations from mu_g
     ll_old = np.full(R, -np.inf)
     for it in range(max_iter):
         # E-step: responsibilities and log evidence under the current model
-        e, m, s, f = _mixture_terms(_component_logpdf_T(XT, mu, S), alpha, floor)
-        s = s + f                                               # evidence (+ floor)
-        ll = N * np.sum(w * (m + np.log(s)), axis=1)
+        e, lm, s_, f = _mixture_terms(_logpdf_from_dev(D, S_), a, floor)
+        s_ = s_ + f                                             # evidence (+ floor)
+        ll = N * np.sum(wa * (lm + np.log(s_)), axis=1)
         if it > 0:
             with np.errstate(invalid="ignore"):
-                active &= ~(np.abs(ll - ll_old) < tol * np.abs(ll_old))
-            if not active.any():
-                break
+                done = np.abs(ll - ll_old) < tol * np.abs(ll_old)
+            if done.any():                                      # keep the model whose LL was measured
+                alpha[run[done]], mu[run[done]], S[run[done]] = a[done], m_[done], S_[done]
+                if done.all():
+                    run = run[:0]
+                    break
+                keep = ~done
+                run, a, m_, S_, S_res, Xa, XTa, wa, sc = (
+                    run[keep], a[keep], m_[keep], S_[keep], S_res[keep], Xa[keep], XTa[keep], wa[keep], sc[keep])
+                e, s_, ll, D = e[keep], s_[keep], ll[keep], None
         ll_old = ll
-        r = e / s[:, None, :]                                   # (R, G, N)
+        r = e / s_[:, None, :]                                  # (R, G, N)
         if floor is not None:
             r = r + floor
             r = r / r.sum(axis=1, keepdims=True)
-        # M-step (frozen runs keep their model)
-        mass, mu_new, P = _weighted_moments(X, XT, r * w[:, None, :])
+        # M-step
+        wr = r * wa[:, None, :]
+        mass = wr.sum(axis=-1)                                  # (R, G)
+        safe = np.where(mass > 0, mass, 1.0)
+        mu_new = (wr @ Xa) / safe[..., None]
+        dead = mass < _DEAD_MASS                                # keeps its mean; its factor is reset
+        mu_new = np.where(dead[..., None], m_, mu_new)
+        # the deviations from the new means serve this covariance and the next E-step (a dead
+        # component's covariance is taken about its kept mean, but it is discarded anyway)
+        D = XTa[:, None, :, :] - mu_new[..., None]
+        P = (D * wr[:, :, None, :]) @ np.swapaxes(D, -1, -2) / safe[..., None, None]
+        P = 0.5 * (P + np.swapaxes(P, -1, -2))
         S_new, ok = _chol(P)
-        bad = _collapsed(S_new, ok, mass, scale, check_cov)
-        S_new = np.where(bad[..., None, None], S_reset, S_new)
-        mu_new = np.where((mass < _DEAD_MASS)[..., None], mu, mu_new)
-        act = active[:, None]
-        alpha = np.where(act, mass / mass.sum(axis=1, keepdims=True), alpha)
-        mu = np.where(act[..., None], mu_new, mu)
-        S = np.where(act[..., None, None], S_new, S)
-    return alpha, mu, np.array(S)
+        bad = _collapsed(S_new, ok, mass, sc, check_cov)
+        a = mass / mass.sum(axis=1, keepdims=True)
+        m_ = mu_new
+        S_ = np.where(bad[..., None, None], S_res, S_new)
+    if run.size:                                                # max_iter reached
+        alpha[run], mu[run], S[run] = a, m_, S_
+    return alpha, mu, S
