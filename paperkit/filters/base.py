@@ -35,7 +35,6 @@ import numpy as np
 
 from ..model import StateSpaceModel
 from . import gating
-from .linalg import wrap_components
 
 __all__ = ["Filter", "FilterResult", "Option"]
 
@@ -58,7 +57,7 @@ class FilterResult:
     gate: bool
     threshold: float | None
     x: np.ndarray                 # (R, K, n) filtered estimates x_k|k
-    P: np.ndarray                 # (R, K, n, n) their covariances
+    P: np.ndarray | None          # (R, K, n, n) their covariances; None if run(store_covariance=False)
     pred: dict                    # h -> (R, K, n) predictions x_(k+h)|k, NaN past the end
     rejected: np.ndarray          # (R, K) bool: measurements the gate discarded
     missing: np.ndarray           # (R, K) bool: NaN measurements (predict only)
@@ -152,6 +151,16 @@ class Filter:
         """Whether moments() is needed when there is no gate (Gaussian filters: always)."""
         return True
 
+    #: How run() may compute the h-step predictions after the loop, vectorized over time: None
+    #: (per step, the default), "mean" (the predicted mean depends on the filtered mean alone) or
+    #: "moments" (on the filtered mean and covariance). Then :meth:`ahead_state` must be given.
+    ahead_from: ClassVar[str | None] = None
+
+    def ahead_state(self, x: np.ndarray, P: np.ndarray | None):
+        """A state with batch (R, k) equal, for predict_mean_ahead, to the filtered states with means
+        x (R, k, n) and covariances P (R, k, n, n) (None when ``ahead_from == "mean"``)."""
+        raise NotImplementedError
+
     # ---- the shared loop ------------------------------------------------------------------------
     def _check_inputs(self, y, u, horizons):
         y = np.asarray(y, dtype=float)
@@ -174,11 +183,13 @@ class Filter:
             raise ValueError("y: the first measurement initializes the filter and must not be NaN")
         return y, u, horizons
 
-    def run(self, y, u, horizons=(1, 4, 8), rng=None, x0=None) -> FilterResult:
+    def run(self, y, u, horizons=(1, 4, 8), rng=None, x0=None, store_covariance=True) -> FilterResult:
         """Filter the measurements y (R, K, p) with inputs u (K, m) or (R, K, m).
 
         ``rng``: a :class:`paperkit.rng.BatchRNG` (or a seed) for filters that sample.
         ``x0``: initial estimates (R, n); by default the model's x0 from the first measurement.
+        ``store_covariance``: record P (R, K, n, n) at every step (default); ``False`` skips it for
+        callers that only need the estimates and predictions, and then ``FilterResult.P`` is None.
         """
         y, u, horizons = self._check_inputs(y, u, horizons)
         R, K, p = y.shape
@@ -188,24 +199,32 @@ class Filter:
         t0 = time.perf_counter()
         x0 = self.model.x0(y[:, 0]) if x0 is None else np.broadcast_to(np.asarray(x0, float), (R, n))
         state = self.initialize(np.array(x0, dtype=float), rng)
-        xs = np.empty((R, K, n))          # every step is written below
-        Ps = np.empty((R, K, n, n))
         H = max(horizons) if horizons else 0
+        # predictions after the loop, vectorized over time, when the filtered state can be rebuilt
+        later = bool(H) and self.ahead_from is not None
+        keep_P = store_covariance or (later and self.ahead_from == "moments")
+        xs = np.empty((R, K, n))          # every step is written below
+        Ps = np.empty((R, K, n, n)) if keep_P else None
         pred = {h: np.empty((R, K, n)) for h in horizons}
         for h in horizons:
             pred[h][:, K - h:] = np.nan      # x_(k+h)|k past the end of the data
+        have_all = np.isfinite(y).all(axis=-1)             # (R, K): the measurement exists
+        complete = have_all.all(axis=0).tolist()           # step k: every run has its measurement
+        missing = ~have_all
         rejected = np.zeros((R, K), bool)
-        missing = np.zeros((R, K), bool)
         nis = np.full((R, K), np.nan)
         gate_on = self.gate
         tau = self.threshold
-        obs_angles = self.model.obs_angles
+        angles = tuple(self.model.obs_angles)
         need_moments = gate_on or self.wants_moments()
+        every = np.ones(R, bool)
+        every.flags.writeable = False
 
         def record(k, st):
             xs[:, k] = self.mean(st)
-            Ps[:, k] = self.covariance(st)
-            if H:
+            if keep_P:
+                Ps[:, k] = self.covariance(st)
+            if H and not later:
                 ahead = self.predict_mean_ahead(st, [u[:, j] for j in range(k, min(k + H, K - 1))])
                 for h in horizons:
                     if h <= len(ahead):
@@ -215,27 +234,75 @@ class Filter:
         for k in range(1, K):
             state = self.predict(state, u[:, k - 1])
             yk = y[:, k]
-            have = np.isfinite(yk).all(axis=-1)
-            missing[:, k] = ~have
+            have = None if complete[k] else have_all[:, k]      # None: all runs measured
             if need_moments:
                 y_hat, S, aux = self.moments(state)
-                yk = np.where(have[:, None], yk, y_hat)
-                nu = wrap_components(yk - y_hat, obs_angles)
+                if have is not None:
+                    yk = np.where(have[:, None], yk, y_hat)
+                nu = yk - y_hat
+                for i in angles:
+                    c = nu[:, i]
+                    if not (-np.pi < c.min() and c.max() <= np.pi):    # False with NaN too
+                        nu[:, i] = _wrap(c)
                 d2 = self.innovation_distance(nu, S, aux)
-                nis[:, k] = np.where(have, d2, np.nan)
-                accept = have & (d2 <= tau) if gate_on else have
+                if have is None:
+                    nis[:, k] = d2
+                    accept = d2 <= tau if gate_on else every
+                else:
+                    nis[:, k] = np.where(have, d2, np.nan)
+                    accept = have & (d2 <= tau) if gate_on else have
             else:
                 aux = nu = None
-                yk = np.where(have[:, None], yk, 0.0)
-                accept = have
-            rejected[:, k] = have & ~accept
+                if have is None:
+                    accept = every
+                else:
+                    yk = np.where(have[:, None], yk, 0.0)
+                    accept = have
+            if gate_on:
+                rejected[:, k] = ~accept if have is None else have & ~accept
             state = self.correct(state, yk, nu, aux, accept)
             record(k, state)
+        if later:
+            self._predict_all_ahead(xs, Ps, u, horizons, pred)
         elapsed = time.perf_counter() - t0
-        return FilterResult(name=self.name, gate=gate_on, threshold=tau, x=xs, P=Ps, pred=pred,
+        return FilterResult(name=self.name, gate=gate_on, threshold=tau, x=xs,
+                            P=Ps if store_covariance else None, pred=pred,
                             rejected=rejected, missing=missing, nis=nis,
                             resets=np.asarray(getattr(state, "resets", np.zeros(R, int))).copy(),
                             elapsed=elapsed, options=dict(self.options))
+
+    def _predict_all_ahead(self, xs, Ps, u, horizons, pred):
+        """x̂_(k+h)|k for every k at once: predict_mean_ahead on the rebuilt states of a block of steps.
+
+        Step k uses the inputs u_k … u_(k+h−1); past the data (k + j > K − 2) the last input is
+        repeated, and those predictions, which lie past the end, are not kept.
+        """
+        R, K, _ = xs.shape
+        H = max(horizons)
+        block = max(1, _AHEAD_BLOCK // R)            # bounds the memory of the batched states
+        for k0 in range(0, K - 1, block):
+            k1 = min(k0 + block, K - 1)
+            steps = np.arange(k0, k1)
+            st = self.ahead_state(xs[:, k0:k1], None if Ps is None else Ps[:, k0:k1])
+            ahead = self.predict_mean_ahead(st, [u[:, np.minimum(steps + j, K - 2)] for j in range(H)])
+            for h in horizons:
+                m = min(k1, K - h) - k0
+                if m > 0:
+                    pred[h][:, k0:k0 + m] = ahead[h - 1][:, :m]
+
+
+_AHEAD_BLOCK = 4096     # runs × steps per block of the vectorized predictions
+
+
+def _wrap(a):
+    """linalg.wrap_angle for a float array (the same values) with fewer calls, for the hot loop."""
+    r = np.remainder(a + np.pi, _TWO_PI) - np.pi             # in [−π, π)
+    if not r.min() > -np.pi:                                 # (True with NaN too)
+        r = np.where(r <= -np.pi, r + _TWO_PI, r)             # −π ↦ π
+    return np.where(np.abs(a) < np.pi, a, r)                   # |a| = π gives ±π ↦ π, as wrap_angle
+
+
+_TWO_PI = 2.0 * np.pi
 
 
 def _as_batch_rng(rng, R):

@@ -19,14 +19,40 @@ column :math:`T\,\partial(P_0(\theta)\mathbf v^r)/\partial\theta`; ``jacobian="A
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 
 from .base import Filter, Option
-from .linalg import inv_small, symmetrize
+from .linalg import inv_small
 
-__all__ = ["EKF"]
+__all__ = ["EKF", "inverse"]
+
+
+def _adjugate_index():
+    # adj(S)[i, j] = C[j, i] = S[j+1, i+1] S[j+2, i+2] − S[j+1, i+2] S[j+2, i+1] (indices mod 3),
+    # as positions in the flattened 3×3 matrix
+    idx = np.zeros((4, 9), np.intp)
+    for i in range(3):
+        for j in range(3):
+            r1, r2, c1, c2 = (j + 1) % 3, (j + 2) % 3, (i + 1) % 3, (i + 2) % 3
+            idx[:, 3 * i + j] = (3 * r1 + c1, 3 * r2 + c2, 3 * r1 + c2, 3 * r2 + c1)
+    return idx
+
+
+_ADJ3 = _adjugate_index()
+
+
+def inverse(S: np.ndarray) -> np.ndarray:
+    """Batched inverse of small matrices (..., p, p): LAPACK for a handful, else the 3×3 adjugate
+    computed on the flattened matrices with one gather (≈ half the time of linalg.inv_small)."""
+    if S.shape[-1] != 3 or S.size <= 72:
+        return inv_small(S)
+    Sf = S.reshape(S.shape[:-2] + (9,))
+    t = Sf[..., _ADJ3]
+    adj = t[..., 0, :] * t[..., 1, :] - t[..., 2, :] * t[..., 3, :]
+    det = np.einsum("...i,...i->...", Sf[..., :3], adj[..., ::3])
+    return (adj / det[..., None]).reshape(S.shape)
 
 
 @dataclass
@@ -37,7 +63,10 @@ class GaussianState:
 
 
 class EKF(Filter):
+    """Extended Kalman filter; option ``jacobian='full'`` (default: the exact ∂f/∂x) or ``'A'``."""
+
     name = "ekf"
+    ahead_from = "mean"             # run() predicts ahead after the loop: f iterated on the means
     OPTIONS = {
         "jacobian": Option("full", lambda v: v in ("full", "A"), "'full' or 'A'",
                            "'full': generated ∂f/∂x; 'A': A(θ) alone, as printed in DEM1"),
@@ -53,7 +82,11 @@ class EKF(Filter):
             self._jac = m.F
         self._H = m.H
         self._I = np.eye(m.n)
-        self._sel = m.measured_states            # H = rows of the identity: slice instead of multiply
+        sel = m.measured_states                  # H = rows of the identity: slice instead of multiply
+        if sel is not None and sel == tuple(range(sel[0], sel[0] + len(sel))):
+            sel = slice(sel[0], sel[0] + len(sel))   # a view instead of a gather
+        self._sel = None if sel is None else (sel if isinstance(sel, slice) else list(sel))
+        self._Q, self._R = m.Q, m.R
         self._fF = m.f_and_F if self.options["jacobian"] == "full" else None
 
     def initialize(self, x0, rng=None):
@@ -67,21 +100,21 @@ class EKF(Filter):
         else:
             F = self._jac(st.x, u)
             x = self.model.f(st.x, u)
-        P = F @ st.P @ np.swapaxes(F, -1, -2)
-        P += self.model.Q
-        return replace(st, x=x, P=P)
+        P = (F @ st.P) @ F.mT.copy()              # a contiguous Fᵀ multiplies faster
+        P += self._Q
+        return GaussianState(x=x, P=P, resets=st.resets)
 
     def moments(self, st):
-        if self._sel is not None:
-            idx = list(self._sel)
-            PHt = st.P[..., :, idx]
-            S = PHt[..., idx, :] + self.model.R
-            y_hat = st.x[..., idx]
+        sel = self._sel
+        if sel is not None:
+            PHt = st.P[..., :, sel]
+            S = PHt[..., sel, :] + self._R
+            y_hat = st.x[..., sel]
         else:
             PHt = st.P @ self._H.T
-            S = self._H @ PHt + self.model.R
+            S = self._H @ PHt + self._R
             y_hat = st.x @ self._H.T
-        return y_hat, S, (PHt, inv_small(S))
+        return y_hat, S, (PHt, inverse(S))
 
     def innovation_distance(self, nu, S, aux):
         return np.einsum("...i,...ij,...j->...", nu, aux[1], nu)
@@ -89,18 +122,24 @@ class EKF(Filter):
     def correct(self, st, y, nu, aux, accept):
         PHt, S_inv = aux
         K = PHt @ S_inv                                              # P Hᵀ S⁻¹
-        x = st.x + np.einsum("rij,rj->ri", K, nu)
-        P = symmetrize(st.P - K @ np.swapaxes(PHt, -1, -2))          # P⁻ − K S Kᵀ = (I − KH) P⁻
-        if accept.all():
-            return replace(st, x=x, P=P)
-        a = accept[:, None]
-        return replace(st, x=np.where(a, x, st.x), P=np.where(a[..., None], P, st.P))
+        x = st.x + np.einsum("...ij,...j->...i", K, nu)
+        # P⁻ − K S Kᵀ = P⁻ − K H P⁻ = (I − KH) P⁻; H P⁻ = (P⁻Hᵀ)ᵀ up to rounding, and a row slice is contiguous
+        HP = st.P[..., self._sel, :] if self._sel is not None else PHt.mT
+        P = st.P - K @ HP
+        P = 0.5 * (P + P.mT)                                         # symmetrize
+        if not accept.all():
+            a = accept[:, None]
+            x, P = np.where(a, x, st.x), np.where(a[..., None], P, st.P)
+        return GaussianState(x=x, P=P, resets=st.resets)
 
     def mean(self, st):
         return st.x
 
     def covariance(self, st):
         return st.P
+
+    def ahead_state(self, x, P):
+        return GaussianState(x=x, P=P, resets=np.zeros(x.shape[:-1], int))
 
     def predict_mean_ahead(self, st, inputs):
         # the EKF's predicted mean is f iterated on the mean: the covariance is not needed

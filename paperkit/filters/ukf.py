@@ -36,12 +36,14 @@ that run's covariance to P0 and counts it in ``state.resets``.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from .base import Filter, Option
-from .linalg import cholesky_or_reset, cholupdate, inv_small, right_chol_solve, tria, wrap_angle
+from .ekf import inverse
+from .linalg import cholesky_or_reset, cholupdate, right_chol_solve, tria, wrap_angle
 from .sigma_points import ScaledUnscented
 
 __all__ = ["UKF", "SRUKF", "UKFState", "SRUKFState", "SRUKFStep"]
@@ -65,12 +67,12 @@ _OPTIONS = {
 
 
 def _swap(A):
-    return np.swapaxes(A, -1, -2)
+    return A.mT
 
 
 def _sym(P):
     """(P + Pᵀ)/2 without the argument checks of linalg.symmetrize (hot path)."""
-    return 0.5 * (P + _swap(P))
+    return 0.5 * (P + P.mT)
 
 
 @dataclass
@@ -126,6 +128,9 @@ class _Unscented(Filter):
         Wm, Wc = sp.weights(L)
         self._Wm, self._Wc = np.array(Wm), np.array(Wc)
         self._gamma = g = sp.gamma(L)
+        # the point offsets 0, +γ e_i, −γ e_i as a matrix: x ± γ S[:, i] = x + (G Sᵀ)_j exactly
+        # (the other terms of each sum are exact zeros)
+        self._G = np.concatenate([np.zeros((1, n)), g * np.eye(n), -g * np.eye(n)])
         self._Wi = float(Wc[1])
         self._sqrtWi = np.sqrt(self._Wi)
         self._Wc0 = float(Wc[0])
@@ -165,9 +170,7 @@ class _Unscented(Filter):
     # ---- shared pieces ----------------------------------------------------------------------------
     def _points(self, x, S):
         """The 2n+1 state points x, x ± γ S[:, i] (ReBEL order), shape (..., 2n+1, n)."""
-        gS = self._gamma * _swap(S)
-        xc = np.broadcast_to(x[..., None, :], gS.shape[:-2] + (1, x.shape[-1]))
-        return np.concatenate([xc, xc + gS, xc - gS], axis=-2)
+        return x[..., None, :] + self._G @ S.mT
 
     def _propagate(self, x, S, u):
         """Time propagation of the points: (x⁻, X, dX) with X (..., 2L+1, n)."""
@@ -236,6 +239,14 @@ class UKF(_Unscented):
     def _configure(self):
         super()._configure()
         self._literal = bool(self.options["literal"])
+        self._Q, self._R = self.model.Q, self.model.R
+
+    # run() computes the h-step predictions after the loop from the recorded (x, P): the posterior
+    # state is exactly UKFState(x, P) (correct() keeps nothing else)
+    ahead_from = "moments"
+
+    def ahead_state(self, x, P):
+        return UKFState(x=x, P=P, resets=self._resets0(x))
 
     def initialize(self, x0, rng=None):
         x0 = np.asarray(x0, dtype=float)
@@ -246,7 +257,7 @@ class UKF(_Unscented):
         """chol(P), resetting non-PD runs to P0; returns (S, P, resets)."""
         try:
             S = np.linalg.cholesky(P)
-            if np.isfinite(S).all():
+            if math.isfinite(S.sum()):           # one reduction; NaN/inf (or overflow) take the slow path
                 return S, P, resets
         except np.linalg.LinAlgError:
             pass
@@ -265,9 +276,10 @@ class UKF(_Unscented):
             u = np.asarray(u, dtype=float)
             Xs = self.model.f(self._points(st.x, S), u[..., None, :])
             xm = self._wm @ Xs
-            dXt = _swap(Xs - xm[..., None, :])
-            Pm = _sym((dXt * self._wc) @ _swap(dXt) + self.model.Q)
-            return UKFState(x=xm, P=Pm, resets=resets)
+            dX = Xs - xm[..., None, :]
+            Pm = (dX.mT * self._wc) @ dX
+            Pm += self._Q
+            return UKFState(x=xm, P=_sym(Pm), resets=resets)
         xm, X, dX = self._propagate(st.x, S, u)
         Pm = self._wcov(dX, dX)
         if self._aug:
@@ -285,14 +297,14 @@ class UKF(_Unscented):
             if self._sel is not None:
                 sel = self._sel
                 Pxy = P[..., :, sel]
-                Pyy = Pxy[..., sel, :] + self.model.R
+                Pyy = Pxy[..., sel, :] + self._R
                 y_hat = st.x[..., sel]
             else:
                 H = self._H
                 Pxy = P @ H.T
                 Pyy = _sym(H @ Pxy + self.model.R)
                 y_hat = st.x @ H.T
-            return y_hat, Pyy, (Pxy, inv_small(Pyy))
+            return y_hat, Pyy, (Pxy, inverse(Pyy))
         if st.X is None:
             raise ValueError(f"{self.name}: moments() needs a predicted state (call predict first)")
         ym, dY = self._meas_points(st.X)
@@ -301,7 +313,7 @@ class UKF(_Unscented):
             Pyy = Pyy + self.model.R
         Pyy = _sym(Pyy)
         Pxy = self._wcov(st.dX, dY)
-        return ym, Pyy, (Pxy, inv_small(Pyy))
+        return ym, Pyy, (Pxy, inverse(Pyy))
 
     def innovation_distance(self, nu, S, aux):
         return np.einsum("...i,...ij,...j->...", nu, aux[1], nu)
@@ -314,8 +326,10 @@ class UKF(_Unscented):
                 nu = _wrap_cols(nu, self._obs_angles)
         Pxy, Pyy_inv = aux
         K = Pxy @ Pyy_inv                                      # Pxy Pyy⁻¹
-        x = st.x + (K @ nu[..., None])[..., 0]
-        P = _sym(st.P - K @ _swap(Pxy))                  # P⁻ − K Pyy Kᵀ = P⁻ − K Pxyᵀ
+        x = st.x + np.einsum("...ij,...j->...i", K, nu)
+        # P⁻ − K Pyy Kᵀ = P⁻ − K Pxyᵀ; in the fast path Pxyᵀ = H P⁻ up to rounding, a contiguous row slice
+        PyxT = st.P[..., self._sel, :] if (self._sel is not None and not self._literal) else Pxy.mT
+        P = _sym(st.P - K @ PyxT)
         accept = np.asarray(accept, bool)
         if not accept.all():
             a = accept[..., None]
