@@ -77,6 +77,35 @@ def test_batch_equals_single_runs(name, kw):
         np.testing.assert_allclose(s.pred[4][0], a.pred[4][r], rtol=0, atol=1e-10, equal_nan=True)
 
 
+@pytest.mark.parametrize("name, kw", [("sppf", dict(particles=5)), ("gmsppf", dict(particles=60))])
+def test_horizon_predictions_iterate_time_updates_and_leave_the_filter_unchanged(name, kw):
+    """h-step means equal h SR-UKF time updates of the recorded state; horizons do not change x."""
+    m = pk.omni_robot()
+    sim = pk.simulate(m, 2, runs=2, seed=8, steps=14)
+    flt = pk.make_filter(name, m, gate=True, **kw)
+    streams = [spawn_streams(9, r) for r in range(2)]
+    a = flt.run(sim.y, sim.u, horizons=(1, 3), rng=BatchRNG(streams))
+    b = flt.run(sim.y, sim.u, horizons=(), rng=BatchRNG(streams))
+    np.testing.assert_array_equal(a.x, b.x)            # the reused first prediction is the same
+    # oracle: step the filter by hand and iterate ukf.time_update on every particle / component
+    st = flt.initialize(m.x0(sim.y[:, 0]), BatchRNG(streams))
+    R, K = 2, sim.y.shape[1]
+    for k in range(K - 3):
+        x, S, w = (st.x, st.S, st.w) if name == "sppf" else (st.mu, st.S, st.alpha)
+        n = x.shape[-1]
+        xf, Sf = x.reshape(-1, n), S.reshape(-1, n, n)
+        for h in range(1, 4):
+            uf = np.repeat(np.broadcast_to(sim.u[k + h - 1], (R, 3)), x.shape[1], axis=0)
+            xf, Sf = flt.ukf.time_update(xf, Sf, uf)
+            if h in (1, 3):
+                ref = np.einsum("rn,rni->ri", w, xf.reshape(x.shape))
+                np.testing.assert_allclose(a.pred[h][:, k], ref, rtol=1e-12, atol=1e-9)
+        u = np.broadcast_to(sim.u[k], (R, 3))
+        st = flt.predict(st, u)
+        _, _, aux = flt.moments(st)
+        st = flt.correct(st, sim.y[:, k + 1], None, aux, ~a.rejected[:, k + 1])
+
+
 @pytest.mark.parametrize("gate", [False, True])
 @pytest.mark.parametrize("name, kw", [("sppf", dict(particles=10)), ("gmsppf", dict(particles=100)),
                                       ("gmsppf", dict(particles=100, em="weighted", floor=False))])

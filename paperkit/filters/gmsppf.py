@@ -103,6 +103,9 @@ class GMSPPF(Filter):
         self._lik = GaussianLikelihood(m)
         self._L0T = np.linalg.cholesky(m.P0).T
         self._floor = 1e-99 if self.options["floor"] else None
+        # (state, u, inner prediction) of predict_mean_ahead's first step, which is exactly the
+        # next predict(state, u) of the run loop: that call reuses it instead of recomputing
+        self._ahead = None
 
     def _fit(self, X, weights, init):
         return gmm_fit(X, G=self.G, weights=weights, init=init, tol=self.options["em_tol"],
@@ -122,10 +125,19 @@ class GMSPPF(Filter):
         est, P = mixture_moments(alpha, mu, S @ np.swapaxes(S, -1, -2))
         return GMSPPFState(alpha=alpha, mu=mu, S=S, est=est, P=P, rng=rng, resets=np.zeros(R, int))
 
+    def _inner_predict(self, st, u):
+        """The SR-UKF time update of every component (flat batch R·G); resets counted in it."""
+        R, G, n = st.mu.shape
+        cached = self._ahead
+        self._ahead = None
+        if cached is not None and cached[0] is st and np.array_equal(cached[1], u):
+            return cached[2]
+        return self.ukf.predict(SRUKFState(x=st.mu.reshape(R * G, n), S=st.S.reshape(R * G, n, n),
+                                           resets=np.zeros(R * G, int)), self._uflat(u))
+
     def predict(self, st, u):
         R, G, n = st.mu.shape
-        inner = self.ukf.predict(SRUKFState(x=st.mu.reshape(R * G, n), S=st.S.reshape(R * G, n, n),
-                                            resets=np.zeros(R * G, int)), self._uflat(u))
+        inner = self._inner_predict(st, u)
         resets = st.resets + inner.resets.reshape(R, G).sum(axis=1)
         inner = replace(inner, resets=np.zeros(R * G, int))
         return replace(st, inner=inner, mu=inner.x.reshape(R, G, n), S=inner.S.reshape(R, G, n, n),
@@ -191,12 +203,20 @@ class GMSPPF(Filter):
     def predict_mean_ahead(self, st, inputs):
         R, G, n = st.mu.shape
         out = []
-        x, S = st.mu.reshape(R * G, n), st.S.reshape(R * G, n, n)
-        for u in inputs:
-            uf = self._uflat(u)
-            if self.options["predict_noise"]:
-                x, S = self.ukf.time_update(x, S, uf)
-            else:
-                x = self.model.f(x, uf)
+        if not self.options["predict_noise"]:
+            x = st.mu.reshape(R * G, n)
+            for u in inputs:
+                x = self.model.f(x, self._uflat(u))
+                out.append(weighted_mean(st.alpha, x.reshape(R, G, n)))
+            return out
+        for j, u in enumerate(inputs):
+            if j == 0:              # the full time update, kept for the next predict(st, u)
+                inner = self._inner_predict(st, u)
+                self._ahead = (st, np.array(u, copy=True), inner)
+                x, S = inner.x, inner.S
+            elif j < len(inputs) - 1:
+                x, S = self.ukf.time_update(x, S, self._uflat(u))
+            else:                   # the last mean needs no factor
+                x = self.ukf._propagate(x, S, self._uflat(u))[0]
             out.append(weighted_mean(st.alpha, x.reshape(R, G, n)))
         return out

@@ -117,6 +117,9 @@ class SPPF(Filter):
         self._LqinvT = np.linalg.inv(Lq).T
         self._qconst = -np.sum(np.log(np.diag(Lq))) - 0.5 * m.n * _LOG2PI
         self._S0 = np.linalg.cholesky(m.P0)
+        # (state, u, inner prediction) of predict_mean_ahead's first step, which is exactly the
+        # next predict(state, u) of the run loop: that call reuses it instead of recomputing
+        self._ahead = None
 
     # ---- helpers -------------------------------------------------------------------------------
     def _flat(self, a, k):
@@ -137,10 +140,19 @@ class SPPF(Filter):
                          est=x0.copy(), P=np.broadcast_to(self.model.P0, (R, n, n)).copy(), rng=rng,
                          resets=np.zeros(R, int))
 
+    def _inner_predict(self, st, u):
+        """The SR-UKF time update of every particle (flat batch R·N); resets counted in it."""
+        R, N, _ = st.x.shape
+        cached = self._ahead
+        self._ahead = None
+        if cached is not None and cached[0] is st and np.array_equal(cached[1], u):
+            return cached[2]
+        return self.ukf.predict(SRUKFState(x=self._flat(st.x, 2), S=self._flat(st.S, 2),
+                                           resets=np.zeros(R * N, int)), self._uflat(u))
+
     def predict(self, st, u):
         R, N, n = st.x.shape
-        inner = self.ukf.predict(SRUKFState(x=self._flat(st.x, 2), S=self._flat(st.S, 2),
-                                            resets=np.zeros(R * N, int)), self._uflat(u))
+        inner = self._inner_predict(st, u)
         resets = st.resets + inner.resets.reshape(R, N).sum(axis=1)
         inner = replace(inner, resets=np.zeros(R * N, int))
         return replace(st, inner=inner, x_prev=st.x, u=u, x=inner.x.reshape(R, N, n),
@@ -203,12 +215,20 @@ class SPPF(Filter):
     def predict_mean_ahead(self, st, inputs):
         R, N, n = st.x.shape
         out = []
-        x, S = self._flat(st.x, 2), self._flat(st.S, 2)
-        for u in inputs:
-            uf = self._uflat(u)
-            if self.options["predict_noise"]:
-                x, S = self.ukf.time_update(x, S, uf)
-            else:
-                x = self.model.f(x, uf)
+        if not self.options["predict_noise"]:
+            x = self._flat(st.x, 2)
+            for u in inputs:
+                x = self.model.f(x, self._uflat(u))
+                out.append(weighted_mean(st.w, x.reshape(R, N, n)))
+            return out
+        for j, u in enumerate(inputs):
+            if j == 0:              # the full time update, kept for the next predict(st, u)
+                inner = self._inner_predict(st, u)
+                self._ahead = (st, np.array(u, copy=True), inner)
+                x, S = inner.x, inner.S
+            elif j < len(inputs) - 1:
+                x, S = self.ukf.time_update(x, S, self._uflat(u))
+            else:                   # the last mean needs no factor
+                x = self.ukf._propagate(x, S, self._uflat(u))[0]
             out.append(weighted_mean(st.w, x.reshape(R, N, n)))
         return out
