@@ -291,7 +291,7 @@ class Filter:
                     pred[h][:, k0:k0 + m] = ahead[h - 1][:, :m]
 
 
-_AHEAD_BLOCK = 4096     # runs × steps per block of the vectorized predictions
+_AHEAD_BLOCK = 1024     # runs × steps per block of the vectorized predictions (cache-sized)
 
 
 def _wrap(a):
