@@ -189,7 +189,7 @@ def run_cell(s: Settings, name: str, gate: bool) -> dict:
     flt = make_filter(name, model, gate=gate, gate_probability=s.gate_probability if gate else None,
                       **filter_options(name, s))
     t0 = time.perf_counter()
-    res = flt.run(y, u, horizons=s.horizons, rng=filter_rng(s, name))
+    res = flt.run(y, u, horizons=s.horizons, rng=filter_rng(s, name), store_covariance=False)
     elapsed = time.perf_counter() - t0
     out = {"elapsed": np.array(elapsed), "runs_total": np.array(y.shape[0]),
            "rejected": res.rejected.mean(axis=1), "resets": res.resets.astype(float),
