@@ -8,6 +8,10 @@ NOTEBOOKS := $(sort $(wildcard notebooks/[0-9][0-9]_*.ipynb))
 PROFILE ?= paper
 export PYTHONHASHSEED := 0
 export MPLBACKEND := Agg
+# one BLAS thread per process: the study runs one process per core, and the filters' matrices are tiny
+# (threads only add overhead); it also keeps BLAS reductions in one fixed order, run after run
+export OPENBLAS_NUM_THREADS := 1
+export OMP_NUM_THREADS := 1
 
 .PHONY: help env lock generate check-generated test test-lib test-notebooks study report bench clean
 
