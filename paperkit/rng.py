@@ -14,6 +14,8 @@ seed and on the sequence of calls, never on the batch it was run in.
 
 from __future__ import annotations
 
+import sys
+
 import numpy as np
 
 __all__ = ["BatchRNG", "spawn_streams"]
@@ -27,24 +29,33 @@ def spawn_streams(seed, *keys: int) -> np.random.SeedSequence:
 
 
 class _Buffer:
+    """Pre-drawn numbers per run, served in order. When they run out, every generator draws
+    ``max(chunk, count)`` more (the one loop over runs). Normals and uniforms share a run's
+    generator, so how many numbers a refill draws is part of the stream's definition."""
+
     def __init__(self, gens, draw, chunk):
         self._gens, self._draw, self._chunk = gens, draw, int(chunk)
         self._buf = np.empty((len(gens), 0))
-        self._pos = 0
+        self._pos = self._end = 0
 
     def take(self, count: int) -> np.ndarray:
-        if self._pos + count > self._buf.shape[1]:
+        buf, pos = self._buf, self._pos
+        if pos + count > self._end:
+            left = self._end - pos
             need = max(self._chunk, count)
-            left = self._buf.shape[1] - self._pos
-            buf = np.empty((len(self._gens), left + need))
-            buf[:, :left] = self._buf[:, self._pos:]
+            # Refill in place when no earlier draw (a view of the buffer) is still referenced:
+            # a fresh R × chunk buffer costs page faults on every refill (≈ 10% of a PF step).
+            if left + need <= buf.shape[1] and sys.getrefcount(buf) <= 3:
+                buf[:, :left] = buf[:, pos:self._end].copy()
+            else:
+                fresh = np.empty((len(self._gens), left + need + count))   # room for the next leftover
+                fresh[:, :left] = buf[:, pos:self._end]
+                buf = self._buf = fresh
             for r, g in enumerate(self._gens):          # the one loop over runs: once per chunk
-                self._draw(g, buf[r, left:])
-            self._buf = buf
-            self._pos = 0
-        out = self._buf[:, self._pos:self._pos + count]
-        self._pos += count
-        return out
+                self._draw(g, buf[r, left:left + need])
+            pos, self._end = 0, left + need
+        self._pos = pos + count
+        return buf[:, pos:pos + count]
 
 
 class BatchRNG:

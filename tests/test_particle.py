@@ -178,3 +178,47 @@ def test_bad_options_raise(opt, value):
     """Out-of-range options raise ValueError naming the option."""
     with pytest.raises(ValueError, match=opt):
         pk.make_filter("pf", pk.omni_robot(), **{opt: value})
+
+
+@pytest.mark.parametrize("floor", [True, False])
+def test_fused_correction_equals_the_textbook_update(floor):
+    """correct() equals log-weights + log(ℓ + 1e-99), log-sum-exp normalization and resample() + gather."""
+    from paperkit.filters.particle import GaussianLikelihood, apply_floor, gather, normalized
+    from paperkit.filters.resampling import effective_sample_size, resample
+    m = pk.omni_robot(noise=NoiseParams(outlier_prob=0.0))
+    sim = pk.simulate(m, 2, runs=5, seed=4, steps=8)
+    flt = pk.make_filter("pf", m, particles=120, resample_threshold=0.5, floor=floor)
+    seeds = [spawn_streams(6, r) for r in range(5)]
+    st = _drive(flt, sim.y[:, :-1], np.broadcast_to(sim.u, (5,) + sim.u.shape), BatchRNG(seeds))[-1]
+    st = flt.predict(st, np.broadcast_to(sim.u[-2], (5, 3)))
+    y = sim.y[:, -1].copy()
+    y[1, :2] += 3.0                                       # far outlier in run 1
+    accept = np.array([True, True, False, True, True])
+    st.rng = BatchRNG(seeds)
+    new = flt.correct(st, y, None, None, accept)
+    logl = apply_floor(GaussianLikelihood(m)(y, st.particles), floor)
+    logw, w = normalized(np.where(accept[:, None], st.logw + logl, st.logw), st.logw, st.w, accept)
+    idx = resample(w, BatchRNG(seeds), "residual")
+    mask = accept & (effective_sample_size(w) < 0.5 * 120 * (1 - 1e-9))
+    assert mask.any() and not mask.all()
+    X = gather(st.particles, np.where(mask[:, None], idx, np.arange(120)))
+    np.testing.assert_array_equal(new.particles, X)
+    np.testing.assert_allclose(new.w, np.where(mask[:, None], 1 / 120, w), rtol=1e-12, atol=1e-300)
+    keep = ~mask
+    np.testing.assert_allclose(new.logw[keep], logw[keep], rtol=1e-12)
+
+
+def test_transition_with_out_gives_the_same_numbers():
+    """A model whose f writes into ``out=`` (the generated robot f) gives exactly the PF's numbers without it."""
+    from dataclasses import replace as dc_replace
+    from functools import partial
+    from paperkit.generated import omni_robot as gen
+    m = pk.omni_robot()
+    f_out = partial(gen.f, **m.robot.codegen_args())
+    m_out = dc_replace(m, f=lambda x, u, out=None: f_out(x, u, out=out))
+    sim = pk.simulate(m, 2, runs=3, seed=6, steps=30)
+    a = pk.make_filter("pf", m, particles=100).run(sim.y, sim.u, horizons=(1, 4), rng=2)
+    b = pk.make_filter("pf", m_out, particles=100).run(sim.y, sim.u, horizons=(1, 4), rng=2)
+    assert pk.make_filter("pf", m_out)._f_out and not pk.make_filter("pf", m)._f_out
+    np.testing.assert_array_equal(a.x, b.x)
+    np.testing.assert_array_equal(a.pred[4], b.pred[4])

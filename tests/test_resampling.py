@@ -134,3 +134,30 @@ def test_normalize_log_weights_extreme():
     assert np.allclose(w[0], np.exp(logw[0] - logsumexp(logw[0])))
     assert np.allclose(dlog[:3], logsumexp(logw[:3], axis=1), rtol=0, atol=1e-9)
     assert np.allclose(w[3], 0.25) and dlog[3] == -np.inf
+
+
+def test_batch_rng_refill_keeps_live_draws_and_the_stream():
+    """BatchRNG: draws still referenced survive a refill, and the numbers follow the refill rule
+    (each refill draws max(chunk, count) from the run's one generator, normals and uniforms mixed)."""
+    chunk = 10
+    rng = BatchRNG([4, 5], chunk=chunk)
+    kept = [rng.standard_normal(4).copy()]
+    alive = rng.standard_normal(4)                       # a view, alive across the refills below
+    snapshot = alive.copy()
+    got_n, got_u = [kept[0], alive], []
+    for k in range(12):
+        got_u.append(rng.random(3).copy())
+        got_n.append(rng.standard_normal(4).copy())
+    np.testing.assert_array_equal(alive, snapshot)
+    for r, seed in enumerate([4, 5]):                    # replay the rule with the bare generator
+        g = np.random.default_rng(seed)
+        normals, uniforms, want_n, want_u = [], [], [], []
+        for kind, count, want in [("n", 4, want_n)] * 2 + [x for _ in range(12) for x in
+                                                           (("u", 3, want_u), ("n", 4, want_n))]:
+            pool = normals if kind == "n" else uniforms
+            if len(pool) < count:
+                pool.extend(g.standard_normal(max(chunk, count)) if kind == "n" else g.random(max(chunk, count)))
+            want.append(np.array(pool[:count]))
+            del pool[:count]
+        np.testing.assert_array_equal(np.concatenate([a[r] for a in got_n]), np.concatenate(want_n))
+        np.testing.assert_array_equal(np.concatenate([a[r] for a in got_u]), np.concatenate(want_u))

@@ -41,7 +41,7 @@ import numpy as np
 
 from .base import Filter, Option
 from .linalg import wrap_angle
-from .resampling import SCHEMES, effective_sample_size, normalize_log_weights, resample
+from .resampling import SCHEMES, ancestors_flat, effective_sample_size, normalize_log_weights, resample
 
 __all__ = ["PF", "ParticleState", "LOG_FLOOR"]
 
@@ -148,6 +148,30 @@ def resample_step(logw, w, arrays, rng, scheme, threshold, accept):
     return np.where(m, -np.log(N), logw), np.where(m, 1.0 / N, w), arrays, mask
 
 
+def _components(X):
+    """Particles (R, N, n) as the component-major array (n, R, N) (a view when X came from the PF)."""
+    Xc = X.transpose(2, 0, 1)
+    return Xc if Xc.flags.c_contiguous else np.ascontiguousarray(Xc)
+
+
+def _particles(Xc):
+    """The (R, N, n) view of component-major particles (n, R, N)."""
+    return Xc.transpose(1, 2, 0)
+
+
+def _mean_c(w, Xc):
+    """Σ_i w_i X_i (R, n) for component-major particles (n, R, N)."""
+    return (Xc.transpose(1, 0, 2) @ w[:, :, None])[..., 0]
+
+
+def _cov_c(w, Xc, m):
+    """Σ_i w_i (X_i − m)(X_i − m)ᵀ (R, n, n), symmetrized, for component-major particles."""
+    D = Xc - m.T[:, :, None]                                  # (n, R, N)
+    Dw = D * w
+    P = Dw.transpose(1, 0, 2) @ D.transpose(1, 2, 0)
+    return 0.5 * (P + np.swapaxes(P, -1, -2))
+
+
 class PF(Filter):
     """SIR particle filter (paper Algorithm 2).
 
@@ -156,6 +180,10 @@ class PF(Filter):
     ``resample_threshold=1.0`` (N_eff/N; 1.0 resamples every step as Algorithm 2 does; ReBEL's demos
     use 0.5 or 1); ``floor=True`` (ReBEL's 1e-99 likelihood floor); ``predict_noise=True`` (horizon
     predictions propagate the cloud with process noise, as the filter's own time update).
+
+    Internally the cloud is stored component-major, (n, R, N), so every per-component operation
+    (f, the noise, the likelihood) runs on contiguous rows; ``state.particles`` is its (R, N, n)
+    view.
     """
 
     name = "pf"
@@ -175,28 +203,48 @@ class PF(Filter):
         m = self.model
         self.N = int(self.options["particles"])
         self._LqT = np.linalg.cholesky(m.Q).T
+        self._q_diag = np.diag(self._LqT).copy() if np.all(self._LqT == np.diag(np.diag(self._LqT))) else None
         self._L0T = np.linalg.cholesky(m.P0).T
         self._lik = GaussianLikelihood(m)
         self._HT = m.H.T.copy()
+        self._f_out = _accepts_out(m.f)
+        # y − h(x) per measurement component as Σ_j H_ij x_j over the nonzero H_ij, and
+        # z = L⁻¹ d over the nonzero entries of L⁻¹ (L = chol(R)); for the robot both are diagonal
+        H = m.H
+        self._h_terms = [[(j, float(H[i, j])) for j in np.flatnonzero(H[i])] for i in range(m.p)]
+        Linv = self._lik.Linv_T.T
+        self._z_terms = [[(k, float(Linv[i, k])) for k in np.flatnonzero(Linv[i])] for i in range(m.p)]
 
     # ---- contract ----------------------------------------------------------------------------
     def initialize(self, x0, rng=None):
         if rng is None:
             raise ValueError(f"{self.name}: initialize needs a BatchRNG (rng=None)")
-        R, N = x0.shape[0], self.N
-        X = x0[:, None, :] + rng.standard_normal((N, self.model.n)) @ self._L0T
+        R, N, n = x0.shape[0], self.N, self.model.n
+        Xc = np.empty((n, R, N))
+        _particles(Xc)[...] = x0[:, None, :] + rng.standard_normal((N, n)) @ self._L0T
         logw = np.full((R, N), -np.log(N))
-        return ParticleState(particles=X, logw=logw, w=np.full((R, N), 1.0 / N), rng=rng,
+        return ParticleState(particles=_particles(Xc), logw=logw, w=np.full((R, N), 1.0 / N), rng=rng,
                              resets=np.zeros(R, int))
 
-    def _propagate(self, X, u, rng, noise=True):
-        Xn = self.model.f(X, u[:, None, :])
+    def _propagate(self, Xc, u, rng, noise=True):
+        """f(X, u) + v for component-major particles; a new (n, R, N) array."""
+        out = np.empty(Xc.shape)
+        if self._f_out:
+            self.model.f(_particles(Xc), u[:, None, :], out=_particles(out))
+        else:
+            _particles(out)[...] = self.model.f(_particles(Xc), u[:, None, :])
         if noise:
-            Xn += rng.standard_normal(X.shape[1:]) @ self._LqT
-        return Xn
+            eps = rng.standard_normal((Xc.shape[2], Xc.shape[0]))          # (R, N, n)
+            if self._q_diag is not None:     # diagonal Q: ε_j·σ_j, equal to ε @ chol(Q)ᵀ exactly
+                for j, s in enumerate(self._q_diag):
+                    out[j] += s * eps[:, :, j]
+            else:
+                out += (eps @ self._LqT).transpose(2, 0, 1)
+        return out
 
     def predict(self, st, u):
-        return replace(st, particles=self._propagate(st.particles, u, st.rng))
+        Xc = _components(st.particles)
+        return replace(st, particles=_particles(self._propagate(Xc, u, st.rng)))
 
     def wants_moments(self):
         return False
@@ -207,24 +255,94 @@ class PF(Filter):
         S = weighted_cov(st.w, Y, y_hat) + self.model.R          # continuous heading: no wrap
         return y_hat, S, None
 
+    def _log_likelihood(self, y, Xc):
+        """log N(wrap(y − H x); 0, R) (R, N) for component-major particles (the class above, fused)."""
+        d = []
+        for i, terms in enumerate(self._h_terms):
+            hx = None
+            for j, h in terms:
+                t = Xc[j] if h == 1.0 else h * Xc[j]
+                hx = t if hx is None else hx + t
+            di = y[:, i, None] - hx
+            if i in self._lik.angles:
+                di -= _TWO_PI * np.round(di * (1.0 / _TWO_PI))
+            d.append(di)
+        q = None
+        for i, terms in enumerate(self._z_terms):
+            zi = None
+            for k, c in terms:
+                t = c * d[k]
+                zi = t if zi is None else zi + t
+            zi *= zi
+            q = zi if q is None else q + zi
+        q *= -0.5
+        q += self._lik.const
+        return q
+
     def correct(self, st, y, nu, aux, accept):
-        logl = apply_floor(self._lik(y, st.particles), self.options["floor"])
-        logw = np.where(accept[:, None], st.logw + logl, st.logw)
-        logw, w = normalized(logw, st.logw, st.w, accept)
-        logw, w, (X,), _ = resample_step(logw, w, [st.particles], st.rng, self.options["resampling"],
-                                         self.options["resample_threshold"], accept)
-        return replace(st, particles=X, logw=logw, w=w)
+        Xc = _components(st.particles)
+        R, N = st.w.shape
+        logl = self._log_likelihood(y, Xc)
+        # w_i ∝ w_i⁻ (ℓ_i + 1e-99) normalized directly in the linear domain, shifted by
+        # c = max_i log w_i⁻ + max(log ℓ_i, log 1e-99) (so nothing overflows and the largest term is 1)
+        a = st.logw + logl
+        if self.options["floor"]:
+            b = st.logw + LOG_FLOOR
+            c = np.maximum(a, b).max(axis=1, keepdims=True)
+            c = np.where(np.isfinite(c), c, 0.0)
+            e = np.exp(a - c)
+            e += np.exp(b - c)
+        else:
+            c = a.max(axis=1, keepdims=True)
+            c = np.where(np.isfinite(c), c, 0.0)
+            e = np.exp(a - c)
+        s = e.sum(axis=1, keepdims=True)
+        alive = s > 0
+        w = np.where(alive, e / np.where(alive, s, 1.0), 1.0 / N)
+        acc = accept[:, None]
+        w = np.where(acc, w, st.w)
+
+        neff = effective_sample_size(w)
+        mask = accept & (neff < self.options["resample_threshold"] * N * (1.0 - 1e-9))
+        flat = ancestors_flat(w, st.rng, self.options["resampling"], checked=True)   # drawn every step
+        if mask.any():
+            if not mask.all():
+                flat = np.where(np.repeat(mask, N), flat, np.arange(R * N))
+            n = Xc.shape[0]
+            Xc = np.take(Xc.reshape(n, R * N), flat, axis=1).reshape(n, R, N)
+        if mask.all():
+            logw = np.full((R, N), -np.log(N))
+            w = np.full((R, N), 1.0 / N)
+        else:
+            # the exact log-weights, for the runs that keep their weights
+            dlog = c + np.log(np.where(alive, s, 1.0))
+            logw = np.where(alive, st.logw + apply_floor(logl, self.options["floor"]) - dlog, -np.log(N))
+            logw = np.where(acc, logw, st.logw)
+            m = mask[:, None]
+            logw = np.where(m, -np.log(N), logw)
+            w = np.where(m, 1.0 / N, w)
+        return replace(st, particles=_particles(Xc), logw=logw, w=w)
 
     def mean(self, st):
-        return weighted_mean(st.w, st.particles)
+        return _mean_c(st.w, _components(st.particles))
 
     def covariance(self, st):
-        return weighted_cov(st.w, st.particles)
+        Xc = _components(st.particles)
+        return _cov_c(st.w, Xc, _mean_c(st.w, Xc))
 
     def predict_mean_ahead(self, st, inputs):
         noise = self.options["predict_noise"]
-        out, X = [], st.particles
+        out, Xc = [], _components(st.particles)
         for u in inputs:
-            X = self._propagate(X, u, st.rng, noise)
-            out.append(weighted_mean(st.w, X))
+            Xc = self._propagate(Xc, u, st.rng, noise)
+            out.append(_mean_c(st.w, Xc))
         return out
+
+
+def _accepts_out(f) -> bool:
+    """Whether the transition f takes an ``out=`` keyword (the generated robot functions do)."""
+    import inspect
+    try:
+        return "out" in inspect.signature(f).parameters
+    except (TypeError, ValueError):
+        return False

@@ -34,7 +34,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["SCHEMES", "resample", "effective_sample_size", "normalize_log_weights"]
+__all__ = ["SCHEMES", "resample", "ancestors_flat", "effective_sample_size", "normalize_log_weights"]
 
 SCHEMES = ("residual", "systematic", "stratified", "multinomial", "residual_multinomial")
 
@@ -85,21 +85,29 @@ def _bincount_rows(idx: np.ndarray, bins: int) -> np.ndarray:
     return np.bincount(flat.ravel(), minlength=R * bins).reshape(R, bins)
 
 
-def _indices_from_counts(counts: np.ndarray) -> np.ndarray:
-    """Index i repeated counts[r, i] times per row (rows must sum to N)."""
-    R, N = counts.shape
-    idx = np.repeat(np.tile(np.arange(N), R), counts.ravel())
-    return idx.reshape(R, N)
-
-
 def resample(w, rng, scheme: str = "residual") -> np.ndarray:
     """Ancestor indices (R, N), sorted per row, for normalized weights ``w`` (R, N).
 
     ``scheme`` is one of :data:`SCHEMES`; ``rng`` is a :class:`paperkit.rng.BatchRNG` with R runs.
     """
+    w = _check_weights(w)
+    R, N = w.shape
+    return ancestors_flat(w, rng, scheme, checked=True).reshape(R, N) - N * np.arange(R)[:, None]
+
+
+def ancestors_flat(w, rng, scheme: str = "residual", checked: bool = False) -> np.ndarray:
+    """Ancestors as indices into the flattened (R·N) particles: row r's are r·N + :func:`resample`'s.
+
+    ``checked=True`` skips the validation of ``w`` (the caller guarantees finite non-negative rows
+    with a positive sum); the weights are still renormalized, so the numbers equal :func:`resample`'s.
+    """
     if scheme not in SCHEMES:
         raise ValueError(f"scheme: unknown resampling scheme {scheme!r}; expected one of {SCHEMES}")
-    w = _check_weights(w)
+    if checked:
+        w = np.asarray(w, dtype=float)
+        w = w / w.sum(axis=1, keepdims=True)
+    else:
+        w = _check_weights(w)
     R, N = w.shape
     if getattr(rng, "runs", R) != R:
         raise ValueError(f"rng: has {rng.runs} runs but w has {R} rows")
@@ -111,7 +119,7 @@ def resample(w, rng, scheme: str = "residual") -> np.ndarray:
     elif scheme == "stratified":
         counts = _grid_counts(_cdf(w), rng.random((N,)), np.full(R, N))
     elif scheme == "multinomial":
-        return _merge_ancestors(_cdf(w), rng.random((N,)))
+        return (_merge_ancestors(_cdf(w), rng.random((N,))) + N * np.arange(R)[:, None]).ravel()
     else:                                                        # residual, residual_multinomial
         U = rng.random((N,))
         Nw = N * w
@@ -122,12 +130,11 @@ def resample(w, rng, scheme: str = "residual") -> np.ndarray:
         if np.any(n_res > 0):
             c = _cdf(np.where(n_res[:, None] > 0, res, 1.0))    # rows without remainder: dummy cdf
             if scheme == "residual":
-                counts = counts + _grid_counts(c, U, n_res)
+                counts += _grid_counts(c, U, n_res)
             else:
                 pos = np.where(np.arange(N) < n_res[:, None], U, 2.0)   # unused draws park past 1
-                extra = _bincount_rows(_merge_ancestors(c, pos), N + 1)[:, :N]
-                counts = counts + extra
-    return _indices_from_counts(counts)
+                counts += _bincount_rows(_merge_ancestors(c, pos), N + 1)[:, :N]
+    return np.repeat(np.arange(R * N), counts.ravel())
 
 
 def effective_sample_size(w) -> np.ndarray:

@@ -2,6 +2,10 @@
 
 The generated functions take NumPy arrays with leading batch dimensions (``x`` (..., 6),
 ``u`` (..., 3), broadcast against each other) and the robot parameters as keyword scalars.
+``out=`` (optional; a tuple of arrays for the functions returning several) is an array of the
+result's shape to write into, possibly a strided view: a particle filter that stores its cloud
+component-major passes the transposed view and gets contiguous per-component writes. ``out`` must
+not overlap ``x`` (the inputs are read after the first output component is written).
 Common subexpressions are eliminated by ``sympy.cse``. The file's header names the sympy version
 and a hash of the derivation source, so a stale file is detected by ``make check-generated`` and
 by the test suite, which regenerate it in memory and compare.
@@ -65,7 +69,8 @@ def _function(name: str, doc: str, matrix, uses_x: bool, uses_u: bool, vector) -
     if uses_u:
         args.append("u")
     params = ", ".join(_PARAM_NAMES[s.name] for s in PARAMETER_SYMBOLS)
-    lines = [f"def {name}({', '.join(args + ['*', params])}):", f'    """{doc}"""']
+    out_arg = "out=None" if len(mats) == 1 else "out=(None,) * %d" % len(mats)
+    lines = [f"def {name}({', '.join(args + ['*', params, out_arg])}):", f'    """{doc}"""']
     if uses_x:
         lines.append("    x = np.asarray(x, dtype=float)")
     if uses_u:
@@ -92,9 +97,17 @@ def _function(name: str, doc: str, matrix, uses_x: bool, uses_u: bool, vector) -
     names = []
     for j, (M, vec) in enumerate(zip(mats, vecs)):
         out = "out" if len(mats) == 1 else f"out{j}"
+        given = "out" if len(mats) == 1 else f"out[{j}]"
         names.append(out)
         shape = f"({M.rows},)" if vec else f"({M.rows}, {M.cols})"
-        lines.append(f"    {out} = np.zeros(batch + {shape})")
+        zeros = any(e == 0 for e in reduced[start:start + len(M)])
+        if len(mats) > 1:
+            lines.append(f"    {out} = {given}")
+        lines.append(f"    if {out} is None:")
+        lines.append(f"        {out} = np.zeros(batch + {shape})")
+        if zeros:
+            lines.append("    else:")
+            lines.append(f"        {out}[...] = 0")
         for idx, expr in enumerate(reduced[start:start + len(M)]):
             if expr == 0:
                 continue
