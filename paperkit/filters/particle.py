@@ -314,13 +314,15 @@ class PF(Filter):
             logw = np.full((R, N), -np.log(N))
             w = np.full((R, N), 1.0 / N)
         else:
-            # the exact log-weights, for the runs that keep their weights
-            dlog = c + np.log(np.where(alive, s, 1.0))
-            logw = np.where(alive, st.logw + apply_floor(logl, self.options["floor"]) - dlog, -np.log(N))
-            logw = np.where(acc, logw, st.logw)
-            m = mask[:, None]
-            logw = np.where(m, -np.log(N), logw)
-            w = np.where(m, 1.0 / N, w)
+            # the exact log-weights, only for the runs that keep their (updated) weights
+            logw = np.full((R, N), -np.log(N))
+            logw[~accept] = st.logw[~accept]
+            keep = accept & ~mask
+            if keep.any():
+                dlog = c[keep] + np.log(np.where(alive[keep], s[keep], 1.0))
+                lw = st.logw[keep] + apply_floor(logl[keep], self.options["floor"]) - dlog
+                logw[keep] = np.where(alive[keep], lw, -np.log(N))
+            w = np.where(mask[:, None], 1.0 / N, w)
         return replace(st, particles=_particles(Xc), logw=logw, w=w)
 
     def mean(self, st):
