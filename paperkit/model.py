@@ -117,7 +117,7 @@ def omni_robot(robot: RobotParams | None = None, noise: NoiseParams | None = Non
 
     H = np.hstack([np.eye(3), np.zeros((3, 3))])
     return StateSpaceModel(
-        name="omni_robot", f=lambda x, u: f(x, u), F=F, H=H, Q=noise.Q(robot.T), R=noise.R(),
+        name="omni_robot", f=lambda x, u, out=None: f(x, u, out=out), F=F, H=H, Q=noise.Q(robot.T), R=noise.R(),
         P0=noise.P0(robot.T), T=robot.T, state_angles=(2,), obs_angles=(2,),
         init_from_measurement=_robot_x0, F_A=F_A, f_and_F=lambda x, u: fF(x, u), robot=robot, noise=noise,
         info={"B": gen.B(**kw), "q_mode": noise.q_mode})
