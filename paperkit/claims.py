@@ -286,7 +286,7 @@ def smoothness_predictions(settings, trajectory: int = 2, runs: int | None = Non
 
 def pf_not_smooth(results, predictions=None) -> dict:
     """Roughness (:func:`roughness`) of the PF's 4-frame predictions over that of the EKF + IF:
-    reproduced if ≥ 2, partly if > 1, else not reproduced. Needs ``predictions``
+    reproduced if ≥ 2, partly if ≥ 1.2 (clearly rougher), else not reproduced. Needs ``predictions``
     (:func:`smoothness_predictions`)."""
     says = "the PF's 4-frame prediction is not smooth, unlike the EKF + IF's (figures PF_4fr, EKF_wIF)"
     if predictions is None or ("pf", False) not in predictions or ("ekf", True) not in predictions:
@@ -297,10 +297,10 @@ def pf_not_smooth(results, predictions=None) -> dict:
     if "truth" in predictions:
         nums["roughness_truth"] = roughness(predictions["truth"])
     ratio = rp / re
-    verdict = "reproduced" if ratio >= 2 else "partly" if ratio > 1 else "not reproduced"
+    verdict = "reproduced" if ratio >= 2 else "partly" if ratio >= 1.2 else "not reproduced"
     return _out(verdict, f"mean squared second difference: PF {rp:.3g} m², EKF + IF {re:.3g} m²"
                 + (f", reference {nums['roughness_truth']:.3g} m²" if "truth" in nums else ""),
-                f"the PF's predictions are {ratio:.1f}× as rough (reproduced from 2×, partly above 1×).", nums, says)
+                f"the PF's predictions are {ratio:.2f}× as rough as the EKF + IF's (reproduced from 2×, partly from 1.2×).", nums, says)
 
 
 def sppf_gmsppf_heading(results, predictions=None) -> dict:

@@ -213,8 +213,11 @@ def provenance_rows(prov: dict) -> list[dict]:
     rows.append({"item": "machine", "value": f"{m.get('platform', '')} ({m.get('cpus', '?')} CPUs)"})
     v = prov.get("versions") or {}
     rows.append({"item": "versions", "value": ", ".join(f"{k} {x}" for k, x in v.items())})
-    if prov.get("study_wall_s") is not None:
-        rows.append({"item": "study wall time", "value": f"{prov['study_wall_s']:.1f} s"})
+    if prov.get("study_filter_time_s") is not None:
+        rows.append({"item": "study: filter time summed over the 19 cells (when computed)",
+                     "value": f"{prov['study_filter_time_s']:.1f} s"})
+    if prov.get("study_load_s") is not None:
+        rows.append({"item": "study: run_study in the report notebook (cache loads)", "value": f"{prov['study_load_s']:.1f} s"})
     for nb, sec in (prov.get("notebook_durations_s") or {}).items():
         rows.append({"item": f"notebook {nb}", "value": f"{sec:.1f} s"})
     return rows
