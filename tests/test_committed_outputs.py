@@ -20,7 +20,7 @@ TABLES = ROOT / "report" / "tables"
 
 def _committed(horizon):
     with open(TABLES / f"table{ {1: 1, 4: 2, 8: 3}[horizon] }_values.csv".replace(" ", "")) as fh:
-        return {row["filter"]: row for row in csv.DictReader(fh)}
+        return {row["name"]: row for row in csv.DictReader(fh)}
 
 
 def test_report_is_the_paper_profile():
