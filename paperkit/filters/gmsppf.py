@@ -44,7 +44,7 @@ from .linalg import gaussian_logpdf, wrap_components
 from .particle import (GaussianLikelihood, _is_bool, _is_int, apply_floor, gather,
                        weighted_cov, weighted_mean)
 from .resampling import SCHEMES, normalize_log_weights, resample
-from .sppf import _real, mixture_moments
+from .sppf import _real, bank_mean_ahead, mixture_moments
 from .ukf import SRUKF, SRUKFState
 
 __all__ = ["GMSPPF", "GMSPPFState"]
@@ -201,22 +201,4 @@ class GMSPPF(Filter):
         return st.P
 
     def predict_mean_ahead(self, st, inputs):
-        R, G, n = st.mu.shape
-        out = []
-        if not self.options["predict_noise"]:
-            x = st.mu.reshape(R * G, n)
-            for u in inputs:
-                x = self.model.f(x, self._uflat(u))
-                out.append(weighted_mean(st.alpha, x.reshape(R, G, n)))
-            return out
-        for j, u in enumerate(inputs):
-            if j == 0:              # the full time update, kept for the next predict(st, u)
-                inner = self._inner_predict(st, u)
-                self._ahead = (st, np.array(u, copy=True), inner)
-                x, S = inner.x, inner.S
-            elif j < len(inputs) - 1:
-                x, S = self.ukf.time_update(x, S, self._uflat(u))
-            else:                   # the last mean needs no factor
-                x = self.ukf._propagate(x, S, self._uflat(u))[0]
-            out.append(weighted_mean(st.alpha, x.reshape(R, G, n)))
-        return out
+        return bank_mean_ahead(self, st, st.mu, st.alpha, inputs)

@@ -213,22 +213,32 @@ class SPPF(Filter):
         return st.P
 
     def predict_mean_ahead(self, st, inputs):
-        R, N, n = st.x.shape
-        out = []
-        if not self.options["predict_noise"]:
-            x = self._flat(st.x, 2)
-            for u in inputs:
-                x = self.model.f(x, self._uflat(u))
-                out.append(weighted_mean(st.w, x.reshape(R, N, n)))
-            return out
-        for j, u in enumerate(inputs):
-            if j == 0:              # the full time update, kept for the next predict(st, u)
-                inner = self._inner_predict(st, u)
-                self._ahead = (st, np.array(u, copy=True), inner)
-                x, S = inner.x, inner.S
-            elif j < len(inputs) - 1:
-                x, S = self.ukf.time_update(x, S, self._uflat(u))
-            else:                   # the last mean needs no factor
-                x = self.ukf._propagate(x, S, self._uflat(u))[0]
-            out.append(weighted_mean(st.w, x.reshape(R, N, n)))
+        return bank_mean_ahead(self, st, st.x, st.w, inputs)
+
+
+def bank_mean_ahead(flt, st, points, weights, inputs):
+    """h-step predicted means of a weighted bank of SR-UKF means (SPPF particles, GMSPPF components).
+
+    With ``predict_noise`` the bank's own SR-UKF time update is iterated: its first step is the full
+    time update the run loop's next ``predict(st, u)`` reuses (cached in ``flt._ahead``), the last
+    needs only the mean. Without it the means are pushed through the noise-free f.
+    """
+    R, M, n = points.shape
+    out = []
+    if not flt.options["predict_noise"]:
+        x = points.reshape(R * M, n)
+        for u in inputs:
+            x = flt.model.f(x, flt._uflat(u))
+            out.append(weighted_mean(weights, x.reshape(R, M, n)))
         return out
+    for j, u in enumerate(inputs):
+        if j == 0:              # the full time update, kept for the next predict(st, u)
+            inner = flt._inner_predict(st, u)
+            flt._ahead = (st, np.array(u, copy=True), inner)
+            x, S = inner.x, inner.S
+        elif j < len(inputs) - 1:
+            x, S = flt.ukf.time_update(x, S, flt._uflat(u))
+        else:                   # the last mean needs no factor
+            x = flt.ukf._propagate(x, S, flt._uflat(u))[0]
+        out.append(weighted_mean(weights, x.reshape(R, M, n)))
+    return out
