@@ -102,10 +102,15 @@ def results_values(results, horizon: int) -> list[dict]:
     return rows
 
 
+def fmt_ci(ci: float) -> str:
+    """A CI half-width with two significant digits (a 4-decimal rounding would print 0.0000)."""
+    return f"{ci:.4f}" if ci >= 1e-3 else f"{ci:.1e}"
+
+
 def _fmt_ours(m: float, ci: float, rank: str, tc: bool) -> str:
     if not np.isfinite(m):
         return ABSENT
-    s = f"{m:.3f}" if tc else (f"{m:.4f} ± {ci:.4f}" if np.isfinite(ci) else f"{m:.4f}")
+    s = f"{m:.3f}" if tc else (f"{m:.4f} ± {fmt_ci(ci)}" if np.isfinite(ci) else f"{m:.4f}")
     return s + SUPERSCRIPT[rank]
 
 

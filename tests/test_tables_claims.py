@@ -241,7 +241,10 @@ def test_markdown_has_headline_table_and_links(pages):
     assert "| " + " | ".join(tables.display_columns()) + " |" in head
     for row in tables.results_table(res, 4):
         assert "| " + " | ".join(row[c] for c in tables.display_columns()) + " |" in head
-    assert "| EKF | 0.0250 ± 0.0000ᵇ | 0.0234ᵇ |" in head
+    ekf = next(r for r in tables.results_table(res, 4) if r[tables.display_columns()[0]] == "EKF")
+    ours = ekf[tables.display_columns()[1]]
+    assert ours.startswith("0.0250 ± ") and ours.endswith("ᵇ") and "0.0000" not in ours   # CI keeps 2 digits
+    assert "| EKF | " + ours + " | 0.0234ᵇ |" in head
     assert "](../figures/demo.png)" in md
     assert "## Claims of §5 and §6" in md and "reproduced" in md
     assert "## Assumptions" in md and "## Errata" in md and "## Provenance" in md
