@@ -85,7 +85,10 @@ def provenance(params: Any = None, **extra) -> dict:
     import numpy
     import scipy
     import sympy
-    status = _git("status", "--porcelain", "--untracked-files=no")
+    # dirty = uncommitted changes to anything but the outputs the pipeline itself writes (a rerun of
+    # `make report` rewrites figures/, report/ and the README's headline before it stamps the next output)
+    status = _git("status", "--porcelain", "--untracked-files=no", "--", ".", ":(exclude)figures",
+                  ":(exclude)report", ":(exclude)README.md")
     info = {
         "commit": _git("rev-parse", "HEAD"),
         "dirty": bool(status) if status is not None else None,
