@@ -283,20 +283,30 @@ def default_cache() -> Path:
 _COST = {"gmsppf": 0, "sppf": 1, "pf": 2, "ukf": 3, "srukf": 4, "cdkf": 5, "srcdkf": 6, "dd2": 7, "dd1": 8, "ekf": 9}
 
 
+def _label(name: str, gate: bool) -> str:
+    return f"{name}{' +IF' if gate else ''}"
+
+
+def _from_cache(s: Settings, cache: Path, kind: str):
+    """({(name, gate): arrays} of the valid cached cells of ``kind``, [(name, gate, path, key)] still to compute)."""
+    found, todo = {}, []
+    for name, gate in s.configs():
+        key = cell_key(s, name, gate, kind)
+        path = _cache_file(cache, s, name, gate, kind)
+        data = load_cell(path, key)
+        if data is None:
+            todo.append((name, gate, path, key))
+        else:
+            found[(name, gate)] = data
+    return found, todo
+
+
 def run_study(s: Settings, cache: Path | None = None, jobs: int | None = None, timing: bool = True,
               progress: bool = True) -> "Results":
     """Run (or load from the cache) every cell, then the timings; returns :class:`Results`."""
     cache = Path(cache) if cache is not None else default_cache()
     t_start = time.perf_counter()
-    cells, todo = {}, []
-    for name, gate in s.configs():
-        key = cell_key(s, name, gate)
-        path = _cache_file(cache, s, name, gate, "rmse")
-        data = load_cell(path, key)
-        if data is None:
-            todo.append((name, gate, path, key))
-        else:
-            cells[(name, gate)] = data
+    cells, todo = _from_cache(s, cache, "rmse")
     prog = _Progress(len(todo), label=f"study[{s.profile}] cells") if (progress and todo) else None
     todo.sort(key=lambda t: _COST.get(t[0], 10))
     jobs = jobs or os.cpu_count() or 1
@@ -305,14 +315,14 @@ def run_study(s: Settings, cache: Path | None = None, jobs: int | None = None, t
             for name, gate, path, key in todo:
                 _compute_and_save(s, name, gate, str(path), key)
                 if prog:
-                    prog.step(f"{name}{' +IF' if gate else ''}")
+                    prog.step(_label(name, gate))
         else:
             with ProcessPoolExecutor(max_workers=min(jobs, len(todo))) as pool:
                 futs = [pool.submit(_compute_and_save, s, n, g, str(p), k) for n, g, p, k in todo]
                 for fut in as_completed(futs):
                     name, gate = fut.result()
                     if prog:
-                        prog.step(f"{name}{' +IF' if gate else ''}")
+                        prog.step(_label(name, gate))
         for name, gate, path, key in todo:
             data = load_cell(path, key)
             if data is None:
@@ -320,22 +330,14 @@ def run_study(s: Settings, cache: Path | None = None, jobs: int | None = None, t
             cells[(name, gate)] = data
     timings = {}
     if timing:
-        tkey_todo = []
-        for name, gate in s.configs():
-            key = cell_key(s, name, gate, "timing")
-            path = _cache_file(cache, s, name, gate, "timing")
-            data = load_cell(path, key)
-            if data is None:
-                tkey_todo.append((name, gate, path, key))
-            else:
-                timings[(name, gate)] = data
+        timings, tkey_todo = _from_cache(s, cache, "timing")
         tprog = _Progress(len(tkey_todo), label=f"study[{s.profile}] timing") if (progress and tkey_todo) else None
         for name, gate, path, key in tkey_todo:        # serial, in this process, nothing else running
             data = {f"tc_{h}": np.array(time_config(s, name, gate, h)) for h in s.horizons}
             save_cell(path, key, data)
             timings[(name, gate)] = data
             if tprog:
-                tprog.step(f"{name}{' +IF' if gate else ''}")
+                tprog.step(_label(name, gate))
     return Results(settings=s, cells=cells, timings=timings, wall=time.perf_counter() - t_start)
 
 
