@@ -48,7 +48,8 @@ from typing import NamedTuple
 import numpy as np
 
 from .base import Filter, Option
-from .linalg import cholesky_or_reset, right_chol_solve, symmetrize, tria, wrap_components
+from .linalg import (cholesky_or_reset, reset_nonfinite, right_chol_solve, symmetrize, tria,
+                     wrap_components)
 from .sigma_points import CentralDifference
 
 __all__ = ["CDKF", "SRCDKF"]
@@ -146,12 +147,7 @@ class _CentralDifferenceCore(Filter):
         return x_post, S_post, K
 
     def _guard(self, S, resets):
-        """A non-finite factor (cannot come from QR of finite numbers) resets to chol(P0)."""
-        bad = ~np.all(np.isfinite(S), axis=(-2, -1))
-        if bad.any():
-            S = np.where(bad[:, None, None], self._S0, S)
-            resets = resets + bad
-        return S, resets
+        return reset_nonfinite(S, self._S0, resets)
 
     def wants_moments(self):
         return True

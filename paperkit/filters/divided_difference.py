@@ -50,7 +50,7 @@ import numpy as np
 
 from .base import Filter, Option
 from .cdkf import H_OPTION
-from .linalg import right_chol_solve, tria, wrap_components
+from .linalg import reset_nonfinite, right_chol_solve, tria, wrap_components
 
 __all__ = ["DD1", "DD2"]
 
@@ -168,12 +168,7 @@ class _DividedDifference(Filter):
                        resets=np.where(accept, resets, st.resets))
 
     def _guard(self, S, resets):
-        """A non-finite factor (cannot come from QR of finite numbers) resets to the factor of P0."""
-        bad = ~np.all(np.isfinite(S), axis=(-2, -1))
-        if bad.any():
-            S = np.where(bad[:, None, None], self._S0, S)
-            resets = resets + bad
-        return S, resets
+        return reset_nonfinite(S, self._S0, resets)
 
     def mean(self, st):
         return st.x

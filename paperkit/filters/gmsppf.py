@@ -44,7 +44,7 @@ from .linalg import gaussian_logpdf, wrap_components
 from .particle import (GaussianLikelihood, _is_bool, _is_int, apply_floor, gather,
                        weighted_cov, weighted_mean)
 from .resampling import SCHEMES, normalize_log_weights, resample
-from .sppf import _real, bank_mean_ahead, mixture_moments
+from .sppf import _real, bank_mean_ahead, bank_moments, mixture_moments
 from .ukf import SRUKF, SRUKFState
 
 __all__ = ["GMSPPF", "GMSPPFState"]
@@ -148,13 +148,7 @@ class GMSPPF(Filter):
         return ym, aux
 
     def moments(self, st):
-        R, G, _ = st.mu.shape
-        ym, aux = self._inner_moments(st)
-        Sy = aux[1]
-        p = ym.shape[-1]
-        y_hat, S = mixture_moments(st.alpha, ym.reshape(R, G, p),
-                                   (Sy @ np.swapaxes(Sy, -1, -2)).reshape(R, G, p, p))
-        return y_hat, S, (ym, aux)
+        return bank_moments(self, st, st.alpha)
 
     def correct(self, st, y, nu, aux, accept):
         R, G, n = st.mu.shape

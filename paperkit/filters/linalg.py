@@ -495,3 +495,16 @@ def inv_small(S):
         inv[..., 2, 2] = a[..., 0, 0] * a[..., 1, 1] - a[..., 0, 1] * a[..., 1, 0]
         return inv / det[..., None, None]
     return np.linalg.inv(S)
+
+
+def reset_nonfinite(S, fallback_factor, resets):
+    """Replace non-finite factors S (R, n, n) by ``fallback_factor`` and count them in ``resets`` (R,).
+
+    QR of finite numbers cannot produce a non-finite factor, so this only fires after an overflow or
+    a NaN upstream; the run then restarts from the fallback (P0) as the paper's reset does.
+    """
+    bad = ~np.all(np.isfinite(S), axis=(-2, -1))
+    if bad.any():
+        S = np.where(bad[:, None, None], fallback_factor, S)
+        resets = resets + bad
+    return S, resets

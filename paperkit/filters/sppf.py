@@ -163,12 +163,7 @@ class SPPF(Filter):
         return ym, aux
 
     def moments(self, st):
-        R, N, _ = st.x.shape
-        ym, aux = self._inner_moments(st)
-        Sy = aux[1]
-        p = ym.shape[-1]
-        y_hat, S = mixture_moments(st.w, ym.reshape(R, N, p), (Sy @ np.swapaxes(Sy, -1, -2)).reshape(R, N, p, p))
-        return y_hat, S, (ym, aux)
+        return bank_moments(self, st, st.w)
 
     def correct(self, st, y, nu, aux, accept):
         R, N, n = st.x.shape
@@ -242,3 +237,14 @@ def bank_mean_ahead(flt, st, points, weights, inputs):
             x = flt.ukf._propagate(x, S, flt._uflat(u))[0]
         out.append(weighted_mean(weights, x.reshape(R, M, n)))
     return out
+
+
+def bank_moments(flt, st, weights):
+    """Predictive measurement moments of a weighted bank of SR-UKFs (SPPF particles, GMSPPF
+    components): the mixture Σ_i w_i N(ŷ_i, S_y,i S_y,iᵀ) moment-matched, for the IF and the NIS."""
+    R, M = weights.shape
+    ym, aux = flt._inner_moments(st)
+    Sy = aux[1]
+    p = ym.shape[-1]
+    y_hat, S = mixture_moments(weights, ym.reshape(R, M, p), (Sy @ np.swapaxes(Sy, -1, -2)).reshape(R, M, p, p))
+    return y_hat, S, (ym, aux)
