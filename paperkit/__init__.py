@@ -15,9 +15,10 @@ from .trajectories import TRAJECTORIES
 
 __version__ = "0.1.0"
 
-from .filters import FILTERS, FilterResult, make_filter
+from .filters import FILTERS, REGISTRY, Filter, FilterResult, describe, make_filter, register
 from . import metrics
 
 __all__ = ["StateSpaceModel", "omni_robot", "linear_gaussian_model", "robot_limits", "Assumption",
            "ASSUMPTIONS", "PAPER", "NoiseParams", "RobotParams", "StudyParams", "assumptions",
-           "Simulation", "simulate", "TRAJECTORIES", "FILTERS", "FilterResult", "make_filter", "metrics"]
+           "Simulation", "simulate", "TRAJECTORIES", "FILTERS", "REGISTRY", "Filter", "FilterResult",
+           "describe", "make_filter", "register", "metrics"]

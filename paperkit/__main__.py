@@ -22,7 +22,6 @@ def _generate(args) -> int:
 
 def _study(args) -> int:
     from . import study
-    from .filters import FILTERS
     filters = tuple(f for f in args.filters.split(",") if f) if args.filters else None
     horizons = tuple(int(h) for h in args.horizons.split(",")) if args.horizons else None
     try:

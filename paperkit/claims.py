@@ -22,15 +22,16 @@ from typing import Callable
 import numpy as np
 
 from . import paper
+from .filters import REGISTRY
 from .metrics import mean_ci
 
 __all__ = ["VERDICTS", "CHECKS", "evaluate", "roughness", "smoothness_predictions", "GAUSSIAN_FILTERS",
            "REAL_TIME_MS"]
 
 VERDICTS = ("reproduced", "partly", "not reproduced", "not testable")
-GAUSSIAN_FILTERS = ("ekf", "dd1", "dd2", "ukf", "cdkf", "srukf", "srcdkf")
+GAUSSIAN_FILTERS = tuple(n for n in paper.FILTER_ORDER if REGISTRY[n].family == "gaussian")
 REAL_TIME_MS = 1000.0 / 30.0          # the frame period, 33.3 ms
-ALL_CONFIGS = 19
+ALL_CONFIGS = sum(1 + REGISTRY[n].paper_gate for n in paper.FILTER_ORDER)   # 19
 L = paper.LABELS
 
 

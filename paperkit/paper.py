@@ -10,11 +10,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from .filters import REGISTRY as _REGISTRY
+
 __all__ = ["Cell", "TABLES", "FILTER_ORDER", "LABELS", "value", "TEXT_CLAIMS"]
 
-FILTER_ORDER = ("ekf", "dd1", "dd2", "ukf", "cdkf", "srukf", "srcdkf", "pf", "gmsppf", "sppf")
-LABELS = {"ekf": "EKF", "dd1": "DD1", "dd2": "DD2", "ukf": "UKF", "cdkf": "CDKF", "srukf": "SR-UKF",
-          "srcdkf": "SR-CDKF", "pf": "PF", "gmsppf": "GMSPPF", "sppf": "SPPF"}
 
 
 @dataclass(frozen=True)
@@ -78,6 +77,11 @@ _T3 = {
 
 TABLES = {h: {name: dict(zip(_COLUMNS, cells)) for name, cells in t.items()}
           for h, t in ((1, _T1), (4, _T2), (8, _T3))}
+
+# The table order and the labels are the registry's (the filter classes carry them); the registry
+# lists the paper's filters in the order of its tables.
+FILTER_ORDER = tuple(n for n in _REGISTRY if n in _T1)
+LABELS = {n: c.label for n, c in _REGISTRY.items()}
 
 
 def value(horizon: int, filter_name: str, column: str) -> float | None:

@@ -34,14 +34,14 @@ from pathlib import Path
 import numpy as np
 
 from . import metrics
-from .filters import FILTERS, make_filter
+from . import filters as _filters
+from .filters import filter_class, make_filter
 from .model import omni_robot
-from .noise import measurement_seeds  # noqa: F401  (documents where the measurement streams come from)
 from .params import NoiseParams, RobotParams, StudyParams
 from .rng import BatchRNG, spawn_streams
 from .simulation import simulate
 
-__all__ = ["PROFILES", "CONFIGS", "Settings", "settings_for", "run_cell", "run_study", "Results",
+__all__ = ["PROFILES", "CONFIGS", "configs", "Settings", "settings_for", "run_cell", "run_study", "Results",
            "code_hash", "FILTER_STREAM"]
 
 FILTER_STREAM = 1          # first spawn key of the filters' own streams (measurements use 0)
@@ -53,10 +53,18 @@ PROFILES = {
                   gmsppf_particles=100, timing_repeats=1),
 }
 
-# the paper's table order; the PF is not combined with the IF (§5)
-CONFIGS = tuple((name, gate) for name in ("ekf", "dd1", "dd2", "ukf", "cdkf", "srukf", "srcdkf", "pf",
-                                          "gmsppf", "sppf")
-                for gate in (True, False) if not (name == "pf" and gate))
+
+
+def configs(names=None) -> tuple:
+    """(name, gate) of every configuration, in the registry's order: each filter with the IF (where
+    the paper ran it so: ``paper_gate``) and without. ``names``: only these filters."""
+    names = _filters.registered() if names is None else tuple(names)
+    return tuple((n, g) for n in _filters.registered() if n in names
+                 for g in ((True, False) if filter_class(n).paper_gate else (False,)))
+
+
+#: The paper's 19 configurations (the PF is not combined with the IF, §5).
+CONFIGS = configs()
 
 
 @dataclass(frozen=True)
@@ -77,10 +85,10 @@ class Settings:
     timing_repeats: int
     robot: RobotParams = field(default_factory=RobotParams)
     noise: NoiseParams = field(default_factory=NoiseParams)
-    filters: tuple = tuple(sorted({n for n, _ in CONFIGS}))
+    filters: tuple = field(default_factory=lambda: _filters.registered())
 
     def configs(self):
-        return tuple((n, g) for n, g in CONFIGS if n in self.filters)
+        return configs(self.filters)
 
     def as_dict(self) -> dict:
         d = dataclasses.asdict(self)
@@ -99,12 +107,10 @@ def settings_for(profile: str = "paper", *, seed: int | None = None, horizons=No
     p = dict(PROFILES[profile])
     p.update(overrides)
     horizons = tuple(base.horizons if horizons is None else horizons)
-    if filters is None:
-        filters = tuple(sorted({n for n, _ in CONFIGS}))
-    filters = tuple(filters)
+    filters = _filters.registered() if filters is None else tuple(filters)
     for n in filters:
-        if n not in FILTERS:
-            raise ValueError(f"filter {n!r} is unknown: expected names from {', '.join(FILTERS)}")
+        if n not in _filters.REGISTRY:
+            raise ValueError(f"filter {n!r} is unknown: expected names from {', '.join(_filters.REGISTRY)}")
     # StudyParams validates runs, horizons, trajectories and the particle counts
     StudyParams(steps=p["steps"], horizons=horizons, runs=p["runs"], trajectories=tuple(p["trajectories"]),
                 particles=p["particles"], sppf_particles=p["sppf_particles"],
@@ -118,14 +124,9 @@ def settings_for(profile: str = "paper", *, seed: int | None = None, horizons=No
 
 
 def filter_options(name: str, s: Settings) -> dict:
-    """Keyword options of filter ``name`` under settings ``s`` (the particle counts of the profile)."""
-    if name == "pf":
-        return {"particles": s.particles}
-    if name == "sppf":
-        return {"particles": s.sppf_particles}
-    if name == "gmsppf":
-        return {"particles": s.gmsppf_particles, "components": s.gmsppf_components}
-    return {}
+    """Keyword options of filter ``name`` under settings ``s``: its class's ``study_options``
+    (option -> field of Settings, e.g. the particle counts of the profile)."""
+    return {opt: getattr(s, fld) for opt, fld in filter_class(name).study_options.items()}
 
 
 _CODE_HASH = None
@@ -177,7 +178,8 @@ def stacked_data(s: Settings):
 
 
 def filter_rng(s: Settings, name: str) -> BatchRNG:
-    fi = FILTERS.index(name)
+    """The filter's own streams, one per (trajectory, run), keyed by its class's fixed ``stream`` id."""
+    fi = filter_class(name).stream
     return BatchRNG([spawn_streams(s.seed, FILTER_STREAM, fi, t, r) for t in s.trajectories for r in range(s.runs)],
                     chunk=1 << 14)
 
@@ -212,7 +214,7 @@ def time_config(s: Settings, name: str, gate: bool, horizon: int) -> float:
                       **filter_options(name, s))
     times = []
     for rep in range(max(1, s.timing_repeats)):
-        rng = BatchRNG([spawn_streams(s.seed, FILTER_STREAM, FILTERS.index(name), 99, rep)])
+        rng = BatchRNG([spawn_streams(s.seed, FILTER_STREAM, filter_class(name).stream, 99, rep)])
         t0 = time.perf_counter()
         flt.run(y, u, horizons=(horizon,), rng=rng)
         times.append(time.perf_counter() - t0)
@@ -279,10 +281,6 @@ def default_cache() -> Path:
     return Path(os.environ.get("PAPERKIT_CACHE", Path(__file__).resolve().parents[1] / ".cache" / "study"))
 
 
-# slowest first, for a balanced pool
-_COST = {"gmsppf": 0, "sppf": 1, "pf": 2, "ukf": 3, "srukf": 4, "cdkf": 5, "srcdkf": 6, "dd2": 7, "dd1": 8, "ekf": 9}
-
-
 def _label(name: str, gate: bool) -> str:
     return f"{name}{' +IF' if gate else ''}"
 
@@ -308,7 +306,7 @@ def run_study(s: Settings, cache: Path | None = None, jobs: int | None = None, t
     t_start = time.perf_counter()
     cells, todo = _from_cache(s, cache, "rmse")
     prog = _Progress(len(todo), label=f"study[{s.profile}] cells") if (progress and todo) else None
-    todo.sort(key=lambda t: _COST.get(t[0], 10))
+    todo.sort(key=lambda t: -filter_class(t[0]).cost)      # slowest first, for a balanced pool
     jobs = jobs or os.cpu_count() or 1
     if todo:
         if jobs == 1:

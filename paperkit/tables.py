@@ -24,7 +24,6 @@ import numpy as np
 from scipy import stats
 
 from . import paper
-from .filters import FILTERS  # noqa: F401  (the names used as row keys)
 
 __all__ = ["COLUMNS", "COLUMN_TITLES", "our_value", "ranks", "results_table", "results_values",
            "display_columns", "rank_agreement", "trajectory_table", "assumptions_table",

@@ -1,28 +1,10 @@
-r"""The filter contract and the shared run loop.
+r"""The filter contract (:class:`Filter`), its options (:class:`Option`), the result
+(:class:`FilterResult`) and the shared run loop (:meth:`Filter.run`).
 
-Every filter, Gaussian or particle, is a subclass of :class:`Filter` that implements four steps on
-a *state* object holding a batch of R runs (DESIGN.md: batch axes lead):
-
-``initialize(x0, rng)``
-    the state at k = 0 from the initial estimate x0 (R, n) and P0.
-``predict(state, u)``
-    the time update with the known input u (R, m): returns the new state (never mutates the old
-    one, so a state can be forked for horizon predictions).
-``moments(state)``
-    the predictive measurement distribution: ``(y_hat (R, p), S (R, p, p), aux)`` with S the
-    innovation covariance *including R*. The Improbability Filter and the NIS use it; ``aux`` is
-    whatever the correction needs again (gains, cross-covariances).
-``correct(state, y, nu, aux, accept)``
-    the measurement update with the measurement y (R, p) and its wrapped innovation ν (R, p)
-    (``None`` when moments were not needed) for the runs where ``accept`` (R,) is True; the other
-    runs keep the predicted state. Where there is no measurement, y holds a finite placeholder.
-
-and ``mean(state)`` / ``covariance(state)``. :meth:`Filter.run` then does, for k = 1 … K−1, the
-time update, the gate, the measurement update, and the h-frame predictions
-:math:`\hat x_{k+h|k}` by iterating the filter's own time update with the known inputs (§5,
-ALGORITHMS.md §11). A NaN measurement means "no measurement": the filter only predicts.
-
-A filter that resets a non-positive-definite covariance counts it in ``state.resets``.
+Every filter of the paper, Gaussian or particle, is a subclass of :class:`Filter` that implements four
+steps on a batch of R runs; its docstring is the contract a new filter fulfils. :meth:`Filter.run`
+does the rest: the time loop, the Improbability Filter, missing measurements, and the h-frame
+predictions (§5).
 """
 
 from __future__ import annotations
@@ -71,16 +53,107 @@ class FilterResult:
         return self.x.shape[0]
 
 
-def _finite(value) -> bool:
-    return np.isfinite(value)
+def options_doc(cls) -> str:
+    """The NumPy-style "Options" section of a filter class: each option, its default, what is allowed
+    and its doc, then the gate options every filter takes."""
+    lines = ["Options", "-------"]
+    for key, opt in cls.OPTIONS.items():
+        lines.append(f"{key} : {opt.allowed}, default {opt.default!r}")
+        if opt.doc:
+            lines.append(f"    {opt.doc}")
+    for key, doc in Filter.GATE_OPTIONS.items():
+        lines.append(f"{key}")
+        lines.append(f"    {doc}")
+    return "\n".join("    " + ln if ln else ln for ln in lines)
 
 
 class Filter:
-    """Base class: subclasses implement initialize, predict, moments, correct, mean, covariance."""
+    """Base class of every filter: the contract a subclass fulfils, and the shared run loop.
+
+    A filter works on a *state* object that holds a batch of R independent runs (batch axes lead:
+    means (R, n), covariances (R, n, n), particles (R, N, n)). :meth:`run` drives it; a subclass
+    implements the steps below and never loops over runs.
+
+    **Facts** (class attributes; the registry :data:`paperkit.filters.REGISTRY` and everything
+    derived from it read them, nothing else lists them):
+
+    ``name``
+        the registry key ("srukf").
+    ``label``
+        the paper's label ("SR-UKF").
+    ``family``
+        ``"gaussian"`` (moments of a Gaussian) or ``"particle"`` (a weighted sample).
+    ``stream``
+        a fixed id of the filter's own random stream: the study seeds filter ``F`` on run ``r``
+        of trajectory ``t`` with ``SeedSequence(seed, spawn_key=(1, F.stream, t, r))``, so adding,
+        removing or reordering filters never changes another filter's numbers. Unique in the
+        registry.
+    ``paper_gate``
+        whether the paper also ran the filter with the Improbability Filter (False: the PF).
+    ``study_options``
+        the options that the study sets from its settings: option name -> field of
+        :class:`paperkit.study.Settings` (the PF: ``{"particles": "particles"}``).
+    ``cost``
+        a relative cost hint (the EKF is 1) that orders the study's work, slowest first.
+    ``OPTIONS``
+        the keyword options, name -> :class:`Option` (default, check, what is allowed, doc).
+    ``uses_rng``
+        True if the filter samples: :meth:`run` then hands it a :class:`paperkit.rng.BatchRNG`.
+
+    **The four steps** (each returns a new state and never mutates its argument, so a state can be
+    forked for the h-frame predictions):
+
+    1. ``initialize(x0, rng)`` — the state at k = 0 from the initial estimates x0 (R, n) and the
+       model's P0; ``rng`` is the BatchRNG (None unless ``uses_rng``).
+    2. ``predict(state, u)`` — the time update with the known input u (R, m).
+    3. ``moments(state)`` — the predictive measurement distribution ``(y_hat (R, p), S (R, p, p),
+       aux)``, S the innovation covariance *including R*; ``aux`` is whatever the correction needs
+       again (gains, cross-covariances). The IF and the NIS use ``y_hat`` and ``S``.
+    4. ``correct(state, y, nu, aux, accept)`` — the measurement update with y (R, p) and its wrapped
+       innovation ν = y − ŷ (R, p), for the runs where ``accept`` (R,) is True; the other runs keep
+       the predicted state. Where a run has no measurement, y holds a finite placeholder. ``nu`` and
+       ``aux`` are None when :meth:`wants_moments` is False and there is no gate.
+
+    and the read-outs ``mean(state)`` (R, n) and ``covariance(state)`` (R, n, n).
+
+    **Optional hooks** (defaults are correct for any filter; override them to be faster):
+
+    * :meth:`predict_mean_ahead` — the means of iterating ``predict`` with a list of inputs (the
+      h-frame predictor, §5).
+    * :attr:`ahead_from` and :meth:`ahead_state` — let :meth:`run` compute every h-frame prediction
+      after the loop, vectorized over time, from the filtered means (``"mean"``) or means and
+      covariances (``"moments"``).
+    * :meth:`innovation_distance` — νᵀ S⁻¹ ν, for a filter that already holds S⁻¹.
+    * :meth:`wants_moments` — whether ``moments`` is needed when there is no gate.
+
+    A filter that resets a non-positive-definite covariance counts it in ``state.resets`` (R,).
+
+    **The loop** (:meth:`run`), for k = 1 … K−1: ``predict``; ``moments``; the gate
+    d² = νᵀS⁻¹ν ≤ τ (eq. IF; a NaN measurement means predict only); ``correct``; the predictions
+    x̂_(k+h)|k by iterating the time update with the known inputs.
+    """
 
     name: ClassVar[str] = "filter"
+    label: ClassVar[str] = "Filter"
+    family: ClassVar[str] = "gaussian"
+    stream: ClassVar[int | None] = None
+    paper_gate: ClassVar[bool] = True
+    study_options: ClassVar[dict[str, str]] = {}
+    cost: ClassVar[float] = 1.0
     OPTIONS: ClassVar[dict[str, Option]] = {}
     uses_rng: ClassVar[bool] = False
+
+    FAMILIES: ClassVar[tuple[str, ...]] = ("gaussian", "particle")
+    GATE_OPTIONS: ClassVar[dict[str, str]] = {
+        "gate": "True: the Improbability Filter (a Mahalanobis gate on the innovation); default False",
+        "gate_threshold": "τ on d² = νᵀS⁻¹ν, a number > 0; default: the χ²_p quantile of gate_probability",
+        "gate_probability": "the χ²_p probability that sets τ, in (0, 1); default 0.999 (τ = 16.27 for p = 3)",
+    }
+
+    def __init_subclass__(cls, **kwargs):
+        super().__init_subclass__(**kwargs)
+        if cls.OPTIONS and "__doc__" in cls.__dict__ and cls.__doc__ and "Options\n    -------" not in cls.__doc__:
+            cls.__doc__ = cls.__doc__.rstrip() + "\n\n" + options_doc(cls)
 
     def __init__(self, model: StateSpaceModel, gate: bool = False, gate_threshold: float | None = None,
                  gate_probability: float | None = None, **options):
@@ -110,26 +183,36 @@ class Filter:
         self._configure()
 
     # ---- to implement ------------------------------------------------------------------------
+    def _missing(self, what: str):
+        return NotImplementedError(f"{type(self).__name__} does not implement {what}(), which the Filter "
+                                   "contract requires (see help(paperkit.filters.Filter))")
+
     def _configure(self) -> None:
-        """Precompute what the options determine (weights, factors)."""
+        """Precompute what the options determine (weights, factors); called at the end of __init__."""
 
     def initialize(self, x0: np.ndarray, rng=None):
-        raise NotImplementedError
+        """Step 1: the state of R runs at k = 0 from x0 (R, n) and the model's P0."""
+        raise self._missing("initialize")
 
     def predict(self, state, u: np.ndarray):
-        raise NotImplementedError
+        """Step 2: the time update with the input u (R, m); returns a new state."""
+        raise self._missing("predict")
 
     def moments(self, state):
-        raise NotImplementedError
+        """Step 3: ``(y_hat (R, p), S (R, p, p) including R, aux)`` of the predicted state."""
+        raise self._missing("moments")
 
     def correct(self, state, y: np.ndarray, nu, aux, accept: np.ndarray):
-        raise NotImplementedError
+        """Step 4: the measurement update of the runs where ``accept`` (R,) is True; returns a new state."""
+        raise self._missing("correct")
 
     def mean(self, state) -> np.ndarray:
-        raise NotImplementedError
+        """The estimate (R, n) of a state."""
+        raise self._missing("mean")
 
     def covariance(self, state) -> np.ndarray:
-        raise NotImplementedError
+        """The covariance (R, n, n) of a state."""
+        raise self._missing("covariance")
 
     def predict_mean_ahead(self, state, inputs: list[np.ndarray]):
         """Means after iterating the time update with each input in turn (the h-step predictor).
@@ -144,7 +227,7 @@ class Filter:
         return out
 
     def innovation_distance(self, nu: np.ndarray, S: np.ndarray, aux) -> np.ndarray:
-        """νᵀ S⁻¹ ν (the NIS and the IF's d_M); a filter that already holds S⁻¹ may override this."""
+        """νᵀ S⁻¹ ν (R,) (the NIS and the IF's d_M); a filter that already holds S⁻¹ may override this."""
         return gating.mahalanobis_sq(nu, S)
 
     def wants_moments(self) -> bool:
@@ -159,7 +242,7 @@ class Filter:
     def ahead_state(self, x: np.ndarray, P: np.ndarray | None):
         """A state with batch (R, k) equal, for predict_mean_ahead, to the filtered states with means
         x (R, k, n) and covariances P (R, k, n, n) (None when ``ahead_from == "mean"``)."""
-        raise NotImplementedError
+        raise self._missing("ahead_state")
 
     # ---- the shared loop ------------------------------------------------------------------------
     def _check_inputs(self, y, u, horizons):

@@ -162,6 +162,10 @@ class SRCDKF(_CentralDifferenceCore):
     """
 
     name = "srcdkf"
+    label = "SR-CDKF"
+    family = "gaussian"
+    stream = 6
+    cost = 4
 
     def initialize(self, x0, rng=None):
         R = x0.shape[0]
@@ -205,6 +209,10 @@ class CDKF(_CentralDifferenceCore):
     """
 
     name = "cdkf"
+    label = "CDKF"
+    family = "gaussian"
+    stream = 4
+    cost = 5
 
     def initialize(self, x0, rng=None):
         R = x0.shape[0]

@@ -186,6 +186,10 @@ class DD1(_DividedDifference):
     """
 
     name = "dd1"
+    label = "DD1"
+    family = "gaussian"
+    stream = 1
+    cost = 2
     second_order = False
 
     def predict_mean_ahead(self, st, inputs):
@@ -205,4 +209,8 @@ class DD2(_DividedDifference):
     """
 
     name = "dd2"
+    label = "DD2"
+    family = "gaussian"
+    stream = 2
+    cost = 3
     second_order = True

@@ -66,6 +66,10 @@ class EKF(Filter):
     """Extended Kalman filter; option ``jacobian='full'`` (default: the exact ∂f/∂x) or ``'A'``."""
 
     name = "ekf"
+    label = "EKF"
+    family = "gaussian"
+    stream = 0
+    cost = 1
     ahead_from = "mean"             # run() predicts ahead after the loop: f iterated on the means
     OPTIONS = {
         "jacobian": Option("full", lambda v: v in ("full", "A"), "'full' or 'A'",

@@ -75,6 +75,11 @@ class GMSPPF(Filter):
     """
 
     name = "gmsppf"
+    label = "GMSPPF"
+    family = "particle"
+    stream = 9
+    study_options = {'particles': 'gmsppf_particles', 'components': 'gmsppf_components'}
+    cost = 100
     uses_rng = True
     OPTIONS = {
         "components": Option(3, _is_int, "an integer >= 1", "mixture components G (ReBEL demos: 3)"),

@@ -187,6 +187,12 @@ class PF(Filter):
     """
 
     name = "pf"
+    label = "PF"
+    family = "particle"
+    stream = 7
+    paper_gate = False          # §5: the PF was not run with the IF
+    study_options = {'particles': 'particles'}
+    cost = 50
     uses_rng = True
     OPTIONS = {
         "particles": Option(600, _is_int, "an integer >= 1", "number of particles N (paper §5: 600)"),

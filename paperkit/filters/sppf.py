@@ -92,6 +92,11 @@ class SPPF(Filter):
     """
 
     name = "sppf"
+    label = "SPPF"
+    family = "particle"
+    stream = 8
+    study_options = {'particles': 'sppf_particles'}
+    cost = 80
     uses_rng = True
     OPTIONS = {
         "particles": Option(20, _is_int, "an integer >= 1", "N; the paper does not say (ASSUMPTIONS)"),

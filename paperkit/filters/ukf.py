@@ -231,6 +231,10 @@ class UKF(_Unscented):
     """
 
     name = "ukf"
+    label = "UKF"
+    family = "gaussian"
+    stream = 3
+    cost = 7
     OPTIONS = {**_OPTIONS, "literal": Option(
         False, lambda v: isinstance(v, (bool, np.bool_)), "True or False",
         "True: every sigma point through f and h, as ReBEL and FilterPy compute them; False: the "
@@ -355,6 +359,10 @@ class SRUKF(_Unscented):
     """
 
     name = "srukf"
+    label = "SR-UKF"
+    family = "gaussian"
+    stream = 5
+    cost = 6
 
     def initialize(self, x0, rng=None):
         x0 = np.asarray(x0, dtype=float)
