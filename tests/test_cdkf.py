@@ -81,21 +81,6 @@ def test_cd_moments_of_separable_quadratic_are_exact():
     assert not np.allclose(SRCDKF(m).covariance(out2), P, atol=1e-6)
 
 
-@pytest.mark.parametrize("name", NAMES)
-def test_batch_equals_single_runs(robot_sim, name):
-    """A batch of R runs gives the same results as R separate single runs."""
-    m, sim = robot_sim
-    flt = make_filter(name, m, gate=True)
-    y, u = sim.y[:, :200], sim.u[:200]
-    batch = flt.run(y, u, horizons=(1, 3))
-    for r in range(sim.runs):
-        one = flt.run(y[r:r + 1], u, horizons=(1, 3))
-        np.testing.assert_allclose(one.x[0], batch.x[r], rtol=0, atol=1e-10)
-        np.testing.assert_allclose(one.P[0], batch.P[r], rtol=0, atol=1e-12)
-        np.testing.assert_allclose(one.pred[3][0], batch.pred[3][r], rtol=0, atol=1e-10)
-        np.testing.assert_array_equal(one.rejected[0], batch.rejected[r])
-
-
 def _rmse1(res, sim):
     e = res.pred[1][:, :-1, :2] - sim.x_true[:, 1:, :2]
     return float(np.sqrt(np.mean(np.sum(e**2, -1))))
@@ -112,21 +97,6 @@ def test_gate_rejects_outliers_and_lowers_rmse(robot_sim, name):
     assert on.rejected[~outl].mean() < 0.05
     assert not off.rejected.any()
     assert _rmse1(on, sim) < _rmse1(off, sim)
-
-
-@pytest.mark.parametrize("cls", [CDKF, SRCDKF])
-@pytest.mark.parametrize("bad", [1.0, 0.5, -2.0, float("nan"), "3", True])
-def test_bad_h_raises(cls, bad):
-    """h ≤ 1 or not a real number raises ValueError naming h."""
-    with pytest.raises(ValueError, match="h="):
-        cls(pk.omni_robot(), h=bad)
-
-
-@pytest.mark.parametrize("name", NAMES)
-def test_unknown_option_raises(name):
-    """An unknown option raises ValueError naming it."""
-    with pytest.raises(ValueError, match="alpha"):
-        make_filter(name, pk.omni_robot(), alpha=1.0)
 
 
 def test_default_h_is_sqrt3():

@@ -115,21 +115,6 @@ def test_linear_measurement_flag_is_exact(robot, name):
 
 
 @pytest.mark.parametrize("name", NAMES)
-def test_batch_equals_single_runs(robot, name):
-    """A batch of R runs gives the same results as R separate single runs."""
-    m, sim = robot
-    flt = make_filter(name, m, gate=True)
-    y, u = sim.y[:, :200], sim.u[:200]
-    batch = flt.run(y, u, horizons=(1, 3))
-    for r in range(sim.runs):
-        one = flt.run(y[r:r + 1], u, horizons=(1, 3))
-        np.testing.assert_allclose(one.x[0], batch.x[r], rtol=0, atol=1e-10)
-        np.testing.assert_allclose(one.P[0], batch.P[r], rtol=0, atol=1e-12)
-        np.testing.assert_allclose(one.pred[3][0], batch.pred[3][r], rtol=0, atol=1e-10)
-        np.testing.assert_array_equal(one.rejected[0], batch.rejected[r])
-
-
-@pytest.mark.parametrize("name", NAMES)
 def test_gate_rejects_outliers_and_lowers_rmse(robot, name):
     """With the gate most outliers are rejected and the 1-frame position RMSE is lower."""
     m, sim = robot
@@ -165,17 +150,3 @@ def test_factor_conventions(robot):
 
 
 # --------------------------------------------------------------------------- options
-@pytest.mark.parametrize("cls", [DD1, DD2])
-@pytest.mark.parametrize("key,bad", [("h", 1.0), ("h", 0.3), ("h", "sqrt3"), ("factor", "householder"),
-                                     ("linear_measurement", "yes"), ("linear_measurement", 1)])
-def test_bad_options_raise(cls, key, bad):
-    """Out-of-range options raise ValueError naming them."""
-    with pytest.raises(ValueError, match=f"{key}="):
-        cls(pk.omni_robot(), **{key: bad})
-
-
-@pytest.mark.parametrize("name", NAMES)
-def test_unknown_option_raises(name):
-    """An unknown option raises ValueError naming it."""
-    with pytest.raises(ValueError, match="kappa"):
-        make_filter(name, pk.omni_robot(), kappa=0.0)

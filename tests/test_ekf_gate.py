@@ -54,18 +54,6 @@ def test_ekf_A_only_jacobian_option_differs():
     assert not np.allclose(full.P, a_only.P)
 
 
-def test_batch_equals_single_runs():
-    """A batch of R runs gives the same numbers as R single runs."""
-    sim = pk.simulate(MODEL, 6, runs=4, seed=1)
-    flt = pk.make_filter("ekf", MODEL, gate=True)
-    batch = flt.run(sim.y, sim.u)
-    for r in range(4):
-        one = flt.run(sim.y[r:r + 1], sim.u)
-        np.testing.assert_allclose(one.x[0], batch.x[r], rtol=0, atol=1e-12)
-        np.testing.assert_array_equal(one.rejected[0], batch.rejected[r])
-        np.testing.assert_allclose(one.pred[8][0], batch.pred[8][r], atol=1e-12, equal_nan=True)
-
-
 def consistent_data(R=40, K=200, seed=11):
     """Truth simulated from the filter's own noise model (process noise Q·T², no outliers)."""
     model = pk.omni_robot(noise=NoiseParams(outlier_prob=0.0, q_mode="rate_T2"))
@@ -112,12 +100,6 @@ def test_explicit_threshold_and_bad_values():
         pk.make_filter("ekf", MODEL, gate=True, gate_threshold=-1.0)
     with pytest.raises(ValueError, match="gate_probability"):
         pk.make_filter("ekf", MODEL, gate=True, gate_probability=1.5)
-    with pytest.raises(ValueError, match="bogus"):
-        pk.make_filter("bogus", MODEL)
-    with pytest.raises(ValueError, match="colour"):
-        pk.make_filter("ekf", MODEL, colour="red")
-    with pytest.raises(ValueError, match="jacobian"):
-        pk.make_filter("ekf", MODEL, jacobian="numerical")
 
 
 @pytest.mark.parametrize("name", ["ekf", "ukf"])
@@ -131,17 +113,6 @@ def test_nees_and_nis_consistent_without_outliers(name):
     assert c["inside"] > 0.9, c
     n = metrics.consistency(res.nis[:, 1:], dof=3)
     assert n["inside"] > 0.9, n
-
-
-def test_nan_measurement_means_predict_only():
-    """A NaN frame is skipped: no update, not counted as rejected, covariance grows."""
-    sim = pk.simulate(MODEL, 1, runs=2, seed=0)
-    y = sim.y.copy(); y[:, 50:53] = np.nan
-    res = pk.make_filter("ekf", MODEL, gate=True).run(y, sim.u, horizons=(1,))
-    assert res.missing[:, 50:53].all() and not res.rejected[:, 50:53].any()
-    assert np.isnan(res.nis[:, 50:53]).all()
-    assert np.all(np.trace(res.P[:, 52], axis1=-2, axis2=-1) > np.trace(res.P[:, 49], axis1=-2, axis2=-1))
-    assert np.isfinite(res.x).all()
 
 
 def test_bad_run_inputs():

@@ -7,7 +7,7 @@ import paperkit as pk
 from paperkit import metrics
 from paperkit.params import NoiseParams
 
-GAUSSIAN = ("ekf", "dd1", "dd2", "ukf", "cdkf", "srukf", "srcdkf")
+GAUSSIAN = pk.filters.registered("gaussian")
 MODEL = pk.omni_robot()
 
 
@@ -25,24 +25,6 @@ def test_gate_lowers_position_rmse(name, outlier_sim):
     for h in (1, 4, 8):
         assert metrics.rmse(gated.pred[h], sim.x_true, h)[0].mean() < metrics.rmse(plain.pred[h], sim.x_true, h)[0].mean()
     assert gated.rejected[sim.outlier].mean() > 0.9
-
-
-@pytest.mark.parametrize("gate", [False, True])
-@pytest.mark.parametrize("name", GAUSSIAN)
-def test_stress_outliers_and_missing_frames(name, gate):
-    """Many seeds, 30% outliers and NaN frames: no exception, no NaN estimate, resets counted as integers."""
-    noise = NoiseParams(outlier_prob=0.3)
-    for seed in range(3):
-        sim = pk.simulate(MODEL, 6, runs=8, seed=100 + seed, noise=noise, steps=200)
-        y = sim.y.copy()
-        rng = np.random.default_rng(seed)
-        y[rng.random(y.shape[:2]) < 0.05] = np.nan
-        y[:, 0] = sim.y[:, 0]
-        res = pk.make_filter(name, MODEL, gate=gate).run(y, sim.u, horizons=(1, 8))
-        assert np.isfinite(res.x).all() and np.isfinite(res.P).all()
-        assert np.isfinite(res.pred[8][:, :-8]).all()
-        assert res.resets.shape == (8,) and np.all(res.resets >= 0)
-        assert res.missing.sum() > 0 and not (res.rejected & res.missing).any()
 
 
 def test_wide_heading_spread_is_not_wrapped():

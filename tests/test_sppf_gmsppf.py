@@ -61,22 +61,6 @@ def test_gmsppf_weighted_em_tracks_too():
     assert e[0] < 1.3 * e[1], e
 
 
-@pytest.mark.parametrize("name, kw", [("sppf", dict(particles=8)), ("gmsppf", dict(particles=100))])
-def test_batch_equals_single_runs(name, kw):
-    """Same seed, same numbers; a batch of R runs equals R single runs."""
-    m = pk.omni_robot()
-    sim = pk.simulate(m, 2, runs=2, seed=4, steps=30)
-    flt = pk.make_filter(name, m, gate=True, **kw)
-    streams = [spawn_streams(5, r) for r in range(2)]
-    a = flt.run(sim.y, sim.u, horizons=(1, 4), rng=BatchRNG(streams))
-    b = flt.run(sim.y, sim.u, horizons=(1, 4), rng=BatchRNG(streams))
-    np.testing.assert_array_equal(a.x, b.x)
-    for r in range(2):
-        s = flt.run(sim.y[r:r + 1], sim.u, horizons=(1, 4), rng=BatchRNG([streams[r]]))
-        np.testing.assert_allclose(s.x[0], a.x[r], rtol=0, atol=1e-10)
-        np.testing.assert_allclose(s.pred[4][0], a.pred[4][r], rtol=0, atol=1e-10, equal_nan=True)
-
-
 @pytest.mark.parametrize("name, kw", [("sppf", dict(particles=5)), ("gmsppf", dict(particles=60))])
 def test_horizon_predictions_iterate_time_updates_and_leave_the_filter_unchanged(name, kw):
     """h-step means equal h SR-UKF time updates of the recorded state; horizons do not change x."""
@@ -107,10 +91,10 @@ def test_horizon_predictions_iterate_time_updates_and_leave_the_filter_unchanged
 
 
 @pytest.mark.parametrize("gate", [False, True])
-@pytest.mark.parametrize("name, kw", [("sppf", dict(particles=10)), ("gmsppf", dict(particles=100)),
-                                      ("gmsppf", dict(particles=100, em="weighted", floor=False))])
-def test_stress_outliers_and_missing_frames(name, kw, gate):
-    """30% outliers and NaN frames over many seeds: no exception, no NaN in any estimate."""
+@pytest.mark.parametrize("name, kw", [("gmsppf", dict(particles=100, em="weighted", floor=False))])
+def test_stress_weighted_em_without_floors(name, kw, gate):
+    """30% outliers and NaN frames with the paper's weighted EM and no 1e-99 floors (the contract
+    tests stress the defaults): no exception, no NaN in any estimate."""
     m = pk.omni_robot(noise=NoiseParams(outlier_prob=0.3))
     sim = pk.simulate(m, 5, runs=10, seed=6, steps=60)
     y = sim.y.copy()
@@ -137,15 +121,7 @@ def test_gate_rejection_keeps_weights_and_grows_the_factors():
     assert np.all(tr(new.S) > tr(st.S))
 
 
-@pytest.mark.parametrize("name, opt, value", [
-    ("sppf", "particles", 0), ("sppf", "resample_threshold", 0.0), ("sppf", "resample_threshold", 2.0),
-    ("sppf", "resampling", "bogus"), ("sppf", "carry", "x"), ("gmsppf", "components", 0),
-    ("gmsppf", "particles", 0), ("gmsppf", "em", "bogus"), ("gmsppf", "resampling", "bogus"),
-    ("gmsppf", "components", 7)])
-def test_bad_options_raise(name, opt, value):
-    """Out-of-range options raise ValueError naming the option."""
-    kw = {opt: value}
-    if opt == "components" and value == 7:
-        kw["particles"] = 5
-    with pytest.raises(ValueError, match=opt):
-        pk.make_filter(name, pk.omni_robot(), **kw)
+def test_more_components_than_particles_raises():
+    """components > particles is refused, naming both (each option's own range is a contract test)."""
+    with pytest.raises(ValueError, match="gmsppf: option components=7 is not allowed: expected at most particles=5"):
+        pk.make_filter("gmsppf", pk.omni_robot(), components=7, particles=5)

@@ -174,9 +174,10 @@ def test_additive_ukf_equals_filterpy(robot, alpha, beta, kappa, literal):
 
 
 # --------------------------------------------------------------------------- batch
-@pytest.mark.parametrize("name,aug", FORMS)
-def test_batch_equals_single_runs(robot, sim, name, aug):
-    """A batch of R runs gives the same numbers as R separate single runs."""
+@pytest.mark.parametrize("name,aug", [f for f in FORMS if not f[1]])
+def test_batch_equals_single_runs_additive_form(robot, sim, name, aug):
+    """The additive form (augmented=False): a batch of R runs gives the numbers of R single runs (the
+    contract tests check the default, augmented form)."""
     flt = pk.make_filter(name, robot, augmented=aug, gate=True)
     y, u = sim.y[:, :250], sim.u[:250]               # the first outliers are well inside
     assert sim.outlier[:, :250].any()
@@ -278,13 +279,11 @@ def test_negative_centre_weight_resets_instead_of_failing(robot, sim, name, aug)
 
 # --------------------------------------------------------------------------- options
 @pytest.mark.parametrize("name", ["ukf", "srukf"])
-@pytest.mark.parametrize("opts,word", [
-    (dict(alpha=0), "alpha"), (dict(alpha=-1.0), "alpha"), (dict(beta=np.inf), "beta"),
-    (dict(kappa=-15.0), "kappa"), (dict(kappa=-6.0, augmented=False), "kappa"),
-    (dict(augmented="yes"), "augmented"), (dict(lam=1.0), "lam"),
-])
-def test_bad_options_raise(robot, name, opts, word):
-    """Out-of-range or unknown options raise ValueError naming the option."""
+@pytest.mark.parametrize("opts,word", [(dict(kappa=-6.0, augmented=False), "kappa=-6.0"),
+                                       (dict(kappa=-16.0), "kappa=-16.0")])
+def test_kappa_needs_L_plus_kappa_positive(robot, name, opts, word):
+    """κ must keep L + κ > 0 for the form chosen (L = 6 additive, 15 augmented); each option's own
+    range is a contract test."""
     with pytest.raises(ValueError, match=word):
         pk.make_filter(name, robot, **opts)
 

@@ -44,8 +44,8 @@ from .linalg import gaussian_logpdf, wrap_components
 from .particle import (GaussianLikelihood, _is_bool, _is_int, apply_floor, gather,
                        weighted_cov, weighted_mean)
 from .resampling import SCHEMES, normalize_log_weights, resample
-from .sppf import _real, bank_mean_ahead, bank_moments, mixture_moments
-from .ukf import SRUKF, SRUKFState
+from .sppf import _real, bank_mean_ahead, bank_moments, inner_srukf, mixture_moments
+from .ukf import SRUKFState
 
 __all__ = ["GMSPPF", "GMSPPFState"]
 
@@ -55,8 +55,8 @@ class GMSPPFState:
     alpha: np.ndarray         # (R, G)
     mu: np.ndarray            # (R, G, n)
     S: np.ndarray             # (R, G, n, n) lower factors
-    est: np.ndarray           # (R, n)
-    P: np.ndarray             # (R, n, n)
+    est: np.ndarray | None    # (R, n) filtered moments; None after predict (computed on demand)
+    P: np.ndarray | None      # (R, n, n)
     rng: Any
     resets: np.ndarray        # (R,)
     inner: Any = None         # predicted SRUKFState over the flat batch (R*G)
@@ -104,7 +104,7 @@ class GMSPPF(Filter):
         if self.G > self.N:
             raise ValueError(f"{self.name}: option components={self.G} is not allowed: expected at most "
                              f"particles={self.N}")
-        self.ukf = SRUKF(m, alpha=self.options["alpha"], beta=self.options["beta"], kappa=self.options["kappa"])
+        self.ukf = inner_srukf(self)
         self._lik = GaussianLikelihood(m)
         self._L0T = np.linalg.cholesky(m.P0).T
         self._floor = 1e-99 if self.options["floor"] else None
@@ -146,7 +146,7 @@ class GMSPPF(Filter):
         resets = st.resets + inner.resets.reshape(R, G).sum(axis=1)
         inner = replace(inner, resets=np.zeros(R * G, int))
         return replace(st, inner=inner, mu=inner.x.reshape(R, G, n), S=inner.S.reshape(R, G, n, n),
-                       resets=resets)
+                       resets=resets, est=None, P=None)
 
     def _inner_moments(self, st):
         ym, _, aux = self.ukf.moments(st.inner)
@@ -193,11 +193,17 @@ class GMSPPF(Filter):
                        S=np.where(a1[..., None, None], S, st.S), est=np.where(a1, est_s, est_m),
                        P=np.where(a1[..., None], P_s, P_m), resets=resets, inner=None, w=w)
 
+    def _moments_of(self, st):
+        """(mean, covariance) of the state: stored after a correction, of the mixture after a prediction."""
+        if st.est is None:
+            return mixture_moments(st.alpha, st.mu, st.S @ np.swapaxes(st.S, -1, -2))
+        return st.est, st.P
+
     def mean(self, st):
-        return st.est
+        return self._moments_of(st)[0]
 
     def covariance(self, st):
-        return st.P
+        return self._moments_of(st)[1]
 
     def predict_mean_ahead(self, st, inputs):
         return bank_mean_ahead(self, st, st.mu, st.alpha, inputs)

@@ -63,14 +63,23 @@ class SPPFState:
     S: np.ndarray             # (R, N, n, n) their lower factors
     logw: np.ndarray          # (R, N)
     w: np.ndarray             # (R, N)
-    est: np.ndarray           # (R, n) the estimate (weighted mean before resampling)
-    P: np.ndarray             # (R, n, n) its covariance
+    est: np.ndarray | None    # (R, n) the estimate (weighted mean before resampling); None after predict
+    P: np.ndarray | None      # (R, n, n) its covariance (None after predict: computed on demand)
     rng: Any
     resets: np.ndarray        # (R,) SR-UKF factor resets, summed over particles
     inner: Any = None         # predicted SRUKFState over the flat batch (R*N) after predict()
     x_prev: Any = None        # (R, N, n) the points before predict (for the transition prior)
     u: Any = None             # (R, m) the input of the last predict
     m: Any = None             # (R, N, n) proposal means of the last update (introspection)
+
+
+def inner_srukf(flt) -> SRUKF:
+    """The SR-UKF inside an SPPF or GMSPPF, built from its alpha, beta, kappa; an option it refuses
+    is reported under the outer filter's name."""
+    try:
+        return SRUKF(flt.model, alpha=flt.options["alpha"], beta=flt.options["beta"], kappa=flt.options["kappa"])
+    except ValueError as exc:
+        raise ValueError(str(exc).replace(f"{SRUKF.name}:", f"{flt.name}:", 1)) from None
 
 
 def mixture_moments(w, mu, C, angles=()):
@@ -115,8 +124,7 @@ class SPPF(Filter):
     def _configure(self):
         m = self.model
         self.N = int(self.options["particles"])
-        self.ukf = SRUKF(m, alpha=self.options["alpha"], beta=self.options["beta"],
-                         kappa=self.options["kappa"])
+        self.ukf = inner_srukf(self)
         self._lik = GaussianLikelihood(m)
         Lq = np.linalg.cholesky(m.Q)
         self._LqinvT = np.linalg.inv(Lq).T
@@ -161,7 +169,7 @@ class SPPF(Filter):
         resets = st.resets + inner.resets.reshape(R, N).sum(axis=1)
         inner = replace(inner, resets=np.zeros(R * N, int))
         return replace(st, inner=inner, x_prev=st.x, u=u, x=inner.x.reshape(R, N, n),
-                       S=inner.S.reshape(R, N, n, n), resets=resets)
+                       S=inner.S.reshape(R, N, n, n), resets=resets, est=None, P=None)
 
     def _inner_moments(self, st):
         ym, _, aux = self.ukf.moments(st.inner)
@@ -206,11 +214,18 @@ class SPPF(Filter):
         return replace(st, x=x_new, S=S_new, logw=logw, w=w, est=est, P=P, resets=resets,
                        inner=None, x_prev=None, u=None, m=m)
 
+    def _moments_of(self, st):
+        """(mean, covariance) of the state: stored after a correction, of the weighted bank of
+        Gaussians N(x_i, S_i S_iᵀ) after a prediction."""
+        if st.est is None:
+            return mixture_moments(st.w, st.x, st.S @ np.swapaxes(st.S, -1, -2))
+        return st.est, st.P
+
     def mean(self, st):
-        return st.est
+        return self._moments_of(st)[0]
 
     def covariance(self, st):
-        return st.P
+        return self._moments_of(st)[1]
 
     def predict_mean_ahead(self, st, inputs):
         return bank_mean_ahead(self, st, st.x, st.w, inputs)
