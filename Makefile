@@ -25,6 +25,7 @@ $(STAMP): environment.lock pyproject.toml
 	$(PY) -m pip install --quiet --require-hashes --no-deps -r environment.lock
 	$(PY) -m pip install --quiet --no-deps --no-build-isolation -e .
 	$(PY) -m ipykernel install --sys-prefix --name python3 > /dev/null
+	@$(PY) -c "from paperkit.filters import compiled; print(f'compiled kernels ready in {compiled.warm():.1f} s')"
 	@touch $(STAMP)
 
 lock:  ## recompile environment.lock from requirements.in (needs pip-tools)

@@ -26,6 +26,19 @@ CONFIGS = [(n, g) for n in NAMES for g in ((False, True) if filters.filter_class
 ids = [f"{n}{'+IF' if g else ''}" for n, g in CONFIGS]
 
 
+def _backends(name):
+    """The NumPy reference, and the compiled kernel where the filter has one for the robot."""
+    return ("numpy", "numba") if pk.make_filter(name, MODEL, **study.filter_options(name, study.settings_for("smoke"))
+                                                 ).compiled_unavailable() is None else ("numpy",)
+
+
+#: (name, gate, backend) for every configuration on every backend it runs on
+RUNS = [(n, g, b) for n, g in CONFIGS for b in _backends(n)]
+run_ids = [f"{n}{'+IF' if g else ''}-{b}" for n, g, b in RUNS]
+BY_NAME = [(n, b) for n in NAMES for b in _backends(n)]
+name_ids = [f"{n}-{b}" for n, b in BY_NAME]
+
+
 def small(name: str) -> dict:
     """The smoke profile's options of a filter (its particle counts)."""
     return study.filter_options(name, SMOKE)
@@ -144,11 +157,11 @@ def test_missing_steps_raise_naming_the_class():
 
 
 # ----------------------------------------------------------------------------------- the run loop
-@pytest.mark.parametrize("name, gate", CONFIGS, ids=ids)
-def test_batch_equals_single_runs(sim, name, gate):
+@pytest.mark.parametrize("name, gate, backend", RUNS, ids=run_ids)
+def test_batch_equals_single_runs(sim, name, gate, backend):
     """A batch of R runs gives the numbers of R single runs (each with its own stream)."""
     cls = filters.filter_class(name)
-    flt = pk.make_filter(name, MODEL, gate=gate, **small(name))
+    flt = pk.make_filter(name, MODEL, gate=gate, backend=backend, **small(name))
     R = sim.runs
     batch = flt.run(sim.y, sim.u, horizons=(1, 4), rng=rng_for(cls, R))
     for r in range(R):
@@ -161,11 +174,11 @@ def test_batch_equals_single_runs(sim, name, gate):
         np.testing.assert_array_equal(one.resets[0], batch.resets[r])
 
 
-@pytest.mark.parametrize("name, gate", CONFIGS, ids=ids)
-def test_same_seed_same_numbers(sim, name, gate):
+@pytest.mark.parametrize("name, gate, backend", RUNS, ids=run_ids)
+def test_same_seed_same_numbers(sim, name, gate, backend):
     """The same seed gives the same numbers bit for bit; a filter that samples gives others with another seed."""
     cls = filters.filter_class(name)
-    flt = pk.make_filter(name, MODEL, gate=gate, **small(name))
+    flt = pk.make_filter(name, MODEL, gate=gate, backend=backend, **small(name))
     a = flt.run(sim.y, sim.u, horizons=(4,), rng=rng_for(cls, sim.runs, seed=5))
     b = flt.run(sim.y, sim.u, horizons=(4,), rng=rng_for(cls, sim.runs, seed=5))
     np.testing.assert_array_equal(a.x, b.x)
@@ -197,18 +210,19 @@ def _by_hand(flt, y, u, rng):
     return np.stack(xs, 1), np.stack(xp, 1)
 
 
-@pytest.mark.parametrize("name", NAMES)
-def test_nan_frame_means_predict_only(sim, name):
+@pytest.mark.parametrize("name, backend", BY_NAME, ids=name_ids)
+def test_nan_frame_means_predict_only(sim, name, backend):
     """A NaN measurement means predict only: the estimate is the predicted mean, the frame is marked
     missing, not rejected, with NaN NIS; run() equals the contract's steps taken by hand."""
     cls = filters.filter_class(name)
     y = sim.y.copy()
     y[:, 20:23] = np.nan                  # every run misses three frames
     y[1, 40] = np.nan                     # one run misses one frame
-    flt = pk.make_filter(name, MODEL, **small(name))
+    flt = pk.make_filter(name, MODEL, backend=backend, **small(name))
     res = flt.run(y, sim.u, horizons=(), rng=rng_for(cls, sim.runs))
     u = np.broadcast_to(sim.u, (sim.runs,) + sim.u.shape)
-    xs, xp = _by_hand(flt, y, u, rng_for(cls, sim.runs))
+    ref = pk.make_filter(name, MODEL, backend="numpy", **small(name))          # the steps are NumPy's
+    xs, xp = _by_hand(ref, y, u, rng_for(cls, sim.runs))
     np.testing.assert_allclose(res.x, xs, rtol=0, atol=1e-10)
     miss = ~np.isfinite(y).all(-1)
     np.testing.assert_array_equal(res.missing, miss)
@@ -219,11 +233,11 @@ def test_nan_frame_means_predict_only(sim, name):
     assert np.isfinite(res.nis[measured]).all() or cls.family == "particle"
 
 
-@pytest.mark.parametrize("name, gate", CONFIGS, ids=ids)
-def test_result_shapes_dtypes_and_predictions_past_the_end(sim, name, gate):
+@pytest.mark.parametrize("name, gate, backend", RUNS, ids=run_ids)
+def test_result_shapes_dtypes_and_predictions_past_the_end(sim, name, gate, backend):
     """FilterResult has the documented shapes and dtypes; x_(k+h)|k is NaN exactly where k + h ≥ K."""
     cls = filters.filter_class(name)
-    flt = pk.make_filter(name, MODEL, gate=gate, **small(name))
+    flt = pk.make_filter(name, MODEL, gate=gate, backend=backend, **small(name))
     R, K, n = sim.runs, sim.y.shape[1], MODEL.n
     res = flt.run(sim.y, sim.u, horizons=(1, 4), rng=rng_for(cls, R))
     assert isinstance(res, FilterResult) and res.name == name and res.gate == gate and res.runs == R
@@ -244,12 +258,12 @@ def test_result_shapes_dtypes_and_predictions_past_the_end(sim, name, gate):
     np.testing.assert_array_equal(lean.pred[4], flt.run(sim.y, sim.u, horizons=(4,), rng=rng_for(cls, R)).pred[4])
 
 
-@pytest.mark.parametrize("name, gate", CONFIGS, ids=ids)
-def test_stress_outliers_and_missing_frames(name, gate):
+@pytest.mark.parametrize("name, gate, backend", RUNS, ids=run_ids)
+def test_stress_outliers_and_missing_frames(name, gate, backend):
     """30% outliers and NaN frames (a block and 5% at random) on two seeds: no exception, no NaN
     estimate or prediction, missing frames counted exactly and never counted as rejected."""
     cls = filters.filter_class(name)
-    flt = pk.make_filter(name, MODEL, gate=gate, **small(name))
+    flt = pk.make_filter(name, MODEL, gate=gate, backend=backend, **small(name))
     for seed in (6, 7):
         sim = pk.simulate(MODEL, 5, runs=6, seed=seed, steps=100, noise=NoiseParams(outlier_prob=0.3))
         y = sim.y.copy()
@@ -292,3 +306,5 @@ def test_bad_options_raise_naming_them(name):
             assert msg.startswith(f"{name}: option {key}={bad!r} is not allowed: expected "), msg
     with pytest.raises(ValueError, match=f"{name}: unknown option 'colour'"):
         cls(MODEL, colour="red")
+    with pytest.raises(ValueError, match=f"{name}: backend='fortran' is not allowed"):
+        cls(MODEL, backend="fortran", **small(name))

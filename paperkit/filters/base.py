@@ -148,6 +148,8 @@ class Filter:
         "gate": "True: the Improbability Filter (a Mahalanobis gate on the innovation); default False",
         "gate_threshold": "τ on d² = νᵀS⁻¹ν, a number > 0; default: the χ²_p quantile of gate_probability",
         "gate_probability": "the χ²_p probability that sets τ, in (0, 1); default 0.999 (τ = 16.27 for p = 3)",
+        "backend": "'auto' (compiled where a kernel exists for the model and options, else NumPy), "
+                   "'numba' or 'numpy'; default 'auto'",
     }
 
     def __init_subclass__(cls, **kwargs):
@@ -156,7 +158,7 @@ class Filter:
             cls.__doc__ = cls.__doc__.rstrip() + "\n\n" + options_doc(cls)
 
     def __init__(self, model: StateSpaceModel, gate: bool = False, gate_threshold: float | None = None,
-                 gate_probability: float | None = None, **options):
+                 gate_probability: float | None = None, backend: str = "auto", **options):
         if not isinstance(model, StateSpaceModel):
             raise TypeError(f"model: expected a paperkit StateSpaceModel, got {type(model).__name__}")
         if not isinstance(gate, (bool, np.bool_)):
@@ -181,6 +183,17 @@ class Filter:
         self.threshold = gating.gate_threshold(model.p, gate_probability, gate_threshold) if (
             gate or gate_threshold is not None or gate_probability is not None) else None
         self._configure()
+        from . import compiled
+        self.backend = compiled.resolve_backend(self, backend, self.compiled_unavailable())
+
+    def compiled_unavailable(self) -> str | None:
+        """Why this filter, with its model and options, cannot run compiled (None: it can, through
+        :meth:`_run_compiled`). The default: it has no compiled kernel."""
+        return f"{self.name} has no compiled kernel"
+
+    def _run_compiled(self, y, u, horizons, x0, rng, store_covariance):
+        """The whole run in compiled code: ``(x, P or None, pred {h: array}, rejected, nis, resets)``."""
+        raise self._missing("_run_compiled")
 
     # ---- to implement ------------------------------------------------------------------------
     def _missing(self, what: str):
@@ -281,6 +294,12 @@ class Filter:
             rng = _as_batch_rng(rng, R)
         t0 = time.perf_counter()
         x0 = self.model.x0(y[:, 0]) if x0 is None else np.broadcast_to(np.asarray(x0, float), (R, n))
+        if self.backend == "numba":
+            xs, Ps, pred, rejected, nis, resets = self._run_compiled(y, u, horizons, np.array(x0, dtype=float),
+                                                                    rng, store_covariance)
+            return FilterResult(name=self.name, gate=self.gate, threshold=self.threshold, x=xs, P=Ps, pred=pred,
+                                rejected=rejected, missing=~np.isfinite(y).all(axis=-1), nis=nis,
+                                resets=resets, elapsed=time.perf_counter() - t0, options=dict(self.options))
         state = self.initialize(np.array(x0, dtype=float), rng)
         H = max(horizons) if horizons else 0
         # predictions after the loop, vectorized over time, when the filtered state can be rebuilt

@@ -136,6 +136,28 @@ class EKF(Filter):
             x, P = np.where(a, x, st.x), np.where(a[..., None], P, st.P)
         return GaussianState(x=x, P=P, resets=st.resets)
 
+    def compiled_unavailable(self):
+        from . import compiled
+        if self.options["jacobian"] != "full":
+            return "the kernel uses the full Jacobian (jacobian='full')"
+        return compiled.supports_model(self.model)
+
+    def _run_compiled(self, y, u, horizons, x0, rng, store_covariance):
+        from . import compiled
+        m = self.model
+        R, K, _ = y.shape
+        hs = np.array(horizons, dtype=np.int64)
+        xs = np.empty((R, K, m.n))
+        Ps = np.empty((R, K, m.n, m.n)) if store_covariance else np.empty((0, 0, 0, 0))
+        pred = np.full((len(hs), R, K, m.n), np.nan)
+        rejected = np.zeros((R, K), bool)
+        nis = np.full((R, K), np.nan)
+        compiled.ekf_run(y, np.ascontiguousarray(u), x0, m.P0, m.Q, m.R, compiled.model_params(m), self.gate,
+                         np.inf if self.threshold is None else float(self.threshold), hs, xs, Ps, pred,
+                         rejected, nis, store_covariance)
+        return (xs, Ps if store_covariance else None, {h: pred[i] for i, h in enumerate(horizons)},
+                rejected, nis, np.zeros(R, int))
+
     def mean(self, st):
         return st.x
 

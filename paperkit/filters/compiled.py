@@ -1,0 +1,245 @@
+r"""Compiled kernels: whole runs of a filter in one call, the time loop and the loop over runs inside
+compiled code (numba).
+
+Each kernel is the filter's step written once, for ONE run, as textbook code on small arrays
+(``x = f(x, u)``, ``P = F P Fᵀ + Q``), inside the loop over time and runs. The model enters
+through its scalar generated code (:mod:`paperkit.generated.omni_robot_scalar`, printed by sympy
+from the same derivation as the NumPy functions), so a kernel exists for the omni robot model; any
+other model runs on the NumPy implementation, which stays the tested reference: a compiled run
+equals it to rounding (``tests/test_compiled.py``, ≤ 1e-10 relative).
+
+Filters choose with ``backend=``: ``"auto"`` (default: compiled where a kernel exists for the
+model and options, else NumPy), ``"numba"`` (compiled, or a ValueError saying why not) or
+``"numpy"``. The environment variable ``PAPERKIT_BACKEND=numpy`` makes ``"auto"`` mean NumPy.
+
+Compilation happens once per machine: numba's on-disk cache (``cache=True``) keeps the machine
+code beside this module's bytecode, so only the first process after an install pays it
+(``make env`` warms it).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+
+import numpy as np
+
+from ..generated import omni_robot_scalar as gen
+
+try:
+    import numba
+    AVAILABLE = True
+except ImportError:                       # pragma: no cover - numba is in the lock
+    numba = None
+    AVAILABLE = False
+
+__all__ = ["AVAILABLE", "BACKENDS", "resolve_backend", "model_params", "warm", "ekf_run"]
+
+BACKENDS = ("auto", "numba", "numpy")
+
+
+def _jit(fn):
+    if not AVAILABLE:
+        return fn
+    return numba.njit(cache=True, nogil=True, error_model="numpy")(fn)
+
+
+def supports_model(model) -> str | None:
+    """None when the kernels can run ``model``; else the reason they cannot."""
+    if not AVAILABLE:
+        return "numba is not installed"
+    if getattr(model, "robot", None) is None or model.name != "omni_robot":
+        return f"no compiled kernel for the model {model.name!r} (only the omni robot ships scalar code)"
+    if model.measured_states != (0, 1, 2) or tuple(model.obs_angles) != (2,):
+        return "the kernels measure (x, y, θ) directly, with a wrapped heading"
+    return None
+
+
+def resolve_backend(flt, backend: str, reason: str | None) -> str:
+    """The backend a filter runs on: ``reason`` is why its kernel cannot run (None: it can)."""
+    if backend not in BACKENDS:
+        raise ValueError(f"{flt.name}: backend={backend!r} is not allowed: expected one of {BACKENDS}")
+    if backend == "numpy":
+        return "numpy"
+    if backend == "numba":
+        if reason:
+            raise ValueError(f"{flt.name}: backend='numba' is not available: {reason}")
+        return "numba"
+    if reason or os.environ.get("PAPERKIT_BACKEND", "auto") == "numpy":
+        return "numpy"
+    return "numba"
+
+
+def model_params(model) -> np.ndarray:
+    """The robot parameters as the vector the scalar code reads (``gen.PARAMS`` order)."""
+    kw = model.robot.codegen_args()
+    return np.array([kw[k] for k in gen.PARAMS], dtype=float)
+
+
+f_into = _jit(gen.f_into)
+f_and_F_into = _jit(gen.f_and_F_into)
+
+
+@_jit
+def wrap(a):
+    """wrap_angle for one float: (−π, π], values inside returned unchanged, −π ↦ π."""
+    if -math.pi < a <= math.pi:
+        return a
+    r = (a + math.pi) % (2.0 * math.pi) - math.pi
+    return math.pi if r <= -math.pi else r
+
+
+@_jit
+def inv3(S, out):
+    """out = S⁻¹ for a 3×3 S by its adjugate; returns det(S)."""
+    a00, a01, a02 = S[0, 0], S[0, 1], S[0, 2]
+    a10, a11, a12 = S[1, 0], S[1, 1], S[1, 2]
+    a20, a21, a22 = S[2, 0], S[2, 1], S[2, 2]
+    c00 = a11 * a22 - a12 * a21
+    c01 = a12 * a20 - a10 * a22
+    c02 = a10 * a21 - a11 * a20
+    det = a00 * c00 + a01 * c01 + a02 * c02
+    out[0, 0] = c00 / det
+    out[1, 0] = c01 / det
+    out[2, 0] = c02 / det
+    out[0, 1] = (a02 * a21 - a01 * a22) / det
+    out[1, 1] = (a00 * a22 - a02 * a20) / det
+    out[2, 1] = (a01 * a20 - a00 * a21) / det
+    out[0, 2] = (a01 * a12 - a02 * a11) / det
+    out[1, 2] = (a02 * a10 - a00 * a12) / det
+    out[2, 2] = (a00 * a11 - a01 * a10) / det
+    return det
+
+
+@_jit
+def mm(A, B, out):
+    """out = A B for small matrices (loops: no BLAS call overhead at 6×6)."""
+    n, m = A.shape
+    q = B.shape[1]
+    for i in range(n):
+        for j in range(q):
+            s = 0.0
+            for k in range(m):
+                s += A[i, k] * B[k, j]
+            out[i, j] = s
+
+
+@_jit
+def mmT(A, B, out):
+    """out = A Bᵀ for small matrices."""
+    n, m = A.shape
+    q = B.shape[0]
+    for i in range(n):
+        for j in range(q):
+            s = 0.0
+            for k in range(m):
+                s += A[i, k] * B[j, k]
+            out[i, j] = s
+
+
+@_jit
+def _ahead_f(x, u, k, H, hs, pred, r, p, xa, tmp):
+    """pred[i, r, k] = f iterated hs[i] times from x with u[k], u[k+1], … (only where k + h < K)."""
+    K = u.shape[0]
+    xa[:] = x
+    for j in range(1, H + 1):
+        if k + j > K - 1:
+            break
+        f_into(xa, u[k + j - 1], p, tmp)
+        xa[:] = tmp
+        for i in range(hs.shape[0]):
+            if hs[i] == j:
+                pred[i, r, k, :] = xa
+
+
+@_jit
+def ekf_run(y, u, x0, P0, Q, Rm, p, gate, tau, hs, xs, Ps, pred, rejected, nis, store_P):
+    """The EKF (paper Algorithm 1, eq. MESE) with the IF on every run: y (R, K, 3), u (R, K, 3),
+    x0 (R, 6); writes xs (R, K, 6), Ps (R, K, 6, 6) if store_P, pred (len(hs), R, K, 6),
+    rejected (R, K), nis (R, K)."""
+    R, K, _ = y.shape
+    n = x0.shape[1]
+    H = 0
+    for i in range(hs.shape[0]):
+        H = max(H, hs[i])
+    x = np.empty(n)
+    xp = np.empty(n)
+    P = np.empty((n, n))
+    F = np.empty((n, n))
+    FP = np.empty((n, n))
+    S = np.empty((3, 3))
+    Si = np.empty((3, 3))
+    G = np.empty((n, 3))
+    nu = np.empty(3)
+    xa = np.empty(n)
+    tmp = np.empty(n)
+    for r in range(R):
+        x[:] = x0[r]
+        P[:, :] = P0
+        xs[r, 0] = x
+        if store_P:
+            Ps[r, 0] = P
+        if H:
+            _ahead_f(x, u[r], 0, H, hs, pred, r, p, xa, tmp)
+        for k in range(1, K):
+            # time update: x⁻ = f(x, u), P⁻ = F P Fᵀ + Q
+            f_and_F_into(x, u[r, k - 1], p, xp, F)
+            x[:] = xp
+            mm(F, P, FP)
+            mmT(FP, F, P)
+            P += Q
+            yk = y[r, k]
+            if math.isfinite(yk[0]) and math.isfinite(yk[1]) and math.isfinite(yk[2]):
+                for i in range(3):
+                    nu[i] = yk[i] - x[i]
+                    for j in range(3):
+                        S[i, j] = P[i, j] + Rm[i, j]
+                nu[2] = wrap(nu[2])
+                inv3(S, Si)
+                d2 = 0.0
+                for i in range(3):
+                    for j in range(3):
+                        d2 += nu[i] * Si[i, j] * nu[j]
+                nis[r, k] = d2
+                if gate and not d2 <= tau:
+                    rejected[r, k] = True
+                else:
+                    # K = P Hᵀ S⁻¹, x += K ν, P −= K H P, symmetrized
+                    for i in range(n):
+                        for j in range(3):
+                            G[i, j] = P[i, 0] * Si[0, j] + P[i, 1] * Si[1, j] + P[i, 2] * Si[2, j]
+                        x[i] += G[i, 0] * nu[0] + G[i, 1] * nu[1] + G[i, 2] * nu[2]
+                    for i in range(n):
+                        for j in range(n):
+                            FP[i, j] = G[i, 0] * P[0, j] + G[i, 1] * P[1, j] + G[i, 2] * P[2, j]
+                    P -= FP
+                    for i in range(n):
+                        for j in range(i + 1, n):
+                            s = 0.5 * (P[i, j] + P[j, i])
+                            P[i, j] = s
+                            P[j, i] = s
+            xs[r, k] = x
+            if store_P:
+                Ps[r, k] = P
+            if H:
+                _ahead_f(x, u[r], k, H, hs, pred, r, p, xa, tmp)
+
+
+def warm() -> float:
+    """Compile (or load from numba's cache) every kernel by running each filter that has one on a
+    tiny problem; returns the seconds it took. ``make env`` calls it, so a user's first run is not
+    the one that compiles."""
+    import time
+    import paperkit as pk
+    from . import registered, filter_class
+    from ..rng import BatchRNG, spawn_streams
+    t0 = time.perf_counter()
+    model = pk.omni_robot()
+    sim = pk.simulate(model, 2, runs=1, seed=0, steps=12)
+    for name in registered():
+        cls = filter_class(name)
+        for gate in (False, True):
+            flt = cls(model, gate=gate, **({"particles": 4} if "particles" in cls.OPTIONS else {}))
+            if flt.backend == "numba":
+                flt.run(sim.y, sim.u, horizons=(1, 2), rng=BatchRNG([spawn_streams(0, 0)]) if cls.uses_rng else None)
+    return time.perf_counter() - t0

@@ -1,0 +1,121 @@
+"""The compiled kernels equal the NumPy reference, and the backend is chosen as documented.
+
+Every registered filter that has a compiled kernel for the robot model is compared with its NumPy
+implementation on the same inputs (and the same random draws): outliers, the gate on and off, NaN
+frames and h-frame predictions, to ≤ 1e-10 relative to each array's scale.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import paperkit as pk
+from paperkit import filters, study
+from paperkit.filters import compiled
+from paperkit.generated import omni_robot as gen
+from paperkit.generated import omni_robot_scalar as scalar
+from paperkit.params import NoiseParams
+from paperkit.rng import BatchRNG, spawn_streams
+from paperkit.symbolic import codegen
+
+MODEL = pk.omni_robot()
+SMOKE = study.settings_for("smoke")
+pytestmark = pytest.mark.skipif(not compiled.AVAILABLE, reason="numba is not installed")
+
+
+def _opts(name):
+    return study.filter_options(name, SMOKE)
+
+
+COMPILED = [(n, g) for n in filters.registered() for g in (False, True)
+            if pk.make_filter(n, MODEL, **_opts(n)).compiled_unavailable() is None]
+
+
+def test_scalar_code_is_fresh():
+    """The committed scalar code equals what the derivation generates now (run `make generate`)."""
+    assert codegen.TARGET_SCALAR.read_text() == codegen.generate_scalar_source(), "stale: run `make generate`"
+
+
+def test_scalar_functions_equal_the_numpy_functions():
+    """f_into, F_into and f_and_F_into on single states equal the batched NumPy functions."""
+    rng = np.random.default_rng(0)
+    kw = MODEL.robot.codegen_args()
+    p = compiled.model_params(MODEL)
+    X = rng.normal(size=(50, 6)) * [2, 2, 4, 1, 1, 3]
+    U = rng.uniform(-6, 6, size=(50, 3))
+    f, F = gen.f(X, U, **kw), gen.F(X, **kw)
+    for i in range(50):
+        out, J, J2, out2 = np.empty(6), np.empty((6, 6)), np.empty((6, 6)), np.empty(6)
+        scalar.f_into(X[i], U[i], p, out)
+        scalar.F_into(X[i], p, J)
+        compiled.f_and_F_into(X[i], U[i], p, out2, J2)
+        np.testing.assert_allclose(out, f[i], rtol=1e-14, atol=1e-14)
+        np.testing.assert_allclose(J, F[i], rtol=1e-14, atol=1e-14)
+        np.testing.assert_allclose(out2, f[i], rtol=1e-14, atol=1e-14)
+        np.testing.assert_allclose(J2, F[i], rtol=1e-14, atol=1e-14)
+
+
+def test_wrap_equals_wrap_angle():
+    """The kernels' scalar wrap equals linalg.wrap_angle bit for bit, at the edges too."""
+    from paperkit.filters.linalg import wrap_angle
+    a = np.concatenate([np.linspace(-20, 20, 2001), [np.pi, -np.pi, 3 * np.pi, -3 * np.pi, 0.0, -0.0,
+                                                     np.nextafter(np.pi, 4), np.nextafter(-np.pi, -4)]])
+    np.testing.assert_array_equal(np.array([compiled.wrap(v) for v in a]), wrap_angle(a))
+
+
+@pytest.fixture(scope="module")
+def data():
+    """4 runs, 150 steps, 5% outliers, NaN frames (all runs and one run)."""
+    sim = pk.simulate(MODEL, 3, runs=4, seed=13, steps=150, noise=NoiseParams(outlier_prob=0.05))
+    y = sim.y.copy()
+    y[:, 40:43] = np.nan
+    y[2, 90] = np.nan
+    return sim, y
+
+
+def _close(a, b, what):
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    np.testing.assert_array_equal(np.isnan(a), np.isnan(b), err_msg=f"{what}: NaN pattern")
+    scale = np.nanmax(np.abs(a)) or 1.0
+    err = np.nanmax(np.abs(a - b)) / scale if a.size else 0.0
+    assert err <= 1e-10, f"{what}: relative difference {err:.2e}"
+
+
+@pytest.mark.parametrize("name, gate", COMPILED, ids=[f"{n}{'+IF' if g else ''}" for n, g in COMPILED])
+def test_compiled_equals_numpy(data, name, gate):
+    """Same inputs and draws: x, P, every horizon's predictions, the NIS, rejections and resets agree."""
+    sim, y = data
+    cls = filters.filter_class(name)
+    res = {}
+    for backend in ("numpy", "numba"):
+        flt = pk.make_filter(name, MODEL, gate=gate, backend=backend, **_opts(name))
+        assert flt.backend == backend
+        rng = BatchRNG([spawn_streams(4, r) for r in range(sim.runs)]) if cls.uses_rng else None
+        res[backend] = flt.run(y, sim.u, horizons=(1, 4, 8), rng=rng)
+    a, b = res["numpy"], res["numba"]
+    _close(a.x, b.x, "x")
+    _close(a.P, b.P, "P")
+    for h in (1, 4, 8):
+        _close(a.pred[h], b.pred[h], f"pred[{h}]")
+    _close(a.nis, b.nis, "nis")
+    np.testing.assert_array_equal(a.rejected, b.rejected)
+    np.testing.assert_array_equal(a.missing, b.missing)
+    np.testing.assert_array_equal(a.resets, b.resets)
+    assert (a.rejected.sum() > 0) == gate
+
+
+def test_backend_choice(monkeypatch):
+    """'auto' compiles where a kernel exists and falls back to NumPy where it does not (another model,
+    an option the kernel lacks, or PAPERKIT_BACKEND=numpy); 'numba' says why it cannot."""
+    assert pk.make_filter("ekf", MODEL).backend == "numba"
+    assert pk.make_filter("ekf", MODEL, jacobian="A").backend == "numpy"
+    with pytest.raises(ValueError, match="backend='numba' is not available: the kernel uses the full Jacobian"):
+        pk.make_filter("ekf", MODEL, jacobian="A", backend="numba")
+    lin = pk.linear_gaussian_model()
+    assert pk.make_filter("ekf", lin).backend == "numpy"
+    with pytest.raises(ValueError, match="no compiled kernel for the model 'linear_gaussian'"):
+        pk.make_filter("ekf", lin, backend="numba")
+    monkeypatch.setenv("PAPERKIT_BACKEND", "numpy")
+    assert pk.make_filter("ekf", MODEL).backend == "numpy"
+    assert pk.make_filter("ekf", MODEL, backend="numba").backend == "numba"
