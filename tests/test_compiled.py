@@ -119,3 +119,37 @@ def test_backend_choice(monkeypatch):
     monkeypatch.setenv("PAPERKIT_BACKEND", "numpy")
     assert pk.make_filter("ekf", MODEL).backend == "numpy"
     assert pk.make_filter("ekf", MODEL, backend="numba").backend == "numba"
+
+
+def test_compiled_linalg_equals_the_numpy_helpers():
+    """cholesky, cholupdate (both signs, and a failing downdate), tria and the triangular solves on
+    single matrices equal linalg's batched versions."""
+    from paperkit.filters import compiled_linalg as cl
+    from paperkit.filters import linalg
+    rng = np.random.default_rng(3)
+    for n in (3, 6):
+        A = rng.normal(size=(n, n + 2))
+        P = A @ A.T + 0.1 * np.eye(n)
+        L = np.empty((n, n))
+        assert cl.cholesky(P, L)
+        np.testing.assert_allclose(L, np.linalg.cholesky(P), rtol=1e-12, atol=1e-13)
+        assert not cl.cholesky(-P, L)
+        for sign, v in ((1, rng.normal(size=n)), (-1, 0.3 * np.linalg.cholesky(P) @ rng.normal(size=n) / n)):
+            S = np.linalg.cholesky(P)
+            ref, ok = linalg.cholupdate(S, v, sign)
+            S1, v1 = S.copy(), v.copy()
+            assert cl.cholupdate(S1, v1, sign) == bool(ok)
+            np.testing.assert_allclose(S1, ref, rtol=1e-12, atol=1e-13)
+        S1 = np.linalg.cholesky(P)
+        assert not cl.cholupdate(S1, 10 * np.sqrt(np.diag(P)) * np.ones(n), -1)
+        T = np.empty((n, n))
+        cl.tria(A, T)
+        np.testing.assert_allclose(T, linalg.tria(A), rtol=1e-12, atol=1e-13)
+        b, out = rng.normal(size=n), np.empty(n)
+        cl.solve_lower(L, b, out)
+        np.testing.assert_allclose(out, np.linalg.solve(np.linalg.cholesky(P), b), rtol=1e-10)
+        cl.solve_upper_T(np.linalg.cholesky(P), b, out)
+        np.testing.assert_allclose(out, np.linalg.solve(np.linalg.cholesky(P).T, b), rtol=1e-10)
+        inv = np.empty((n, n))
+        cl.chol_inverse(np.linalg.cholesky(P), inv)
+        np.testing.assert_allclose(inv, np.linalg.inv(P), rtol=1e-9, atol=1e-12)
