@@ -153,3 +153,21 @@ def test_compiled_linalg_equals_the_numpy_helpers():
         inv = np.empty((n, n))
         cl.chol_inverse(np.linalg.cholesky(P), inv)
         np.testing.assert_allclose(inv, np.linalg.inv(P), rtol=1e-9, atol=1e-12)
+
+def test_pairwise_sum_and_weighted_moments():
+    """pairwise_sum equals np.sum bit for bit (every branch of NumPy's pairwise scheme); the weighted
+    moments of points stored as columns equal the NumPy formulas."""
+    from paperkit.filters import compiled_linalg as cl
+    rng = np.random.default_rng(7)
+    for n in (0, 1, 7, 8, 9, 127, 128, 129, 600, 1031, 100_000):
+        a = rng.random(n + 3) ** 5
+        assert cl.pairwise_sum(a, 3, n) == a[3:].sum()
+    X, w = rng.normal(size=(6, 300)), rng.random(300)
+    w /= w.sum()
+    m, P, D = np.empty(6), np.empty((6, 6)), np.empty((6, 300))
+    cl.weighted_moments(X, w, 6, m, P, D)
+    np.testing.assert_allclose(m, X @ w, rtol=1e-13)
+    np.testing.assert_allclose(P, ((X - m[:, None]) * w) @ (X - m[:, None]).T, rtol=1e-12, atol=1e-15)
+    m3 = np.empty(3)
+    cl.weighted_mean(X, w, 3, m3)
+    np.testing.assert_allclose(m3, m[:3], rtol=1e-14)

@@ -12,9 +12,19 @@ import math
 
 import numpy as np
 
-from .compiled import _jit
+from .compiled import AVAILABLE, _jit
 
-__all__ = ["cholesky", "cholupdate", "tria", "solve_lower", "solve_upper_T", "chol_inverse"]
+
+def _jit_reassoc(fn):
+    """_jit, with the sums in ``fn`` free to be reordered (so they run in SIMD lanes): for weighted
+    moments over many points, whose NumPy reference (BLAS) has no fixed summation order either."""
+    if not AVAILABLE:
+        return fn
+    import numba
+    return numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"reassoc"})(fn)
+
+__all__ = ["cholesky", "cholupdate", "tria", "solve_lower", "solve_upper_T", "chol_inverse", "pairwise_sum",
+           "weighted_mean", "weighted_moments"]
 
 
 @_jit
@@ -125,3 +135,95 @@ def chol_inverse(L, out):
         solve_upper_T(L, t, col)
         for i in range(n):
             out[i, j] = col[i]
+
+
+@_jit
+def _pairwise_leaf(a, lo, n):
+    if n < 8:
+        s = 0.0
+        for i in range(n):
+            s += a[lo + i]
+        return s
+    r0, r1, r2, r3 = a[lo], a[lo + 1], a[lo + 2], a[lo + 3]
+    r4, r5, r6, r7 = a[lo + 4], a[lo + 5], a[lo + 6], a[lo + 7]
+    i = 8
+    while i < n - n % 8:
+        r0 += a[lo + i]
+        r1 += a[lo + i + 1]
+        r2 += a[lo + i + 2]
+        r3 += a[lo + i + 3]
+        r4 += a[lo + i + 4]
+        r5 += a[lo + i + 5]
+        r6 += a[lo + i + 6]
+        r7 += a[lo + i + 7]
+        i += 8
+    s = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+    while i < n:
+        s += a[lo + i]
+        i += 1
+    return s
+
+
+@_jit
+def pairwise_sum(a, lo, n):
+    """a[lo] + … + a[lo + n − 1] summed as NumPy's ``np.sum`` sums a contiguous row (pairwise: blocks
+    of ≤ 128 with 8 accumulators, halves n//2 − (n//2 mod 8) and the rest above), so the two agree
+    bit for bit. (The halving runs on an explicit stack: numba's cache mishandles recursion.)"""
+    if n <= 128:
+        return _pairwise_leaf(a, lo, n)
+    # post-order walk of the halving tree: (lo, n) to expand, or n = −1 to add the last two sums
+    slo = np.empty(192, np.int64)
+    sn = np.empty(192, np.int64)
+    vals = np.empty(64)
+    top = 0
+    nv = 0
+    slo[0] = lo
+    sn[0] = n
+    top = 1
+    while top:
+        top -= 1
+        l, m = slo[top], sn[top]
+        if m < 0:
+            nv -= 1
+            vals[nv - 1] = vals[nv - 1] + vals[nv]
+        elif m <= 128:
+            vals[nv] = _pairwise_leaf(a, l, m)
+            nv += 1
+        else:
+            m2 = m // 2
+            m2 -= m2 % 8
+            sn[top] = -1
+            slo[top + 1], sn[top + 1] = l + m2, m - m2
+            slo[top + 2], sn[top + 2] = l, m2
+            top += 3
+    return vals[0]
+
+
+@_jit_reassoc
+def weighted_mean(X, w, k, m):
+    """m[a] = Σ_i w_i X[a, i] for the first k rows of points stored as columns, X (n, N)."""
+    N = X.shape[1]
+    for a in range(k):
+        s = 0.0
+        for i in range(N):
+            s += w[i] * X[a, i]
+        m[a] = s
+
+
+@_jit_reassoc
+def weighted_moments(X, w, k, m, P, D):
+    """The weighted mean m (k,) and covariance P (k, k) = Σ_i w_i (X_i − m)(X_i − m)ᵀ (symmetric) of
+    the first k rows of points stored as columns, X (n, N); D (≥ k, N) is scratch."""
+    N = X.shape[1]
+    weighted_mean(X, w, k, m)
+    for a in range(k):
+        ma = m[a]
+        for i in range(N):
+            D[a, i] = X[a, i] - ma
+    for a in range(k):
+        for b in range(a, k):
+            s = 0.0
+            for i in range(N):
+                s += D[a, i] * w[i] * D[b, i]
+            P[a, b] = s
+            P[b, a] = s
