@@ -91,3 +91,86 @@ class BatchRNG:
         shape = tuple(np.atleast_1d(shape)) if np.ndim(shape) else ((shape,) if shape != () else ())
         count = int(np.prod(shape, dtype=int))
         return self._uniform.take(count).reshape((self.runs,) + shape)
+
+    def export_pcg64(self):
+        """The streams' state for a compiled kernel that draws them itself
+        (:mod:`paperkit.filters.compiled_random`): ``(states, normals, uniforms, chunk)`` with the
+        generators' PCG64 states (runs, 4) uint64 as (state_hi, state_lo, inc_hi, inc_lo), the
+        buffered normals and uniforms not yet served (runs, ·) and the refill size; None unless
+        every generator runs on PCG64. :meth:`import_pcg64` takes the kernel's result back."""
+        if not all(type(g.bit_generator) is np.random.PCG64 for g in self.generators):
+            return None
+        mask = (1 << 64) - 1
+        st = np.empty((self.runs, 4), np.uint64)
+        for r, g in enumerate(self.generators):
+            s = g.bit_generator.state["state"]
+            st[r] = (s["state"] >> 64, s["state"] & mask, s["inc"] >> 64, s["inc"] & mask)
+        n, u = self._normal, self._uniform
+        assert n._chunk == u._chunk
+        return st, n._buf[:, n._pos:n._end].copy(), u._buf[:, u._pos:u._end].copy(), n._chunk
+
+    def import_pcg64(self, states, normals, uniforms):
+        """Continue from a kernel's :meth:`export_pcg64` result: the generators' states (runs, 4) and the
+        buffered numbers not yet served (runs, ·) of each kind."""
+        for r, g in enumerate(self.generators):
+            s = g.bit_generator.state
+            s["state"]["state"] = (int(states[r, 0]) << 64) | int(states[r, 1])
+            g.bit_generator.state = s
+        for b, left in ((self._normal, normals), (self._uniform, uniforms)):
+            b._buf, b._pos, b._end = np.ascontiguousarray(left, dtype=float), 0, left.shape[1]
+
+    def draws(self, plan):
+        """The numbers of a sequence of calls, served with a few buffer operations instead of one per call.
+
+        ``plan`` lists the calls in order as ``(kind, count)``: kind 0 is ``standard_normal`` of
+        ``count`` numbers, kind 1 is ``random``. Returns ``((normals, i), (uniforms, j))``: the
+        normals of the kind-0 calls, concatenated in order, are ``normals[:, i:i + total]`` (total:
+        their count), likewise the uniforms. Every refill happens at the call that makes it, so both
+        kinds keep their interleaving on each run's generator and the generators and buffers end as
+        the calls would leave them. The arrays may be the buffers themselves: use them before the
+        next draw and drop them (a buffer still referenced makes its next refill allocate anew).
+        """
+        bufs = (self._normal, self._uniform)
+        total = [0, 0]
+        for kind, count in plan:
+            total[kind] += int(count)
+        out = [None, None]           # per kind: the (runs, total) array once the draws span a refill
+        at = [0, 0]                  # draws copied into out
+        first = [None, None]         # the first part served, (buffer, start, count), not yet copied
+        pending = [0, 0]             # draws that fit in the buffer, not yet taken
+
+        def take(kind, count):
+            if not count:
+                return
+            if first[kind] is not None:      # a second part: copy the first out before a refill
+                arr, start, c = first[kind]
+                out[kind] = np.empty((self.runs, total[kind]))
+                out[kind][:, :c] = arr[:, start:start + c]
+                at[kind], first[kind] = c, None
+            b = bufs[kind]
+            b.take(count)
+            start = b._pos - count           # the served numbers are b._buf[:, start:b._pos]
+            if out[kind] is None:
+                first[kind] = (b._buf, start, count)
+            else:
+                out[kind][:, at[kind]:at[kind] + count] = b._buf[:, start:start + count]
+                at[kind] += count
+
+        for kind, count in plan:
+            b = bufs[kind]
+            if b._pos + pending[kind] + count <= b._end:      # served from the buffer, no refill
+                pending[kind] += int(count)
+            else:                                             # this call refills: first what fits
+                take(kind, pending[kind])
+                pending[kind] = 0
+                take(kind, int(count))
+        result = []
+        for kind in (0, 1):
+            take(kind, pending[kind])
+            if out[kind] is not None:
+                result.append((out[kind], 0))
+            elif first[kind] is not None:
+                result.append(first[kind][:2])
+            else:
+                result.append((np.empty((self.runs, 0)), 0))
+        return tuple(result)

@@ -154,6 +154,43 @@ def test_compiled_linalg_equals_the_numpy_helpers():
         cl.chol_inverse(np.linalg.cholesky(P), inv)
         np.testing.assert_allclose(inv, np.linalg.inv(P), rtol=1e-9, atol=1e-12)
 
+def test_compiled_random_is_numpys_stream():
+    """PCG64 and the ziggurat in compiled code give NumPy's numbers bit for bit (200 000 normals
+    reach the ziggurat's rejection and tail branches), and take() replays BatchRNG's buffers."""
+    from paperkit.filters import compiled_random as cr
+    g = np.random.default_rng(2024)
+    st = BatchRNG([2024]).export_pcg64()[0][0].copy()
+    buf = np.empty(200_000)
+    o, pos, end = cr.take(buf, 0, 0, 150_000, 150_000, st, True)
+    want = g.standard_normal(150_000)
+    assert (np.abs(want) > cr.ziggurat_nor_r).sum() > 5          # the tail branch was taken
+    np.testing.assert_array_equal(buf[o:o + 150_000], want)
+    o, pos, end = cr.take(buf, 0, 0, 50_000, 50_000, st, False)
+    np.testing.assert_array_equal(buf[o:o + 50_000], g.random(50_000))
+    s = g.bit_generator.state["state"]
+    assert (int(st[0]) << 64 | int(st[1])) == s["state"] and (int(st[2]) << 64 | int(st[3])) == s["inc"]
+
+
+def test_batch_rng_draws_equal_the_calls():
+    """BatchRNG.draws serves what the calls would, in order, and leaves the streams where they would."""
+    rng = np.random.default_rng(5)
+    for _ in range(60):
+        R, chunk = int(rng.integers(1, 4)), int(rng.integers(5, 200))
+        plan = [(int(rng.integers(0, 2)), int(rng.integers(0, 80))) for _ in range(int(rng.integers(1, 30)))]
+        a, b = BatchRNG(range(R), chunk=chunk), BatchRNG(range(R), chunk=chunk)
+        a.standard_normal((7,)), b.standard_normal((7,))
+        ref = [[], []]
+        for kind, c in plan:
+            ref[kind].append((a.standard_normal((c,)) if kind == 0 else a.random((c,))).copy())
+        served = b.draws(plan)
+        for kind, (arr, off) in enumerate(served):
+            want = np.concatenate(ref[kind], axis=1) if ref[kind] else np.empty((R, 0))
+            np.testing.assert_array_equal(arr[:, off:off + want.shape[1]], want)
+        del served, arr
+        np.testing.assert_array_equal(a.standard_normal((50,)), b.standard_normal((50,)))
+        np.testing.assert_array_equal(a.random((50,)), b.random((50,)))
+
+
 def test_pairwise_sum_and_weighted_moments():
     """pairwise_sum equals np.sum bit for bit (every branch of NumPy's pairwise scheme); the weighted
     moments of points stored as columns equal the NumPy formulas."""
