@@ -77,6 +77,8 @@ def data():
 def _close(a, b, what):
     a, b = np.asarray(a, float), np.asarray(b, float)
     np.testing.assert_array_equal(np.isnan(a), np.isnan(b), err_msg=f"{what}: NaN pattern")
+    if np.isnan(a).all():             # e.g. the PF's NIS without the gate (it forms no S then)
+        return
     scale = np.nanmax(np.abs(a)) or 1.0
     err = np.nanmax(np.abs(a - b)) / scale if a.size else 0.0
     assert err <= 1e-10, f"{what}: relative difference {err:.2e}"
@@ -153,6 +155,49 @@ def test_compiled_linalg_equals_the_numpy_helpers():
         inv = np.empty((n, n))
         cl.chol_inverse(np.linalg.cholesky(P), inv)
         np.testing.assert_allclose(inv, np.linalg.inv(P), rtol=1e-9, atol=1e-12)
+
+
+# ------------------------------------------------------------------ the PF: options, random numbers
+PF_OPTIONS = [dict(floor=False), dict(resample_threshold=0.5), dict(resampling="stratified"),
+              dict(resampling="systematic"), dict(predict_noise=False)]
+
+
+@pytest.mark.parametrize("opts", PF_OPTIONS, ids=lambda o: ",".join(f"{k}={v}" for k, v in o.items()))
+def test_pf_kernel_options_equal_numpy(data, opts, monkeypatch):
+    """The PF kernel with each option equals the NumPy PF (gated, so the IF path is in), whether it
+    draws the numbers itself or has them served from Python (then bit for bit the same run); the
+    BatchRNG continues identically after either run."""
+    from paperkit.filters import compiled_particle
+    sim, y = data
+    res, rngs = {}, {}
+    for key, backend, generate in (("numpy", "numpy", True), ("gen", "numba", True), ("served", "numba", False)):
+        monkeypatch.setattr(compiled_particle, "GENERATE", generate)
+        flt = pk.make_filter("pf", MODEL, gate=True, backend=backend, particles=60, **opts)
+        rngs[key] = BatchRNG([spawn_streams(4, r) for r in range(sim.runs)], chunk=4000)
+        res[key] = flt.run(y, sim.u, horizons=(1, 4), rng=rngs[key])
+    a = res["numpy"]
+    for key in ("gen", "served"):
+        b = res[key]
+        _close(a.x, b.x, f"{key} x")
+        _close(a.P, b.P, f"{key} P")
+        _close(a.pred[4], b.pred[4], f"{key} pred[4]")
+        _close(a.nis, b.nis, f"{key} nis")
+        np.testing.assert_array_equal(a.rejected, b.rejected)
+    np.testing.assert_array_equal(res["gen"].x, res["served"].x)
+    for _ in range(2):
+        normals = [r.standard_normal((2500,)) for r in rngs.values()]
+        uniforms = [r.random((1500,)) for r in rngs.values()]
+        for other in normals[1:]:
+            np.testing.assert_array_equal(normals[0], other)
+        for other in uniforms[1:]:
+            np.testing.assert_array_equal(uniforms[0], other)
+
+
+def test_pf_kernel_names_its_limits():
+    with pytest.raises(ValueError, match="backend='numba' is not available: the kernel resamples with"):
+        pk.make_filter("pf", MODEL, resampling="multinomial", backend="numba")
+    assert pk.make_filter("pf", MODEL, resampling="residual_multinomial").backend == "numpy"
+
 
 def test_compiled_random_is_numpys_stream():
     """PCG64 and the ziggurat in compiled code give NumPy's numbers bit for bit (200 000 normals

@@ -338,6 +338,18 @@ class PF(Filter):
         Xc = _components(st.particles)
         return _cov_c(st.w, Xc, _mean_c(st.w, Xc))
 
+    def compiled_unavailable(self):
+        from . import compiled, compiled_particle
+        reason = compiled.supports_model(self.model)
+        if reason is None and self.options["resampling"] not in compiled_particle.SCHEMES:
+            reason = (f"the kernel resamples with {', '.join(compiled_particle.SCHEMES)} "
+                      f"(not resampling={self.options['resampling']!r})")
+        return reason
+
+    def _run_compiled(self, y, u, horizons, x0, rng, store_covariance):
+        from . import compiled_particle
+        return compiled_particle.run(self, y, u, horizons, x0, rng, store_covariance)
+
     def predict_mean_ahead(self, st, inputs):
         noise = self.options["predict_noise"]
         out, Xc = [], _components(st.particles)

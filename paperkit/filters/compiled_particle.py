@@ -1,0 +1,429 @@
+r"""Compiled kernel of the SIR particle filter (:class:`paperkit.filters.particle.PF`).
+
+The kernel runs the PF's steps on ONE run at a time, particle by particle: the time update
+:math:`x^{(i)} = f(x^{(i)}, u) + v^{(i)}`, the Improbability Filter on the moment-matched predictive
+distribution (when gated), the floored likelihood and the weights normalized as the NumPy filter
+does, residual (stratified remainder), stratified or systematic resampling when
+:math:`N_{eff} <` threshold·N, the weighted mean and covariance, and the h-frame predictions that
+propagate the cloud (with process noise when ``predict_noise``).
+
+**Random numbers.** The NumPy filter draws from a :class:`paperkit.rng.BatchRNG`, whose per-run
+generators refill their normal and uniform buffers at moments that are part of the stream's
+definition; the kernel must consume exactly the same draws in the same order (initialize's normals,
+then per step the time update's normals, the resampler's uniforms — drawn at every step, resampled
+or not —, and the horizon predictions' normals: :func:`plan`). It draws them itself
+(:mod:`.compiled_random`: NumPy's PCG64 and ziggurat, and the BatchRNG's buffers replayed), since
+NumPy's ``standard_normal`` alone costs more than the rest of a compiled step. Where the
+generators are not PCG64 (or ``GENERATE`` is False) the same calls are made from Python instead,
+a block of steps at a time (:meth:`BatchRNG.draws`), and the numbers handed to the kernel. Either
+way the results agree with the NumPy filter to rounding, and the BatchRNG ends where the NumPy
+filter leaves it (``tests/test_compiled.py``).
+
+**Numerics.** The cloud is component-major (n, N) per run, as in the NumPy filter. The sums that
+decide the resampling (the weights' normalizer, N_eff, the resampler's renormalization) use NumPy's
+pairwise summation (:func:`.compiled_linalg.pairwise_sum`), so they are bit-equal to the
+reference; the weighted means and covariances are SIMD sums (the reference's are BLAS products).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..generated import omni_robot_scalar as gen
+from . import compiled
+from .compiled import _jit, inv3, wrap
+from .compiled_linalg import pairwise_sum, weighted_mean, weighted_moments
+from .compiled_random import TABLES, jit_inline, take
+
+__all__ = ["SCHEMES", "plan", "pf_block", "run"]
+
+#: resampling schemes the kernel implements (code passed to the kernel = position here)
+SCHEMES = ("residual", "stratified", "systematic")
+
+#: True: the kernel draws the BatchRNG's numbers itself (compiled_random), when its generators are
+#: PCG64; False: they are served from Python (BatchRNG.draws), BLOCK_DRAWS (runs × numbers) per call
+GENERATE = TABLES
+BLOCK_DRAWS = 1 << 17
+
+_TWO_PI = 2.0 * math.pi
+_INV_TWO_PI = 1.0 / _TWO_PI
+
+#: f on one particle, inlined into the particle loops (a call would update the reference counts of
+#: its array arguments, atomically, per particle); the kernel passes the parameters as a tuple, so
+#: their subexpressions are computed once per loop rather than per particle
+f_into = jit_inline(gen.f_into)
+
+
+def plan(k0, k1, N, n, K, H, predict_noise, scheme):
+    """The BatchRNG calls of the PF's steps k0 … k1−1 as ``(kind, count)`` (0 normals, 1 uniforms)."""
+    calls = []
+    nu = 1 if scheme == "systematic" else N
+    for k in range(k0, k1):
+        calls.append((0, N * n))                  # initialize (k = 0) or the time update
+        if k:
+            calls.append((1, nu))                 # the resampler, at every step
+        if H and predict_noise:
+            calls.extend([(0, N * n)] * (min(k + H, K - 1) - k))
+    return calls
+
+
+@_jit
+def _propagate(X, u, p, LqT, qdiag, ns, off, x, tmp, out):
+    """out[:, i] = f(X[:, i], u) + the noise of the normals ε = ns[off + i·n + j] (ε @ chol(Q)ᵀ;
+    ε_j σ_j when Q is diagonal), as PF._propagate; the cloud is component-major (n, N)."""
+    n, N = X.shape
+    for i in range(N):
+        for j in range(n):
+            x[j] = X[j, i]
+        f_into(x, u, p, tmp)
+        o = off + i * n
+        if qdiag:
+            for j in range(n):
+                out[j, i] = tmp[j] + LqT[j, j] * ns[o + j]
+        else:
+            for j in range(n):
+                s = 0.0
+                for q in range(n):
+                    s += ns[o + q] * LqT[q, j]
+                out[j, i] = tmp[j] + s
+
+
+@_jit
+def _counts(w, us, uo, scheme, counts, c):
+    """Offspring counts of resampling.ancestors_flat (residual / stratified / systematic) for the
+    normalized weights w (renormalized here, as there) and the uniforms us[uo:]."""
+    N = w.shape[0]
+    tot = pairwise_sum(w, 0, N)
+    if scheme == 0:                                   # residual, stratified remainder
+        m = N
+        for i in range(N):
+            nw = N * (w[i] / tot)
+            b = np.floor(nw)
+            counts[i] = int(b)
+            c[i] = nw - b
+            m -= counts[i]
+        if m > 0:
+            acc = 0.0
+            for i in range(N):
+                acc += c[i]
+                c[i] = acc
+            last = c[N - 1] if c[N - 1] > 0 else 1.0
+            F0 = 0
+            mf = float(m)
+            for i in range(N):
+                a = mf * (c[i] / last)
+                k = int(a)
+                F = k
+                if k < m and us[uo + k] < a - k:
+                    F += 1
+                counts[i] += F - F0
+                F0 = F
+    else:
+        acc = 0.0
+        for i in range(N):
+            acc += w[i] / tot
+            c[i] = acc
+        last = c[N - 1] if c[N - 1] > 0 else 1.0
+        F0 = 0
+        for i in range(N):
+            a = N * (c[i] / last)
+            if scheme == 1:                           # stratified
+                k = int(a)
+                F = k
+                if k < N and us[uo + k] < a - k:
+                    F += 1
+            else:                                     # systematic: ⌈N C_i − U⌉ clipped to [0, N]
+                F = int(min(max(np.ceil(a - us[uo]), 0.0), float(N)))
+            counts[i] = F - F0
+            F0 = F
+
+
+@_jit
+def _logaddexp(x, y):
+    """np.logaddexp for two floats (NumPy's formula)."""
+    if x == y:
+        return x + math.log(2.0)
+    t = x - y
+    if t > 0:
+        return x + math.log1p(math.exp(-t))
+    if t <= 0:
+        return y + math.log1p(math.exp(t))
+    return t
+
+
+@_jit
+def _take(gen, buf, pos, end, count, chunk, st, normal):
+    """(offset, pos, end) of the next ``count`` numbers: drawn into the run's buffer when ``gen``
+    (compiled_random.take), else the next ones of the numbers served from Python."""
+    if gen:
+        return take(buf, pos, end, count, chunk, st, normal)
+    return pos, pos + count, end
+
+
+@_jit
+def pf_block(k0, k1, y, u, x0, p, L0T, LqT, qdiag, Linv, lconst, floor, log_floor, thr, scheme, gate, tau,
+             Rm, hs, predict_noise, gen, st, nleft, uleft, chunk, nb, noff, ub, uoff, X, logw, w, xs, Ps,
+             store_P, pred, rejected, nis):
+    """Steps k0 … k1−1 of the PF on every run (k = 0: initialize from x0 (R, n)). The cloud X
+    (R, n, N) (component-major, as the NumPy PF), its log-weights and weights (R, N) carry the state
+    between blocks. The random numbers: with ``gen``, drawn here from the runs' PCG64 states st
+    (R, 4) and buffers whose unserved numbers are nleft, uleft (R, ·) (BatchRNG.export_pcg64;
+    returns the buffers' unserved numbers afterwards, st updated); else served from Python,
+    nb[r, noff:] and ub[r, uoff:] in :func:`plan` order (returns empty arrays). Writes xs (R, K, n),
+    Ps (R, K, n, n) if store_P, pred (len(hs), R, K, n), rejected and nis (R, K)."""
+    R, K, _ = y.shape
+    n, N = X.shape[1], X.shape[2]
+    H = 0
+    for i in range(hs.shape[0]):
+        H = max(H, hs[i])
+    logN = math.log(N)
+    invN = 1.0 / N
+    nN = N * n
+    nU = 1 if scheme == 2 else N
+    x = np.empty(n)
+    tmp = np.empty(n)
+    m = np.empty(n)
+    D = np.empty((n, N))
+    Xc0 = np.empty((n, N))
+    Xc1 = np.empty((n, N))
+    Xa = np.empty((n, N))
+    Xb = np.empty((n, N))
+    logl = np.empty(N)
+    e = np.empty(N)
+    ww = np.empty(N)
+    c = np.empty(N)
+    counts = np.empty(N, np.int64)
+    anc = np.empty(N, np.int64)
+    S = np.empty((3, 3))
+    Si = np.empty((3, 3))
+    nu = np.empty(3)
+    P = np.empty((n, n))
+    L00, L01, L02 = Linv[0, 0], Linv[0, 1], Linv[0, 2]
+    L10, L11, L12 = Linv[1, 0], Linv[1, 1], Linv[1, 2]
+    L20, L21, L22 = Linv[2, 0], Linv[2, 1], Linv[2, 2]
+    n00, n01, n02 = L00 != 0.0, L01 != 0.0, L02 != 0.0
+    n10, n11, n12 = L10 != 0.0, L11 != 0.0, L12 != 0.0
+    n20, n21, n22 = L20 != 0.0, L21 != 0.0, L22 != 0.0
+    nbuf = np.empty(max(nleft.shape[1], nN - 1 + max(chunk, nN)) if gen else 0)
+    ubuf = np.empty(max(uleft.shape[1], nU - 1 + max(chunk, nU)) if gen else 0)
+    nout = np.empty((0, 0))
+    uout = np.empty((0, 0))
+    for r in range(R):
+        Xr = Xc0                       # the cloud, in one of two buffers (no update in place)
+        Xr[:, :] = X[r]
+        lw = logw[r]
+        wr = w[r]
+        if gen:
+            ns, us, sr = nbuf, ubuf, st[r]
+            npos, nend, upos, uend = 0, nleft.shape[1], 0, uleft.shape[1]
+            ns[:nend] = nleft[r]
+            us[:uend] = uleft[r]
+        else:
+            ns, us, sr = nb[r], ub[r], st[0]
+            npos, nend, upos, uend = noff, nb.shape[1], uoff, ub.shape[1]
+        for k in range(k0, k1):
+            if k == 0:
+                on, npos, nend = _take(gen, ns, npos, nend, nN, chunk, sr, True)
+                for i in range(N):
+                    o = on + i * n
+                    for j in range(n):
+                        s = 0.0
+                        for q in range(n):
+                            s += ns[o + q] * L0T[q, j]
+                        Xr[j, i] = x0[r, j] + s
+                lw[:] = -logN
+                wr[:] = invN
+            else:
+                # time update
+                on, npos, nend = _take(gen, ns, npos, nend, nN, chunk, sr, True)
+                Xo = Xc1 if Xr is Xc0 else Xc0
+                _propagate(Xr, u[r, k - 1], p, LqT, qdiag, ns, on, x, tmp, Xo)
+                Xr = Xo
+                uo, upos, uend = _take(gen, us, upos, uend, nU, chunk, sr, False)   # drawn at every step
+                yk = y[r, k]
+                have = math.isfinite(yk[0]) and math.isfinite(yk[1]) and math.isfinite(yk[2])
+                accept = have
+                if gate and have:
+                    # y_hat = Σ w h(x), S = Σ w (h − y_hat)(h − y_hat)ᵀ + R, ν wrapped, d² = νᵀS⁻¹ν
+                    weighted_moments(Xr, wr, 3, m, S, D)
+                    for a in range(3):
+                        for b in range(3):
+                            S[a, b] += Rm[a, b]
+                        nu[a] = yk[a] - m[a]
+                    nu[2] = wrap(nu[2])
+                    inv3(S, Si)
+                    d2 = 0.0
+                    for a in range(3):
+                        for b in range(3):
+                            d2 += nu[a] * Si[a, b] * nu[b]
+                    nis[r, k] = d2
+                    if not d2 <= tau:
+                        accept = False
+                        rejected[r, k] = True
+                if accept:
+                    # log N(wrap(y − Hx); 0, R) as PF._log_likelihood, shifted and normalized as correct()
+                    cmax = -np.inf
+                    y0, y1, y2 = yk[0], yk[1], yk[2]
+                    for i in range(N):
+                        d0 = y0 - Xr[0, i]
+                        d1 = y1 - Xr[1, i]
+                        d2 = y2 - Xr[2, i]
+                        d2 -= _TWO_PI * np.rint(d2 * _INV_TWO_PI)
+                        # z = L⁻¹ d over the nonzero entries (0 + t = t: the sums NumPy forms)
+                        z0 = 0.0
+                        z1 = 0.0
+                        z2 = 0.0
+                        if n00:
+                            z0 += L00 * d0
+                        if n01:
+                            z0 += L01 * d1
+                        if n02:
+                            z0 += L02 * d2
+                        if n10:
+                            z1 += L10 * d0
+                        if n11:
+                            z1 += L11 * d1
+                        if n12:
+                            z1 += L12 * d2
+                        if n20:
+                            z2 += L20 * d0
+                        if n21:
+                            z2 += L21 * d1
+                        if n22:
+                            z2 += L22 * d2
+                        q = z0 * z0
+                        q += z1 * z1
+                        q += z2 * z2
+                        q *= -0.5
+                        q += lconst
+                        logl[i] = q
+                        ai = lw[i] + q
+                        if floor:
+                            bi = lw[i] + log_floor
+                            if not ai >= bi:
+                                ai = bi if ai == ai else ai       # np.maximum: NaN wins
+                        if ai > cmax or ai != ai:
+                            cmax = ai if cmax == cmax else cmax   # max: NaN wins
+                    if not math.isfinite(cmax):
+                        cmax = 0.0
+                    eb = 0.0
+                    lwb = np.nan
+                    for i in range(N):
+                        ei = math.exp(lw[i] + logl[i] - cmax)
+                        if floor:
+                            if lw[i] != lwb:              # equal log-weights (after a resample): one exp
+                                lwb = lw[i]
+                                eb = math.exp(lwb + log_floor - cmax)
+                            ei += eb
+                        e[i] = ei
+                    s = pairwise_sum(e, 0, N)
+                    alive = s > 0
+                    for i in range(N):
+                        wi = e[i] / s if alive else invN
+                        e[i] = wi                         # the new weights, in e until kept
+                        ww[i] = wi * wi
+                    neff = 1.0 / pairwise_sum(ww, 0, N)
+                    if neff < thr:
+                        _counts(e, us, uo, scheme, counts, c)
+                        j = 0
+                        for i in range(N):                # ancestors in order (np.repeat)
+                            for t in range(counts[i]):
+                                anc[j] = i
+                                j += 1
+                        Xo = Xc1 if Xr is Xc0 else Xc0
+                        for a in range(n):
+                            for j in range(N):
+                                Xo[a, j] = Xr[a, anc[j]]
+                        Xr = Xo
+                        lw[:] = -logN
+                        wr[:] = invN
+                    else:
+                        dlog = cmax + math.log(s if alive else 1.0)
+                        for i in range(N):
+                            if alive:
+                                li = logl[i]
+                                if floor:
+                                    li = _logaddexp(li, log_floor)
+                                lw[i] = lw[i] + li - dlog
+                            else:
+                                lw[i] = -logN
+                            wr[i] = e[i]
+            # record: the weighted mean and covariance, then the h-frame predictions
+            if store_P:
+                weighted_moments(Xr, wr, n, m, P, D)
+                Ps[r, k] = P
+            else:
+                weighted_mean(Xr, wr, n, m)
+            xs[r, k] = m
+            if H:
+                nh = min(k + H, K - 1) - k
+                src = Xr
+                for jh in range(1, nh + 1):
+                    dst = Xa if jh % 2 == 1 else Xb
+                    if predict_noise:
+                        on, npos, nend = _take(gen, ns, npos, nend, nN, chunk, sr, True)
+                        _propagate(src, u[r, k + jh - 1], p, LqT, qdiag, ns, on, x, tmp, dst)
+                    else:
+                        for i in range(N):
+                            for a in range(n):
+                                x[a] = src[a, i]
+                            f_into(x, u[r, k + jh - 1], p, tmp)
+                            for a in range(n):
+                                dst[a, i] = tmp[a]
+                    src = dst
+                    for ih in range(hs.shape[0]):
+                        if hs[ih] == jh:
+                            weighted_mean(dst, wr, n, m)
+                            pred[ih, r, k] = m
+        X[r] = Xr
+        if gen:                        # the buffers' unserved numbers (the same count on every run)
+            if r == 0:
+                nout = np.empty((R, nend - npos))
+                uout = np.empty((R, uend - upos))
+            nout[r] = ns[npos:nend]
+            uout[r] = us[upos:uend]
+    return nout, uout
+
+
+def run(flt, y, u, horizons, x0, rng, store_covariance):
+    """PF._run_compiled: the whole run of the PF ``flt`` (its options and precomputed factors) in the
+    kernel; ``(x, P or None, pred, rejected, nis, resets)``."""
+    from .particle import LOG_FLOOR
+    m = flt.model
+    R, K, _ = y.shape
+    N, n = flt.N, m.n
+    H = max(horizons) if horizons else 0
+    noise, scheme = bool(flt.options["predict_noise"]), flt.options["resampling"]
+    hs = np.array(horizons, dtype=np.int64)
+    xs = np.empty((R, K, n))
+    Ps = np.empty((R, K, n, n)) if store_covariance else np.empty((0, 0, 0, 0))
+    pred = np.full((len(hs), R, K, n), np.nan)
+    rejected = np.zeros((R, K), bool)
+    nis = np.full((R, K), np.nan)
+    X, logw, w = np.empty((R, n, N)), np.empty((R, N)), np.empty((R, N))
+    u = np.ascontiguousarray(u)
+    fixed = (x0, tuple(compiled.model_params(m).tolist()), np.ascontiguousarray(flt._L0T),
+             np.ascontiguousarray(flt._LqT), flt._q_diag is not None, np.ascontiguousarray(flt._lik.Linv_T.T),
+             float(flt._lik.const), bool(flt.options["floor"]), LOG_FLOOR,
+             flt.options["resample_threshold"] * N * (1.0 - 1e-9), SCHEMES.index(scheme), flt.gate,
+             np.inf if flt.threshold is None else float(flt.threshold), np.ascontiguousarray(m.R), hs, noise)
+    out = (X, logw, w, xs, Ps, store_covariance, pred, rejected, nis)
+    streams = rng.export_pcg64() if GENERATE else None
+    if streams is not None:                 # the kernel draws the BatchRNG's numbers itself
+        st, nleft, uleft, chunk = streams
+        none = np.empty((1, 0))
+        nleft, uleft = pf_block(0, K, y, u, *fixed, True, st, nleft, uleft, chunk, none, 0, none, 0, *out)
+        rng.import_pcg64(st, nleft, uleft)
+    else:                                   # served from Python, a block of steps at a time
+        st, none = np.zeros((1, 4), np.uint64), np.empty((R, 0))
+        per_step = N * n * (1 + (H if noise else 0)) + N
+        block = max(1, BLOCK_DRAWS // (R * per_step))
+        for k0 in range(0, K, block):
+            k1 = min(K, k0 + block)
+            (nb, noff), (ub, uoff) = rng.draws(plan(k0, k1, N, n, K, H, noise, scheme))
+            pf_block(k0, k1, y, u, *fixed, False, st, none, none, 0, nb, noff, ub, uoff, *out)
+            del nb, ub                       # the buffers may refill in place
+    return (xs, Ps if store_covariance else None, {h: pred[i] for i, h in enumerate(horizons)},
+            rejected, nis, np.zeros(R, int))
