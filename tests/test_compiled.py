@@ -253,3 +253,22 @@ def test_pairwise_sum_and_weighted_moments():
     m3 = np.empty(3)
     cl.weighted_mean(X, w, 3, m3)
     np.testing.assert_allclose(m3, m[:3], rtol=1e-14)
+
+
+def test_tria_into_equals_tria():
+    """tria_into (Householder, in place) gives linalg.tria's factor: random, badly scaled, with zero
+    columns and a zero row."""
+    from paperkit.filters import compiled_linalg as cl
+    from paperkit.filters import linalg
+    rng = np.random.default_rng(11)
+    for n, m in ((6, 24), (3, 18), (6, 21), (6, 12), (6, 6), (1, 3)):
+        for t in range(12):
+            M = rng.normal(size=(n, m)) * rng.uniform(1e-4, 10, size=(n, 1))
+            if t % 4 == 1:
+                M[:, -3:] = 0.0
+            if t % 4 == 2:
+                M[0] = 0.0
+            S = np.empty((n, n))
+            cl.tria_into(M.copy(), S)
+            ref = linalg.tria(M)
+            np.testing.assert_allclose(S, ref, rtol=0, atol=1e-13 * np.abs(ref).max())

@@ -23,8 +23,8 @@ def _jit_reassoc(fn):
     import numba
     return numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"reassoc"})(fn)
 
-__all__ = ["cholesky", "cholupdate", "tria", "solve_lower", "solve_upper_T", "chol_inverse", "pairwise_sum",
-           "weighted_mean", "weighted_moments"]
+__all__ = ["cholesky", "cholupdate", "tria", "tria_into", "solve_lower", "solve_upper_T", "chol_inverse",
+           "pairwise_sum", "weighted_mean", "weighted_moments"]
 
 
 @_jit
@@ -97,6 +97,42 @@ def tria(M, S):
         sg = -1.0 if R[i, i] < 0.0 else 1.0
         for j in range(n):
             S[j, i] = sg * R[i, j] if j >= i else 0.0
+
+
+@_jit_reassoc
+def tria_into(M, S):
+    """As :func:`tria` (S lower triangular, non-negative diagonal, S Sᵀ = M Mᵀ for M (n, m), m ≥ n), by
+    Householder reflections on the rows of M, which it overwrites: no allocation, several times
+    faster than LAPACK's QR on the small matrices of the sigma-point filters. Mᵀ = Q R with the
+    reflections of LAPACK's dgeqr2 (v₀ = 1, β = −sign(α)‖x‖), so S equals tria's to rounding.
+    (The loops index with unsigned integers, so numba emits no negative-index wraparound, and their
+    sums may be reordered into SIMD lanes.)"""
+    n, m = M.shape
+    un, um, one = np.uint64(n), np.uint64(m), np.uint64(1)
+    for j in range(un):
+        alpha = M[j, j]
+        ss = 0.0
+        for c in range(j + one, um):
+            ss += M[j, c] * M[j, c]
+        if ss > 0.0:
+            beta = -math.copysign(math.sqrt(alpha * alpha + ss), alpha)
+            tau = (beta - alpha) / beta
+            scal = 1.0 / (alpha - beta)
+            for c in range(j + one, um):
+                M[j, c] *= scal
+            M[j, j] = beta
+            for i in range(j + one, un):       # the rows below: columns of Mᵀ, reflected
+                w = M[i, j]
+                for c in range(j + one, um):
+                    w += M[j, c] * M[i, c]
+                w *= tau
+                M[i, j] -= w
+                for c in range(j + one, um):
+                    M[i, c] -= w * M[j, c]
+    for j in range(n):
+        sg = -1.0 if M[j, j] < 0.0 else 1.0
+        for i in range(n):
+            S[i, j] = sg * M[i, j] if i >= j else 0.0
 
 
 @_jit
