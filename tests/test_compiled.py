@@ -272,3 +272,23 @@ def test_tria_into_equals_tria():
             cl.tria_into(M.copy(), S)
             ref = linalg.tria(M)
             np.testing.assert_allclose(S, ref, rtol=0, atol=1e-13 * np.abs(ref).max())
+
+
+#: options of the Gaussian kernels beyond the defaults that test_compiled_equals_numpy covers
+KERNEL_OPTIONS = [("cdkf", dict(h=1.2)), ("cdkf", dict(h=2.5)), ("srcdkf", dict(h=1.2)), ("srcdkf", dict(h=2.5))]
+
+
+@pytest.mark.parametrize("name, opts", KERNEL_OPTIONS,
+                         ids=[f"{n}-" + ",".join(f"{k}={v}" for k, v in o.items()) for n, o in KERNEL_OPTIONS])
+def test_kernel_options_equal_numpy(data, name, opts):
+    """Each option of a Gaussian kernel, gated and not: the same numbers as the NumPy filter."""
+    sim, y = data
+    for gate in (False, True):
+        a, b = (pk.make_filter(name, MODEL, gate=gate, backend=be, **opts).run(y, sim.u, horizons=(1, 4, 8))
+                for be in ("numpy", "numba"))
+        for what in ("x", "P", "nis"):
+            _close(getattr(a, what), getattr(b, what), f"{what} (gate={gate})")
+        for h in (1, 4, 8):
+            _close(a.pred[h], b.pred[h], f"pred[{h}] (gate={gate})")
+        np.testing.assert_array_equal(a.rejected, b.rejected)
+        np.testing.assert_array_equal(a.resets, b.resets)

@@ -152,6 +152,14 @@ class _CentralDifferenceCore(Filter):
     def wants_moments(self):
         return True
 
+    def compiled_unavailable(self):
+        from . import compiled
+        return compiled.supports_model(self.model)
+
+    def _run_compiled(self, y, u, horizons, x0, rng, store_covariance):
+        from . import compiled_central
+        return compiled_central.run_cd(self, y, u, horizons, x0, store_covariance)
+
 
 class SRCDKF(_CentralDifferenceCore):
     """Square-root central difference Kalman filter (ReBEL ``srcdkf.m``).

@@ -1,0 +1,342 @@
+r"""Compiled kernels of the central-difference family: CDKF and SR-CDKF (:mod:`.cdkf`).
+
+Each kernel is the NumPy filter's step written for ONE run, inside the loops over time and runs:
+the points of a lower factor, f at the 2n+1 state points
+(the additive noise enters its points without f, as in the NumPy filters), the first- and
+second-order columns, their triangularization (:func:`.compiled_linalg.tria_into`, Householder),
+the gain by two triangular solves, the gate, NaN frames, the resets of non-finite factors (and, for
+the CDKF, of a covariance Cholesky cannot factor) and the h-frame predictions as the NumPy filters
+form them (the full time update iterated). Numbers equal the NumPy filters to rounding
+(``tests/test_compiled.py``).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..generated import omni_robot_scalar as gen
+from .compiled import _jit, wrap
+from .compiled_linalg import cholesky, tria_into
+from .compiled_random import jit_inline
+
+__all__ = ["cd_run", "run_cd"]
+
+#: f on one point, inlined (see compiled_particle.f_into); the parameters come as a tuple
+f_into = jit_inline(gen.f_into)
+
+
+@jit_inline
+def _finite(S):
+    n, m = S.shape
+    for i in range(n):
+        for j in range(m):
+            if not math.isfinite(S[i, j]):
+                return False
+    return True
+
+
+@jit_inline
+def _outer(S, P, sym):
+    """P = S Sᵀ, symmetrized ((P + Pᵀ)/2) if sym."""
+    n = S.shape[0]
+    for i in range(n):
+        for j in range(n):
+            s = 0.0
+            for k in range(S.shape[1]):
+                s += S[i, k] * S[j, k]
+            P[i, j] = s
+    if sym:
+        for i in range(n):
+            for j in range(i + 1, n):
+                v = 0.5 * (P[i, j] + P[j, i])
+                P[i, j] = v
+                P[j, i] = v
+
+
+@jit_inline
+def _points_f(x, S, h, u, p, pt, F):
+    """F[0] = f(x), F[1 + j] = f(x + h S[:, j]), F[1 + n + j] = f(x − h S[:, j])."""
+    n = x.shape[0]
+    f_into(x, u, p, F[0])
+    for j in range(n):
+        for i in range(n):
+            pt[i] = x[i] + h * S[i, j]
+        f_into(pt, u, p, F[1 + j])
+        for i in range(n):
+            pt[i] = x[i] + -(h * S[i, j])
+        f_into(pt, u, p, F[1 + n + j])
+
+
+@_jit
+def _cd_time_update(x, S, u, p, h, w0, wi, c1, c2, hSvT, pt, F, M, xo, So):
+    """CDKF time update (cdkf._time_update): xo, So = x̂⁻, S⁻ from x, S (lower); M is scratch."""
+    n = x.shape[0]
+    _points_f(x, S, h, u, p, pt, F)
+    # augmented set (ReBEL order): X0 = F0, X⁺ = (F[1..n], F0 + h Sv), X⁻ = (F[n+1..2n], F0 − h Sv)
+    for i in range(n):
+        f0 = F[0, i]
+        s = w0 * f0
+        for l in range(n):
+            s += wi * F[1 + l, i]
+        for l in range(n):
+            s += wi * (f0 + hSvT[l, i])
+        for l in range(n):
+            s += wi * F[1 + n + l, i]
+        for l in range(n):
+            s += wi * (f0 - hSvT[l, i])
+        xo[i] = s
+        for l in range(2 * n):
+            if l < n:
+                xp, xm = F[1 + l, i], F[1 + n + l, i]
+            else:
+                xp, xm = f0 + hSvT[l - n, i], f0 - hSvT[l - n, i]
+            M[i, l] = c1 * (xp - xm)
+            M[i, 2 * n + l] = c2 * (xp + xm - 2.0 * f0)
+    tria_into(M, So)
+
+
+@_jit
+def _cd_moments(x, S, h, wi, c1, c2, hSwT, yh, C, D, CD, Sy):
+    """CDKF measurement moments (cdkf._measurement_moments) for h(x) = x[:p]: ŷ, the first- and
+    second-order columns C, D (p, n + p) and Sy = tria([C D]) (CD is scratch)."""
+    n = x.shape[0]
+    p = yh.shape[0]
+    Ly = n + p
+    for a in range(p):
+        y0 = x[a]
+        s = 0.0
+        for l in range(Ly):                    # the deviations Yᵢ − Y₀ in point order: +, then −
+            s += ((x[a] + h * S[a, l]) - y0) if l < n else ((y0 + hSwT[l - n, a]) - y0)
+        for l in range(Ly):
+            s += ((x[a] + -(h * S[a, l])) - y0) if l < n else ((y0 - hSwT[l - n, a]) - y0)
+        yh[a] = y0 + wi * s
+        for l in range(Ly):
+            if l < n:
+                dp = (x[a] + h * S[a, l]) - y0
+                dm = (x[a] + -(h * S[a, l])) - y0
+            else:
+                dp = (y0 + hSwT[l - n, a]) - y0
+                dm = (y0 - hSwT[l - n, a]) - y0
+            C[a, l] = c1 * (dp - dm)
+            D[a, l] = c2 * (dp + dm)
+            CD[a, l] = C[a, l]
+            CD[a, Ly + l] = D[a, l]
+    tria_into(CD, Sy)
+
+
+@jit_inline
+def _gain(S, C, Sy, G, t, b, z):
+    """G = S Cxᵀ (Sy Syᵀ)⁻¹ (Cx: the first n columns of C), row by row by two triangular solves."""
+    n = S.shape[0]
+    p = Sy.shape[0]
+    for i in range(n):
+        for a in range(p):
+            s = 0.0
+            for k in range(n):
+                s += S[i, k] * C[a, k]
+            b[a] = s
+        for a in range(p):                       # Sy t = b
+            s = b[a]
+            for k in range(a):
+                s -= Sy[a, k] * t[k]
+            t[a] = s / Sy[a, a]
+        for a in range(p - 1, -1, -1):           # Syᵀ z = t
+            s = t[a]
+            for k in range(a + 1, p):
+                s -= Sy[k, a] * z[k]
+            z[a] = s / Sy[a, a]
+        for a in range(p):
+            G[i, a] = z[a]
+
+
+@jit_inline
+def _mahalanobis(Sy, nu, t):
+    """νᵀ (Sy Syᵀ)⁻¹ ν = ‖Sy⁻¹ν‖²."""
+    p = Sy.shape[0]
+    d2 = 0.0
+    for a in range(p):
+        s = nu[a]
+        for k in range(a):
+            s -= Sy[a, k] * t[k]
+        t[a] = s / Sy[a, a]
+        d2 += t[a] * t[a]
+    return d2
+
+
+@_jit
+def _cd_update(x, S, nu, G, C, D, M, xo, So):
+    """xo = x + Kν and So = tria([S − G Cx, G Cw, G D]) (cdkf._measurement_update); M is scratch."""
+    n = x.shape[0]
+    p = nu.shape[0]
+    Ly = n + p
+    for i in range(n):
+        s = 0.0
+        for a in range(p):
+            s += G[i, a] * nu[a]
+        xo[i] = x[i] + s
+        for l in range(n):
+            s = 0.0
+            for a in range(p):
+                s += G[i, a] * C[a, l]
+            M[i, l] = S[i, l] - s
+        for l in range(p):
+            s = 0.0
+            for a in range(p):
+                s += G[i, a] * C[a, n + l]
+            M[i, n + l] = s
+        for l in range(Ly):
+            s = 0.0
+            for a in range(p):
+                s += G[i, a] * D[a, l]
+            M[i, n + p + l] = s
+    tria_into(M, So)
+
+
+@_jit
+def cd_run(y, u, x0, P0, S0, hSvT, hSwT, h, p, sqrt_form, gate, tau, hs, xs, Ps, store_P, pred, rejected,
+           nis, resets):
+    """The CDKF (sqrt_form False: P carried, factored by Cholesky at each time update, reset to P0
+    where that fails) or the SR-CDKF (S carried) on every run: y (R, K, p), u (R, K, m), x0 (R, n),
+    S0 = chol(P0), hSvT = h chol(Q)ᵀ, hSwT = h chol(R)ᵀ; writes xs, Ps (if store_P), pred, rejected,
+    nis, resets."""
+    R, K, pm = y.shape
+    n = x0.shape[1]
+    H = 0
+    for i in range(hs.shape[0]):
+        H = max(H, hs[i])
+    h2 = h * h
+    Lx = 2 * n
+    w0 = (h2 - Lx) / h2
+    wi = 0.5 / h2
+    c1 = 1.0 / (2.0 * h)
+    c2 = math.sqrt(h2 - 1.0) / (2.0 * h2)
+    Ly = n + pm
+    x = np.empty(n)
+    xn = np.empty(n)
+    S = np.empty((n, n))
+    Sn = np.empty((n, n))
+    P = np.empty((n, n))
+    pt = np.empty(n)
+    F = np.empty((2 * n + 1, n))
+    M = np.empty((n, 2 * Lx))
+    Mu = np.empty((n, n + pm + Ly))
+    yh = np.empty(pm)
+    C = np.empty((pm, Ly))
+    D = np.empty((pm, Ly))
+    CD = np.empty((pm, 2 * Ly))
+    Sy = np.empty((pm, pm))
+    G = np.empty((n, pm))
+    nu = np.empty(pm)
+    t = np.empty(pm)
+    b = np.empty(pm)
+    z = np.empty(pm)
+    xa = np.empty(n)
+    Sa = np.empty((n, n))
+    Pa = np.empty((n, n))
+    for r in range(R):
+        x[:] = x0[r]
+        if sqrt_form:
+            S[:, :] = S0
+        else:
+            P[:, :] = P0
+        res = 0
+        for k in range(K):
+            if k:
+                # time update
+                if not sqrt_form:
+                    if not (_finite(P) and cholesky(P, S)):        # cholesky_or_reset
+                        S[:, :] = S0
+                        res += 1
+                _cd_time_update(x, S, u[r, k - 1], p, h, w0, wi, c1, c2, hSvT, pt, F, M, xn, Sn)
+                x[:] = xn
+                if _finite(Sn):
+                    S[:, :] = Sn
+                else:
+                    S[:, :] = S0
+                    res += 1
+                if not sqrt_form:
+                    _outer(S, P, True)
+                # measurement update
+                _cd_moments(x, S, h, wi, c1, c2, hSwT, yh, C, D, CD, Sy)
+                yk = y[r, k]
+                have = True
+                for a in range(pm):
+                    have = have and math.isfinite(yk[a])
+                if have:
+                    for a in range(pm):
+                        nu[a] = yk[a] - yh[a]
+                    nu[2] = wrap(nu[2])
+                    d2 = _mahalanobis(Sy, nu, t)
+                    nis[r, k] = d2
+                    if gate and not d2 <= tau:
+                        rejected[r, k] = True
+                    else:
+                        _gain(S, C, Sy, G, t, b, z)
+                        _cd_update(x, S, nu, G, C, D, Mu, xn, Sn)
+                        x[:] = xn
+                        if _finite(Sn):
+                            S[:, :] = Sn
+                        else:
+                            S[:, :] = S0
+                            res += 1
+                        if not sqrt_form:
+                            _outer(S, P, True)
+            # record
+            xs[r, k] = x
+            if store_P:
+                if sqrt_form:
+                    _outer(S, Ps[r, k], False)
+                else:
+                    Ps[r, k] = P
+            if H:
+                nh = min(k + H, K - 1) - k
+                xa[:] = x
+                if sqrt_form:
+                    Sa[:, :] = S
+                else:
+                    Pa[:, :] = P
+                for j in range(1, nh + 1):
+                    if not sqrt_form and not (_finite(Pa) and cholesky(Pa, Sa)):
+                        Sa[:, :] = S0
+                    _cd_time_update(xa, Sa, u[r, k + j - 1], p, h, w0, wi, c1, c2, hSvT, pt, F, M, xn, Sn)
+                    xa[:] = xn
+                    if _finite(Sn):
+                        Sa[:, :] = Sn
+                    else:
+                        Sa[:, :] = S0
+                    if not sqrt_form:
+                        _outer(Sa, Pa, True)
+                    for ih in range(hs.shape[0]):
+                        if hs[ih] == j:
+                            pred[ih, r, k] = xa
+        resets[r] = res
+
+
+def _outputs(R, K, n, horizons, store_covariance):
+    return (np.empty((R, K, n)), np.empty((R, K, n, n)) if store_covariance else np.empty((0, 0, 0, 0)),
+            np.full((len(horizons), R, K, n), np.nan), np.zeros((R, K), bool), np.full((R, K), np.nan),
+            np.zeros(R, np.int64))
+
+
+def _result(out, horizons, store_covariance):
+    xs, Ps, pred, rejected, nis, resets = out
+    return (xs, Ps if store_covariance else None, {h: pred[i] for i, h in enumerate(horizons)}, rejected, nis,
+            resets.astype(int))
+
+
+def run_cd(flt, y, u, horizons, x0, store_covariance):
+    """_run_compiled of the CDKF and the SR-CDKF (:class:`.cdkf.SRCDKF` carries the factor)."""
+    from . import compiled
+    from .cdkf import SRCDKF
+    m = flt.model
+    R, K, _ = y.shape
+    out = _outputs(R, K, m.n, horizons, store_covariance)
+    h = flt._h
+    cd_run(np.ascontiguousarray(y), np.ascontiguousarray(u), np.ascontiguousarray(x0), np.ascontiguousarray(m.P0), np.ascontiguousarray(flt._S0),
+           np.ascontiguousarray(flt._hSvT), np.ascontiguousarray(flt._hSwT), float(h),
+           tuple(compiled.model_params(m).tolist()), isinstance(flt, SRCDKF), flt.gate,
+           np.inf if flt.threshold is None else float(flt.threshold), np.array(horizons, dtype=np.int64),
+           out[0], out[1], store_covariance, out[2], out[3], out[4], out[5])
+    return _result(out, horizons, store_covariance)
