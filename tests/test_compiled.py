@@ -275,7 +275,10 @@ def test_tria_into_equals_tria():
 
 
 #: options of the Gaussian kernels beyond the defaults that test_compiled_equals_numpy covers
-KERNEL_OPTIONS = [("cdkf", dict(h=1.2)), ("cdkf", dict(h=2.5)), ("srcdkf", dict(h=1.2)), ("srcdkf", dict(h=2.5))]
+KERNEL_OPTIONS = [("cdkf", dict(h=1.2)), ("cdkf", dict(h=2.5)), ("srcdkf", dict(h=1.2)), ("srcdkf", dict(h=2.5))] + [
+    (name, opts) for name in ("dd1", "dd2")
+    for opts in (dict(factor="lower"), dict(linear_measurement=False),
+                 dict(linear_measurement=False, factor="lower", h=2.0))]
 
 
 @pytest.mark.parametrize("name, opts", KERNEL_OPTIONS,

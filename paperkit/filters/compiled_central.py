@@ -1,13 +1,14 @@
-r"""Compiled kernels of the central-difference family: CDKF and SR-CDKF (:mod:`.cdkf`).
+r"""Compiled kernels of the central-difference family: CDKF and SR-CDKF (:mod:`.cdkf`), DD1 and DD2
+(:mod:`.divided_difference`).
 
 Each kernel is the NumPy filter's step written for ONE run, inside the loops over time and runs:
-the points of a lower factor, f at the 2n+1 state points
+the points of a lower (or, Kalmtool's DD convention, upper) factor, f at the 2n+1 state points
 (the additive noise enters its points without f, as in the NumPy filters), the first- and
 second-order columns, their triangularization (:func:`.compiled_linalg.tria_into`, Householder),
 the gain by two triangular solves, the gate, NaN frames, the resets of non-finite factors (and, for
 the CDKF, of a covariance Cholesky cannot factor) and the h-frame predictions as the NumPy filters
-form them (the full time update iterated). Numbers equal the NumPy filters to rounding
-(``tests/test_compiled.py``).
+form them (the full time update iterated; DD1: f iterated on the mean). Numbers equal the NumPy
+filters to rounding (``tests/test_compiled.py``).
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ from .compiled import _jit, wrap
 from .compiled_linalg import cholesky, tria_into
 from .compiled_random import jit_inline
 
-__all__ = ["cd_run", "run_cd"]
+__all__ = ["cd_run", "dd_run", "run_cd", "run_dd"]
 
 #: f on one point, inlined (see compiled_particle.f_into); the parameters come as a tuple
 f_into = jit_inline(gen.f_into)
@@ -314,6 +315,199 @@ def cd_run(y, u, x0, P0, S0, hSvT, hSwT, h, p, sqrt_form, gate, tau, hs, xs, Ps,
         resets[r] = res
 
 
+@_jit
+def _tri(M, upper, L, So):
+    """So = the factor of M Mᵀ in the filter's convention: lower (tria), or upper as Kalmtool's triag
+    (divided_difference._triag_upper: tria of the rows reversed, both axes reversed), for which M
+    holds its rows in reverse order already; M is overwritten, L is scratch."""
+    n = So.shape[0]
+    if upper:
+        tria_into(M, L)
+        for i in range(n):
+            for j in range(n):
+                So[i, j] = L[n - 1 - i, n - 1 - j]
+    else:
+        tria_into(M, So)
+
+
+@_jit
+def _dd_time_update(x, S, u, p, h, h2, c1, c2, Sv, second, upper, pt, F, M, L, xo, So):
+    """DD1/DD2 time update (divided_difference.predict): xo = x̄, So = S̄ (before the guard)."""
+    n = x.shape[0]
+    _points_f(x, S, h, u, p, pt, F)
+    a0 = (h2 - n - n) / h2
+    for i in range(n):
+        ri = n - 1 - i if upper else i
+        f0 = F[0, i]
+        sm = 0.0
+        for j in range(n):
+            fp, fm = F[1 + j, i], F[1 + n + j, i]
+            M[ri, j] = c1 * (fp - fm)
+            M[ri, n + j] = Sv[i, j]
+            if second:
+                M[ri, 2 * n + j] = c2 * (fp + fm - 2.0 * f0)
+                sm += fp + fm
+        xo[i] = a0 * f0 + sm / (2 * h2) + n * (2.0 * f0) / (2 * h2) if second else f0
+    _tri(M, upper, L, So)
+
+
+@_jit
+def _dd_moments(x, S, h, h2, c1, c2, Sw, second, linear, yh, Syx, CD, Sy):
+    """DD1/DD2 measurement moments (divided_difference.moments) for h(x) = x[:p]: ŷ, the first-order
+    columns Syx (p, n) and CD = [Syx, Sw, (DD2, not linear: Syx2)], Sy = tria(CD) (lower); CD's
+    columns from n on (the rest, which enter as K·rest) are copied back to CD[:, n:] afterwards."""
+    n = x.shape[0]
+    p = yh.shape[0]
+    for a in range(p):
+        y0 = x[a]
+        if linear:                              # H S̄x and Hx̄: the exact divided differences
+            yh[a] = y0
+            for j in range(n):
+                Syx[a, j] = S[a, j]
+        else:
+            sm = 0.0
+            for j in range(n):
+                dp = (x[a] + h * S[a, j]) - y0
+                dm = (x[a] - h * S[a, j]) - y0
+                Syx[a, j] = c1 * (dp - dm)
+                if second:
+                    CD[a, n + p + j] = c2 * (dp + dm)
+                    sm += dp + dm
+            yh[a] = y0 + sm / (2 * h2) if second else y0
+        for j in range(n):
+            CD[a, j] = Syx[a, j]
+        for j in range(p):
+            CD[a, n + j] = Sw[a, j]
+
+
+@_jit
+def _dd_update(x, S, nu, G, Syx, rest, upper, M, L, xo, So):
+    """xo = x̄ + Kν, So = tri([S̄ − K Syx, K rest]) (divided_difference.correct, before the guard)."""
+    n = x.shape[0]
+    p = nu.shape[0]
+    nr = rest.shape[1]
+    for i in range(n):
+        ri = n - 1 - i if upper else i
+        s = 0.0
+        for a in range(p):
+            s += G[i, a] * nu[a]
+        xo[i] = x[i] + s
+        for l in range(n):
+            s = 0.0
+            for a in range(p):
+                s += G[i, a] * Syx[a, l]
+            M[ri, l] = S[i, l] - s
+        for l in range(nr):
+            s = 0.0
+            for a in range(p):
+                s += G[i, a] * rest[a, l]
+            M[ri, n + l] = s
+    _tri(M, upper, L, So)
+
+
+@_jit
+def dd_run(y, u, x0, S0, Sv, Sw, h, p, second, upper, linear, gate, tau, hs, xs, Ps, store_P, pred,
+           rejected, nis, resets):
+    """DD1 (second False) or DD2 on every run, Kalmtool's conventions (upper factors if ``upper``;
+    ``linear``: H S̄x as the measurement's divided differences): y (R, K, p), u (R, K, m),
+    x0 (R, n), S0 the factor of P0 in that convention, Sv = chol(Q), Sw = chol(R); writes xs, Ps (if
+    store_P), pred, rejected, nis, resets."""
+    R, K, pm = y.shape
+    n = x0.shape[1]
+    H = 0
+    for i in range(hs.shape[0]):
+        H = max(H, hs[i])
+    h2 = h * h
+    c1 = 1.0 / (2.0 * h)
+    c2 = math.sqrt(h2 - 1.0) / (2.0 * h2)
+    nrest = pm + (n if second and not linear else 0)
+    x = np.empty(n)
+    xn = np.empty(n)
+    S = np.empty((n, n))
+    Sn = np.empty((n, n))
+    L = np.empty((n, n))
+    pt = np.empty(n)
+    tmp = np.empty(n)
+    F = np.empty((2 * n + 1, n))
+    M = np.empty((n, 3 * n if second else 2 * n))
+    Mu = np.empty((n, n + nrest))
+    yh = np.empty(pm)
+    Syx = np.empty((pm, n))
+    CD = np.empty((pm, n + nrest))
+    rest = np.empty((pm, nrest))
+    Sy = np.empty((pm, pm))
+    G = np.empty((n, pm))
+    nu = np.empty(pm)
+    t = np.empty(pm)
+    b = np.empty(pm)
+    z = np.empty(pm)
+    xa = np.empty(n)
+    Sa = np.empty((n, n))
+    for r in range(R):
+        x[:] = x0[r]
+        S[:, :] = S0
+        res = 0
+        for k in range(K):
+            if k:
+                _dd_time_update(x, S, u[r, k - 1], p, h, h2, c1, c2, Sv, second, upper, pt, F, M, L, xn, Sn)
+                x[:] = xn
+                if _finite(Sn):
+                    S[:, :] = Sn
+                else:
+                    S[:, :] = S0
+                    res += 1
+                _dd_moments(x, S, h, h2, c1, c2, Sw, second, linear, yh, Syx, CD, Sy)
+                for a in range(pm):
+                    for l in range(nrest):
+                        rest[a, l] = CD[a, n + l]
+                tria_into(CD, Sy)
+                yk = y[r, k]
+                have = True
+                for a in range(pm):
+                    have = have and math.isfinite(yk[a])
+                if have:
+                    for a in range(pm):
+                        nu[a] = yk[a] - yh[a]
+                    nu[2] = wrap(nu[2])
+                    d2 = _mahalanobis(Sy, nu, t)
+                    nis[r, k] = d2
+                    if gate and not d2 <= tau:
+                        rejected[r, k] = True
+                    else:
+                        _gain(S, Syx, Sy, G, t, b, z)
+                        _dd_update(x, S, nu, G, Syx, rest, upper, Mu, L, xn, Sn)
+                        x[:] = xn
+                        if _finite(Sn):
+                            S[:, :] = Sn
+                        else:
+                            S[:, :] = S0
+                            res += 1
+            # record
+            xs[r, k] = x
+            if store_P:
+                _outer(S, Ps[r, k], False)
+            if H:
+                nh = min(k + H, K - 1) - k
+                xa[:] = x
+                Sa[:, :] = S
+                for j in range(1, nh + 1):
+                    if second:                  # the full time update iterated
+                        _dd_time_update(xa, Sa, u[r, k + j - 1], p, h, h2, c1, c2, Sv, second, upper, pt, F, M,
+                                        L, xn, Sn)
+                        xa[:] = xn
+                        if _finite(Sn):
+                            Sa[:, :] = Sn
+                        else:
+                            Sa[:, :] = S0
+                    else:                       # DD1: f iterated on the mean
+                        f_into(xa, u[r, k + j - 1], p, tmp)
+                        xa[:] = tmp
+                    for ih in range(hs.shape[0]):
+                        if hs[ih] == j:
+                            pred[ih, r, k] = xa
+        resets[r] = res
+
+
 def _outputs(R, K, n, horizons, store_covariance):
     return (np.empty((R, K, n)), np.empty((R, K, n, n)) if store_covariance else np.empty((0, 0, 0, 0)),
             np.full((len(horizons), R, K, n), np.nan), np.zeros((R, K), bool), np.full((R, K), np.nan),
@@ -333,10 +527,23 @@ def run_cd(flt, y, u, horizons, x0, store_covariance):
     m = flt.model
     R, K, _ = y.shape
     out = _outputs(R, K, m.n, horizons, store_covariance)
-    h = flt._h
-    cd_run(np.ascontiguousarray(y), np.ascontiguousarray(u), np.ascontiguousarray(x0), np.ascontiguousarray(m.P0), np.ascontiguousarray(flt._S0),
-           np.ascontiguousarray(flt._hSvT), np.ascontiguousarray(flt._hSwT), float(h),
+    cd_run(np.ascontiguousarray(y), np.ascontiguousarray(u), np.ascontiguousarray(x0), np.ascontiguousarray(m.P0),
+           np.ascontiguousarray(flt._S0), np.ascontiguousarray(flt._hSvT), np.ascontiguousarray(flt._hSwT), float(flt._h),
            tuple(compiled.model_params(m).tolist()), isinstance(flt, SRCDKF), flt.gate,
            np.inf if flt.threshold is None else float(flt.threshold), np.array(horizons, dtype=np.int64),
            out[0], out[1], store_covariance, out[2], out[3], out[4], out[5])
+    return _result(out, horizons, store_covariance)
+
+
+def run_dd(flt, y, u, horizons, x0, store_covariance):
+    """_run_compiled of DD1 and DD2."""
+    from . import compiled
+    m = flt.model
+    R, K, _ = y.shape
+    out = _outputs(R, K, m.n, horizons, store_covariance)
+    dd_run(np.ascontiguousarray(y), np.ascontiguousarray(u), np.ascontiguousarray(x0), np.ascontiguousarray(flt._S0),
+           np.ascontiguousarray(flt._Sv), np.ascontiguousarray(flt._Sw), float(flt._h),
+           tuple(compiled.model_params(m).tolist()), bool(flt.second_order), flt.options["factor"] == "upper",
+           bool(flt.options["linear_measurement"]), flt.gate, np.inf if flt.threshold is None else float(flt.threshold),
+           np.array(horizons, dtype=np.int64), out[0], out[1], store_covariance, out[2], out[3], out[4], out[5])
     return _result(out, horizons, store_covariance)

@@ -170,6 +170,14 @@ class _DividedDifference(Filter):
     def _guard(self, S, resets):
         return reset_nonfinite(S, self._S0, resets)
 
+    def compiled_unavailable(self):
+        from . import compiled
+        return compiled.supports_model(self.model)
+
+    def _run_compiled(self, y, u, horizons, x0, rng, store_covariance):
+        from . import compiled_central
+        return compiled_central.run_dd(self, y, u, horizons, x0, store_covariance)
+
     def mean(self, st):
         return st.x
 
