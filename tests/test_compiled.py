@@ -123,6 +123,34 @@ def test_backend_choice(monkeypatch):
     assert pk.make_filter("ekf", MODEL, backend="numba").backend == "numba"
 
 
+def test_stale_kernel_caches_are_dropped(tmp_path):
+    """numba checks a cached kernel against its own file only: the caches of the compiled modules and
+    the generated code go when any of those sources changes, and stay while none does."""
+    (tmp_path / "gen").mkdir()
+    src, helper, gen_file = tmp_path / "compiled_a.py", tmp_path / "compiled_b.py", tmp_path / "gen" / "model.py"
+    for f in (src, helper, gen_file):
+        f.write_text("x = 1\n")
+    caches = [tmp_path / "__pycache__" / "compiled_a.kernel-10.py311.nbi", tmp_path / "gen" / "__pycache__" /
+              "model.f_into-3.py311.1.nbc"]
+
+    def fill():
+        for c in caches:
+            c.parent.mkdir(exist_ok=True)
+            c.write_text("")
+
+    compiled._drop_stale_caches(tmp_path, gen_file)
+    fill()
+    compiled._drop_stale_caches(tmp_path, gen_file)
+    assert all(c.exists() for c in caches)
+    helper.write_text("x = 2\n")
+    compiled._drop_stale_caches(tmp_path, gen_file)
+    assert not any(c.exists() for c in caches)
+    fill()
+    gen_file.write_text("x = 3\n")
+    compiled._drop_stale_caches(tmp_path, gen_file)
+    assert not any(c.exists() for c in caches)
+
+
 def test_compiled_linalg_equals_the_numpy_helpers():
     """cholesky, cholupdate (both signs, and a failing downdate), tria and the triangular solves on
     single matrices equal linalg's batched versions."""

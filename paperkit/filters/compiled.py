@@ -38,6 +38,38 @@ __all__ = ["AVAILABLE", "BACKENDS", "resolve_backend", "model_params", "warm", "
 BACKENDS = ("auto", "numba", "numpy")
 
 
+def _drop_stale_caches(here=None, gen_file=None) -> None:
+    """Delete numba's cached machine code of the kernels when any of their sources changed.
+
+    numba validates a cached function against its own source file only, while a kernel's machine
+    code includes the helpers it calls from the other compiled modules and the generated model: after
+    an edit (or a checkout) of a helper alone, its callers would load stale code from the cache,
+    silently (or crash, had the helper's signature changed). So the caches of every ``compiled*.py``
+    here and of the generated scalar code are kept only while a hash of all those sources is the
+    one they were built from. (With NUMBA_CACHE_DIR set, numba keeps them elsewhere: not checked.)"""
+    import hashlib
+    from pathlib import Path
+    here = Path(here or Path(__file__).resolve().parent)
+    gen_file = Path(gen_file or Path(gen.__file__).resolve())
+    sources = sorted(here.glob("compiled*.py")) + [gen_file]
+    digest = hashlib.sha256(b"".join(f.read_bytes() for f in sources)).hexdigest()
+    stamp = here / "__pycache__" / "compiled-sources.sha256"
+    try:
+        if stamp.exists() and stamp.read_text() == digest:
+            return
+        for cache in (here / "__pycache__", gen_file.parent / "__pycache__"):
+            for f in list(cache.glob("compiled*.nb[ic]")) + list(cache.glob(gen_file.stem + ".*.nb[ic]")):
+                f.unlink(missing_ok=True)
+        stamp.parent.mkdir(exist_ok=True)
+        stamp.write_text(digest)
+    except OSError:                         # a read-only install: nothing to clean, nothing to stamp
+        pass
+
+
+if AVAILABLE and not os.environ.get("NUMBA_CACHE_DIR"):
+    _drop_stale_caches()
+
+
 def _jit(fn):
     if not AVAILABLE:
         return fn
