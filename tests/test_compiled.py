@@ -38,7 +38,8 @@ def test_scalar_code_is_fresh():
 
 
 def test_scalar_functions_equal_the_numpy_functions():
-    """f_into, F_into and f_and_F_into on single states equal the batched NumPy functions."""
+    """f_into, F_into, f_and_F_into on single states and f_cols_into on columns equal the batched NumPy
+    functions."""
     rng = np.random.default_rng(0)
     kw = MODEL.robot.codegen_args()
     p = compiled.model_params(MODEL)
@@ -54,6 +55,9 @@ def test_scalar_functions_equal_the_numpy_functions():
         np.testing.assert_allclose(J, F[i], rtol=1e-14, atol=1e-14)
         np.testing.assert_allclose(out2, f[i], rtol=1e-14, atol=1e-14)
         np.testing.assert_allclose(J2, F[i], rtol=1e-14, atol=1e-14)
+    cols = np.empty((6, 50))
+    scalar.f_cols_into(X.T.copy(), U[7], p, cols)
+    np.testing.assert_allclose(cols.T, gen.f(X, U[7], **kw), rtol=1e-14, atol=1e-14)
 
 
 def test_wrap_equals_wrap_angle():

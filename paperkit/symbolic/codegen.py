@@ -157,6 +157,39 @@ def _scalar_function(name: str, doc: str, matrix, uses_x: bool, uses_u: bool, ve
     return "\n".join(lines)
 
 
+def _scalar_cols_function(name: str, doc: str, matrix) -> str:
+    """Source of a scalar function over many points with one input: ``X`` (n, M) holds a point per
+    column, ``out`` (rows, M) gets the (vector) result per column. The subexpressions of the
+    parameters and of ``u`` are computed once, before the loop over the columns, which holds only
+    what depends on the point (a loop compilers vectorize, given vectorizable sin and cos)."""
+    printer = _ScalarPrinter({"fully_qualified_modules": False, "inline": True})
+    repl, reduced = sp.cse(list(matrix), symbols=iter(sp.numbered_symbols("c")), optimizations="basic")
+    lines = [f"def {name}(X, u, p, out):", f'    """{doc}"""']
+    free = set().union(*[e.free_symbols for e in reduced], *[e.free_symbols for _, e in repl])
+    for i, s in enumerate(PARAMETER_SYMBOLS):
+        if s in free:
+            lines.append(f"    {_PARAM_NAMES[s.name]} = p[{i}]")
+    for i, s in enumerate(INPUT):
+        if s in free:
+            lines.append(f"    {_INPUT_NAMES[i]} = u[{i}]")
+    per_point = set(STATE)
+    inner = []
+    for sym, expr in repl:
+        if expr.free_symbols & per_point:
+            per_point.add(sym)
+            inner.append(f"        {sym} = {printer.doprint(expr)}")
+        else:
+            lines.append(f"    {sym} = {printer.doprint(expr)}")
+    lines.append("    for i in range(X.shape[1]):")
+    for i, s in enumerate(STATE):
+        if s in free:
+            lines.append(f"        {_STATE_NAMES[i]} = X[{i}, i]")
+    lines.extend(inner)
+    for idx, expr in enumerate(reduced):
+        lines.append(f"        out[{idx}, i] = {printer.doprint(expr) if expr != 0 else '0.0'}")
+    return "\n".join(lines)
+
+
 def generate_scalar_source() -> str:
     """The scalar twin of :func:`generate_source`: plain Python on one state, for compiled kernels."""
     d = derive()
@@ -168,6 +201,7 @@ sympy {sp.__version__}; derivation source hash {source_hash()}.
 The model of :mod:`paperkit.generated.omni_robot` as scalar code on ONE state, for compiled kernels
 (numba compiles these functions; they also run as plain Python). ``x`` (6,), ``u`` (3,), ``p`` the
 robot parameters in :data:`PARAMS` order; results are written into the ``out`` arrays, every entry.
+``f_cols_into`` takes many points as the columns of ``X`` (6, M), for one input.
 """
 
 import math
@@ -182,6 +216,8 @@ PARAMS = ({params})
         _scalar_function("F_into", "out (6, 6) = df/dx at x.", d.F, True, False, False),
         _scalar_function("f_and_F_into", "out0 (6,) = f(x, u), out1 (6, 6) = df/dx, sharing subexpressions.",
                          [d.f, d.F], True, True, [True, False]),
+        _scalar_cols_function("f_cols_into", "out[:, i] = f(X[:, i], u) for the points X (6, M) stored as columns, "
+                              "one input u (3,).", d.f),
     ]
     return header + "\n\n" + "\n\n\n".join(funcs) + "\n"
 
