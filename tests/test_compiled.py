@@ -327,3 +327,33 @@ def test_kernel_options_equal_numpy(data, name, opts):
             _close(a.pred[h], b.pred[h], f"pred[{h}] (gate={gate})")
         np.testing.assert_array_equal(a.rejected, b.rejected)
         np.testing.assert_array_equal(a.resets, b.resets)
+
+
+def test_pf_polynomial_trig():
+    """The PF's vectorizable sin/cos are within 3 ulp of libm's where they are used (|x| < TRIG_LIMIT),
+    and a cloud beyond it takes libm's: the same numbers as the NumPy PF."""
+    from paperkit.filters import compiled_particle as cp
+    numba = pytest.importorskip("numba")
+    rng = np.random.default_rng(8)
+    x = np.concatenate([rng.uniform(-1, 1, 20_000), rng.uniform(-50, 50, 20_000),
+                        rng.uniform(-cp.TRIG_LIMIT, cp.TRIG_LIMIT, 20_000), np.arange(-64, 65) * np.pi / 4])
+    @numba.njit
+    def trig(x, s, c):
+        for i in range(x.shape[0]):
+            s[i] = cp.sin_poly(x[i])
+            c[i] = cp.cos_poly(x[i])
+
+    s, c = np.empty_like(x), np.empty_like(x)
+    trig(x, s, c)
+    for got, ref in ((s, np.sin(x)), (c, np.cos(x))):
+        ulp = np.spacing(np.maximum(np.abs(ref), 1e-300))
+        assert np.max(np.abs(got - ref) / ulp) <= 3.0
+    sim = pk.simulate(MODEL, 3, runs=2, seed=2, steps=40)
+    x0 = MODEL.x0(sim.y[:, 0])
+    x0[1, 2] += 2 * cp.TRIG_LIMIT                  # run 1's cloud: libm's sin/cos
+    a, b = (pk.make_filter("pf", MODEL, backend=be, particles=50).run(
+        sim.y, sim.u, horizons=(2,), x0=x0, rng=BatchRNG([spawn_streams(1, r) for r in range(2)]))
+        for be in ("numpy", "numba"))
+    for r in range(2):
+        _close(a.x[r], b.x[r], f"x run {r}")
+        _close(a.pred[2][r], b.pred[2][r], f"pred run {r}")

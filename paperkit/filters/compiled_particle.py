@@ -28,6 +28,7 @@ reference; the weighted means and covariances are SIMD sums (the reference's are
 from __future__ import annotations
 
 import math
+import types
 
 import numpy as np
 
@@ -55,6 +56,72 @@ _INV_TWO_PI = 1.0 / _TWO_PI
 #: their subexpressions are computed once per loop rather than per particle
 f_into = jit_inline(gen.f_into)
 
+# sin and cos as polynomials on x − kπ/2 (Cody–Waite reduction with π/2 in three parts, P1 and P2
+# of 33 bits so that k·P1, k·P2 are exact for |k| < 2²⁰; Taylor to x¹⁷/x¹⁸ on |r| ≤ π/4, whose
+# remainder is < 1e-19): within 2 ulp of the correctly rounded values for |x| < TRIG_LIMIT, and
+# branch-free, so a loop over particles that calls them vectorizes (libm's do not: no vector
+# library). Points beyond TRIG_LIMIT (or not finite) are recomputed with libm's.
+TRIG_LIMIT = 1e5
+_TWO_OVER_PI = 0.6366197723675814
+_P1, _P2, _P3 = 1.5707963267341256, 6.077100506303966e-11, 2.0222662487959506e-21
+_S = tuple((-1) ** i / math.factorial(2 * i + 1) for i in range(1, 9))
+_C = tuple((-1) ** i / math.factorial(2 * i) for i in range(2, 10))
+
+
+@jit_inline
+def _trig_parts(x):
+    """(sin r, cos r, quadrant) for x = kπ/2 + r."""
+    k = np.rint(x * _TWO_OVER_PI)
+    r = ((x - k * _P1) - k * _P2) - k * _P3
+    z = r * r
+    s = _S[6] + z * _S[7]
+    c = _C[6] + z * _C[7]
+    for j in range(5, -1, -1):
+        s = _S[j] + z * s
+        c = _C[j] + z * c
+    return r + r * z * s, (1.0 - 0.5 * z) + z * z * c, np.int64(k) & 3
+
+
+@jit_inline
+def sin_poly(x):
+    """sin(x) for |x| < TRIG_LIMIT, vectorizable (see above)."""
+    s, c, q = _trig_parts(x)
+    v = c if q & 1 else s
+    return -v if q & 2 else v
+
+
+@jit_inline
+def cos_poly(x):
+    """cos(x) for |x| < TRIG_LIMIT, vectorizable (see above)."""
+    s, c, q = _trig_parts(x)
+    v = s if q & 1 else c
+    return -v if (q + 1) & 2 else v
+
+
+def _with_poly_trig(fn):
+    """The generated function ``fn`` with its sin and cos bound to sin_poly and cos_poly."""
+    names = dict(fn.__globals__, sin=sin_poly, cos=cos_poly)
+    return types.FunctionType(fn.__code__, names, fn.__name__, fn.__defaults__, fn.__closure__)
+
+
+#: f on the columns of a cloud (n, N) in one vectorized loop; only after _f_cloud's fix-up (heading)
+_f_cols = jit_inline(_with_poly_trig(gen.f_cols_into))
+
+
+@jit_inline
+def _f_cloud(X, u, p, x, tmp, out):
+    """out[:, i] = f(X[:, i], u) for the cloud (n, N), vectorized; the particles whose heading the
+    polynomial sin/cos do not cover are recomputed with libm's."""
+    n, N = X.shape
+    _f_cols(X, u, p, out)
+    for i in range(N):
+        if not abs(X[2, i]) < TRIG_LIMIT:
+            for j in range(n):
+                x[j] = X[j, i]
+            f_into(x, u, p, tmp)
+            for j in range(n):
+                out[j, i] = tmp[j]
+
 
 def plan(k0, k1, N, n, K, H, predict_noise, scheme):
     """The BatchRNG calls of the PF's steps k0 … k1−1 as ``(kind, count)`` (0 normals, 1 uniforms)."""
@@ -74,20 +141,20 @@ def _propagate(X, u, p, LqT, qdiag, ns, off, x, tmp, out):
     """out[:, i] = f(X[:, i], u) + the noise of the normals ε = ns[off + i·n + j] (ε @ chol(Q)ᵀ;
     ε_j σ_j when Q is diagonal), as PF._propagate; the cloud is component-major (n, N)."""
     n, N = X.shape
-    for i in range(N):
+    _f_cloud(X, u, p, x, tmp, out)
+    if qdiag:
         for j in range(n):
-            x[j] = X[j, i]
-        f_into(x, u, p, tmp)
-        o = off + i * n
-        if qdiag:
-            for j in range(n):
-                out[j, i] = tmp[j] + LqT[j, j] * ns[o + j]
-        else:
+            sj = LqT[j, j]
+            for i in range(N):
+                out[j, i] += sj * ns[off + i * n + j]
+    else:
+        for i in range(N):
+            o = off + i * n
             for j in range(n):
                 s = 0.0
                 for q in range(n):
                     s += ns[o + q] * LqT[q, j]
-                out[j, i] = tmp[j] + s
+                out[j, i] += s
 
 
 @_jit
@@ -99,7 +166,7 @@ def _counts(w, us, uo, scheme, counts, c):
     if scheme == 0:                                   # residual, stratified remainder
         m = N
         for i in range(N):
-            nw = N * (w[i] / tot)
+            nw = N * (w[i] if tot == 1.0 else w[i] / tot)     # (w / 1.0 is w: skip the division)
             b = np.floor(nw)
             counts[i] = int(b)
             c[i] = nw - b
@@ -123,7 +190,7 @@ def _counts(w, us, uo, scheme, counts, c):
     else:
         acc = 0.0
         for i in range(N):
-            acc += w[i] / tot
+            acc += w[i] if tot == 1.0 else w[i] / tot
             c[i] = acc
         last = c[N - 1] if c[N - 1] > 0 else 1.0
         F0 = 0
@@ -366,12 +433,7 @@ def pf_block(k0, k1, y, u, x0, p, L0T, LqT, qdiag, Linv, lconst, floor, log_floo
                         on, npos, nend = _take(gen, ns, npos, nend, nN, chunk, sr, True)
                         _propagate(src, u[r, k + jh - 1], p, LqT, qdiag, ns, on, x, tmp, dst)
                     else:
-                        for i in range(N):
-                            for a in range(n):
-                                x[a] = src[a, i]
-                            f_into(x, u[r, k + jh - 1], p, tmp)
-                            for a in range(n):
-                                dst[a, i] = tmp[a]
+                        _f_cloud(src, u[r, k + jh - 1], p, x, tmp, dst)
                     src = dst
                     for ih in range(hs.shape[0]):
                         if hs[ih] == jh:
