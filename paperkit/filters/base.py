@@ -295,6 +295,9 @@ class Filter:
         t0 = time.perf_counter()
         x0 = self.model.x0(y[:, 0]) if x0 is None else np.broadcast_to(np.asarray(x0, float), (R, n))
         if self.backend == "numba":
+            # writeable C arrays: numba types a read-only array (u broadcast for R = 1) or a strided one
+            # apart, and compiles (and caches) the kernel once more for each
+            y, u = (np.require(a, float, ("C", "W")) for a in (y, u))
             xs, Ps, pred, rejected, nis, resets = self._run_compiled(y, u, horizons, np.array(x0, dtype=float),
                                                                     rng, store_covariance)
             return FilterResult(name=self.name, gate=self.gate, threshold=self.threshold, x=xs, P=Ps, pred=pred,
