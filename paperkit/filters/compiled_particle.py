@@ -465,7 +465,7 @@ def run(flt, y, u, horizons, x0, rng, store_covariance):
     rejected = np.zeros((R, K), bool)
     nis = np.full((R, K), np.nan)
     X, logw, w = np.empty((R, n, N)), np.empty((R, N)), np.empty((R, N))
-    u = np.ascontiguousarray(u)
+    y, u, x0 = np.ascontiguousarray(y), np.ascontiguousarray(u), np.ascontiguousarray(x0)
     fixed = (x0, tuple(compiled.model_params(m).tolist()), np.ascontiguousarray(flt._L0T),
              np.ascontiguousarray(flt._LqT), flt._q_diag is not None, np.ascontiguousarray(flt._lik.Linv_T.T),
              float(flt._lik.const), bool(flt.options["floor"]), LOG_FLOOR,
