@@ -93,17 +93,40 @@ def numpy_pf(model, sim, N=600, seed=0):
     return run
 
 
+def _versions() -> dict:
+    import importlib.metadata as md
+    out = {"python": platform.python_version()}
+    for pkg in ("numpy", "scipy", "numba", "filterpy"):
+        try:
+            out[pkg] = md.version(pkg)
+        except md.PackageNotFoundError:
+            out[pkg] = None
+    return out
+
+
+def _study_wall(profile: str) -> float:
+    """Wall time of the whole study (cells and Tc) from an empty cache."""
+    import tempfile
+    from paperkit import study
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        study.run_study(study.settings_for(profile), cache=Path(tmp), progress=True)
+        return time.perf_counter() - t0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true", help="fewer repeats and a smaller batch for the slow filters")
     ap.add_argument("--filters", default=",".join(FILTERS))
     ap.add_argument("--batch", type=int, default=120)
-    ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument("--study", action="store_true", help="also time the whole paper-profile study from an empty cache")
+    ap.add_argument("--json", type=Path, default=Path(__file__).with_name("latest.json"),
+                    help="where to write the results (default benchmarks/latest.json)")
     args = ap.parse_args(argv)
     names = [n for n in args.filters.split(",") if n]
     for n in names:
-        if n not in FILTERS:
-            ap.error(f"--filters: unknown filter {n!r}; expected names from {', '.join(FILTERS)}")
+        if n not in pk.REGISTRY:
+            ap.error(f"--filters: unknown filter {n!r}; expected names from {', '.join(pk.REGISTRY)}")
     if args.batch < 1:
         ap.error("--batch: expected an integer >= 1")
 
@@ -121,53 +144,65 @@ def main(argv=None) -> int:
         print(f"  baseline {label:14s} {base[label]:9.1f} µs/step (single run)")
     print()
 
-    header = f"{'filter':10s} {'IF':3s} {'R=1 µs':>9s} {'R=%d µs' % args.batch:>11s}   vs FilterPy EKF (R=1, R=%d)" % args.batch
-    print(header)
+    print(f"{'filter':8s} {'IF':3s} {'backend':7s} {'R=1 µs':>9s} {'R=%d µs' % args.batch:>11s}")
     for name in names:
-        try:
-            filter_class(name)
-        except (ImportError, AttributeError) as exc:
-            print(f"{name:10s}  not available ({exc})")
-            continue
-        slow = name in ("pf", "sppf", "gmsppf")
+        cls = filter_class(name)
+        slow = cls.family == "particle"
         for gate in (False, True):
-            flt = pk.make_filter(name, model, gate=gate)
-            R_big = args.batch if not (slow and args.quick) else max(1, args.batch // 6)
-            r1 = _median_time(lambda: flt.run(sim.y[:1], sim.u, horizons=()), 2 if slow else rep)
-            rb = _median_time(lambda: flt.run(sim.y[:R_big], sim.u, horizons=()), 1 if slow else max(2, rep // 2))
-            us1 = 1e6 * r1 / (K - 1)
-            usb = 1e6 * rb / ((K - 1) * R_big)
-            rows.append({"filter": name, "gate": gate, "R1_us": us1, "Rbatch": R_big, "Rbatch_us": usb,
-                         "speedup_vs_filterpy_ekf_R1": base["filterpy-ekf"] / us1,
-                         "speedup_vs_filterpy_ekf_batch": base["filterpy-ekf"] / usb})
-            print(f"{name:10s} {'yes' if gate else 'no':3s} {us1:9.1f} {usb:11.2f}   "
-                  f"{base['filterpy-ekf'] / us1:6.1f}x {base['filterpy-ekf'] / usb:8.1f}x")
-    by = {(r["filter"], r["gate"]): r for r in rows}
-    print()
-    if ("ekf", False) in by:
-        e = by[("ekf", False)]
-        print(f"EKF single run vs FilterPy EKF: {base['filterpy-ekf'] / e['R1_us']:.1f}x faster; "
-              f"batched {e['Rbatch_us']:.2f} µs/run-step (goal ≤ 1)")
-        if ("ekf", True) in by:
-            g = by[("ekf", True)]
-            print(f"IF overhead on the EKF: single run {100 * (g['R1_us'] / e['R1_us'] - 1):+.1f}%, "
-                  f"batched {100 * (g['Rbatch_us'] / e['Rbatch_us'] - 1):+.1f}%")
-    if ("ukf", False) in by:
-        u = by[("ukf", False)]
-        print(f"UKF single run vs FilterPy UKF: {base['filterpy-ukf'] / u['R1_us']:.1f}x faster; "
-              f"batched {u['Rbatch_us']:.2f} µs/run-step (goal ≤ 2.5)")
-    if ("pf", False) in by:
-        p = by[("pf", False)]
-        print(f"PF-600 batched {p['Rbatch_us']:.1f} µs/run-step (goal ≤ 60) vs hand-written NumPy PF "
-              f"{base['numpy-pf600']:.0f} µs/step: {base['numpy-pf600'] / p['Rbatch_us']:.1f}x")
-        if ("ekf", True) in by:
-            print(f"PF / EKF-with-IF per run-step (batched): {p['Rbatch_us'] / by[('ekf', True)]['Rbatch_us']:.1f}")
+            for backend in ("numpy", "numba"):
+                try:
+                    flt = pk.make_filter(name, model, gate=gate, backend=backend)
+                except ValueError:
+                    continue                       # no kernel for this filter yet
+                R_big = args.batch if not (slow and args.quick and backend == "numpy") else max(1, args.batch // 6)
+                flt.run(sim.y[:1, :20], sim.u[:20], horizons=())              # compile / warm up
+                r1 = _median_time(lambda: flt.run(sim.y[:1], sim.u, horizons=()), 2 if slow and backend == "numpy" else rep)
+                rb = _median_time(lambda: flt.run(sim.y[:R_big], sim.u, horizons=()),
+                                  1 if slow and backend == "numpy" else max(2, rep // 2))
+                us1, usb = 1e6 * r1 / (K - 1), 1e6 * rb / ((K - 1) * R_big)
+                rows.append({"filter": name, "gate": gate, "backend": backend, "R1_us": us1, "Rbatch": R_big,
+                             "Rbatch_us": usb})
+                print(f"{name:8s} {'yes' if gate else 'no':3s} {backend:7s} {us1:9.2f} {usb:11.3f}")
+    by = {(r["filter"], r["gate"], r["backend"]): r for r in rows}
+
+    def best(name, gate=False):
+        return by.get((name, gate, "numba")) or by.get((name, gate, "numpy"))
+
+    goals = []
+
+    def goal(what, ours, baseline, target):
+        if ours is None:
+            return
+        ratio = baseline / ours
+        goals.append({"what": what, "ours_us": ours, "baseline_us": baseline, "ratio": ratio, "goal": target,
+                      "met": ratio >= target})
+
+    if best("ekf"):
+        goal("EKF, one run, per step, vs FilterPy's EKF", best("ekf")["R1_us"], base["filterpy-ekf"], 10)
+        goal(f"EKF batched R={args.batch}, per run-step, vs the FilterPy step", best("ekf")["Rbatch_us"],
+             base["filterpy-ekf"], 60)
+    if best("ukf"):
+        goal("UKF, one run, vs FilterPy's UKF", best("ukf")["R1_us"], base["filterpy-ukf"], 30)
+    if best("pf"):
+        goal(f"PF-600 batched R={best('pf')['Rbatch']}, per run-step, vs a plain NumPy SIR PF",
+             best("pf")["Rbatch_us"], base["numpy-pf600"], 4)
     for n in ("sppf", "gmsppf"):
-        if (n, False) in by and ("ekf", False) in by:
-            print(f"{n.upper()} / EKF per run-step (batched): {by[(n, False)]['Rbatch_us'] / by[('ekf', False)]['Rbatch_us']:.0f}")
+        if (n, False, "numba") in by and (n, False, "numpy") in by:
+            goal(f"{n.upper()} per run-step (batched), compiled vs NumPy", by[(n, False, "numba")]["Rbatch_us"],
+                 by[(n, False, "numpy")]["Rbatch_us"], 5)
+    study_wall = _study_wall("paper") if args.study else None
+    print("\ngoals (ratios against baselines of this run):")
+    for g in goals:
+        print(f"  {g['what']:62s} {g['ratio']:7.1f}x  (goal >= {g['goal']}x: {'met' if g['met'] else 'NOT met'})")
+    if study_wall is not None:
+        print(f"  {'full paper-scale study from an empty cache, wall time':62s} {study_wall:7.1f} s  (goal <= 60 s)")
     if args.json:
-        args.json.write_text(json.dumps({"baselines_us": base, "rows": rows, "K": K,
-                                         "machine": platform.platform()}, indent=1))
+        args.json.write_text(json.dumps({"date": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "K": K,
+                                         "machine": {"platform": platform.platform(), "processor": platform.processor(),
+                                                     "cpus": __import__("os").cpu_count()},
+                                         "versions": _versions(), "repeats": rep, "baselines_us": base,
+                                         "rows": rows, "goals": goals, "study_wall_s": study_wall}, indent=1))
+        print(f"\nwritten {args.json}")
     return 0
 
 

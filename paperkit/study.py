@@ -23,6 +23,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import math
 import os
 import platform
 import sys
@@ -41,16 +42,16 @@ from .params import NoiseParams, RobotParams, StudyParams
 from .rng import BatchRNG, spawn_streams
 from .simulation import simulate
 
-__all__ = ["PROFILES", "CONFIGS", "configs", "Settings", "settings_for", "run_cell", "run_study", "Results",
+__all__ = ["PROFILES", "CONFIGS", "configs", "time_configs", "run_timings", "tc_ratio_ci", "Settings", "settings_for", "run_cell", "run_study", "Results",
            "code_hash", "FILTER_STREAM"]
 
 FILTER_STREAM = 1          # first spawn key of the filters' own streams (measurements use 0)
 
 PROFILES = {
     "paper": dict(runs=20, trajectories=(1, 2, 3, 4, 5, 6), steps=601, particles=600, sppf_particles=20,
-                  gmsppf_particles=600, timing_repeats=3),
+                  gmsppf_particles=600, timing_repeats=10),
     "smoke": dict(runs=2, trajectories=(2, 5), steps=121, particles=100, sppf_particles=4,
-                  gmsppf_particles=100, timing_repeats=1),
+                  gmsppf_particles=100, timing_repeats=3),
 }
 
 
@@ -207,18 +208,45 @@ def run_cell(s: Settings, name: str, gate: bool) -> dict:
     return out
 
 
-def time_config(s: Settings, name: str, gate: bool, horizon: int) -> float:
-    """Seconds for one run over a whole trajectory, median of ``timing_repeats`` (the paper's Tc)."""
+def time_config(s: Settings, name: str, gate: bool, horizon: int, repeats: int | None = None) -> np.ndarray:
+    """Seconds for one run over a whole trajectory (the paper's Tc), ``repeats`` times (default
+    ``timing_repeats``), on the filter's default backend. See :func:`time_configs` for the study's
+    interleaved measurement of every configuration."""
+    return time_configs(s, [(name, gate)], repeats)[(name, gate)][f"tc_{horizon}"]
+
+
+def time_configs(s: Settings, configs, repeats: int | None = None, progress=None) -> dict:
+    """Tc of every configuration and horizon: ``{(name, gate): {"tc_h": seconds (repeats,)}}``.
+
+    One run over the study's first trajectory, as the paper defines Tc, on the filter's default
+    backend (compiled where it has a kernel). Each (configuration, horizon) runs once untimed
+    (compilation, caches), then the repeats are interleaved — every configuration once per round —
+    so that a change of the machine's load during the measurement falls on all of them alike.
+    """
+    repeats = max(1, int(s.timing_repeats if repeats is None else repeats))
     model, y, u, _, _ = stacked_data(dataclasses.replace(s, runs=1, trajectories=(s.trajectories[0],)))
-    flt = make_filter(name, model, gate=gate, gate_probability=s.gate_probability if gate else None,
-                      **filter_options(name, s))
-    times = []
-    for rep in range(max(1, s.timing_repeats)):
-        rng = BatchRNG([spawn_streams(s.seed, FILTER_STREAM, filter_class(name).stream, 99, rep)])
+    flts = {c: make_filter(c[0], model, gate=c[1], gate_probability=s.gate_probability if c[1] else None,
+                           **filter_options(c[0], s)) for c in configs}
+
+    def once(c, h, rep):
+        rng = BatchRNG([spawn_streams(s.seed, FILTER_STREAM, filter_class(c[0]).stream, 99, rep)])
         t0 = time.perf_counter()
-        flt.run(y, u, horizons=(horizon,), rng=rng)
-        times.append(time.perf_counter() - t0)
-    return float(np.median(times))
+        flts[c].run(y, u, horizons=(h,), rng=rng, store_covariance=False)
+        return time.perf_counter() - t0
+
+    out = {c: {f"tc_{h}": np.empty(repeats) for h in s.horizons} for c in configs}
+    for c in configs:
+        for h in s.horizons:
+            once(c, h, repeats)                        # warm-up, not timed
+    for rep in range(repeats):
+        for c in configs:
+            for h in s.horizons:
+                out[c][f"tc_{h}"][rep] = once(c, h, rep)
+        if progress:
+            progress.step(f"round {rep + 1}")
+    for c in configs:
+        out[c]["backend"] = np.array(flts[c].backend)
+    return out
 
 
 # ---- cache ----------------------------------------------------------------------------------
@@ -328,15 +356,32 @@ def run_study(s: Settings, cache: Path | None = None, jobs: int | None = None, t
             cells[(name, gate)] = data
     timings = {}
     if timing:
-        timings, tkey_todo = _from_cache(s, cache, "timing")
-        tprog = _Progress(len(tkey_todo), label=f"study[{s.profile}] timing") if (progress and tkey_todo) else None
-        for name, gate, path, key in tkey_todo:        # serial, in this process, nothing else running
-            data = {f"tc_{h}": np.array(time_config(s, name, gate, h)) for h in s.horizons}
-            save_cell(path, key, data)
-            timings[(name, gate)] = data
-            if tprog:
-                tprog.step(_label(name, gate))
+        timings = run_timings(s, cache, progress)
     return Results(settings=s, cells=cells, timings=timings, wall=time.perf_counter() - t_start)
+
+
+def _timing_file(cache: Path, s: Settings) -> tuple[Path, str]:
+    key = cell_key(s, ",".join(f"{n}{'+' if g else '-'}" for n, g in s.configs()), False, "timing")
+    return cache / s.profile / f"timing-{key[:20]}.npz", key
+
+
+def run_timings(s: Settings, cache: Path, progress: bool = True) -> dict:
+    """The Tc of every configuration of ``s`` (:func:`time_configs`), measured together, in this
+    process, after the cells (nothing else of the study running), and cached as one table: Tc/Tc_min
+    compares timings taken under the same conditions only."""
+    path, key = _timing_file(cache, s)
+    data = load_cell(path, key)
+    configs = s.configs()
+    if data is None:
+        prog = _Progress(max(1, s.timing_repeats), label=f"study[{s.profile}] timing") if progress else None
+        table = time_configs(s, configs, progress=prog)
+        data = {f"{n}|{int(g)}|{k}": v for (n, g), d in table.items() for k, v in d.items()}
+        save_cell(path, key, data)
+    timings = {c: {} for c in configs}
+    for k, v in data.items():
+        n, g, field_ = k.split("|")
+        timings[(n, bool(int(g)))][field_] = v
+    return timings
 
 
 # ---- results --------------------------------------------------------------------------------
@@ -360,16 +405,54 @@ class Results:
         m, ci = metrics.mean_ci(self.rmse(name, gate, horizon, what), confidence)
         return float(m), float(ci)
 
-    def tc_ratio(self, name: str, gate: bool, horizon: int) -> float:
-        """Tc / Tc_min within the column (all configs with the same gate flag), as the paper."""
+    def tc_samples(self, name: str, gate: bool, horizon: int) -> np.ndarray:
+        """The repeated Tc measurements (seconds) of one configuration."""
         if (name, gate) not in self.timings:
-            return float("nan")
-        col = [v[f"tc_{horizon}"] for (n, g), v in self.timings.items() if g == gate]
-        return float(self.timings[(name, gate)][f"tc_{horizon}"] / min(col))
+            return np.array([np.nan])
+        return np.atleast_1d(np.asarray(self.timings[(name, gate)][f"tc_{horizon}"], dtype=float))
 
     def tc_seconds(self, name: str, gate: bool, horizon: int) -> float:
-        return float(self.timings[(name, gate)][f"tc_{horizon}"]) if (name, gate) in self.timings else float("nan")
+        """Mean Tc over the repeats (seconds; NaN without timings)."""
+        return float(np.mean(self.tc_samples(name, gate, horizon)))
+
+    def tc_interval(self, name: str, gate: bool, horizon: int, confidence: float = 0.95) -> tuple:
+        """(mean, lower, upper) of Tc: a t-interval over the repeats (NaN bounds with one repeat)."""
+        t = self.tc_samples(name, gate, horizon)
+        m, ci = metrics.mean_ci(t, confidence)
+        return float(m), float(m - ci), float(m + ci)
+
+    def tc_ratio(self, name: str, gate: bool, horizon: int) -> float:
+        """Tc / Tc_min within the column (all configs with the same gate flag), as the paper."""
+        return self.tc_ratio_interval(name, gate, horizon)[0]
+
+    def tc_ratio_interval(self, name: str, gate: bool, horizon: int, confidence: float = 0.95) -> tuple:
+        """(ratio, lower, upper): Tc / Tc_min of the column with a 95% interval. Tc_min is the
+        column's fastest mean; the interval is the delta method on log(ratio) with both means'
+        standard errors (exactly 1 for the fastest itself; NaN bounds with one repeat)."""
+        if (name, gate) not in self.timings:
+            return (float("nan"),) * 3
+        col = [k for k in self.timings if k[1] == gate]
+        fastest = min(col, key=lambda k: self.tc_seconds(*k, horizon))
+        return tc_ratio_ci(self.tc_samples(name, gate, horizon), self.tc_samples(*fastest, horizon), confidence,
+                           same=(name, gate) == fastest)
 
     def batched_us_per_run_step(self, name: str, gate: bool) -> float:
         c = self.cells[(name, gate)]
         return float(1e6 * c["elapsed"] / (c["runs_total"] * (self.settings.steps - 1)))
+
+
+def tc_ratio_ci(a, b, confidence: float = 0.95, same: bool = False) -> tuple:
+    """(mean(a)/mean(b), lower, upper): the ratio of two mean times with a delta-method interval on
+    the log scale, se² = s_a²/(n_a ā²) + s_b²/(n_b b̄²), Student t with min(n_a, n_b) − 1 degrees of
+    freedom. ``same``: a and b are one measurement (ratio 1, no interval to speak of)."""
+    from scipy import stats
+    a, b = np.atleast_1d(np.asarray(a, float)), np.atleast_1d(np.asarray(b, float))
+    r = float(a.mean() / b.mean())
+    if same:
+        return 1.0, 1.0, 1.0
+    n = min(a.size, b.size)
+    if n < 2:
+        return r, float("nan"), float("nan")
+    se = math.sqrt(a.var(ddof=1) / (a.size * a.mean() ** 2) + b.var(ddof=1) / (b.size * b.mean() ** 2))
+    t = stats.t.ppf(0.5 + confidence / 2, n - 1)
+    return r, r * math.exp(-t * se), r * math.exp(t * se)

@@ -55,7 +55,7 @@ def test_rerun_recomputes_nothing(settings, tmp_path, monkeypatch):
     first = st.run_study(settings, cache=tmp_path, jobs=1, progress=False)
     assert set(first.cells) == set(settings.configs()) == set(first.timings)
     monkeypatch.setattr(st, "run_cell", _refuse)
-    monkeypatch.setattr(st, "time_config", _refuse)
+    monkeypatch.setattr(st, "time_configs", _refuse)
     second = st.run_study(settings, cache=tmp_path, jobs=1, progress=False)
     for cfg in settings.configs():
         _same(first.cells[cfg], second.cells[cfg])
@@ -166,3 +166,20 @@ def test_results_helpers(settings, tmp_path):
         ratios = [res.tc_ratio(n, gate, 4) for n in FAST]
         assert min(ratios) == 1.0 and all(r >= 1.0 for r in ratios)
         assert all(res.batched_us_per_run_step(n, gate) > 0 for n in FAST)
+
+
+def test_tc_ratio_interval_by_hand():
+    """The Tc ratio's interval is the delta method on log(ratio): computed by hand for 3 repeats each,
+    the interval contains the ratio, shrinks with more repeats, and is exactly 1 for the same config."""
+    import math
+    from scipy import stats
+    a, b = np.array([1.0, 1.2, 0.8]), np.array([0.5, 0.55, 0.45])
+    r, lo, hi = st.tc_ratio_ci(a, b)
+    se = math.sqrt(0.04 / (3 * 1.0) + 0.0025 / (3 * 0.25))
+    t = stats.t.ppf(0.975, 2)
+    assert r == pytest.approx(2.0)
+    assert lo == pytest.approx(2 * math.exp(-t * se)) and hi == pytest.approx(2 * math.exp(t * se))
+    r2, lo2, hi2 = st.tc_ratio_ci(np.tile(a, 10), np.tile(b, 10))
+    assert lo < lo2 < r2 < hi2 < hi
+    assert st.tc_ratio_ci(a, a, same=True) == (1.0, 1.0, 1.0)
+    assert np.isnan(st.tc_ratio_ci(a[:1], b[:1])[1])
