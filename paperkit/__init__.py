@@ -17,8 +17,9 @@ __version__ = "0.1.0"
 
 from .filters import FILTERS, REGISTRY, Filter, FilterResult, describe, make_filter, register
 from . import metrics
+from .tracker import Tracker, TrackerOutput
 
 __all__ = ["StateSpaceModel", "omni_robot", "linear_gaussian_model", "robot_limits", "Assumption",
            "ASSUMPTIONS", "PAPER", "NoiseParams", "RobotParams", "StudyParams", "assumptions",
            "Simulation", "simulate", "TRAJECTORIES", "FILTERS", "REGISTRY", "Filter", "FilterResult",
-           "describe", "make_filter", "register", "metrics"]
+           "describe", "make_filter", "register", "metrics", "Tracker", "TrackerOutput"]

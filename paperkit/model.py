@@ -44,6 +44,7 @@ class StateSpaceModel:
     robot: RobotParams | None = None
     noise: NoiseParams | None = None
     info: dict = field(default_factory=dict)
+    input_dim: int | None = None       # m, the length of u (None: not declared, not checked)
 
     def __post_init__(self):
         H = np.atleast_2d(np.asarray(self.H, dtype=float))
@@ -65,6 +66,11 @@ class StateSpaceModel:
     @property
     def n(self) -> int:
         return self.H.shape[1]
+
+    @property
+    def m(self) -> int | None:
+        """The input dimension m (None when the model does not declare it)."""
+        return self.input_dim
 
     @property
     def p(self) -> int:
@@ -119,7 +125,7 @@ def omni_robot(robot: RobotParams | None = None, noise: NoiseParams | None = Non
     return StateSpaceModel(
         name="omni_robot", f=lambda x, u, out=None: f(x, u, out=out), F=F, H=H, Q=noise.Q(robot.T), R=noise.R(),
         P0=noise.P0(robot.T), T=robot.T, state_angles=(2,), obs_angles=(2,),
-        init_from_measurement=_robot_x0, F_A=F_A, f_and_F=lambda x, u: fF(x, u), robot=robot, noise=noise,
+        init_from_measurement=_robot_x0, F_A=F_A, f_and_F=lambda x, u: fF(x, u), robot=robot, noise=noise, input_dim=3,
         info={"B": gen.B(**kw), "q_mode": noise.q_mode})
 
 
@@ -143,7 +149,7 @@ def linear_gaussian_model(T: float = 0.1, q: float = 0.5, r: float = 0.2) -> Sta
         return np.broadcast_to(A, np.shape(x)[:-1] + (4, 4))
 
     return StateSpaceModel(name="linear_gaussian", f=f, F=F, H=H, Q=Q, R=R, P0=np.diag([r**2, r**2, 1.0, 1.0]),
-                           T=T, info={"A": A, "B": B})
+                           T=T, info={"A": A, "B": B}, input_dim=2)
 
 
 def robot_limits(robot: RobotParams | None = None, directions: int = 360) -> dict:

@@ -279,6 +279,37 @@ class Filter:
             raise ValueError("y: the first measurement initializes the filter and must not be NaN")
         return y, u, horizons
 
+    def advance(self, state, y, u, have=None):
+        """One frame of the loop: the time update with the input u (R, m), the gate and the measurement
+        update with y (R, p). ``have`` (R,) marks the runs that have a measurement (None: all; the
+        others only predict, and their rows of y are ignored). Returns ``(state, accept (R,),
+        d2 (R,) or None)``: which measurements were used, and νᵀS⁻¹ν (None when the filter needed no
+        moments); d2 of a run without a measurement is meaningless."""
+        state = self.predict(state, u)
+        gate_on, R = self.gate, y.shape[0]
+        if gate_on or self.wants_moments():
+            y_hat, S, aux = self.moments(state)
+            if have is not None:
+                y = np.where(have[:, None], y, y_hat)
+            nu = y - y_hat
+            for i in self.model.obs_angles:
+                c = nu[:, i]
+                if not (-np.pi < c.min() and c.max() <= np.pi):    # False with NaN too
+                    nu[:, i] = _wrap(c)
+            d2 = self.innovation_distance(nu, S, aux)
+            if have is None:
+                accept = d2 <= self.threshold if gate_on else _every(R)
+            else:
+                accept = have & (d2 <= self.threshold) if gate_on else have
+        else:
+            aux = nu = d2 = None
+            if have is None:
+                accept = _every(R)
+            else:
+                y = np.where(have[:, None], y, 0.0)
+                accept = have
+        return self.correct(state, y, nu, aux, accept), accept, d2
+
     def run(self, y, u, horizons=(1, 4, 8), rng=None, x0=None, store_covariance=True) -> FilterResult:
         """Filter the measurements y (R, K, p) with inputs u (K, m) or (R, K, m).
 
@@ -317,10 +348,6 @@ class Filter:
         nis = np.full((R, K), np.nan)
         gate_on = self.gate
         tau = self.threshold
-        angles = tuple(self.model.obs_angles)
-        need_moments = gate_on or self.wants_moments()
-        every = np.ones(R, bool)
-        every.flags.writeable = False
 
         def record(k, st):
             xs[:, k] = self.mean(st)
@@ -334,35 +361,12 @@ class Filter:
 
         record(0, state)
         for k in range(1, K):
-            state = self.predict(state, u[:, k - 1])
-            yk = y[:, k]
             have = None if complete[k] else have_all[:, k]      # None: all runs measured
-            if need_moments:
-                y_hat, S, aux = self.moments(state)
-                if have is not None:
-                    yk = np.where(have[:, None], yk, y_hat)
-                nu = yk - y_hat
-                for i in angles:
-                    c = nu[:, i]
-                    if not (-np.pi < c.min() and c.max() <= np.pi):    # False with NaN too
-                        nu[:, i] = _wrap(c)
-                d2 = self.innovation_distance(nu, S, aux)
-                if have is None:
-                    nis[:, k] = d2
-                    accept = d2 <= tau if gate_on else every
-                else:
-                    nis[:, k] = np.where(have, d2, np.nan)
-                    accept = have & (d2 <= tau) if gate_on else have
-            else:
-                aux = nu = None
-                if have is None:
-                    accept = every
-                else:
-                    yk = np.where(have[:, None], yk, 0.0)
-                    accept = have
+            state, accept, d2 = self.advance(state, y[:, k], u[:, k - 1], have)
+            if d2 is not None:
+                nis[:, k] = d2 if have is None else np.where(have, d2, np.nan)
             if gate_on:
                 rejected[:, k] = ~accept if have is None else have & ~accept
-            state = self.correct(state, yk, nu, aux, accept)
             record(k, state)
         if later:
             self._predict_all_ahead(xs, Ps, u, horizons, pred)
@@ -393,6 +397,16 @@ class Filter:
                     pred[h][:, k0:k0 + m] = ahead[h - 1][:, :m]
 
 
+def _every(R: int) -> np.ndarray:
+    """A read-only all-True mask of R runs (cached: the loop asks for it every step)."""
+    m = _EVERY.get(R)
+    if m is None:
+        m = _EVERY[R] = np.ones(R, bool)
+        m.flags.writeable = False
+    return m
+
+
+_EVERY: dict = {}
 _AHEAD_BLOCK = 1024     # runs × steps per block of the vectorized predictions (cache-sized)
 
 

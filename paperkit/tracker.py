@@ -1,0 +1,226 @@
+r"""Frame-by-frame tracking: the filters as a robot team's planner uses them.
+
+:meth:`Filter.run` filters a recorded sequence. A planner instead receives, every 33 ms frame, one
+measurement per robot and wants the estimates and the h-frame predictions *now*. A
+:class:`Tracker` holds R independent tracks (one per robot) of any registered filter and advances
+them one frame per :meth:`Tracker.update`::
+
+    trk = pk.Tracker("ekf", model, robots=5, gate=True, horizons=(4,))
+    out = trk.update(y_k, u_k)          # y_k (5, 3), NaN rows for robots not seen; u_k (5, 3)
+    out.x, out.pred[4], out.accepted, out.nis
+
+Each update is exactly one iteration of the loop of :meth:`Filter.run` (:meth:`Filter.advance`),
+so a recorded sequence fed frame by frame gives the numbers of ``run()`` (a test checks it for every
+filter). The predictions use the inputs the caller expects to apply (``u_future``); by default the
+last input is held.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields, is_dataclass
+
+import numpy as np
+
+from .filters import filter_class
+from .model import StateSpaceModel
+from .rng import BatchRNG, spawn_streams
+
+__all__ = ["Tracker", "TrackerOutput"]
+
+
+@dataclass
+class TrackerOutput:
+    """What :meth:`Tracker.update` returns for one frame (R robots, n states)."""
+
+    x: np.ndarray            # (R, n) filtered estimates x_k|k (NaN for tracks not started)
+    pred: dict               # h -> (R, n) predictions x_(k+h)|k
+    accepted: np.ndarray     # (R,) bool: the measurement was used (False: none, or gated out)
+    nis: np.ndarray          # (R,) νᵀS⁻¹ν of this frame's measurement (NaN without one)
+    frame: int               # frames since the tracker started (0 for the first update)
+
+
+def _int(name, value, lo=1):
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) or value < lo:
+        raise ValueError(f"{name}={value!r} is not allowed: expected an integer >= {lo}")
+    return int(value)
+
+
+class Tracker:
+    """R independent tracks of the filter ``name`` (a registry name or a Filter subclass).
+
+    Parameters
+    ----------
+    name : str or Filter subclass
+    model : StateSpaceModel
+    robots : int
+        Number of tracks R.
+    gate : bool
+        The Improbability Filter (default True, as a tracker of outlier-prone vision data wants).
+    horizons : int or tuple of int
+        The predictions x̂_(k+h)|k returned by every update (default (4,)).
+    x0 : array (R, n), optional
+        Initial estimates; by default the model's x0 from the first measurement of each track.
+    seed : int or BatchRNG
+        The filters that sample draw from one stream per track (``spawn_streams(seed, i)``).
+    **options
+        The filter's options (``pk.describe(name)``).
+    """
+
+    def __init__(self, name, model: StateSpaceModel, robots: int = 1, gate: bool = True, horizons=(4,),
+                 x0=None, seed=0, **options):
+        self.robots = _int("robots", robots)
+        self.filter = filter_class(name)(model, gate=gate, backend="numpy", **options)
+        self.model = model
+        hs = (horizons,) if isinstance(horizons, (int, np.integer)) and not isinstance(horizons, bool) else horizons
+        try:
+            hs = tuple(hs)
+        except TypeError:
+            raise ValueError(f"horizons={horizons!r} is not allowed: expected an integer >= 1 or a tuple of them") from None
+        self.horizons = tuple(sorted({_int("horizons", h) for h in hs}))
+        if x0 is not None:
+            x0 = np.asarray(x0, dtype=float)
+            if x0.shape != (self.robots, model.n) or not np.isfinite(x0).all():
+                raise ValueError(f"x0: expected finite values of shape ({self.robots}, {model.n}), got {x0.shape}")
+        self._x0 = x0
+        if isinstance(seed, BatchRNG):
+            if seed.runs != self.robots:
+                raise ValueError(f"seed: a BatchRNG with {seed.runs} streams for {self.robots} robots")
+            self._rng, self._seed = seed, 0
+        else:
+            self._seed = _int("seed", seed, 0)
+            self._rng = BatchRNG([spawn_streams(self._seed, i) for i in range(self.robots)])
+        self._restarts = 0
+        self._state = None
+        self._started = np.zeros(self.robots, bool)
+        if model.m is None:
+            raise ValueError(f"model: {model.name!r} does not declare its input dimension (StateSpaceModel.input_dim)")
+        self._u = np.zeros((self.robots, model.m))
+        self.frame = -1
+
+    # ---- inputs ---------------------------------------------------------------------------------
+    def _rows(self, name, a, width):
+        a = np.asarray(a, dtype=float)
+        if a.ndim == 1 and self.robots == 1:
+            a = a[None]
+        if a.shape != (self.robots, width):
+            raise ValueError(f"{name}: expected shape ({self.robots}, {width}), got {a.shape}")
+        return a
+
+    def _future(self, u_future, u, H):
+        """The inputs u_k, u_(k+1), … of the predictions: u_future (≤ H, R, m), or u held H times.
+        With fewer than H given, only the horizons they cover are predicted."""
+        if u_future is None:
+            return [u] * H
+        uf = np.asarray(u_future, dtype=float)
+        if uf.ndim == 2 and self.robots == 1:
+            uf = uf[:, None, :]
+        if uf.ndim != 3 or uf.shape[1:] != u.shape or not np.isfinite(uf[:H]).all():
+            raise ValueError(f"u_future: expected finite values of shape ({H}, {self.robots}, {u.shape[1]}), "
+                             f"got {uf.shape}")
+        return [uf[j] for j in range(min(H, uf.shape[0]))]
+
+    # ---- tracking -------------------------------------------------------------------------------
+    def update(self, y, u=None, u_future=None) -> TrackerOutput:
+        """Advance every track by one frame with this frame's measurements y (R, p) (NaN rows: not
+        seen) and the inputs u (R, m) applied since the last frame (ignored on the first call, which
+        initializes as ``run`` does). ``u_future`` (H, R, m): the inputs of the predictions."""
+        m = self.model
+        y = self._rows("y", y, m.p)
+        if np.iscomplexobj(y) or np.isinf(y).any():
+            raise ValueError("y: measurements must be real and finite (NaN rows mean 'not seen')")
+        have = np.isfinite(y).all(axis=1)
+        flt = self.filter
+        if self._state is None:
+            x0 = self._x0 if self._x0 is not None else np.where(have[:, None], m.x0(np.nan_to_num(y)), np.nan)
+            self._started = have.copy() if self._x0 is None else np.ones(self.robots, bool)
+            self._state = flt.initialize(np.nan_to_num(x0), self._rng if flt.uses_rng else None)
+            accepted, nis = self._started & have, np.full(self.robots, np.nan)
+            u = self._inputs(np.zeros((self.robots, m.m)) if u is None else u)
+        else:
+            if u is None:
+                raise ValueError("u: the inputs applied since the last frame are required after the first frame")
+            u = self._inputs(u)
+            self._state, accepted, d2 = flt.advance(self._state, y, u, None if have.all() else have)
+            nis = np.full(self.robots, np.nan) if d2 is None else np.where(have, d2, np.nan)
+            accepted = accepted & self._started
+        self.frame += 1
+        self._u = u
+        new = have & ~self._started                 # first sight of a track: start it there
+        for i in np.flatnonzero(new):
+            self.reset(i, y[i])
+            accepted[i] = True
+        return self._output(accepted, nis, u, u_future)
+
+    def _inputs(self, u):
+        u = self._rows("u", u, self.model.m)
+        if not np.isfinite(u).all():
+            bad = np.argwhere(~np.isfinite(u))[0]
+            raise ValueError(f"u: must be finite, got {u[tuple(bad)]} at robot {bad[0]}, input {bad[1]}")
+        return u
+
+    def _output(self, accepted, nis, u, u_future) -> TrackerOutput:
+        flt, H = self.filter, (max(self.horizons) if self.horizons else 0)
+        x = flt.mean(self._state).copy()
+        pred = {}
+        if H:
+            ahead = flt.predict_mean_ahead(self._state, self._future(u_future, u, H))
+            nan = np.full((self.robots, self.model.n), np.nan)
+            pred = {h: ahead[h - 1].copy() if h <= len(ahead) else nan.copy() for h in self.horizons}
+        off = ~self._started
+        if off.any():
+            x[off] = np.nan
+            for p in pred.values():
+                p[off] = np.nan
+        return TrackerOutput(x=x, pred=pred, accepted=np.asarray(accepted, bool).copy(), nis=nis, frame=self.frame)
+
+    def predict(self, h: int, u_future=None) -> np.ndarray:
+        """The h-frame prediction (R, n) from the current estimates, with the inputs u_future (h, R, m)
+        (default: the last input held). Does not change the tracks (a particle filter's draws do
+        advance its stream)."""
+        h = _int("h", h)
+        if self._state is None:
+            raise RuntimeError("predict: no frame yet; call update() first")
+        ahead = self.filter.predict_mean_ahead(self._state, self._future(u_future, self._u, h))
+        if len(ahead) < h:
+            raise ValueError(f"u_future: has inputs for {len(ahead)} frames, the prediction needs h={h}")
+        out = ahead[h - 1].copy()
+        out[~self._started] = np.nan
+        return out
+
+    def reset(self, i: int, y) -> None:
+        """(Re)start track i from the measurement y (p,) with the model's P0 (a new robot in slot i, or
+        one that was lost)."""
+        i = _int("i", i, 0)
+        if i >= self.robots:
+            raise ValueError(f"i={i} is not allowed: expected a track index in [0, {self.robots})")
+        y = np.asarray(y, dtype=float).reshape(-1)
+        if y.shape != (self.model.p,) or not np.isfinite(y).all():
+            raise ValueError(f"y: expected {self.model.p} finite values, got {y}")
+        if self._state is None:
+            raise RuntimeError("reset: no frame yet; call update() first")
+        self._restarts += 1          # a (re)started track samples its first cloud from a stream of its own
+        rng = BatchRNG([spawn_streams(self._seed, i, self._restarts)]) if self.filter.uses_rng else None
+        one = self.filter.initialize(self.model.x0(y[None]), rng)
+        _splice(self._state, one, i, self.robots)
+        self._started[i] = True
+
+    def drop(self, i: int) -> None:
+        """Stop track i: its outputs are NaN until :meth:`reset` or a new sighting starts it again."""
+        i = _int("i", i, 0)
+        if i >= self.robots:
+            raise ValueError(f"i={i} is not allowed: expected a track index in [0, {self.robots})")
+        self._started[i] = False
+
+
+def _splice(state, one, i, R):
+    """Write the single-run state ``one`` into row i of the batched ``state`` (in place): every array
+    field whose leading axis is the runs axis."""
+    if not is_dataclass(state):
+        raise TypeError(f"tracker: the filter's state {type(state).__name__} is not a dataclass")
+    for f in fields(state):
+        a, b = getattr(state, f.name), getattr(one, f.name)
+        if isinstance(a, np.ndarray) and isinstance(b, np.ndarray) and a.ndim and a.shape[0] == R:
+            if not a.flags.writeable:
+                a = a.copy()
+                setattr(state, f.name, a)
+            a[i] = b[0]

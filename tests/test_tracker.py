@@ -1,0 +1,96 @@
+"""pk.Tracker: filtering frame by frame gives the numbers of run(), for every registered filter."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import paperkit as pk
+from paperkit import filters, study
+from paperkit.params import NoiseParams
+from paperkit.rng import BatchRNG, spawn_streams
+
+MODEL = pk.omni_robot()
+SMOKE = study.settings_for("smoke")
+CONFIGS = [(n, g) for n in filters.registered() for g in (False, True)]
+
+
+@pytest.fixture(scope="module")
+def sim():
+    s = pk.simulate(MODEL, 4, runs=3, seed=5, steps=50, noise=NoiseParams(outlier_prob=0.05))
+    y = s.y.copy()
+    y[:, 20:22] = np.nan
+    y[1, 30] = np.nan
+    return s, y
+
+
+@pytest.mark.parametrize("name, gate", CONFIGS, ids=[f"{n}{'+IF' if g else ''}" for n, g in CONFIGS])
+def test_frame_by_frame_equals_run(sim, name, gate):
+    """A recorded sequence fed frame by frame (with the recorded future inputs for the predictions)
+    gives run()'s estimates, predictions, gate decisions and NIS (same streams for the filters that sample)."""
+    s, y = sim
+    cls = filters.filter_class(name)
+    opts = study.filter_options(name, SMOKE)
+    R, K = s.runs, y.shape[1]
+    hs = (1, 4)
+    ref = pk.make_filter(name, MODEL, gate=gate, backend="numpy", **opts).run(
+        y, s.u, horizons=hs, rng=BatchRNG([spawn_streams(2, r) for r in range(R)]))
+    trk = pk.Tracker(name, MODEL, robots=R, gate=gate, horizons=hs, seed=BatchRNG([spawn_streams(2, r) for r in range(R)]),
+                     **opts)
+    U = np.broadcast_to(s.u, (R,) + s.u.shape)
+    for k in range(K):
+        fut = U[:, k:min(k + max(hs), K - 1)].transpose(1, 0, 2)         # the inputs run() uses
+        out = trk.update(y[:, k], None if k == 0 else U[:, k - 1], u_future=fut)
+        np.testing.assert_allclose(out.x, ref.x[:, k], rtol=0, atol=1e-12, err_msg=f"x at {k}")
+        for h in hs:
+            np.testing.assert_allclose(out.pred[h], ref.pred[h][:, k], rtol=0, atol=1e-12, equal_nan=True)
+        if k:
+            np.testing.assert_array_equal(out.accepted, np.isfinite(y[:, k]).all(-1) & ~ref.rejected[:, k])
+            np.testing.assert_allclose(out.nis, ref.nis[:, k], rtol=1e-12, equal_nan=True)
+    assert out.frame == K - 1 and cls.name == name
+
+
+def test_unseen_robot_starts_when_first_seen_and_reset_drop():
+    """A robot not seen in the first frame has NaN outputs until its first measurement, which starts its
+    track there; drop() stops a track and reset() restarts it from a measurement."""
+    s = pk.simulate(MODEL, 2, runs=2, seed=1, steps=12)
+    y = s.y.copy()
+    y[1, :5] = np.nan
+    trk = pk.Tracker("ekf", MODEL, robots=2, horizons=4)
+    outs = [trk.update(y[:, 0])] + [trk.update(y[:, k], np.broadcast_to(s.u[k - 1], (2, 3))) for k in range(1, 12)]
+    assert np.isnan(outs[4].x[1]).all() and np.isnan(outs[4].pred[4][1]).all() and not outs[4].accepted[1]
+    np.testing.assert_allclose(outs[5].x[1], MODEL.x0(y[1, 5][None])[0])
+    assert np.isfinite(outs[-1].x).all()
+    trk.drop(0)
+    unseen = y[:, -1].copy()
+    unseen[0] = np.nan
+    assert np.isnan(trk.update(unseen, np.broadcast_to(s.u[-1], (2, 3))).x[0]).all()
+    again = trk.update(y[:, -1], np.broadcast_to(s.u[-1], (2, 3)))          # seen again: restarted there
+    np.testing.assert_allclose(again.x[0], MODEL.x0(y[0, -1][None])[0])
+    trk.reset(0, y[0, -1])
+    np.testing.assert_allclose(trk.predict(1)[0], MODEL.f(MODEL.x0(y[0, -1][None]), s.u[-1])[0])
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(robots=0), "robots=0"), (dict(robots=2.5), "robots=2.5"), (dict(horizons=(0,)), "horizons=0"),
+    (dict(horizons="4"), "horizons="), (dict(x0=np.zeros((2, 6))), "x0"), (dict(seed=-1), "seed=-1")])
+def test_bad_arguments(kwargs, match):
+    """Bad tracker arguments raise ValueError naming them."""
+    with pytest.raises(ValueError, match=match):
+        pk.Tracker("ekf", MODEL, **{"robots": 3, **kwargs})
+
+
+def test_bad_frames():
+    """Bad frames name the argument and the expected shape, before anything changes."""
+    trk = pk.Tracker("ekf", MODEL, robots=2)
+    with pytest.raises(ValueError, match=r"y: expected shape \(2, 3\)"):
+        trk.update(np.zeros((3, 3)))
+    trk.update(np.zeros((2, 3)))
+    with pytest.raises(ValueError, match="u: the inputs applied since the last frame are required"):
+        trk.update(np.zeros((2, 3)))
+    with pytest.raises(ValueError, match=r"u: expected shape \(2, 3\)"):
+        trk.update(np.zeros((2, 3)), np.zeros((2, 4)))
+    with pytest.raises(ValueError, match="u: must be finite"):
+        trk.update(np.zeros((2, 3)), np.full((2, 3), np.nan))
+    with pytest.raises(ValueError, match="y: measurements must be real and finite"):
+        trk.update(np.full((2, 3), np.inf), np.zeros((2, 3)))
