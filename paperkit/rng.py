@@ -81,6 +81,17 @@ class BatchRNG:
     def runs(self) -> int:
         return len(self.generators)
 
+    def subset(self, runs) -> "BatchRNG":
+        """A BatchRNG over the generators of some runs (a boolean mask or indices), drawing from
+        them directly (small buffers): what a run draws depends on its own generator only, so a
+        batch still equals its single runs."""
+        idx = np.flatnonzero(runs) if np.asarray(runs).dtype == bool else np.asarray(runs, int)
+        sub = BatchRNG.__new__(BatchRNG)
+        sub.generators = [self.generators[i] for i in idx]
+        sub._normal = _Buffer(sub.generators, lambda g, out: g.standard_normal(out=out), 1)
+        sub._uniform = _Buffer(sub.generators, lambda g, out: g.random(out=out), 1)
+        return sub
+
     def standard_normal(self, shape=()) -> np.ndarray:
         shape = tuple(np.atleast_1d(shape)) if np.ndim(shape) else ((shape,) if shape != () else ())
         count = int(np.prod(shape, dtype=int))

@@ -10,7 +10,7 @@ predictions (§5).
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import Any, ClassVar
 
 import numpy as np
@@ -47,10 +47,18 @@ class FilterResult:
     resets: np.ndarray            # (R,) covariance resets
     elapsed: float                # seconds for the whole run (all R runs)
     options: dict = field(default_factory=dict)
+    reacquired: np.ndarray | None = None   # (R,) re-initializations after a lock-out (reacquire_after)
 
     @property
     def runs(self) -> int:
         return self.x.shape[0]
+
+    @property
+    def lockouts(self) -> np.ndarray:
+        """(R,) bool: runs whose gate rejected more than half of their measured frames (a gate
+        locked onto a wrong estimate rejects the measurements that would correct it)."""
+        measured = (~self.missing[:, 1:]).sum(axis=1)
+        return self.rejected[:, 1:].sum(axis=1) > 0.5 * np.maximum(measured, 1)
 
 
 def options_doc(cls) -> str:
@@ -150,6 +158,8 @@ class Filter:
         "gate_probability": "the χ²_p probability that sets τ, in (0, 1); default 0.999 (τ = 16.27 for p = 3)",
         "backend": "'auto' (compiled where a kernel exists for the model and options, else NumPy), "
                    "'numba' or 'numpy'; default 'auto'",
+        "reacquire_after": "None (the paper's IF) or n >= 1: after n consecutive rejected measurements, restart "
+                           "that run from the current measurement with P0 (counted in FilterResult.reacquired)",
     }
 
     def __init_subclass__(cls, **kwargs):
@@ -158,7 +168,8 @@ class Filter:
             cls.__doc__ = cls.__doc__.rstrip() + "\n\n" + options_doc(cls)
 
     def __init__(self, model: StateSpaceModel, gate: bool = False, gate_threshold: float | None = None,
-                 gate_probability: float | None = None, backend: str = "auto", **options):
+                 gate_probability: float | None = None, backend: str = "auto", reacquire_after: int | None = None,
+                 **options):
         if not isinstance(model, StateSpaceModel):
             raise TypeError(f"model: expected a paperkit StateSpaceModel, got {type(model).__name__}")
         if not isinstance(gate, (bool, np.bool_)):
@@ -182,9 +193,15 @@ class Filter:
         self.gate = bool(gate)
         self.threshold = gating.gate_threshold(model.p, gate_probability, gate_threshold) if (
             gate or gate_threshold is not None or gate_probability is not None) else None
+        if reacquire_after is not None and (isinstance(reacquire_after, (bool, np.bool_)) or not isinstance(
+                reacquire_after, (int, np.integer)) or reacquire_after < 1 or not gate):
+            raise ValueError(f"{self.name}: reacquire_after={reacquire_after!r} is not allowed: expected None or an "
+                             "integer >= 1, with gate=True (it undoes a lock-out of the gate)")
+        self.reacquire_after = None if reacquire_after is None else int(reacquire_after)
         self._configure()
         from . import compiled
-        self.backend = compiled.resolve_backend(self, backend, self.compiled_unavailable())
+        reason = self.compiled_unavailable() if self.reacquire_after is None else "reacquire_after runs on NumPy"
+        self.backend = compiled.resolve_backend(self, backend, reason)
 
     def compiled_unavailable(self) -> str | None:
         """Why this filter, with its model and options, cannot run compiled (None: it can, through
@@ -310,6 +327,36 @@ class Filter:
                 accept = have
         return self.correct(state, y, nu, aux, accept), accept, d2
 
+    def reinitialize(self, state, runs: np.ndarray, y: np.ndarray, rng=None):
+        """The state with the runs ``runs`` (R,) bool restarted from their measurements y (R, p), as
+        ``initialize`` starts a run (x0 from y, P0), in place; their reset counts are kept. Works
+        for any state that is a dataclass whose per-run arrays lead with the runs axis."""
+        idx = np.flatnonzero(runs)
+        sub = rng.subset(idx) if (self.uses_rng and rng is not None) else None
+        fresh = self.initialize(self.model.x0(y[idx]), sub)
+        for f in fields(state):
+            a, b = getattr(state, f.name), getattr(fresh, f.name)
+            if f.name == "resets" or not (isinstance(a, np.ndarray) and isinstance(b, np.ndarray)):
+                continue
+            if a.ndim and a.shape[0] == runs.shape[0] and b.shape[0] == idx.size:
+                if not a.flags.writeable:
+                    a = a.copy()
+                    setattr(state, f.name, a)
+                a[idx] = b
+        return state
+
+    def _reacquire(self, state, y, have, accept, streak, reacquired, rng):
+        """reacquire_after: count consecutive rejections per run (a missing frame neither breaks nor
+        extends a streak) and restart the runs that reach n from this frame's measurement."""
+        measured = np.ones(streak.shape, bool) if have is None else have
+        streak[:] = np.where(measured & ~accept, streak + 1, np.where(measured, 0, streak))
+        hit = streak >= self.reacquire_after
+        if hit.any():
+            state = self.reinitialize(state, hit, y, rng)
+            streak[hit] = 0
+            reacquired += hit
+        return state
+
     def run(self, y, u, horizons=(1, 4, 8), rng=None, x0=None, store_covariance=True) -> FilterResult:
         """Filter the measurements y (R, K, p) with inputs u (K, m) or (R, K, m).
 
@@ -330,7 +377,8 @@ class Filter:
                                                                     rng, store_covariance)
             return FilterResult(name=self.name, gate=self.gate, threshold=self.threshold, x=xs, P=Ps, pred=pred,
                                 rejected=rejected, missing=~np.isfinite(y).all(axis=-1), nis=nis,
-                                resets=resets, elapsed=time.perf_counter() - t0, options=dict(self.options))
+                                resets=resets, elapsed=time.perf_counter() - t0, options=dict(self.options),
+                                reacquired=np.zeros(R, int))
         state = self.initialize(np.array(x0, dtype=float), rng)
         H = max(horizons) if horizons else 0
         # predictions after the loop, vectorized over time, when the filtered state can be rebuilt
@@ -359,10 +407,13 @@ class Filter:
                     if h <= len(ahead):
                         pred[h][:, k] = ahead[h - 1]
 
+        streak, reacquired = np.zeros(R, int), np.zeros(R, int)
         record(0, state)
         for k in range(1, K):
             have = None if complete[k] else have_all[:, k]      # None: all runs measured
             state, accept, d2 = self.advance(state, y[:, k], u[:, k - 1], have)
+            if self.reacquire_after is not None:
+                state = self._reacquire(state, y[:, k], have, accept, streak, reacquired, rng)
             if d2 is not None:
                 nis[:, k] = d2 if have is None else np.where(have, d2, np.nan)
             if gate_on:
@@ -375,7 +426,7 @@ class Filter:
                             P=Ps if store_covariance else None, pred=pred,
                             rejected=rejected, missing=missing, nis=nis,
                             resets=np.asarray(getattr(state, "resets", np.zeros(R, int))).copy(),
-                            elapsed=elapsed, options=dict(self.options))
+                            elapsed=elapsed, options=dict(self.options), reacquired=reacquired)
 
     def _predict_all_ahead(self, xs, Ps, u, horizons, pred):
         """x̂_(k+h)|k for every k at once: predict_mean_ahead on the rebuilt states of a block of steps.
