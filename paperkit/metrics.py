@@ -54,20 +54,36 @@ def mean_ci(values, confidence: float = 0.95, axis: int = 0):
     return mean, half
 
 
-def nees(x_est: np.ndarray, P: np.ndarray, x_true: np.ndarray, angles=(2,), components=None):
+def nees(x_est: np.ndarray, P: np.ndarray, x_true: np.ndarray, angles=(2,), components=None,
+         return_singular: bool = False):
     """NEES (R, K) of estimates x_est (R, K, n) with covariances P (R, K, n, n).
 
     ``components`` selects a sub-state (e.g. (0, 1, 2) for the pose); angle errors are wrapped.
+    Where a covariance is singular (a particle filter's weighted sample covariance after its weight
+    collapsed on fewer particles than states; smallest eigenvalue ≤ 1e-12 × the largest, or not
+    finite), the NEES uses the pseudo-inverse, eᵀP⁺e (the error in the directions the filter
+    believes possible); ``return_singular=True`` also returns that (R, K) mask.
     """
-    e = x_est - x_true
+    e = np.array(x_est - x_true, dtype=float)
     for a in angles:
         if a < e.shape[-1]:
             e[..., a] = wrap_angle(e[..., a])
+    P = np.asarray(P, dtype=float)
     if components is not None:
         idx = np.asarray(components)
         e = e[..., idx]
         P = P[..., idx[:, None], idx[None, :]]
-    return np.einsum("...i,...i->...", e, np.linalg.solve(P, e[..., None])[..., 0])
+    finite = np.isfinite(P).all(axis=(-2, -1))
+    w = np.linalg.eigvalsh(np.where(finite[..., None, None], P, 0.0))
+    singular = ~finite | ~(w[..., 0] > 1e-12 * np.abs(w[..., -1]))
+    out = np.full(P.shape[:-2], np.nan)
+    ok = ~singular
+    if ok.any():
+        out[ok] = np.einsum("...i,...i->...", e[ok], np.linalg.solve(P[ok], e[ok][..., None])[..., 0])
+    bad = singular & finite
+    if bad.any():
+        out[bad] = np.einsum("...i,...ij,...j->...", e[bad], np.linalg.pinv(P[bad], rcond=1e-12, hermitian=True), e[bad])
+    return (out, singular) if return_singular else out
 
 
 def chi2_bounds(dof: int, runs: int, confidence: float = 0.95):

@@ -83,3 +83,23 @@ def test_bad_reacquire_after(value):
         pk.make_filter("ekf", MODEL, gate=True, reacquire_after=value)
     with pytest.raises(ValueError, match="reacquire_after=3 is not allowed"):
         pk.make_filter("ekf", MODEL, reacquire_after=3)
+
+
+def test_nees_works_on_every_filter():
+    """metrics.nees returns a finite NEES for every filter's result, with the SPPF's singular sample
+    covariances (weight collapsed on fewer particles than states) flagged and handled by the
+    pseudo-inverse; on a regular covariance it equals eᵀP⁻¹e."""
+    from paperkit import metrics
+    sim = pk.simulate(pk.omni_robot(), 2, runs=4, seed=1, steps=60)
+    for name in filters.registered():
+        res = pk.make_filter(name, pk.omni_robot(), **study.filter_options(name, study.settings_for("smoke"))).run(
+            sim.y, sim.u, horizons=(), rng=3)
+        v, singular = metrics.nees(res.x, res.P, sim.x_true, return_singular=True)
+        assert v.shape == (4, 60) and np.isfinite(v).all() and np.all(v >= -1e-9), name
+        if name == "ekf":
+            assert not singular.any()
+            e = res.x[0, 5] - sim.x_true[0, 5]
+            assert v[0, 5] == pytest.approx(e @ np.linalg.solve(res.P[0, 5], e))
+    P = np.diag([1.0, 4.0, 0.0])[None, None]
+    v, s = metrics.nees(np.array([[[1.0, 2.0, 5.0]]]), P, np.zeros((1, 1, 3)), angles=(), return_singular=True)
+    assert s.all() and v[0, 0] == pytest.approx(1.0 + 1.0)          # the null direction is ignored
