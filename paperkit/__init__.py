@@ -22,3 +22,14 @@ __all__ = ["StateSpaceModel", "omni_robot", "linear_gaussian_model", "robot_limi
            "ASSUMPTIONS", "PAPER", "NoiseParams", "RobotParams", "StudyParams", "assumptions",
            "Simulation", "simulate", "TRAJECTORIES", "FILTERS", "REGISTRY", "Filter", "FilterResult",
            "describe", "make_filter", "register", "metrics"]
+
+# the presentation modules moved to paperkit.presentation; `from paperkit import report` (and tables,
+# plots, plots_filters, report_html) keeps working for code written against the old layout
+_MOVED = ("plots", "plots_filters", "report", "report_html", "tables")
+
+
+def __getattr__(name):
+    if name in _MOVED:
+        import importlib
+        return importlib.import_module(f"{__name__}.presentation.{name}")
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

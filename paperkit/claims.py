@@ -138,7 +138,7 @@ def ekf_if_tradeoff(results, predictions=None) -> dict:
     why = _need(results, [("ekf", True)], timing=True) or (None if hs else "none of the horizons 1, 4, 8 was run")
     if why:
         return _untestable(why, says)
-    from .tables import ranks
+    from .presentation.tables import ranks
     nums, parts, ok = {}, [], 0
     gated = [k for k in results.cells if k[1]]
     for h in hs:

@@ -132,9 +132,19 @@ def filter_options(name: str, s: Settings) -> dict:
 _CODE_HASH = None
 
 
-# modules that only present results: editing them does not change a number of the study
-_PRESENTATION = {"tables.py", "claims.py", "report_html.py", "report.py", "paper.py", "plots.py",
-                 "plots_filters.py", "decoy.py", "__main__.py"}
+# what only presents results, as paths under the package (a folder stands for everything in it):
+# editing it does not change a number of the study
+_PRESENTATION = {"presentation", "claims.py", "paper.py", "decoy.py", "__main__.py"}
+
+
+def _presents(rel: str) -> bool:
+    return rel in _PRESENTATION or rel.split("/", 1)[0] in _PRESENTATION
+
+
+def hashed_sources() -> list:
+    """The source files the code hash covers, relative to the package: all of it but :data:`_PRESENTATION`."""
+    pkg = Path(__file__).resolve().parent
+    return sorted(p.relative_to(pkg).as_posix() for p in pkg.rglob("*.py") if not _presents(p.relative_to(pkg).as_posix()))
 
 
 def code_hash() -> str:
@@ -144,9 +154,9 @@ def code_hash() -> str:
     if _CODE_HASH is None:
         h = hashlib.sha256()
         pkg = Path(__file__).resolve().parent
-        for f in sorted(p for p in pkg.rglob("*.py") if p.relative_to(pkg).as_posix() not in _PRESENTATION):
-            h.update(str(f.relative_to(pkg)).encode())
-            h.update(f.read_bytes())
+        for rel in hashed_sources():
+            h.update(rel.encode())
+            h.update((pkg / rel).read_bytes())
         _CODE_HASH = h.hexdigest()[:16]
     return _CODE_HASH
 

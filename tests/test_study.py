@@ -166,3 +166,12 @@ def test_results_helpers(settings, tmp_path):
         ratios = [res.tc_ratio(n, gate, 4) for n in FAST]
         assert min(ratios) == 1.0 and all(r >= 1.0 for r in ratios)
         assert all(res.batched_us_per_run_step(n, gate) > 0 for n in FAST)
+
+
+def test_code_hash_leaves_out_the_presentation():
+    """The code hash covers the computing modules and none under paperkit/presentation/ (nor claims, paper)."""
+    files = st.hashed_sources()
+    assert {"model.py", "study.py", "filters/ekf.py", "generated/omni_robot.py"} <= set(files)
+    assert not [f for f in files if f.startswith("presentation/") or f in ("claims.py", "paper.py")]
+    from paperkit.presentation import tables
+    assert tables.__file__.endswith("paperkit/presentation/tables.py")

@@ -5,7 +5,8 @@ import re
 import numpy as np
 import pytest
 
-from paperkit import claims, paper, report_html, tables
+from paperkit import claims, paper
+from paperkit.presentation import report_html, tables
 from paperkit import study as st
 
 CONFIGS = st.CONFIGS

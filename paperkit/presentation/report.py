@@ -19,14 +19,14 @@ from pathlib import Path
 from typing import Any, Iterable, Sequence
 
 __all__ = ["root", "figures_dir", "tables_dir", "profile", "provenance", "params_hash", "style",
-           "save_figure", "write_table", "markdown_table"]
+           "save_figure", "write_table", "markdown_table", "cell_text", "table_columns"]
 
 PROFILES = ("smoke", "paper")
 
 
 def root() -> Path:
     env = os.environ.get("PAPERKIT_OUTPUT")
-    return Path(env) if env else Path(__file__).resolve().parents[1]
+    return Path(env) if env else Path(__file__).resolve().parents[2]
 
 
 def figures_dir() -> Path:
@@ -51,7 +51,7 @@ def profile(default: str = "paper") -> str:
 
 def _git(*args) -> str | None:
     try:
-        out = subprocess.run(["git", *args], cwd=Path(__file__).resolve().parents[1], capture_output=True,
+        out = subprocess.run(["git", *args], cwd=Path(__file__).resolve().parents[2], capture_output=True,
                              text=True, timeout=10)
         return out.stdout.strip() if out.returncode == 0 else None
     except (OSError, subprocess.SubprocessError):
@@ -125,18 +125,31 @@ def save_figure(fig, name: str, notebook: str, params: Any = None, caption: str 
     return stamp
 
 
-def _fmt(v) -> str:
+def cell_text(v) -> str:
+    """The text of one table cell: floats to 4 significant digits, containers as JSON, None empty."""
     if isinstance(v, float):
         return f"{v:.4g}"
+    if isinstance(v, (dict, list, tuple)):
+        return json.dumps(v, default=str)
     return "" if v is None else str(v)
 
 
-def markdown_table(rows: Sequence[dict], columns: Sequence[str] | None = None) -> str:
+def table_columns(rows: Sequence[dict], columns: Sequence[str] | None = None) -> list[str]:
+    """``columns``, else the keys of the first row."""
     rows = list(rows)
-    columns = list(columns or (rows[0].keys() if rows else []))
-    lines = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
-    for r in rows:
-        lines.append("| " + " | ".join(_fmt(r.get(c)).replace("|", "\\|") for c in columns) + " |")
+    return list(columns or (rows[0].keys() if rows else []))
+
+
+def _md_cell(v) -> str:
+    return cell_text(v).replace("|", "\\|").replace("\n", " ")
+
+
+def markdown_table(rows: Sequence[dict], columns: Sequence[str] | None = None) -> str:
+    """The one Markdown renderer of paperkit's tables (notebooks, report/tables/*.md, the report pages)."""
+    rows = list(rows)
+    columns = table_columns(rows, columns)
+    lines = ["| " + " | ".join(_md_cell(c) for c in columns) + " |", "|" + "---|" * len(columns)]
+    lines += ["| " + " | ".join(_md_cell(r.get(c)) for c in columns) + " |" for r in rows]
     return "\n".join(lines) + "\n"
 
 
@@ -152,7 +165,7 @@ def write_table(rows: Iterable[dict], name: str, columns: Sequence[str] | None =
                 caption: str = "", params: Any = None) -> dict:
     """Write report/tables/<name>.csv, .md and .tex, with a provenance sidecar .json."""
     rows = list(rows)
-    columns = list(columns or (rows[0].keys() if rows else []))
+    columns = table_columns(rows, columns)
     d = tables_dir()
     with open(d / f"{name}.csv", "w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=columns, extrasaction="ignore")
@@ -161,7 +174,7 @@ def write_table(rows: Iterable[dict], name: str, columns: Sequence[str] | None =
     (d / f"{name}.md").write_text((f"{caption}\n\n" if caption else "") + markdown_table(rows, columns))
     tex = [r"\begin{tabular}{" + "l" * len(columns) + "}", r"\hline",
            " & ".join(_latex_escape(c) for c in columns) + r" \\ \hline"]
-    tex += [" & ".join(_latex_escape(_fmt(r.get(c))) for c in columns) + r" \\" for r in rows]
+    tex += [" & ".join(_latex_escape(cell_text(r.get(c))) for c in columns) + r" \\" for r in rows]
     tex += [r"\hline", r"\end{tabular}"]
     (d / f"{name}.tex").write_text("\n".join(tex) + "\n")
     stamp = provenance(params, table=name, caption=caption)

@@ -19,6 +19,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Sequence
 
+from .report import cell_text, markdown_table, table_columns
+
 __all__ = ["Section", "Text", "Table", "Figure", "Code", "figures_from", "render_html", "render_markdown",
            "report_sections", "provenance_rows",
            "VERDICT_CLASS"]
@@ -102,21 +104,8 @@ def _inline_html(s: str) -> str:
     return re.sub(r"\*\*([^*]+)\*\*", r"<strong>\1</strong>", s)
 
 
-def _cell(v) -> str:
-    if isinstance(v, float):
-        return f"{v:.4g}"
-    if isinstance(v, (dict, list, tuple)):
-        return json.dumps(v, default=str)
-    return "" if v is None else str(v)
-
-
-def _columns(t: Table) -> list[str]:
-    rows = list(t.rows)
-    return list(t.columns or (rows[0].keys() if rows else []))
-
-
 def _html_table(t: Table) -> str:
-    cols = _columns(t)
+    cols = table_columns(t.rows, t.columns)
     out = ["<table>"]
     if t.caption:
         out.append(f"<caption>{_inline_html(t.caption)}</caption>")
@@ -124,7 +113,7 @@ def _html_table(t: Table) -> str:
     for r in t.rows:
         tds = []
         for c in cols:
-            text = _cell(r.get(c))
+            text = cell_text(r.get(c))
             cls = VERDICT_CLASS.get(text)
             tds.append(f'<td class="{cls}">' if cls else "<td>")
             tds[-1] += html.escape(text) + "</td>"
@@ -168,16 +157,9 @@ def render_html(sections: Sequence[Section], title: str = "paperkit report", sub
             + "\n".join(body) + "\n</body></html>\n")
 
 
-def _md_cell(v) -> str:
-    return _cell(v).replace("|", "\\|").replace("\n", " ")
-
-
 def _md_table(t: Table) -> str:
-    cols = _columns(t)
     lines = [f"*{t.caption}*", ""] if t.caption else []
-    lines += ["| " + " | ".join(_md_cell(c) for c in cols) + " |", "|" + "---|" * len(cols)]
-    lines += ["| " + " | ".join(_md_cell(r.get(c)) for c in cols) + " |" for r in t.rows]
-    return "\n".join(lines)
+    return "\n".join(lines + [markdown_table(t.rows, t.columns).rstrip("\n")])
 
 
 def render_markdown(sections: Sequence[Section], title: str = "paperkit report", subtitle: str = "",
@@ -207,7 +189,7 @@ def render_markdown(sections: Sequence[Section], title: str = "paperkit report",
 
 # ---- the standard report ----------------------------------------------------------------------
 def provenance_rows(prov: dict) -> list[dict]:
-    """A short key/value summary of a provenance stamp (paperkit.report.provenance)."""
+    """A short key/value summary of a provenance stamp (paperkit.presentation.report.provenance)."""
     rows = [{"item": k, "value": prov.get(k)} for k in ("commit", "dirty", "params_hash", "date")]
     m = prov.get("machine") or {}
     rows.append({"item": "machine", "value": f"{m.get('platform', '')} ({m.get('cpus', '?')} CPUs)"})
@@ -279,7 +261,7 @@ HEADLINE_END = "<!-- headline:end -->"
 def headline_markdown(results, claim_rows: Sequence[dict], horizon: int = 4) -> str:
     """The repository README's headline: table 2 (4 frames) in brief, beside the paper, and the verdicts."""
     from . import tables
-    from .paper import LABELS
+    from ..paper import LABELS
     rows = []
     for r in tables.results_values(results, horizon):
         def cell(col):
@@ -299,7 +281,7 @@ def headline_markdown(results, claim_rows: Sequence[dict], horizon: int = 4) -> 
     s = results.settings
     lines = [f"**{horizon}-frame prediction** ({len(s.trajectories)} trajectories × {s.runs} runs, profile "
              f"`{s.profile}`; ours: mean ± 95% CI over runs; the paper's value beside it):", "",
-             _md_table(Table(rows)), "",
+             markdown_table(rows).rstrip("\n"), "",
              "Claims of §5–§6: " + ", ".join(f"{v} {k}" for k, v in sorted(counts.items())) +
              ". Everything else — tables 1–3, every figure, the claims with their numbers, the assumptions and the "
              "errata — is in [report/README.md](report/README.md) (and `report/index.html`)."]

@@ -2,7 +2,7 @@
 
 Every function takes a :class:`paperkit.study.Results` and returns a list of dicts (one per row), so
 the notebooks can display them and :func:`write_all` can write them through
-:func:`paperkit.report.write_table` (CSV, Markdown, LaTeX under ``report/tables/``).
+:func:`paperkit.presentation.report.write_table` (CSV, Markdown, LaTeX under ``report/tables/``).
 
 Layout (tables tab:result1–3): one row per filter in the paper's order, six columns — position and
 heading RMSE with the IF, the same without, and Tc/Tc_min with and without. Each of our cells is
@@ -23,7 +23,7 @@ from typing import Sequence
 import numpy as np
 from scipy import stats
 
-from . import paper
+from .. import paper
 
 __all__ = ["COLUMNS", "COLUMN_TITLES", "our_value", "ranks", "results_table", "results_values",
            "display_columns", "rank_agreement", "trajectory_table", "assumptions_table",
@@ -172,7 +172,7 @@ def rank_agreement(results, horizons: Sequence[int] | None = None) -> list[dict]
 
 def trajectory_table(results, horizon: int, what: str = "pos") -> list[dict]:
     """Mean ± 95% CI over runs, per trajectory (columns) and configuration (rows)."""
-    from .metrics import mean_ci
+    from ..metrics import mean_ci
     if what not in ("pos", "head"):
         raise ValueError(f"what={what!r}: expected 'pos' or 'head'")
     trajs = results.settings.trajectories
@@ -192,14 +192,14 @@ def trajectory_table(results, horizon: int, what: str = "pos") -> list[dict]:
 
 def assumptions_table() -> list[dict]:
     """Every value the paper does not give (paperkit.params.assumptions())."""
-    from .params import assumptions
+    from ..params import assumptions
     return [{"name": a.name, "value": a.value if isinstance(a.value, (int, float, str)) else str(a.value),
              "unit": a.unit, "rationale": a.rationale} for a in assumptions()]
 
 
 def errata_table() -> list[dict]:
     """The paper's printed equations against the derivation (paperkit.symbolic.errata)."""
-    from .symbolic.errata import errata_table as _errata
+    from ..symbolic.errata import errata_table as _errata
     return _errata()
 
 
