@@ -89,6 +89,30 @@ class StateSpaceModel:
         return np.linalg.lstsq(self.H, y0.reshape(-1, self.p).T, rcond=None)[0].T.reshape(
             y0.shape[:-1] + (self.n,))
 
+    def simulate(self, u, runs: int = 1, rng=None, x0=None):
+        """States and measurements drawn from the model itself, ``runs`` runs driven by the inputs ``u``.
+
+        x_0 ~ N(x0, P0) (x0 defaults to 0), x_k = f(x_{k-1}, u_{k-1}) + v, y_k = h(x_k) + w, with the
+        measured angles wrapped to (−π, π]; no outliers (for the robot study see :func:`paperkit.simulate`).
+        ``u`` (K, m) gives K frames; ``rng`` a numpy Generator or a seed. The draws, in this order: the
+        initial deviations (runs, n), the process noise of each step (runs, n), then all the
+        measurement noise (runs, K, p), each a standard normal times the Cholesky factor.
+        Returns x (runs, K, n) and y (runs, K, p).
+        """
+        from .filters.linalg import wrap_angle
+        rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
+        u = np.asarray(u, dtype=float)
+        K = u.shape[0]
+        Lq, Lr, L0 = (np.linalg.cholesky(M) for M in (self.Q, self.R, self.P0))
+        x = np.zeros((runs, K, self.n))
+        x[:, 0] = (0.0 if x0 is None else np.asarray(x0, dtype=float)) + rng.standard_normal((runs, self.n)) @ L0.T
+        for k in range(1, K):
+            x[:, k] = self.f(x[:, k - 1], u[k - 1]) + rng.standard_normal((runs, self.n)) @ Lq.T
+        y = self.h(x) + rng.standard_normal((runs, K, self.p)) @ Lr.T
+        for i in self.obs_angles:
+            y[..., i] = wrap_angle(y[..., i])
+        return x, y
+
 
 def _robot_x0(y0: np.ndarray) -> np.ndarray:
     """x0 = [measured x^w, y^w, θ, 0, 0, 0] (§4.2)."""

@@ -39,17 +39,13 @@ def kalman(model, y, u, horizons=(), x0=None):
     return xs, Ps, pred
 
 
-def linear_data(R=3, K=60, seed=7):
-    """(model, y (R, K, 2), u (K, 2)) from the linear-Gaussian model, with one missing frame."""
+def linear_data(R=3, K=60, seed=7, missing=True):
+    """(model, y (R, K, 2), u (K, 2)) from the linear-Gaussian model (random inputs, then
+    ``StateSpaceModel.simulate``), with one missing frame unless ``missing=False``."""
     m = pk.linear_gaussian_model()
     rng = np.random.default_rng(seed)
     u = rng.standard_normal((K, 2))
-    A, B = m.info["A"], m.info["B"]
-    x = np.zeros((R, 4))
-    ys = []
-    for k in range(K):
-        ys.append(x @ m.H.T + rng.multivariate_normal(np.zeros(2), m.R, size=R))
-        x = x @ A.T + u[k] @ B.T + rng.multivariate_normal(np.zeros(4), m.Q, size=R)
-    y = np.stack(ys, 1)
-    y[1, 10] = np.nan                       # a missing frame: predict only
+    _, y = m.simulate(u, runs=R, rng=rng)
+    if missing:
+        y[1, 10] = np.nan                   # a missing frame: predict only
     return m, y, u

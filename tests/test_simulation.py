@@ -93,3 +93,48 @@ def test_simulate_bad_input(kwargs, name):
     """Bad simulate arguments raise ValueError naming them."""
     with pytest.raises(ValueError, match=name):
         pk.simulate(MODEL, **kwargs)
+
+
+# ---- StateSpaceModel.simulate: data from a model's own equations -----------------------------------
+def test_model_simulate_has_the_model_noise():
+    """Process residuals have covariance Q, measurement residuals R, and x_0 ~ N(x0, P0)."""
+    m = pk.linear_gaussian_model()
+    u = np.random.default_rng(0).standard_normal((50, 2))
+    x0 = np.array([1.0, -2.0, 0.5, 0.0])
+    x, y = m.simulate(u, runs=4000, rng=1, x0=x0)
+    A, B = m.info["A"], m.info["B"]
+    v = (x[:, 1:] - x[:, :-1] @ A.T - u[:-1] @ B.T).reshape(-1, 4)
+    w = (y - x @ m.H.T).reshape(-1, 2)
+    assert np.linalg.norm(np.cov(v.T) - m.Q) / np.linalg.norm(m.Q) < 0.02
+    assert np.linalg.norm(np.cov(w.T) - m.R) / np.linalg.norm(m.R) < 0.02
+    np.testing.assert_allclose(x[:, 0].mean(0), x0, atol=5 * np.sqrt(np.diag(m.P0).max() / 4000))
+
+
+def test_model_simulate_draw_order():
+    """The documented draws, in order (x_0 deviations, each step's process noise, all measurement
+    noise): the tests' linear data depend on it; a seed or a Generator gives the same numbers."""
+    m = pk.linear_gaussian_model()
+    g = np.random.default_rng(3)
+    u = g.standard_normal((20, 2))
+    x, y = m.simulate(u, runs=3, rng=g)
+    g = np.random.default_rng(3)
+    g.standard_normal((20, 2))
+    A, B = m.info["A"], m.info["B"]
+    L0, Lq, Lr = (np.linalg.cholesky(M) for M in (m.P0, m.Q, m.R))
+    ref = [g.standard_normal((3, 4)) @ L0.T]
+    for k in range(1, 20):
+        ref.append(ref[-1] @ A.T + u[k - 1] @ B.T + g.standard_normal((3, 4)) @ Lq.T)
+    ref = np.stack(ref, 1)
+    np.testing.assert_array_equal(x, ref)
+    np.testing.assert_array_equal(y, ref @ m.H.T + g.standard_normal((3, 20, 2)) @ Lr.T)
+    np.testing.assert_array_equal(m.simulate(u, runs=3, rng=7)[1], m.simulate(u, runs=3, rng=np.random.default_rng(7))[1])
+
+
+def test_model_simulate_wraps_measured_angles():
+    """On the robot the measured heading is wrapped to (−π, π]; the state's heading is not."""
+    m = pk.omni_robot()
+    u, xr = pk.trajectories.reference(2, m.robot)
+    x, y = m.simulate(u, runs=2, rng=0, x0=xr[0])
+    assert np.abs(y[..., 2]).max() <= np.pi and np.abs(x[..., 2]).max() > np.pi
+    d = np.angle(np.exp(1j * (y[..., 2] - x[..., 2])))
+    assert np.abs(d).max() < 6 * np.sqrt(m.R[2, 2])

@@ -7,6 +7,7 @@ import pytest
 from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
 
 import paperkit as pk
+from oracles import linear_data
 from paperkit.filters.linalg import wrap_angle
 from paperkit.filters.ukf import SRUKF, UKF
 from paperkit.params import NoiseParams
@@ -16,17 +17,8 @@ FORMS = [("ukf", True), ("ukf", False), ("srukf", True), ("srukf", False)]
 
 # --------------------------------------------------------------------------- oracles and data
 def _linear_data(R=3, K=60, seed=1):
-    """Truth, inputs (K, 2) and measurements (R, K, 2) of the linear-Gaussian model."""
-    m = pk.linear_gaussian_model()
-    rng = np.random.default_rng(seed)
-    A, B = m.info["A"], m.info["B"]
-    u = rng.standard_normal((K, 2))
-    Lq, Lr = np.linalg.cholesky(m.Q), np.linalg.cholesky(m.R)
-    x = np.zeros((R, K, 4))
-    x[:, 0] = rng.standard_normal((R, 4)) @ np.linalg.cholesky(m.P0).T
-    for k in range(1, K):
-        x[:, k] = x[:, k - 1] @ A.T + u[k - 1] @ B.T + rng.standard_normal((R, 4)) @ Lq.T
-    y = x @ m.H.T + rng.standard_normal((R, K, 2)) @ Lr.T
+    """Model, inputs (K, 2) and measurements (R, K, 2) of the linear-Gaussian model, no frame missing."""
+    m, y, u = linear_data(R, K, seed, missing=False)
     return m, u, y
 
 
