@@ -42,16 +42,17 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
+from .filters import make_filter
 from .filters.linalg import wrap_angle
-from .model import StateSpaceModel
+from .model import StateSpaceModel, omni_robot
 from .noise import measurement_seeds
-from .params import RobotParams
+from .params import NoiseParams, RobotParams
 from .rng import BatchRNG
 from .simulation import Simulation
 from .trajectories import _rate_limit, simulate_noise_free, track
 
 __all__ = ["DECOY_TRAJECTORY", "DecoyParams", "DecoySimulation", "line_design", "track", "line_reference",
-           "decoy_path", "decoy_probability", "simulate_decoy", "decoy_figure"]
+           "decoy_path", "decoy_probability", "simulate_decoy", "run_ekf"]
 
 DECOY_TRAJECTORY = 7      # the trajectory key of the decoy scenario's measurement streams
 
@@ -225,29 +226,14 @@ def simulate_decoy(model: StateSpaceModel, runs: int = 20, seed: int = 0,
                            params=p)
 
 
-# ---- figure Cpp1 ----------------------------------------------------------------------------------
-def decoy_figure(sim: DecoySimulation, res, horizon: int = 4, run: int = 0, title: str = ""):
-    """Figure Cpp1: x^w(t) and y^w(t) of the reference, the measurements (decoy frames marked, and
-    those the IF rejected) and the ``horizon``-frame prediction, drawn at the frame it predicts."""
-    import matplotlib.pyplot as plt
-    fig, axes = plt.subplots(2, 1, figsize=(7.5, 5.2), sharex=True)
-    t = sim.t
-    dec = sim.outlier[run]
-    rej = res.rejected[run]
-    pred = res.pred[horizon][run, :-horizon]
-    for i, (ax, lab) in enumerate(zip(axes, ("$x^w$ [m]", "$y^w$ [m]"))):
-        ax.plot(t, sim.decoy[:, i], color="0.8", lw=1.0, ls="--", label="decoy")
-        ax.plot(t, sim.y[run, :, i], ".", ms=2.5, color="0.55", label="measured")
-        ax.plot(t[dec], sim.y[run, dec, i], "o", ms=5, mfc="none", color="C1", label="decoy frames")
-        ax.plot(t[rej], sim.y[run, rej, i], "x", ms=4, color="C0", label="rejected by IF")
-        ax.plot(t, sim.x_true[run, :, i], color="k", lw=1.0, label="reference")
-        ax.plot(t[horizon:], pred[:, i], color="C3", lw=1.0, label=f"{horizon}-frame prediction")
-        ax.set_ylabel(lab)
-    lo = min(sim.x_true[run, :, :2].min(), sim.decoy[:, :2].min()) - 0.15
-    hi = max(sim.x_true[run, :, :2].max(), sim.decoy[:, :2].max()) + 0.15
-    for ax in axes:
-        ax.set_ylim(lo, hi)
-    axes[-1].set_xlabel("t [s]")
-    axes[0].legend(loc="upper right", fontsize=7, ncol=3)
-    axes[0].set_title(title)
-    return fig
+def run_ekf(q_modes=("literal", "rate_T2"), runs: int = 20, seed: int = 0, params: DecoyParams | None = None,
+            horizon: int = 4) -> dict:
+    """The EKF with and without the IF on the decoy scenario under each reading of Q:
+    {q_mode: (DecoySimulation, {gate: FilterResult})}, predictions 1 and ``horizon`` frames ahead."""
+    out = {}
+    for q_mode in q_modes:
+        m = omni_robot(noise=NoiseParams(q_mode=q_mode))
+        sim = simulate_decoy(m, runs=runs, seed=seed, params=params)
+        out[q_mode] = (sim, {gate: make_filter("ekf", m, gate=gate).run(sim.y, sim.u, horizons=(1, horizon))
+                             for gate in (True, False)})
+    return out

@@ -19,7 +19,7 @@ from scipy import stats
 
 from .filters.linalg import wrap_angle
 
-__all__ = ["prediction_errors", "rmse", "mean_ci", "nees", "chi2_bounds", "consistency"]
+__all__ = ["prediction_errors", "rmse", "mean_ci", "nees", "chi2_bounds", "consistency", "accepted_nis"]
 
 
 def prediction_errors(pred: np.ndarray, x_true: np.ndarray, horizon: int, heading: int = 2):
@@ -41,6 +41,14 @@ def rmse(pred: np.ndarray, x_true: np.ndarray, horizon: int):
     """(position RMSE (R,), heading RMSE (R,)) per run, as the paper defines them."""
     e_pos, e_th = prediction_errors(pred, x_true, horizon)
     return np.sqrt(np.mean(e_pos**2, axis=1)), np.sqrt(np.mean(e_th**2, axis=1))
+
+
+def accepted_nis(res) -> float:
+    """Mean NIS of the frames the gate accepted (3 for a consistent filter of the pose); NaN when no
+    frame has a NIS."""
+    if not np.isfinite(res.nis).any():
+        return float("nan")
+    return float(np.nanmean(np.where(res.rejected, np.nan, res.nis)))
 
 
 def mean_ci(values, confidence: float = 0.95, axis: int = 0):

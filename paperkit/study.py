@@ -42,15 +42,20 @@ from .rng import BatchRNG, spawn_streams
 from .simulation import simulate
 
 __all__ = ["PROFILES", "CONFIGS", "configs", "Settings", "settings_for", "run_cell", "run_study", "Results",
-           "code_hash", "FILTER_STREAM"]
+           "code_hash", "FILTER_STREAM", "SENSITIVITY_FILTERS", "sensitivity_variants", "sensitivity"]
 
 FILTER_STREAM = 1          # first spawn key of the filters' own streams (measurements use 0)
 
+# The study's sizes (the first line of each profile), then the sizes of the notebooks' own
+# experiments, which read them from here: the decoy runs (05), and the worker processes of the
+# sensitivity sweep (05; None: one per core).
 PROFILES = {
     "paper": dict(runs=20, trajectories=(1, 2, 3, 4, 5, 6), steps=601, particles=600, sppf_particles=20,
-                  gmsppf_particles=600, timing_repeats=3),
+                  gmsppf_particles=600, timing_repeats=3,
+                  decoy_runs=20, sensitivity_jobs=None),
     "smoke": dict(runs=2, trajectories=(2, 5), steps=121, particles=100, sppf_particles=4,
-                  gmsppf_particles=100, timing_repeats=1),
+                  gmsppf_particles=100, timing_repeats=1,
+                  decoy_runs=4, sensitivity_jobs=1),
 }
 
 
@@ -207,7 +212,7 @@ def run_cell(s: Settings, name: str, gate: bool) -> dict:
            "rejected": res.rejected.mean(axis=1), "resets": res.resets.astype(float),
            "outliers_rejected": np.array(res.rejected[outlier].mean() if outlier.any() else np.nan),
            "inliers_rejected": np.array(res.rejected[~outlier].mean()),
-           "nis_mean": np.array(np.nanmean(np.where(res.rejected, np.nan, res.nis)) if np.isfinite(res.nis).any() else np.nan),
+           "nis_mean": np.array(metrics.accepted_nis(res)),
            "finite": np.array(bool(np.isfinite(res.x).all()))}
     for h in s.horizons:
         ep, eth = metrics.rmse(res.pred[h], x_true, h)
@@ -347,6 +352,36 @@ def run_study(s: Settings, cache: Path | None = None, jobs: int | None = None, t
             if tprog:
                 tprog.step(_label(name, gate))
     return Results(settings=s, cells=cells, timings=timings, wall=time.perf_counter() - t_start)
+
+
+# ---- sensitivity to what the paper leaves unstated (notebook 05) ------------------------------
+#: the cheap subset the sensitivity sweep reruns
+SENSITIVITY_FILTERS = ("ekf", "ukf", "dd2", "pf")
+SENSITIVITY_QUANTILES = (0.99, 0.999, 0.9999)
+SENSITIVITY_OUTLIER_PROBS = (0.002, 0.05)
+
+
+def sensitivity_variants() -> list[tuple]:
+    """(label, q_mode, outlier_prob, gate quantile) of each variant: the gate quantile under both
+    readings of Q, then the outlier rate; everything else at the study's defaults."""
+    noise, gate = NoiseParams(), StudyParams().if_probability
+    out = [(f"Q {q_mode}, gate {q}", q_mode, noise.outlier_prob, q)
+           for q_mode in ("rate_T2", "literal") for q in SENSITIVITY_QUANTILES]
+    return out + [(f"outliers {p}", noise.q_mode, p, gate) for p in SENSITIVITY_OUTLIER_PROBS]
+
+
+def sensitivity(profile: str, filters=SENSITIVITY_FILTERS, jobs: int | None = None, cache: Path | None = None) -> dict:
+    """Rerun ``filters`` through the cached runner under each of :func:`sensitivity_variants`, without
+    the timings: {label: Results}. A filter run only without the IF (``paper_gate`` False) ignores the
+    gate, so it is run at the study's gate quantile only (its other cells would repeat those)."""
+    gate = StudyParams().if_probability
+    out = {}
+    for label, q_mode, p_out, q in sensitivity_variants():
+        names = tuple(n for n in filters if q == gate or filter_class(n).paper_gate)
+        s = settings_for(profile, filters=names, noise=NoiseParams(q_mode=q_mode, outlier_prob=p_out))
+        s = dataclasses.replace(s, gate_probability=q)
+        out[label] = run_study(s, cache=cache, jobs=jobs, timing=False, progress=False)
+    return out
 
 
 # ---- results --------------------------------------------------------------------------------

@@ -7,6 +7,7 @@ import pytest
 
 import paperkit as pk
 from paperkit import decoy
+from paperkit.presentation import plots
 from paperkit.params import PAPER
 
 
@@ -148,6 +149,6 @@ def test_figure(sim, model):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     res = pk.make_filter("ekf", model, gate=True).run(sim.y[:1], sim.u, horizons=(4,))
-    fig = decoy.decoy_figure(sim, res, 4)
+    fig = plots.decoy_figure(sim, res, 4)
     assert len(fig.axes) == 2 and fig.axes[1].get_ylabel().startswith("$y^w$")
     plt.close(fig)

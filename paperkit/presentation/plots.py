@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = ["court_axes", "trajectory_grid", "noisy_grid", "path_figure", "prediction_figure",
-           "components_figure"]
+           "components_figure", "decoy_figure", "rmse_horizon_figure", "trajectory_heatmap"]
 
 
 def court_axes(ax, court=(4.9, 3.4)):
@@ -104,4 +104,88 @@ def prediction_figure(sim, res, horizon: int, run: int = 0, title="", court=(4.9
     axes[1].set_xlabel("t [s]")
     axes[1].set_ylabel("position error [m]")
     axes[1].set_title(f"RMSE {np.sqrt(np.mean(err**2)):.4f} m")
+    return fig
+
+
+def decoy_figure(sim, res, horizon: int = 4, run: int = 0, title: str = ""):
+    """Figure Cpp1: x^w(t) and y^w(t) of the reference, the measurements (decoy frames marked, and
+    those the IF rejected) and the ``horizon``-frame prediction, drawn at the frame it predicts."""
+    import matplotlib.pyplot as plt
+    fig, axes = plt.subplots(2, 1, figsize=(7.5, 5.2), sharex=True)
+    t = sim.t
+    dec = sim.outlier[run]
+    rej = res.rejected[run]
+    pred = res.pred[horizon][run, :-horizon]
+    for i, (ax, lab) in enumerate(zip(axes, ("$x^w$ [m]", "$y^w$ [m]"))):
+        ax.plot(t, sim.decoy[:, i], color="0.8", lw=1.0, ls="--", label="decoy")
+        ax.plot(t, sim.y[run, :, i], ".", ms=2.5, color="0.55", label="measured")
+        ax.plot(t[dec], sim.y[run, dec, i], "o", ms=5, mfc="none", color="C1", label="decoy frames")
+        ax.plot(t[rej], sim.y[run, rej, i], "x", ms=4, color="C0", label="rejected by IF")
+        ax.plot(t, sim.x_true[run, :, i], color="k", lw=1.0, label="reference")
+        ax.plot(t[horizon:], pred[:, i], color="C3", lw=1.0, label=f"{horizon}-frame prediction")
+        ax.set_ylabel(lab)
+    lo = min(sim.x_true[run, :, :2].min(), sim.decoy[:, :2].min()) - 0.15
+    hi = max(sim.x_true[run, :, :2].max(), sim.decoy[:, :2].max()) + 0.15
+    for ax in axes:
+        ax.set_ylim(lo, hi)
+    axes[-1].set_xlabel("t [s]")
+    axes[0].legend(loc="upper right", fontsize=7, ncol=3)
+    axes[0].set_title(title)
+    return fig
+
+
+# ---- the study (notebook 05) -------------------------------------------------------------------
+def rmse_horizon_figure(results):
+    """Mean position RMSE (95% CI over runs) against the horizon, per filter, with and without the IF.
+
+    A filter run only without the IF (the PF, ``paper_gate`` False) appears in both panels, marked
+    "(no IF)" in the w/IF panel.
+    """
+    import matplotlib.pyplot as plt
+    from ..filters import filter_class
+    from ..paper import FILTER_ORDER, LABELS
+    H = results.settings.horizons
+    order = [n for n in FILTER_ORDER if n in results.settings.filters]
+    fig, axes = plt.subplots(1, 2, figsize=(9.5, 3.8), sharey=True)
+    for ax, gate, title in ((axes[0], True, "with the IF"), (axes[1], False, "without the IF")):
+        for i, n in enumerate(order):
+            g = gate if (n, gate) in results.cells else False
+            if (n, g) not in results.cells or (g != gate and filter_class(n).paper_gate):
+                continue
+            m, ci = np.array([results.summary(n, g, h, "pos") for h in H]).T
+            ax.errorbar(np.array(H) * (1 + 0.025 * (i - len(order) / 2)), m, yerr=ci, marker="o", ms=3, lw=1,
+                        capsize=2, label=LABELS[n] + ("" if g == gate else " (no IF)"))
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xticks(H)
+        ax.set_xticklabels([str(h) for h in H])
+        ax.xaxis.set_minor_formatter(plt.NullFormatter())
+        ax.set_xlabel("prediction horizon [frames]")
+        ax.set_title(title)
+    axes[0].set_ylabel("position RMSE [m]")
+    axes[1].legend(fontsize=7, ncol=2)
+    return fig
+
+
+def trajectory_heatmap(results, horizon: int):
+    """Mean position RMSE ``horizon`` frames ahead per configuration (rows) and trajectory (columns),
+    colour on a log scale, the value printed in each cell."""
+    import matplotlib.pyplot as plt
+    from ..trajectories import TRAJECTORIES
+    from .tables import config_label
+    s = results.settings
+    configs = [c for c in s.configs() if c in results.cells]
+    labels = [config_label(n, g) for n, g in configs]
+    grid = np.array([results.rmse_by_trajectory(n, g, horizon).mean(axis=1) for n, g in configs])
+    fig, ax = plt.subplots(figsize=(1.6 + 0.9 * len(s.trajectories), 0.5 + 0.28 * len(labels)))
+    im = ax.imshow(np.log10(grid), aspect="auto", cmap="viridis")
+    ax.set_xticks(range(len(s.trajectories)))
+    ax.set_xticklabels([f"{t}: {TRAJECTORIES[t].name}" for t in s.trajectories], rotation=30, ha="right")
+    ax.set_yticks(range(len(labels)))
+    ax.set_yticklabels(labels)
+    dark = np.log10(grid) < np.log10(grid).mean()
+    for i, j in np.ndindex(grid.shape):
+        ax.text(j, i, f"{grid[i, j]:.3f}", ha="center", va="center", fontsize=6, color="w" if dark[i, j] else "k")
+    ax.grid(False)
+    fig.colorbar(im, ax=ax, label=f"log10 position RMSE [m], {horizon} frames")
     return fig

@@ -18,8 +18,8 @@ import subprocess
 from pathlib import Path
 from typing import Any, Iterable, Sequence
 
-__all__ = ["root", "figures_dir", "tables_dir", "profile", "provenance", "params_hash", "style",
-           "save_figure", "write_table", "markdown_table", "cell_text", "table_columns"]
+__all__ = ["root", "figures_dir", "tables_dir", "profile", "provenance", "params_hash", "notebook_durations",
+           "style", "save_figure", "write_table", "markdown_table", "cell_text", "table_columns"]
 
 PROFILES = ("smoke", "paper")
 
@@ -104,6 +104,19 @@ def provenance(params: Any = None, **extra) -> dict:
     return info
 
 
+def notebook_durations(directory: Path) -> dict:
+    """{notebook stem: seconds} from papermill's record in the executed notebooks of ``directory``."""
+    out = {}
+    for nb in sorted(Path(directory).glob("*.ipynb")):
+        try:
+            d = json.loads(nb.read_text()).get("metadata", {}).get("papermill", {}).get("duration")
+        except (OSError, ValueError):
+            d = None
+        if d is not None:
+            out[nb.stem] = float(d)
+    return out
+
+
 def style() -> None:
     """The figure style of every paperkit figure."""
     import matplotlib as mpl
@@ -126,10 +139,10 @@ def save_figure(fig, name: str, notebook: str, params: Any = None, caption: str 
 
 
 def cell_text(v) -> str:
-    """The text of one table cell: floats to 4 significant digits, containers as JSON, None empty."""
+    """The text of one table cell: floats to 4 significant digits, dicts and lists as JSON, None empty."""
     if isinstance(v, float):
         return f"{v:.4g}"
-    if isinstance(v, (dict, list, tuple)):
+    if isinstance(v, (dict, list)):
         return json.dumps(v, default=str)
     return "" if v is None else str(v)
 

@@ -266,8 +266,7 @@ def headline_markdown(results, claim_rows: Sequence[dict], horizon: int = 4) -> 
     for r in tables.results_values(results, horizon):
         def cell(col):
             m, ci, paper = r.get(f"{col}_mean"), r.get(f"{col}_ci"), r.get(f"{col}_paper")
-            ours = "—" if m is None or m != m else (f"{m:.3f}" if col.startswith("tc")
-                                                    else f"{m:.4f} ± {tables.fmt_ci(ci)}")
+            ours = "—" if m is None or m != m else (f"{m:.3f}" if col.startswith("tc") else tables.fmt_mean_ci(m, ci))
             return ours, "—" if paper is None or paper != paper else f"{paper:g}"
         row = {"filter": LABELS.get(r["filter"], r["filter"])}
         for col, title in (("pos_if", "position w/IF [m]"), ("pos", "position wo/IF [m]"), ("tc_if", "Tc/Tcmin w/IF")):

@@ -27,7 +27,9 @@ from .. import paper
 
 __all__ = ["COLUMNS", "COLUMN_TITLES", "our_value", "ranks", "results_table", "results_values",
            "display_columns", "rank_agreement", "trajectory_table", "assumptions_table",
-           "errata_table", "paper_rank_check", "write_all", "SUPERSCRIPT"]
+           "errata_table", "paper_rank_check", "write_all", "SUPERSCRIPT", "fmt_ci", "fmt_mean_ci",
+           "config_label", "table_title", "study_table", "gate_table", "timing_table", "sensitivity_table",
+           "decoy_table", "decoy_distance_table"]
 
 # (key, quantity, gate) in the paper's column order
 COLUMNS = (("pos_if", "pos", True), ("head_if", "head", True), ("pos", "pos", False),
@@ -102,15 +104,29 @@ def results_values(results, horizon: int) -> list[dict]:
 
 
 def fmt_ci(ci: float) -> str:
-    """A CI half-width with two significant digits (a 4-decimal rounding would print 0.0000)."""
+    """A CI half-width with two significant digits (a 4-decimal rounding would print 0.0000); 0 when it is 0."""
+    if ci == 0:
+        return "0"
     return f"{ci:.4f}" if ci >= 1e-3 else f"{ci:.1e}"
+
+
+def fmt_mean_ci(m: float, ci: float, scale: float = 1.0) -> str:
+    """'mean ± CI half-width' (4 decimals, the half-width by :func:`fmt_ci`), the mean alone when the
+    half-width is not finite; both times ``scale`` (e.g. 1e3 for millimetres)."""
+    if not np.isfinite(ci):
+        return f"{scale * m:.4f}"
+    return f"{scale * m:.4f} ± {fmt_ci(scale * ci)}"
+
+
+def config_label(name: str, gate: bool) -> str:
+    """'EKF +IF', 'PF': a configuration's label."""
+    return paper.LABELS[name] + (" +IF" if gate else "")
 
 
 def _fmt_ours(m: float, ci: float, rank: str, tc: bool) -> str:
     if not np.isfinite(m):
         return ABSENT
-    s = f"{m:.3f}" if tc else (f"{m:.4f} ± {fmt_ci(ci)}" if np.isfinite(ci) else f"{m:.4f}")
-    return s + SUPERSCRIPT[rank]
+    return (f"{m:.3f}" if tc else fmt_mean_ci(m, ci)) + SUPERSCRIPT[rank]
 
 
 def _fmt_paper(v, rank: str, tc: bool) -> str:
@@ -185,7 +201,7 @@ def trajectory_table(results, horizon: int, what: str = "pos") -> list[dict]:
             m, ci = mean_ci(v, axis=1)
             row = {"configuration": paper.LABELS[n] + (" + IF" if gate else "")}
             for t, mm, cc in zip(trajs, np.atleast_1d(m), np.atleast_1d(ci)):
-                row[f"trajectory {t}"] = f"{mm:.4f} ± {cc:.4f}" if np.isfinite(cc) else f"{mm:.4f}"
+                row[f"trajectory {t}"] = fmt_mean_ci(mm, cc)
             rows.append(row)
     return rows
 
@@ -219,7 +235,8 @@ def paper_rank_check() -> list[dict]:
     return out
 
 
-def _horizon_title(h: int) -> str:
+def table_title(h: int) -> str:
+    """'Table 1', 'Table 2', 'Table 3' for the paper's horizons 1, 4, 8, else 'horizon h'."""
     return {1: "Table 1", 4: "Table 2", 8: "Table 3"}.get(h, f"horizon {h}")
 
 
@@ -240,11 +257,11 @@ def write_all(results) -> dict:
             continue
         num = {1: 1, 4: 2, 8: 3}[h]
         put(results_table(results, h), f"table{num}",
-            f"{_horizon_title(h)}: {h}-frame prediction, ours (mean ± 95% CI over {len(s.trajectories)} "
+            f"{table_title(h)}: {h}-frame prediction, ours (mean ± 95% CI over {len(s.trajectories)} "
             f"trajectories × {s.runs} runs, profile {s.profile}) beside the paper's. ᵃ/ᵇ/ᶜ: best, second, "
             f"third in the column.", display_columns())
         put(results_values(results, h), f"table{num}_values",
-            f"{_horizon_title(h)} as numbers (ours and the paper's).")
+            f"{table_title(h)} as numbers (ours and the paper's).")
     put(rank_agreement(results), "rank_agreement",
         "Kendall τ between our means and the paper's values per column, over the filters in both.")
     for h in s.horizons:
@@ -258,3 +275,111 @@ def write_all(results) -> dict:
     put(paper_rank_check(), "paper_rank_check",
         "Cells where the paper's printed rank disagrees with its own printed values.")
     return written
+
+
+# ---- the study alone (notebook 05) -------------------------------------------------------------
+NOT_RUN = "—"
+
+
+def study_table(results, horizon: int) -> list[dict]:
+    """Our study at one horizon, per filter in the paper's order: position and heading RMSE (mean ±
+    95% CI over all runs) and Tc/Tc_min, with the IF then without; '—' where the configuration was not run."""
+    rows = []
+    for n in paper.FILTER_ORDER:
+        if n not in results.settings.filters:
+            continue
+        row = {"filter": paper.LABELS[n]}
+        for gate, tag in ((True, "w/IF"), (False, "wo/IF")):
+            cols = (f"pos {tag} [m]", f"head {tag} [rad]", f"Tc/Tcmin {tag}")
+            if (n, gate) not in results.cells:
+                row.update(dict.fromkeys(cols, NOT_RUN))
+                continue
+            row[cols[0]] = fmt_mean_ci(*results.summary(n, gate, horizon, "pos"))
+            row[cols[1]] = fmt_mean_ci(*results.summary(n, gate, horizon, "head"))
+            row[cols[2]] = round(results.tc_ratio(n, gate, horizon), 2)
+        rows.append(row)
+    return rows
+
+
+def gate_table(results) -> list[dict]:
+    """Per configuration: the share of the relocations and of the good frames the gate rejected, the
+    covariance resets, the mean NIS of the accepted frames, and whether every estimate stayed finite."""
+    rows = []
+    for n, gate in results.settings.configs():
+        c = results.cells[(n, gate)]
+        rows.append({"configuration": config_label(n, gate),
+                     "outliers rejected %": round(100 * float(c["outliers_rejected"]), 2),
+                     "inliers rejected %": round(100 * float(c["inliers_rejected"]), 3),
+                     "resets (all runs)": int(c["resets"].sum()),
+                     "runs with resets": int((c["resets"] > 0).sum()),
+                     "mean NIS (accepted)": round(float(c["nis_mean"]), 3),
+                     "all finite": bool(c["finite"])})
+    return rows
+
+
+def timing_table(results) -> list[dict]:
+    """Per configuration: Tc/Tc_min and Tc [ms] per horizon, and the batched µs per run-step."""
+    H = results.settings.horizons
+    rows = []
+    for n, gate in results.settings.configs():
+        row = {"configuration": config_label(n, gate)}
+        row.update({f"Tc/Tcmin h={h}": round(results.tc_ratio(n, gate, h), 2) for h in H})
+        row.update({f"Tc h={h} [ms]": round(1000 * results.tc_seconds(n, gate, h), 1) for h in H})
+        row["batched µs/run-step"] = round(results.batched_us_per_run_step(n, gate), 2)
+        rows.append(row)
+    return rows
+
+
+def sensitivity_table(sweep: dict, horizon: int, reference: str = "ekf") -> list[dict]:
+    """One row per variant of :func:`paperkit.study.sensitivity` ({label: Results}): the mean position
+    RMSE ``horizon`` frames ahead of every configuration ('' where not run), the ranking, and for the
+    ``reference`` filter with the IF its rank, the IF's gain (RMSE wo/IF ÷ w/IF) and its gate's rejections."""
+    from ..study import configs
+    every = configs({n for r in sweep.values() for n in r.settings.filters})
+    ref, lab = (reference, True), paper.LABELS[reference]
+    rows = []
+    for label, r in sweep.items():
+        means = {c: r.summary(*c, horizon)[0] for c in r.settings.configs()}
+        ranked = sorted(means, key=means.get)
+        row = {"variant": label}
+        row.update({config_label(*c): round(means[c], 4) if c in means else None for c in every})
+        row["ranking"] = " < ".join(paper.LABELS[n] + ("+IF" if g else "") for n, g in ranked)
+        if ref in means:
+            row[f"{lab}+IF rank"] = ranked.index(ref) + 1
+            row[f"IF gain {lab} (wo/w)"] = round(means[(reference, False)] / means[ref], 1)
+            row[f"outliers rej. % ({lab}+IF)"] = round(100 * float(r.cells[ref]["outliers_rejected"]), 1)
+            row[f"inliers rej. % ({lab}+IF)"] = round(100 * float(r.cells[ref]["inliers_rejected"]), 2)
+        rows.append(row)
+    return rows
+
+
+def decoy_table(runs: dict, horizon: int) -> list[dict]:
+    """The EKF with and without the IF in the decoy scenario (:func:`paperkit.decoy.run_ekf`), per
+    reading of Q: decoy frames per run, the shares rejected, and the RMSE ``horizon`` frames ahead."""
+    from ..metrics import mean_ci, rmse
+    rows = []
+    for q_mode, (sim, res_by_gate) in runs.items():
+        for gate, res in res_by_gate.items():
+            ep, eth = rmse(res.pred[horizon], sim.x_true, horizon)
+            rows.append({"Q": q_mode, "filter": config_label("ekf", gate),
+                         "decoy frames / run": round(float(sim.outlier.sum(axis=1).mean()), 1),
+                         "decoy frames rejected %": round(100 * float(res.rejected[sim.outlier].mean()), 1),
+                         "good frames rejected %": round(100 * float(res.rejected[~sim.outlier].mean()), 2),
+                         f"pos RMSE {horizon} fr [m]": fmt_mean_ci(*mean_ci(ep)),
+                         f"head RMSE {horizon} fr [rad]": fmt_mean_ci(*mean_ci(eth))})
+    return rows
+
+
+def decoy_distance_table(runs: dict, bins=(0.0, 0.3, 0.4, 0.6, math.inf)) -> list[dict]:
+    """EKF + IF in the decoy scenario: the share of the decoy frames rejected, by the distance of the
+    jump (robot → decoy) in ``bins`` [m], per reading of Q."""
+    rows = []
+    for q_mode, (sim, res_by_gate) in runs.items():
+        res = res_by_gate[True]
+        d = np.broadcast_to(sim.distance, sim.outlier.shape)
+        row = {"Q": q_mode}
+        for lo, hi in zip(bins[:-1], bins[1:]):
+            sel = sim.outlier & (d >= lo) & (d < hi)
+            row[f"{lo:.1f}–{hi:.1f} m"] = f"{100 * res.rejected[sel].mean():.0f}% of {sel.sum()}" if sel.any() else "—"
+        rows.append(row)
+    return rows
