@@ -19,7 +19,8 @@ from scipy import stats
 
 from .filters.linalg import wrap_angle
 
-__all__ = ["prediction_errors", "rmse", "mean_ci", "nees", "chi2_bounds", "consistency", "accepted_nis"]
+__all__ = ["prediction_errors", "rmse", "mean_ci", "nees", "chi2_bounds", "consistency", "accepted_nis",
+           "second_difference_rms"]
 
 
 def prediction_errors(pred: np.ndarray, x_true: np.ndarray, horizon: int, heading: int = 2):
@@ -49,6 +50,14 @@ def accepted_nis(res) -> float:
     if not np.isfinite(res.nis).any():
         return float("nan")
     return float(np.nanmean(np.where(res.rejected, np.nan, res.nis)))
+
+
+def second_difference_rms(path: np.ndarray) -> np.ndarray:
+    """RMS second difference of the positions of a path (R, K, ≥2), per run (R,):
+    sqrt(mean_k ‖p_(k+1) − 2 p_k + p_(k−1)‖²), the frame-to-frame change of its displacement."""
+    p = np.asarray(path, dtype=float)[..., :2]
+    d2 = p[:, 2:] - 2 * p[:, 1:-1] + p[:, :-2]
+    return np.sqrt(np.mean(np.sum(d2**2, axis=-1), axis=1))
 
 
 def mean_ci(values, confidence: float = 0.95, axis: int = 0):

@@ -1,15 +1,17 @@
-"""paperkit.presentation: the one Markdown renderer, and the tables and figures moved out of the notebooks
-(each test checks numbers it can know)."""
+"""paperkit.presentation and paperkit.experiments: the one Markdown renderer, and the tables, figures and
+experiments moved out of the notebooks (each test checks numbers it can know)."""
 
+import dataclasses
 import math
 from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
-from paperkit import decoy, metrics, paper
+import paperkit as pk
+from paperkit import decoy, experiments, metrics, paper
 from paperkit import study as st
-from paperkit.presentation import plots, report, report_html, tables
+from paperkit.presentation import plots, report, report_html, tables, tables_filters as tf
 from test_tables_claims import fake_results, good_head, good_pos, good_tc
 
 
@@ -129,6 +131,122 @@ def test_decoy_tables():
     binned = tables.decoy_distance_table(runs)[0]
     counts = [int(v.split(" of ")[1]) for k, v in binned.items() if k != "Q" and v != "—"]
     assert sum(counts) == sim.outlier.sum()
+
+
+# ---- the filter notebooks' tables and experiments (02–04) --------------------------------------
+@pytest.fixture(scope="module")
+def robot_runs():
+    model = pk.omni_robot()
+    sim = pk.simulate(model, 2, runs=3, seed=0, steps=121,
+                      noise=dataclasses.replace(model.noise, outlier_prob=0.05))
+    gated = pk.make_filter("ekf", model, gate=True).run(sim.y, sim.u, horizons=(1, 4, 8))
+    plain = pk.make_filter("ekf", model).run(sim.y, sim.u, horizons=(1, 4, 8))
+    return model, sim, gated, plain
+
+
+def test_rmse_tables(robot_runs):
+    """RMSE ± CI per horizon beside the paper's EKF values; the score row matches metrics.rmse."""
+    model, sim, gated, plain = robot_runs
+    rows = tf.rmse_ci_table(sim, {"w/IF": gated, "wo/IF": plain}, "ekf")
+    assert [r["horizon"] for r in rows] == [1, 4, 8]
+    assert rows[1]["paper pos w/IF, wo/IF"] == "0.0234, 0.0478" and rows[1]["paper head w/IF, wo/IF"] == "0.2078, 0.2510"
+    m, ci = metrics.mean_ci(metrics.rmse(gated.pred[4], sim.x_true, 4)[0])
+    assert rows[1]["pos w/IF [m]"] == tables.fmt_mean_ci(m, ci)
+    row = tf.score_row("EKF + IF", gated, sim, gated.elapsed)
+    assert row["pos 4 [m]"] == pytest.approx(m) and row["× EKF+IF"] == 1.0
+    assert row["outliers rejected %"] > 90 and row["inliers rejected %"] < 5
+    stats = {r["quantity"]: r["value"] for r in tf.gate_statistics(gated, sim)}
+    assert stats["threshold τ"] == "16.27" and stats["covariance resets"] == 0
+    assert tf.rmse_table(sim, {"a": gated}, key="k")[0]["pos RMSE 4 [m]"] == pytest.approx(m)
+
+
+def test_gate_sweep(robot_runs):
+    """One EKF+IF run per (reading of Q, quantile); a wider gate rejects no more frames."""
+    _, sim, gated, _ = robot_runs
+    sweep = experiments.gate_sweep(sim, (0.99, 0.9999), q_modes=("rate_T2",))
+    rows = tf.gate_sweep_table(sim, sweep)
+    assert [(r["Q"], r["quantile"]) for r in rows] == [("rate_T2", 0.99), ("rate_T2", 0.9999)]
+    assert rows[0]["τ"] == 11.34 and rows[0]["inliers rejected %"] >= rows[1]["inliers rejected %"]
+
+
+def test_gaussian_tables_and_pairs(robot_runs):
+    """run_configs keys results by (label, gate); the RMSE, cost and pair tables read them."""
+    model, sim, _, _ = robot_runs
+    configs = [("EKF", "ekf", {}), ("SR-CDKF", "srcdkf", {}), ("DD2 lower", "dd2", {"factor": "lower"})]
+    results = experiments.run_configs(model, sim.y, sim.u, configs, gates=(False, True))
+    assert set(results) == {(lab, g) for lab, _, _ in configs for g in (False, True)}
+    rows = tf.gaussian_rmse_table(sim, results, configs)
+    assert len(rows) == 9 and rows[0]["paper pos w/IF, wo/IF"] == "0.0048, 0.0229"
+    cost = tf.gaussian_cost_table(sim, results, configs, reference="EKF")
+    assert cost[0]["× EKF w/IF"] == 1.0 and cost[0]["max Δ pos RMSE vs EKF (all h, ±IF)"] == 0.0
+    pairs = tf.pair_table(results, [("SR-CDKF", "DD2 lower")])
+    assert [p["IF"] for p in pairs] == [False, True]
+    assert all(p["max Δx̂"] < 1e-9 and p["different gate decisions"] == 0 for p in pairs)
+    same = tf.agreement_table(results["EKF", False], {"EKF": results["EKF", False]})[0]
+    assert same["max Δx̂ vs KF"] == same["max ΔP vs KF"] == 0.0
+
+
+def test_point_set_moments():
+    """On a linear map every point set and the linearization give the exact moments; on the polar map
+    the second-order sets get the mean far closer to Monte Carlo than the linearization does."""
+    M = np.array([[1.0, 2.0], [0.5, -1.0]])
+    mean, cov = np.array([0.3, -0.2]), np.array([[0.4, 0.1], [0.1, 0.2]])
+    lin = experiments.point_set_moments(lambda z: z @ M.T, lambda z: M, mean, cov, samples=1000)
+    for m, P in lin.estimates.values():
+        np.testing.assert_allclose(m, M @ mean, atol=1e-12)
+    for name in ("UT α=1, β=2, κ=0", "CD h=√3 (CDKF, DD2)", "linearization (EKF)"):
+        np.testing.assert_allclose(lin.estimates[name][1], M @ cov @ M.T, atol=1e-12)
+    polar = experiments.point_set_moments(
+        lambda z: np.stack([z[..., 1] * np.cos(z[..., 0]), z[..., 1] * np.sin(z[..., 0])], -1),
+        lambda z: np.array([[-z[1] * np.sin(z[0]), np.cos(z[0])], [z[1] * np.cos(z[0]), np.sin(z[0])]]),
+        [0.5, 1.0], np.diag([0.36, 0.0225]), samples=100_000)
+    err = {r["method"]: r["mean error [mm]"] for r in tf.moment_error_table(polar)}
+    assert err["CD h=√3 (CDKF, DD2)"] < 0.2 * err["linearization (EKF)"]
+    assert err["DD1 (first order)"] == err["linearization (EKF)"]
+
+
+def test_weights_tables():
+    """The sigma-point weight tables: the UT weights sum to 1 (ReBEL's α = 1: Wm0 = 0, Wc0 = 2), the CD ones too."""
+    ut = tf.unscented_weights_table([("robot", 15, (1, 2, 0))])[0]
+    assert (ut["points"], ut["Wm0"], ut["Wc0"], ut["Σ Wm"]) == (31, 0.0, 2.0, 1.0)
+    cd = tf.central_difference_table([("time update", 12)])[0]
+    assert (cd["w0"], cd["Σ w"], cd["h"]) == (-3.0, 1.0, round(math.sqrt(3), 4))
+
+
+def test_offspring_counts_and_table():
+    """Each repetition keeps N particles, the counts are unbiased, and multinomial matches its variance."""
+    w = np.array([0.4, 0.3, 0.2, 0.1])
+    counts = experiments.offspring_counts(w, reps=4000, seed=1)
+    assert all((c.sum(1) == 4).all() for c in counts.values())
+    rows = {r["scheme"]: r for r in tf.offspring_table(w, counts)}
+    assert all(r["max bias of mean c_i"] < 0.06 for r in rows.values())
+    assert rows["multinomial"]["Σ Var c_i"] == pytest.approx(rows["multinomial"]["Σ Var c_i (theory)"], rel=0.05)
+    assert rows["systematic"]["Σ Var c_i (theory)"] is None
+    assert rows["systematic"]["Σ Var c_i"] < rows["multinomial"]["Σ Var c_i"]
+
+
+def test_floor_cases(robot_runs):
+    """At a far relocation the floor leaves the (uniform) weights unchanged; without it one particle takes them."""
+    model, sim, _, _ = robot_runs
+    fc = experiments.floor_cases(model, sim, particles=200, seed=0)
+    assert sim.outlier[fc.run, fc.frame] and fc.frame >= 2
+    rows = tf.floor_table(fc, sim)
+    assert rows[1]["N_eff"] == pytest.approx(200) and rows[2]["N_eff"] < 5
+    assert rows[1]["max weight"] == pytest.approx(1 / 200) and rows[2]["max weight"] > 0.5
+
+
+def test_smoothness(robot_runs):
+    """The RMS second difference is 0 on a straight line and √12 σ for white jitter of σ per axis;
+    the table's ratio column is relative to the reference path."""
+    line = np.zeros((2, 500, 3))
+    line[..., 0] = 0.01 * np.arange(500)
+    assert metrics.second_difference_rms(line) == pytest.approx([0.0, 0.0], abs=1e-15)
+    jit = line + 0.1 * np.random.default_rng(0).standard_normal(line.shape)
+    assert metrics.second_difference_rms(jit) == pytest.approx(math.sqrt(12) * 0.1, rel=0.1)
+    _, sim, gated, _ = robot_runs
+    rows = tf.smoothness_table(sim, {"EKF + IF": gated}, 4)
+    assert rows[0]["path"] == "reference x(k+4)" and rows[0]["× reference"] == 1.0 and rows[0]["pos RMSE 4 [m]"] is None
+    assert rows[1]["× reference"] > 1 and " ± " in rows[1]["RMS 2nd difference [mm/frame²]"]
 
 
 def test_accepted_nis():

@@ -5,8 +5,9 @@ Nothing here computes a number of the study (the study's cache key leaves this f
 * :mod:`.report` — the output directories, the figure style, saving figures and tables with their
   provenance stamp, and the one Markdown table renderer (:func:`.report.markdown_table`);
 * :mod:`.tables` — tables 1–3 beside the paper's, and the other tables of the study;
+* :mod:`.tables_filters` — the tables of the filter notebooks (02–04);
 * :mod:`.plots`, :mod:`.plots_filters` — figures (each function returns a matplotlib figure);
 * :mod:`.report_html` — the report pages (self-contained HTML and Markdown).
 """
 
-__all__ = ["plots", "plots_filters", "report", "report_html", "tables"]
+__all__ = ["plots", "plots_filters", "report", "report_html", "tables", "tables_filters"]

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["cov_ellipse", "sigma_point_figure", "offspring_figure", "weights_figure"]
+__all__ = ["cov_ellipse", "sigma_point_figure", "point_set_figure", "offspring_figure", "weights_figure"]
 
 
 def cov_ellipse(ax, mean, cov, nsig: float = 2.0, **kw):
@@ -49,6 +49,22 @@ def sigma_point_figure(Z_mc, Y_mc, point_sets: dict, estimates: dict, in_labels=
     for ax in axes:
         ax.legend(fontsize=7, loc="best")
     return fig
+
+
+# line styles of the moment estimates of paperkit.experiments.point_set_moments, and marker styles of its point sets
+_ESTIMATE_STYLES = {"UT α=1, β=2, κ=0": dict(color="C0"), "UT α=1, β=2, κ=1": dict(color="C2", ls="--"),
+                    "CD h=√3 (CDKF, DD2)": dict(color="C1"), "DD1 (first order)": dict(color="C4", ls=":"),
+                    "linearization (EKF)": dict(color="C3", ls="-."), "Monte Carlo": dict(color="k", lw=1.5)}
+_POINT_STYLES = {"UT (κ=0)": dict(marker="o", ms=7, mfc="none", color="C0"), "CD (h=√3)": dict(marker="s", ms=4, color="C1")}
+
+
+def point_set_figure(demo, **kw):
+    """:func:`sigma_point_figure` of a :class:`paperkit.experiments.PointSetMoments`, with the Monte
+    Carlo moments as one more ellipse; ``kw`` goes to :func:`sigma_point_figure` (axis labels)."""
+    points = {name: (Z, Y, _POINT_STYLES.get(name, {})) for name, (Z, Y) in demo.points.items()}
+    estimates = {name: (m, P, _ESTIMATE_STYLES.get(name, {})) for name, (m, P) in demo.estimates.items()}
+    estimates["Monte Carlo"] = (demo.mc_mean, demo.mc_cov, _ESTIMATE_STYLES["Monte Carlo"])
+    return sigma_point_figure(demo.Z_mc, demo.Y_mc, points, estimates, **kw)
 
 
 def offspring_figure(w, counts: dict):
