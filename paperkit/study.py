@@ -42,16 +42,29 @@ from .params import NoiseParams, RobotParams, StudyParams
 from .rng import BatchRNG, spawn_streams
 from .simulation import simulate
 
-__all__ = ["PROFILES", "CONFIGS", "configs", "time_configs", "run_timings", "tc_ratio_ci", "Settings", "settings_for", "run_cell", "run_study", "Results",
-           "code_hash", "FILTER_STREAM"]
+__all__ = ["PROFILES", "CONFIGS", "configs", "Settings", "settings_for", "run_cell", "run_study", "Results",
+           "code_hash", "FILTER_STREAM", "SENSITIVITY_FILTERS", "sensitivity_variants", "sensitivity",
+           "time_configs", "run_timings", "tc_ratio_ci"]
 
 FILTER_STREAM = 1          # first spawn key of the filters' own streams (measurements use 0)
 
+# The study's sizes (the first line of each profile), then the sizes of the notebooks' own
+# experiments, which read them from here: the particles of the SPPF's extra row (notebook 04), the
+# Monte Carlo samples of the point-set demo and the linear check's runs × steps (03), the resampling
+# repetitions (04), the gate quantiles (02), the decoy runs (05), and the worker processes of the
+# sensitivity sweep (05; None: one per core). Runs and steps of a notebook's single trajectory are the
+# study's ``runs`` and ``steps``.
 PROFILES = {
     "paper": dict(runs=20, trajectories=(1, 2, 3, 4, 5, 6), steps=601, particles=600, sppf_particles=20,
-                  gmsppf_particles=600, timing_repeats=10),
+                  gmsppf_particles=600, timing_repeats=10,
+                  sppf_particles_more=100, point_set_samples=200_000, linear_runs=10, linear_steps=300,
+                  resampling_reps=20_000, gate_quantiles=(0.9, 0.99, 0.999, 0.9999), decoy_runs=20,
+                  sensitivity_jobs=None),
     "smoke": dict(runs=2, trajectories=(2, 5), steps=121, particles=100, sppf_particles=4,
-                  gmsppf_particles=100, timing_repeats=3),
+                  gmsppf_particles=100, timing_repeats=3,
+                  sppf_particles_more=8, point_set_samples=20_000, linear_runs=3, linear_steps=100,
+                  resampling_reps=4_000, gate_quantiles=(0.99, 0.999), decoy_runs=4,
+                  sensitivity_jobs=1),
 }
 
 
@@ -133,9 +146,19 @@ def filter_options(name: str, s: Settings) -> dict:
 _CODE_HASH = None
 
 
-# modules that only present results: editing them does not change a number of the study
-_PRESENTATION = {"tables.py", "claims.py", "report_html.py", "report.py", "paper.py", "plots.py",
-                 "plots_filters.py", "decoy.py", "__main__.py"}
+# what does not compute a number of the study, as paths under the package (a folder stands for
+# everything in it): the presentation, the claims, the paper's values, the notebooks' side experiments
+_PRESENTATION = {"presentation", "claims.py", "paper.py", "decoy.py", "experiments.py", "__main__.py"}
+
+
+def _presents(rel: str) -> bool:
+    return rel in _PRESENTATION or rel.split("/", 1)[0] in _PRESENTATION
+
+
+def hashed_sources() -> list:
+    """The source files the code hash covers, relative to the package: all of it but :data:`_PRESENTATION`."""
+    pkg = Path(__file__).resolve().parent
+    return sorted(p.relative_to(pkg).as_posix() for p in pkg.rglob("*.py") if not _presents(p.relative_to(pkg).as_posix()))
 
 
 def code_hash() -> str:
@@ -145,9 +168,9 @@ def code_hash() -> str:
     if _CODE_HASH is None:
         h = hashlib.sha256()
         pkg = Path(__file__).resolve().parent
-        for f in sorted(p for p in pkg.rglob("*.py") if p.relative_to(pkg).as_posix() not in _PRESENTATION):
-            h.update(str(f.relative_to(pkg)).encode())
-            h.update(f.read_bytes())
+        for rel in hashed_sources():
+            h.update(rel.encode())
+            h.update((pkg / rel).read_bytes())
         _CODE_HASH = h.hexdigest()[:16]
     return _CODE_HASH
 
@@ -198,7 +221,7 @@ def run_cell(s: Settings, name: str, gate: bool) -> dict:
            "rejected": res.rejected.mean(axis=1), "resets": res.resets.astype(float),
            "outliers_rejected": np.array(res.rejected[outlier].mean() if outlier.any() else np.nan),
            "inliers_rejected": np.array(res.rejected[~outlier].mean()),
-           "nis_mean": np.array(np.nanmean(np.where(res.rejected, np.nan, res.nis)) if np.isfinite(res.nis).any() else np.nan),
+           "nis_mean": np.array(metrics.accepted_nis(res)),
            "finite": np.array(bool(np.isfinite(res.x).all()))}
     for h in s.horizons:
         ep, eth = metrics.rmse(res.pred[h], x_true, h)
@@ -382,6 +405,36 @@ def run_timings(s: Settings, cache: Path, progress: bool = True) -> dict:
         n, g, field_ = k.split("|")
         timings[(n, bool(int(g)))][field_] = v
     return timings
+
+
+# ---- sensitivity to what the paper leaves unstated (notebook 05) ------------------------------
+#: the cheap subset the sensitivity sweep reruns
+SENSITIVITY_FILTERS = ("ekf", "ukf", "dd2", "pf")
+SENSITIVITY_QUANTILES = (0.99, 0.999, 0.9999)
+SENSITIVITY_OUTLIER_PROBS = (0.002, 0.05)
+
+
+def sensitivity_variants() -> list[tuple]:
+    """(label, q_mode, outlier_prob, gate quantile) of each variant: the gate quantile under both
+    readings of Q, then the outlier rate; everything else at the study's defaults."""
+    noise, gate = NoiseParams(), StudyParams().if_probability
+    out = [(f"Q {q_mode}, gate {q}", q_mode, noise.outlier_prob, q)
+           for q_mode in ("rate_T2", "literal") for q in SENSITIVITY_QUANTILES]
+    return out + [(f"outliers {p}", noise.q_mode, p, gate) for p in SENSITIVITY_OUTLIER_PROBS]
+
+
+def sensitivity(profile: str, filters=SENSITIVITY_FILTERS, jobs: int | None = None, cache: Path | None = None) -> dict:
+    """Rerun ``filters`` through the cached runner under each of :func:`sensitivity_variants`, without
+    the timings: {label: Results}. A filter run only without the IF (``paper_gate`` False) ignores the
+    gate, so it is run at the study's gate quantile only (its other cells would repeat those)."""
+    gate = StudyParams().if_probability
+    out = {}
+    for label, q_mode, p_out, q in sensitivity_variants():
+        names = tuple(n for n in filters if q == gate or filter_class(n).paper_gate)
+        s = settings_for(profile, filters=names, noise=NoiseParams(q_mode=q_mode, outlier_prob=p_out))
+        s = dataclasses.replace(s, gate_probability=q)
+        out[label] = run_study(s, cache=cache, jobs=jobs, timing=False, progress=False)
+    return out
 
 
 # ---- results --------------------------------------------------------------------------------

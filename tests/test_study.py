@@ -183,3 +183,12 @@ def test_tc_ratio_interval_by_hand():
     assert lo < lo2 < r2 < hi2 < hi
     assert st.tc_ratio_ci(a, a, same=True) == (1.0, 1.0, 1.0)
     assert np.isnan(st.tc_ratio_ci(a[:1], b[:1])[1])
+
+
+def test_code_hash_leaves_out_the_presentation():
+    """The code hash covers the computing modules and none under paperkit/presentation/ (nor claims, paper)."""
+    files = st.hashed_sources()
+    assert {"model.py", "study.py", "filters/ekf.py", "generated/omni_robot.py"} <= set(files)
+    assert not [f for f in files if f.startswith("presentation/") or f in ("claims.py", "paper.py")]
+    from paperkit.presentation import tables
+    assert tables.__file__.endswith("paperkit/presentation/tables.py")
