@@ -48,14 +48,16 @@ def _present(results, name: str, gate: bool) -> bool:
 def our_value(results, name: str, column: str, horizon: int) -> tuple[float, float]:
     """(mean, 95% CI half-width) of one of our cells; (nan, nan) when not computed.
 
-    For the Tc columns the value is Tc/Tc_min within the column and the half-width is nan.
+    For the Tc columns the value is Tc/Tc_min within the column and the half-width is half the width
+    of its 95% interval (:meth:`paperkit.study.Results.tc_ratio_interval`).
     """
     key = dict((k, (q, g)) for k, q, g in COLUMNS)[column]
     quantity, gate = key
     if not _present(results, name, gate):
         return math.nan, math.nan
     if quantity == "tc":
-        return results.tc_ratio(name, gate, horizon), math.nan
+        r, lo, hi = results.tc_ratio_interval(name, gate, horizon)
+        return r, (hi - lo) / 2
     m, ci = results.summary(name, gate, horizon, quantity)
     return m, ci
 
@@ -318,14 +320,21 @@ def gate_table(results) -> list[dict]:
 
 
 def timing_table(results) -> list[dict]:
-    """Per configuration: Tc/Tc_min and Tc [ms] per horizon, and the batched µs per run-step."""
+    """Per configuration: Tc/Tc_min with its 95% interval and Tc [ms] per horizon (one run over a
+    whole trajectory, the paper's definition), the batched µs per run-step (the study's cells), and
+    the backend the timings ran on."""
     H = results.settings.horizons
     rows = []
     for n, gate in results.settings.configs():
         row = {"configuration": config_label(n, gate)}
-        row.update({f"Tc/Tcmin h={h}": round(results.tc_ratio(n, gate, h), 2) for h in H})
-        row.update({f"Tc h={h} [ms]": round(1000 * results.tc_seconds(n, gate, h), 1) for h in H})
+        for h in H:
+            r, lo, hi = results.tc_ratio_interval(n, gate, h)
+            row[f"Tc/Tcmin h={h}"] = f"{r:.2f} [{lo:.2f}, {hi:.2f}]" if np.isfinite(lo) else f"{r:.2f}"
+        row.update({f"Tc h={h} [ms]": fmt_mean_ci(1000 * results.tc_seconds(n, gate, h),
+                                                  1000 * (results.tc_interval(n, gate, h)[2] - results.tc_seconds(n, gate, h)))
+                    for h in H})
         row["batched µs/run-step"] = round(results.batched_us_per_run_step(n, gate), 2)
+        row["backend"] = str(results.timings.get((n, gate), {}).get("backend", ""))
         rows.append(row)
     return rows
 
