@@ -31,8 +31,15 @@ def measurement_seeds(seed: int, trajectory: int, runs) -> list[np.random.SeedSe
     return [spawn_streams(seed, MEASUREMENT_STREAM, trajectory, r) for r in idx]
 
 
-def measure(x_true: np.ndarray, noise: NoiseParams, seeds) -> tuple[np.ndarray, np.ndarray]:
+def measure(x_true: np.ndarray, noise: NoiseParams, seeds, x_other=None) -> tuple[np.ndarray, np.ndarray]:
     """Noisy measurements of the pose x_true (R, K, ≥3), one seed per run.
+
+    The outlier model (``noise.outlier_model``) says what an outlier frame reports: ``'uniform'`` a
+    pose uniform over the court, heading uniform; ``'local'`` the true pose plus the Gaussian noise
+    with the position moved ``outlier_jump`` metres in a uniformly random direction (a misdetection
+    near the robot); ``'decoy'`` the pose of another robot ``x_other`` (R, K, ≥3) plus the Gaussian
+    noise (confusion with a team-mate). All three use the same draws, so they differ only in what the
+    outlier frames show.
 
     Returns ``(y, outlier)``: y (R, K, 3) with wrapped heading, outlier (R, K) bool.
     """
@@ -49,8 +56,18 @@ def measure(x_true: np.ndarray, noise: NoiseParams, seeds) -> tuple[np.ndarray, 
     reloc = rng.random((K, 3))
     if noise.first_frame_clean:
         bern[:, 0] = False
-    court = np.asarray(noise.court)
-    jump = np.concatenate([(reloc[..., :2] - 0.5) * court, np.pi - 2 * np.pi * reloc[..., 2:]], axis=-1)
+    if noise.outlier_model == "uniform":
+        court = np.asarray(noise.court)
+        jump = np.concatenate([(reloc[..., :2] - 0.5) * court, np.pi - 2 * np.pi * reloc[..., 2:]], axis=-1)
+    elif noise.outlier_model == "local":
+        phi = 2 * np.pi * reloc[..., 0]
+        jump = x_true[..., :3] + gauss
+        jump[..., 0] += noise.outlier_jump * np.cos(phi)
+        jump[..., 1] += noise.outlier_jump * np.sin(phi)
+    else:
+        if x_other is None or np.shape(x_other)[:2] != (Rn, K):
+            raise ValueError(f"x_other: the 'decoy' outlier model needs the other robot's poses ({Rn}, {K}, 3)")
+        jump = np.asarray(x_other, dtype=float)[..., :3] + gauss
     y = np.where(bern[..., None], jump, x_true[..., :3] + gauss)
     y[..., 2] = wrap_angle(y[..., 2])
     return y, bern

@@ -160,10 +160,24 @@ class NoiseParams:
     outlier_prob: float = _a("outlier_prob")
     court: tuple = _a("court")
     first_frame_clean: bool = _a("first_frame_clean")
+    outlier_model: str = "uniform"     # 'uniform' (relocation over the court), 'local' or 'decoy'
+    outlier_jump: float = 0.3          # m: the size of a 'local' outlier's jump
+    q_scale: float = 1.0               # factor on the filters' Q (the truth is noise-free: a tuning choice)
+
+    OUTLIER_MODELS = ("uniform", "local", "decoy")
 
     def __post_init__(self):
         _as_sigma(self, "sigma_v", 6)
         _as_sigma(self, "sigma_w", 3)
+        if self.outlier_model not in self.OUTLIER_MODELS:
+            _fail("NoiseParams.outlier_model", self.outlier_model, "'uniform', 'local' or 'decoy'")
+        for name in ("outlier_jump", "q_scale"):
+            v = getattr(self, name)
+            if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, float, np.floating)) or not (
+                    np.isfinite(v) and v > 0):
+                _fail(f"NoiseParams.{name}", v, "a finite number > 0")
+        if not isinstance(self.first_frame_clean, (bool, np.bool_)):
+            _fail("NoiseParams.first_frame_clean", self.first_frame_clean, "True or False")
         if self.q_mode not in ("literal", "rate_T2"):
             _fail("NoiseParams.q_mode", self.q_mode, "'literal' or 'rate_T2'")
         p = self.outlier_prob
@@ -175,8 +189,9 @@ class NoiseParams:
         object.__setattr__(self, "court", (float(c[0]), float(c[1])))
 
     def Q(self, T: float) -> np.ndarray:
-        """Process-noise covariance per step: diag(σ_v²), times T² in 'rate_T2' mode."""
-        q = np.diag(np.square(self.sigma_v))
+        """The filters' process-noise covariance per step: diag(σ_v²)·q_scale, times T² in 'rate_T2'
+        mode (P0 does not scale with q_scale)."""
+        q = np.diag(np.square(self.sigma_v)) * self.q_scale
         return q * T**2 if self.q_mode == "rate_T2" else q
 
     def R(self) -> np.ndarray:

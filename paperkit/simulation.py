@@ -11,7 +11,12 @@ from .model import StateSpaceModel
 from .params import PAPER, NoiseParams
 from .trajectories import TRAJECTORIES, reference
 
-__all__ = ["Simulation", "simulate"]
+__all__ = ["Simulation", "simulate", "decoy_trajectory"]
+
+
+def decoy_trajectory(trajectory: int) -> int:
+    """The trajectory the other robot of the 'decoy' outlier model drives (the next of the six)."""
+    return trajectory % len(TRAJECTORIES) + 1
 
 
 @dataclass(frozen=True, eq=False)
@@ -60,6 +65,9 @@ def simulate(model: StateSpaceModel, trajectory: int = 2, runs: int = 20, seed: 
     u, x_ref = reference(trajectory, model.robot, steps)
     x_true = np.broadcast_to(x_ref, (runs,) + x_ref.shape)
     seeds = _noise.measurement_seeds(seed, trajectory, range(run_offset, run_offset + runs))
-    y, outlier = _noise.measure(x_true, noise, seeds)
+    other = None
+    if noise.outlier_model == "decoy":            # the team-mate drives the next of the six programs
+        other = np.broadcast_to(reference(decoy_trajectory(trajectory), model.robot, steps)[1], x_true.shape)
+    y, outlier = _noise.measure(x_true, noise, seeds, other)
     return Simulation(trajectory=trajectory, seed=seed, x_true=x_true, u=u, y=y, outlier=outlier,
                       t=np.arange(steps) * model.T, noise=noise)

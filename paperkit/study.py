@@ -99,6 +99,9 @@ class Settings:
     timing_repeats: int
     robot: RobotParams = field(default_factory=RobotParams)
     noise: NoiseParams = field(default_factory=NoiseParams)
+    filter_inputs: str = "known"      # 'known': the filters use the voltages; 'none': B·u = 0 (no input)
+    ahead_inputs: str = "known"       # the h-frame predictions' inputs: 'known' future, 'hold' the last, 'zero'
+    crn: bool = True                  # common random numbers: every filter on the same measurements
     filters: tuple = field(default_factory=lambda: _filters.registered())
 
     def configs(self):
@@ -112,11 +115,26 @@ class Settings:
         return d
 
 
+INPUT_READINGS = ("known", "none")
+AHEAD_READINGS = ("known", "hold", "zero")
+
+
 def settings_for(profile: str = "paper", *, seed: int | None = None, horizons=None, filters=None,
-                 noise: NoiseParams | None = None, robot: RobotParams | None = None, **overrides) -> Settings:
-    """Settings of a profile ('paper' or 'smoke'), validated before anything is computed."""
+                 noise: NoiseParams | None = None, robot: RobotParams | None = None, filter_inputs: str = "known",
+                 ahead_inputs: str = "known", crn: bool = True, **overrides) -> Settings:
+    """Settings of a profile ('paper' or 'smoke'), validated before anything is computed.
+
+    ``filter_inputs``, ``ahead_inputs`` and ``crn`` are readings of what the paper leaves unstated
+    (see :class:`Settings`); ``noise`` carries the others (outlier model and rate, first frame, Q).
+    """
     if profile not in PROFILES:
         raise ValueError(f"profile={profile!r} is not allowed: expected one of {', '.join(PROFILES)}")
+    if filter_inputs not in INPUT_READINGS:
+        raise ValueError(f"filter_inputs={filter_inputs!r} is not allowed: expected one of {INPUT_READINGS}")
+    if ahead_inputs not in AHEAD_READINGS:
+        raise ValueError(f"ahead_inputs={ahead_inputs!r} is not allowed: expected one of {AHEAD_READINGS}")
+    if not isinstance(crn, (bool, np.bool_)):
+        raise ValueError(f"crn={crn!r} is not allowed: expected True or False")
     base = StudyParams()
     p = dict(PROFILES[profile])
     p.update(overrides)
@@ -134,7 +152,7 @@ def settings_for(profile: str = "paper", *, seed: int | None = None, horizons=No
                     sppf_particles=p["sppf_particles"], gmsppf_particles=p["gmsppf_particles"],
                     gmsppf_components=base.gmsppf_components, gate_probability=base.if_probability,
                     timing_repeats=p["timing_repeats"], robot=robot or RobotParams(), noise=noise or NoiseParams(),
-                    filters=filters)
+                    filters=filters, filter_inputs=filter_inputs, ahead_inputs=ahead_inputs, crn=bool(crn))
 
 
 def filter_options(name: str, s: Settings) -> dict:
@@ -188,12 +206,23 @@ def cell_key(s: Settings, name: str, gate: bool, kind: str = "rmse") -> str:
 
 
 # ---- data -----------------------------------------------------------------------------------
-def stacked_data(s: Settings):
-    """Measurements, inputs and references of every (trajectory, run), stacked into one batch."""
+def measurement_seed(s: Settings, name: str | None = None) -> int:
+    """The root seed of the measurements filter ``name`` sees: the study's seed with common random
+    numbers (every filter on the same data), else one derived from the filter's stream id, as if
+    each filter had been run by a separate program on data of its own."""
+    if s.crn or name is None:
+        return s.seed
+    return int(np.random.SeedSequence([s.seed, 2, filter_class(name).stream]).generate_state(1)[0])
+
+
+def stacked_data(s: Settings, name: str | None = None):
+    """Measurements, inputs and references of every (trajectory, run), stacked into one batch (the
+    data of filter ``name`` when the study has no common random numbers)."""
     model = omni_robot(s.robot, s.noise)
+    seed = measurement_seed(s, name)
     ys, us, xs, outl = [], [], [], []
     for traj in s.trajectories:
-        sim = simulate(model, traj, runs=s.runs, seed=s.seed, steps=s.steps)
+        sim = simulate(model, traj, runs=s.runs, seed=seed, steps=s.steps)
         ys.append(sim.y)
         us.append(np.broadcast_to(sim.u, (s.runs,) + sim.u.shape))
         xs.append(sim.x_true)
@@ -211,14 +240,18 @@ def filter_rng(s: Settings, name: str) -> BatchRNG:
 # ---- one cell -------------------------------------------------------------------------------
 def run_cell(s: Settings, name: str, gate: bool) -> dict:
     """RMSE of one configuration on every (trajectory, run): arrays with one row per run."""
-    model, y, u, x_true, outlier = stacked_data(s)
+    model, y, u, x_true, outlier = stacked_data(s, name)
+    if s.filter_inputs == "none":
+        u = np.zeros_like(u)                       # the filter knows the free dynamics only
     flt = make_filter(name, model, gate=gate, gate_probability=s.gate_probability if gate else None,
                       **filter_options(name, s))
     t0 = time.perf_counter()
-    res = flt.run(y, u, horizons=s.horizons, rng=filter_rng(s, name), store_covariance=False)
+    res = flt.run(y, u, horizons=s.horizons, rng=filter_rng(s, name), store_covariance=False,
+                  ahead_inputs=s.ahead_inputs)
     elapsed = time.perf_counter() - t0
     out = {"elapsed": np.array(elapsed), "runs_total": np.array(y.shape[0]),
            "rejected": res.rejected.mean(axis=1), "resets": res.resets.astype(float),
+           "lockouts": res.lockouts.astype(float),
            "outliers_rejected": np.array(res.rejected[outlier].mean() if outlier.any() else np.nan),
            "inliers_rejected": np.array(res.rejected[~outlier].mean()),
            "nis_mean": np.array(metrics.accepted_nis(res)),

@@ -357,14 +357,20 @@ class Filter:
             reacquired += hit
         return state
 
-    def run(self, y, u, horizons=(1, 4, 8), rng=None, x0=None, store_covariance=True) -> FilterResult:
+    def run(self, y, u, horizons=(1, 4, 8), rng=None, x0=None, store_covariance=True,
+            ahead_inputs: str = "known") -> FilterResult:
         """Filter the measurements y (R, K, p) with inputs u (K, m) or (R, K, m).
 
         ``rng``: a :class:`paperkit.rng.BatchRNG` (or a seed) for filters that sample.
         ``x0``: initial estimates (R, n); by default the model's x0 from the first measurement.
         ``store_covariance``: record P (R, K, n, n) at every step (default); ``False`` skips it for
         callers that only need the estimates and predictions, and then ``FilterResult.P`` is None.
+        ``ahead_inputs``: the inputs of the h-frame predictions from frame k: ``"known"`` (default,
+        u_k … u_(k+h−1), as the paper's simulation knows them), ``"hold"`` (the last applied input
+        u_(k−1) held; zero at k = 0) or ``"zero"``.
         """
+        if ahead_inputs not in ("known", "hold", "zero"):
+            raise ValueError(f"ahead_inputs={ahead_inputs!r} is not allowed: expected 'known', 'hold' or 'zero'")
         y, u, horizons = self._check_inputs(y, u, horizons)
         R, K, p = y.shape
         n = self.model.n
@@ -372,7 +378,7 @@ class Filter:
             rng = _as_batch_rng(rng, R)
         t0 = time.perf_counter()
         x0 = self.model.x0(y[:, 0]) if x0 is None else np.broadcast_to(np.asarray(x0, float), (R, n))
-        if self.backend == "numba":
+        if self.backend == "numba" and ahead_inputs == "known":
             xs, Ps, pred, rejected, nis, resets = self._run_compiled(y, u, horizons, np.array(x0, dtype=float),
                                                                     rng, store_covariance)
             return FilterResult(name=self.name, gate=self.gate, threshold=self.threshold, x=xs, P=Ps, pred=pred,
@@ -402,7 +408,7 @@ class Filter:
             if keep_P:
                 Ps[:, k] = self.covariance(st)
             if H and not later:
-                ahead = self.predict_mean_ahead(st, [u[:, j] for j in range(k, min(k + H, K - 1))])
+                ahead = self.predict_mean_ahead(st, [_ahead_u(u, k, j, ahead_inputs) for j in range(min(H, K - 1 - k))])
                 for h in horizons:
                     if h <= len(ahead):
                         pred[h][:, k] = ahead[h - 1]
@@ -420,7 +426,7 @@ class Filter:
                 rejected[:, k] = ~accept if have is None else have & ~accept
             record(k, state)
         if later:
-            self._predict_all_ahead(xs, Ps, u, horizons, pred)
+            self._predict_all_ahead(xs, Ps, u, horizons, pred, ahead_inputs)
         elapsed = time.perf_counter() - t0
         return FilterResult(name=self.name, gate=gate_on, threshold=tau, x=xs,
                             P=Ps if store_covariance else None, pred=pred,
@@ -428,7 +434,7 @@ class Filter:
                             resets=np.asarray(getattr(state, "resets", np.zeros(R, int))).copy(),
                             elapsed=elapsed, options=dict(self.options), reacquired=reacquired)
 
-    def _predict_all_ahead(self, xs, Ps, u, horizons, pred):
+    def _predict_all_ahead(self, xs, Ps, u, horizons, pred, ahead_inputs="known"):
         """x̂_(k+h)|k for every k at once: predict_mean_ahead on the rebuilt states of a block of steps.
 
         Step k uses the inputs u_k … u_(k+h−1); past the data (k + j > K − 2) the last input is
@@ -441,11 +447,24 @@ class Filter:
             k1 = min(k0 + block, K - 1)
             steps = np.arange(k0, k1)
             st = self.ahead_state(xs[:, k0:k1], None if Ps is None else Ps[:, k0:k1])
-            ahead = self.predict_mean_ahead(st, [u[:, np.minimum(steps + j, K - 2)] for j in range(H)])
+            ahead = self.predict_mean_ahead(st, [_ahead_u(u, steps, j, ahead_inputs) for j in range(H)])
             for h in horizons:
                 m = min(k1, K - h) - k0
                 if m > 0:
                     pred[h][:, k0:k0 + m] = ahead[h - 1][:, :m]
+
+
+def _ahead_u(u, k, j, mode):
+    """The input of step j of the predictions from frame(s) k (an int or an array of frames): u_(k+j)
+    ('known'; past the data the last input repeats, for predictions that are not kept), u_(k−1)
+    ('hold'; zero at k = 0) or zero."""
+    K = u.shape[1]
+    if mode == "known":
+        return u[:, np.minimum(k + j, K - 2)] if isinstance(k, np.ndarray) else u[:, min(k + j, K - 2)]
+    if mode == "zero":
+        return np.zeros(u.shape[:1] + np.shape(k) + u.shape[2:])
+    prev = u[:, np.maximum(k - 1, 0)] if isinstance(k, np.ndarray) else u[:, max(k - 1, 0)]
+    return np.where(np.reshape(k, (1,) + np.shape(k) + (1,)) > 0, prev, 0.0)
 
 
 def _every(R: int) -> np.ndarray:
