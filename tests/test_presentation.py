@@ -75,7 +75,8 @@ def test_gate_and_timing_tables():
     assert gate[0]["configuration"] == "EKF +IF" and gate[0]["outliers rejected %"] == 90.0
     assert gate[0]["inliers rejected %"] == 0.123 and gate[0]["runs with resets"] == gate[0]["resets (all runs)"]
     timing = tables.timing_table(res)
-    assert timing[0]["Tc/Tcmin h=4"] == 1.0 and timing[0]["Tc h=4 [ms]"] == pytest.approx(1070.0)
+    assert timing[0]["Tc/Tcmin h=4"] == "1.00 [1.00, 1.00]"            # the column's fastest: exactly 1
+    assert timing[0]["Tc h=4 [ms]"] == "1070.0000"                      # one repeat: no interval
     s = res.settings
     assert timing[0]["batched µs/run-step"] == round(1e6 * 0.5 / (len(s.trajectories) * s.runs * (s.steps - 1)), 2)
 
