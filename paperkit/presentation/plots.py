@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = ["court_axes", "trajectory_grid", "noisy_grid", "path_figure", "prediction_figure",
-           "components_figure", "decoy_figure", "rmse_horizon_figure", "trajectory_heatmap"]
+           "components_figure", "decoy_figure", "rmse_horizon_figure", "trajectory_heatmap", "atlas_distance_figure",
+           "ours_vs_paper_figure", "replication_figure"]
 
 
 def court_axes(ax, court=(4.9, 3.4)):
@@ -188,4 +189,69 @@ def trajectory_heatmap(results, horizon: int):
         ax.text(j, i, f"{grid[i, j]:.3f}", ha="center", va="center", fontsize=6, color="w" if dark[i, j] else "k")
     ax.grid(False)
     fig.colorbar(im, ax=ax, label=f"log10 position RMSE [m], {horizon} frames")
+    return fig
+
+
+def atlas_distance_figure(rows: list[dict]):
+    """The distance to the paper d of every reading (rows of :meth:`paperkit.atlas.Atlas.rows`), overall
+    and per column, lowest first."""
+    import matplotlib.pyplot as plt
+    rows = sorted(rows, key=lambda r: r["d"])
+    fig, ax = plt.subplots(figsize=(7.5, 0.32 * len(rows) + 1.2))
+    y = np.arange(len(rows))
+    ax.barh(y, [r["d"] for r in rows], color="0.75", label="all cells")
+    for i, (key, mk) in enumerate((("d pos_if", "o"), ("d head_if", "s"), ("d pos", "^"), ("d head", "v"))):
+        ax.plot([r[key] for r in rows], y, mk, ms=4, ls="none", color=f"C{i}", label=key[2:])
+    ax.set_yticks(y, [r["reading"] for r in rows], fontsize=8)
+    ax.invert_yaxis()
+    ax.set_xlabel(r"$d$ = median $|\ln(\mathrm{ours}/\mathrm{paper})|$")
+    ax.legend(fontsize=7, loc="lower right")
+    fig.tight_layout()
+    return fig
+
+
+def ours_vs_paper_figure(results_by_label: dict, horizons=(1, 4, 8)):
+    """Ours against the paper's position and heading RMSE, every filter, horizon and IF setting, on log
+    axes, for each labelled study ({label: Results}); the diagonal is perfect agreement."""
+    import matplotlib.pyplot as plt
+    from .. import paper
+    fig, axes = plt.subplots(1, 2, figsize=(8.5, 4.2))
+    for ax, (what, title) in zip(axes, (("pos", "position RMSE [m]"), ("head", "heading RMSE [rad]"))):
+        lo, hi = np.inf, 0.0
+        for j, (label, res) in enumerate(results_by_label.items()):
+            xs, ys = [], []
+            for h in horizons:
+                for n in paper.FILTER_ORDER:
+                    for gate, key in ((True, f"{what}_if"), (False, what)):
+                        v = paper.TABLES[h][n][key].value
+                        if v is not None and (n, gate) in res.cells:
+                            xs.append(v)
+                            ys.append(res.summary(n, gate, h, what)[0])
+            ax.loglog(xs, ys, "o" if j == 0 else "x", ms=4, alpha=0.8, label=label)
+            if xs:
+                lo, hi = min(lo, *xs, *ys), max(hi, *xs, *ys)
+        if np.isfinite(lo):
+            ax.plot([lo, hi], [lo, hi], color="0.5", lw=0.8)
+        ax.set_xlabel(f"paper's {title}")
+        ax.set_ylabel(f"our {title}")
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    return fig
+
+
+def replication_figure(rep):
+    """The replications' distributions of the paper's spread statistics (range across the Gaussian
+    filters of the position RMSE with the IF at 1, 4, 8 frames), with the paper's values marked."""
+    import matplotlib.pyplot as plt
+    keys = [k for k in rep.paper if k.startswith("range_")]
+    fig, axes = plt.subplots(1, len(keys), figsize=(3 * len(keys), 2.8))
+    for ax, k in zip(np.atleast_1d(axes), keys):
+        v = rep.distribution(k)
+        ax.hist(v, bins=15, color="0.7")
+        ax.axvline(rep.paper[k], color="C3", lw=1.5, label=f"paper {rep.paper[k]:.1f}x")
+        ax.set_xscale("log")
+        ax.set_xlabel(f"max/min across filters, {k.split('_')[1]} frames")
+        ax.legend(fontsize=7)
+    np.atleast_1d(axes)[0].set_ylabel(f"replications (of {len(rep.stats)})")
+    fig.tight_layout()
     return fig
