@@ -93,6 +93,51 @@ def numpy_pf(model, sim, N=600, seed=0):
     return run
 
 
+def tracker_latency(model, sim, robots=(1, 5, 10), frames=200, repeats=3) -> list[dict]:
+    """Per-frame pk.Tracker.update time (median over frames, best of repeats) for EKF + IF, UKF + IF and
+    the PF-600, for 1, 5 and 10 robots, against the 33.3 ms frame and FilterPy's EKF stepped once per robot."""
+    from filterpy.kalman import ExtendedKalmanFilter
+    H = model.H
+    rows = []
+
+    def resid(a, b):
+        d = a - b
+        d[2] = (d[2] + np.pi) % (2 * np.pi) - np.pi
+        return d
+
+    for R in robots:
+        y = np.repeat(sim.y[:1], R, axis=0) if sim.runs < R else sim.y[:R]
+        u = np.broadcast_to(sim.u, (R,) + sim.u.shape)
+        for name, gate in (("ekf", True), ("ukf", True), ("pf", False)):
+            best = np.inf
+            for _ in range(repeats):
+                trk = pk.Tracker(name, model, robots=R, gate=gate, horizons=(4,))
+                trk.update(y[:, 0])
+                ts = []
+                for k in range(1, frames):
+                    t0 = time.perf_counter()
+                    trk.update(y[:, k], u[:, k - 1])
+                    ts.append(time.perf_counter() - t0)
+                best = min(best, statistics.median(ts))
+            rows.append({"tracker": f"{name}{'+IF' if gate else ''}", "robots": R, "ms_per_frame": 1e3 * best,
+                         "frame_budget_share": 1e3 * best / (1000 / 30)})
+        ekfs = []
+        for r in range(R):
+            e = ExtendedKalmanFilter(dim_x=6, dim_z=3)
+            e.x = model.x0(y[r, 0]).copy(); e.P = model.P0.copy(); e.Q = model.Q; e.R = model.R
+            ekfs.append(e)
+        ts = []
+        for k in range(1, frames):
+            t0 = time.perf_counter()
+            for r, e in enumerate(ekfs):
+                e.F = model.F(e.x, u[r, k - 1]); e.x = model.f(e.x, u[r, k - 1]); e.P = e.F @ e.P @ e.F.T + e.Q
+                e.update(y[r, k], HJacobian=lambda x: H, Hx=lambda x: H @ x, residual=resid)
+            ts.append(time.perf_counter() - t0)
+        rows.append({"tracker": "filterpy-ekf (one per robot)", "robots": R, "ms_per_frame": 1e3 * statistics.median(ts),
+                     "frame_budget_share": 1e3 * statistics.median(ts) / (1000 / 30)})
+    return rows
+
+
 def _versions() -> dict:
     import importlib.metadata as md
     out = {"python": platform.python_version()}
@@ -190,6 +235,11 @@ def main(argv=None) -> int:
         if (n, False, "numba") in by and (n, False, "numpy") in by:
             goal(f"{n.upper()} per run-step (batched), compiled vs NumPy", by[(n, False, "numba")]["Rbatch_us"],
                  by[(n, False, "numpy")]["Rbatch_us"], 5)
+    print("\ntracker latency (pk.Tracker.update per frame, median; 33.3 ms frame):")
+    latency = tracker_latency(model, sim, frames=100 if args.quick else 300)
+    for r in latency:
+        print(f"  {r['tracker']:30s} {r['robots']:3d} robots {r['ms_per_frame']:8.3f} ms  "
+              f"({100 * r['frame_budget_share']:.2f}% of the frame)")
     study_wall = _study_wall("paper") if args.study else None
     print("\ngoals (ratios against baselines of this run):")
     for g in goals:
@@ -201,7 +251,8 @@ def main(argv=None) -> int:
                                          "machine": {"platform": platform.platform(), "processor": platform.processor(),
                                                      "cpus": __import__("os").cpu_count()},
                                          "versions": _versions(), "repeats": rep, "baselines_us": base,
-                                         "rows": rows, "goals": goals, "study_wall_s": study_wall}, indent=1))
+                                         "rows": rows, "goals": goals, "tracker_latency": latency,
+                                         "study_wall_s": study_wall}, indent=1))
         print(f"\nwritten {args.json}")
     return 0
 
