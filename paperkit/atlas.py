@@ -32,8 +32,8 @@ from .params import NoiseParams
 __all__ = ["Reading", "READINGS", "SLOW", "settings_of", "run_atlas", "distance", "Atlas", "replicate",
            "Replication", "fragility"]
 
-#: the filters run only under the readings marked ``slow=True`` (they cost most of a study)
-SLOW = tuple(n for n in registered() if REGISTRY[n].cost >= 80)
+#: the particle filters run only under the readings marked ``slow=True`` (they cost most of a study)
+SLOW = tuple(n for n in registered() if REGISTRY[n].cost >= 50)
 
 
 @dataclass(frozen=True)
