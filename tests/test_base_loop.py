@@ -4,9 +4,7 @@ import numpy as np
 import pytest
 
 import paperkit as pk
-from paperkit.filters.base import _wrap
-from paperkit.filters.ekf import inverse
-from paperkit.filters.linalg import wrap_angle
+from paperkit.filters.linalg import inv_small, wrap_angle
 
 
 @pytest.fixture(scope="module")
@@ -61,16 +59,25 @@ def test_missing_and_gate_bookkeeping(data):
     assert np.trace(res.P[1, 49]) > np.trace(res.P[1, 40]) > np.trace(res.P[1, 39])
 
 
-def test_wrap_equals_linalg_wrap_angle():
-    """The loop's lean wrap gives linalg.wrap_angle's values bit for bit, edge cases included."""
+def _wrap_by_definition(a):
+    """(−π, π]: a itself inside, else the remainder, with −π sent to π (wrap_angle's plain form)."""
+    r = np.remainder(a + np.pi, 2 * np.pi) - np.pi
+    r = np.where(r <= -np.pi, r + 2 * np.pi, r)
+    return np.where((a > -np.pi) & (a <= np.pi), a, r)
+
+
+def test_wrap_angle_equals_its_definition():
+    """wrap_angle's lean form (the loop wraps every innovation with it) gives the plain definition's
+    values bit for bit, edge cases included."""
     rng = np.random.default_rng(0)
     edges = [np.pi, -np.pi, 3 * np.pi, -3 * np.pi, 0.0, -0.0, 1e-300, 2 * np.pi, -2 * np.pi,
              np.nextafter(np.pi, 4), np.nextafter(-np.pi, -4), np.nextafter(-np.pi, 0)]
     a = np.concatenate([rng.uniform(-50, 50, 20000), edges])
-    assert np.array_equal(_wrap(a), wrap_angle(a))
+    assert np.array_equal(wrap_angle(a), _wrap_by_definition(a))
     with np.errstate(invalid="ignore"):
         b = np.concatenate([a, [np.nan, np.inf, -np.inf]])
-        assert np.array_equal(_wrap(b), wrap_angle(b), equal_nan=True)
+        assert np.array_equal(wrap_angle(b), _wrap_by_definition(b), equal_nan=True)
+    assert wrap_angle(np.zeros(0)).shape == (0,)
 
 
 @pytest.mark.parametrize("shape", [(1,), (30,), (4, 7)])
@@ -80,4 +87,4 @@ def test_inverse_matches_lapack(shape):
     A = rng.standard_normal(shape + (3, 5))
     S = A @ A.swapaxes(-1, -2) + 0.1 * np.eye(3)
     S[..., 0, 1] += 0.01                         # not symmetric: the adjugate is transposed right
-    np.testing.assert_allclose(inverse(S), np.linalg.inv(S), rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(inv_small(S), np.linalg.inv(S), rtol=1e-10, atol=1e-12)

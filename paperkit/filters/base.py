@@ -17,6 +17,7 @@ import numpy as np
 
 from ..model import StateSpaceModel
 from . import gating
+from .linalg import wrap_angle
 
 __all__ = ["Filter", "FilterResult", "Option"]
 
@@ -326,7 +327,7 @@ class Filter:
                 for i in angles:
                     c = nu[:, i]
                     if not (-np.pi < c.min() and c.max() <= np.pi):    # False with NaN too
-                        nu[:, i] = _wrap(c)
+                        nu[:, i] = wrap_angle(c)
                 d2 = self.innovation_distance(nu, S, aux)
                 if have is None:
                     nis[:, k] = d2
@@ -375,17 +376,6 @@ class Filter:
 
 
 _AHEAD_BLOCK = 1024     # runs × steps per block of the vectorized predictions (cache-sized)
-
-
-def _wrap(a):
-    """linalg.wrap_angle for a float array (the same values) with fewer calls, for the hot loop."""
-    r = np.remainder(a + np.pi, _TWO_PI) - np.pi             # in [−π, π)
-    if not r.min() > -np.pi:                                 # (True with NaN too)
-        r = np.where(r <= -np.pi, r + _TWO_PI, r)             # −π ↦ π
-    return np.where(np.abs(a) < np.pi, a, r)                   # |a| = π gives ±π ↦ π, as wrap_angle
-
-
-_TWO_PI = 2.0 * np.pi
 
 
 def _as_batch_rng(rng, R):

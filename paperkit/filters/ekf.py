@@ -24,35 +24,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from .base import Filter, Option
-from .linalg import inv_small
+from .linalg import inv_small, symmetrize
 
-__all__ = ["EKF", "inverse"]
-
-
-def _adjugate_index():
-    # adj(S)[i, j] = C[j, i] = S[j+1, i+1] S[j+2, i+2] − S[j+1, i+2] S[j+2, i+1] (indices mod 3),
-    # as positions in the flattened 3×3 matrix
-    idx = np.zeros((4, 9), np.intp)
-    for i in range(3):
-        for j in range(3):
-            r1, r2, c1, c2 = (j + 1) % 3, (j + 2) % 3, (i + 1) % 3, (i + 2) % 3
-            idx[:, 3 * i + j] = (3 * r1 + c1, 3 * r2 + c2, 3 * r1 + c2, 3 * r2 + c1)
-    return idx
-
-
-_ADJ3 = _adjugate_index()
-
-
-def inverse(S: np.ndarray) -> np.ndarray:
-    """Batched inverse of small matrices (..., p, p): LAPACK for a handful, else the 3×3 adjugate
-    computed on the flattened matrices with one gather (≈ half the time of linalg.inv_small)."""
-    if S.shape[-1] != 3 or S.size <= 72:
-        return inv_small(S)
-    Sf = S.reshape(S.shape[:-2] + (9,))
-    t = Sf[..., _ADJ3]
-    adj = t[..., 0, :] * t[..., 1, :] - t[..., 2, :] * t[..., 3, :]
-    det = np.einsum("...i,...i->...", Sf[..., :3], adj[..., ::3])
-    return (adj / det[..., None]).reshape(S.shape)
+__all__ = ["EKF"]
 
 
 @dataclass
@@ -118,7 +92,7 @@ class EKF(Filter):
             PHt = st.P @ self._H.T
             S = self._H @ PHt + self._R
             y_hat = st.x @ self._H.T
-        return y_hat, S, (PHt, inverse(S))
+        return y_hat, S, (PHt, inv_small(S))
 
     def innovation_distance(self, nu, S, aux):
         return np.einsum("...i,...ij,...j->...", nu, aux[1], nu)
@@ -129,8 +103,7 @@ class EKF(Filter):
         x = st.x + np.einsum("...ij,...j->...i", K, nu)
         # P⁻ − K S Kᵀ = P⁻ − K H P⁻ = (I − KH) P⁻; H P⁻ = (P⁻Hᵀ)ᵀ up to rounding, and a row slice is contiguous
         HP = st.P[..., self._sel, :] if self._sel is not None else PHt.mT
-        P = st.P - K @ HP
-        P = 0.5 * (P + P.mT)                                         # symmetrize
+        P = symmetrize(st.P - K @ HP)
         if not accept.all():
             a = accept[:, None]
             x, P = np.where(a, x, st.x), np.where(a[..., None], P, st.P)

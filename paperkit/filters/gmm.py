@@ -51,9 +51,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from .linalg import FLOOR, LOG_2PI, symmetrize
+
 __all__ = ["component_logpdf", "gmm_logpdf", "gmm_sample", "gmm_fit"]
 
-_LOG2PI = np.log(2.0 * np.pi)
 _SQRT_EPS = np.sqrt(np.finfo(float).eps)
 _DEAD_MASS = 1e-10
 _KMEANS_ITERS = 5
@@ -136,7 +137,7 @@ def _logpdf_from_dev(dT, S):
     z = _tril_inv(S) @ dT                                       # S^{-1} (x - mu), columns
     logdet = np.sum(_log(np.abs(np.diagonal(S, axis1=-2, axis2=-1))), axis=-1)   # (R, G)
     maha = np.einsum("rgin,rgin->rgn", z, z)
-    return -0.5 * maha - (logdet[..., None] + 0.5 * dT.shape[2] * _LOG2PI)
+    return -0.5 * maha - (logdet[..., None] + 0.5 * dT.shape[2] * LOG_2PI)
 
 
 def _mixture_terms(lcT, alpha, floor):
@@ -216,8 +217,7 @@ def _weighted_moments(X, XT, wrT):
     mu = (wrT @ X) / safe[..., None]
     dT = XT[:, None, :, :] - mu[..., None]                      # (R, G, n, N)
     P = (dT * wrT[:, :, None, :]) @ np.swapaxes(dT, -1, -2) / safe[..., None, None]
-    P = 0.5 * (P + np.swapaxes(P, -1, -2))
-    return mass, mu, P
+    return mass, mu, symmetrize(P)
 
 
 def _pooled(X, XT, w):
@@ -287,7 +287,7 @@ def _kmeans_init(X, XT, w, G, L_pool, m_pool, scale, check_cov):
     return alpha, mu, S
 
 
-def gmm_fit(X, G=None, weights=None, init=None, tol=1e-3, max_iter=10, check_cov=True, floor=1e-99):
+def gmm_fit(X, G=None, weights=None, init=None, tol=1e-3, max_iter=10, check_cov=True, floor=FLOOR):
     """Fit a G-component Gaussian mixture to points X (R, N, n) by EM; returns ``(alpha, mu, S)``.
 
     ``weights`` (R, N): sample weights (normalized per row); None = unweighted EM. ``init`` =
@@ -398,8 +398,7 @@ def gmm_fit(X, G=None, weights=None, init=None, tol=1e-3, max_iter=10, check_cov
         # the deviations from the new means serve this covariance and the next E-step (a dead
         # component's covariance is taken about its kept mean, but it is discarded anyway)
         D = XTa[:, None, :, :] - mu_new[..., None]
-        P = (D * wr[:, :, None, :]) @ np.swapaxes(D, -1, -2) / safe[..., None, None]
-        P = 0.5 * (P + np.swapaxes(P, -1, -2))
+        P = symmetrize((D * wr[:, :, None, :]) @ np.swapaxes(D, -1, -2) / safe[..., None, None])
         S_new, ok = _chol(P)
         bad = _collapsed(S_new, ok, mass, sc, check_cov)
         a = mass / mass.sum(axis=1, keepdims=True)

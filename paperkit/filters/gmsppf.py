@@ -40,7 +40,7 @@ import numpy as np
 
 from .base import Filter, Option
 from .gmm import gmm_fit, gmm_logpdf, gmm_sample
-from .linalg import gaussian_logpdf, wrap_components
+from .linalg import FLOOR, gaussian_logpdf, wrap_components
 from .particle import (GaussianLikelihood, _is_bool, _is_int, apply_floor, gather,
                        weighted_cov, weighted_mean)
 from .resampling import SCHEMES, normalize_log_weights, resample
@@ -107,7 +107,7 @@ class GMSPPF(Filter):
         self.ukf = SRUKF(m, alpha=self.options["alpha"], beta=self.options["beta"], kappa=self.options["kappa"])
         self._lik = GaussianLikelihood(m)
         self._L0T = np.linalg.cholesky(m.P0).T
-        self._floor = 1e-99 if self.options["floor"] else None
+        self._floor = FLOOR if self.options["floor"] else None
         # (state, u, inner prediction) of predict_mean_ahead's first step, which is exactly the
         # next predict(state, u) of the run loop: that call reuses it instead of recomputing
         self._ahead = None

@@ -32,10 +32,20 @@ __all__ = [
     "right_chol_solve",
     "mahalanobis_sq",
     "gaussian_logpdf",
+    "inv_small",
+    "reset_nonfinite",
+    "TWO_PI",
+    "LOG_2PI",
+    "FLOOR",
+    "LOG_FLOOR",
 ]
 
-_TWO_PI = 2.0 * np.pi
-_LOG_2PI = np.log(_TWO_PI)
+TWO_PI = 2.0 * np.pi
+LOG_2PI = float(np.log(TWO_PI))          # log 2π, in every normalized Gaussian log density
+#: ReBEL's density floor: its particle filters add 1e-99 to every likelihood, prior and proposal
+#: density (and its EM to every component density), which the filters here apply in the log domain
+FLOOR = 1e-99
+LOG_FLOOR = float(np.log(FLOOR))
 
 # Up to this many update vectors (sign = +1) the rank-one Givens rotations are used;
 # beyond, one QR of [S W] is about as fast or faster.  Measured for batch 120, n = 6
@@ -45,6 +55,8 @@ _GIVENS_MAX_K = 1
 
 # --------------------------------------------------------------------------- helpers
 def _as_float(name, a):
+    if type(a) is np.ndarray and a.dtype == np.float64:     # the common case, without the checks
+        return a
     a = np.asarray(a)
     if not (np.issubdtype(a.dtype, np.floating) or np.issubdtype(a.dtype, np.integer)):
         raise TypeError(f"{name} must be a real numeric array, got dtype {a.dtype}")
@@ -81,9 +93,12 @@ def wrap_angle(a):
         Wrapped angles, same shape as ``a``.
     """
     a = _as_float("a", a)
-    r = np.remainder(a + np.pi, _TWO_PI) - np.pi  # in [−π, π]
-    r = np.where(r <= -np.pi, r + _TWO_PI, r)
-    return np.where((a > -np.pi) & (a <= np.pi), a, r)
+    r = np.remainder(a + np.pi, TWO_PI) - np.pi              # in [−π, π]
+    if r.size and not r.min() > -np.pi:                      # (True with NaN too)
+        r = np.where(r <= -np.pi, r + TWO_PI, r)              # −π ↦ π
+    # |a| = π takes r, which is π for both signs; the run loop calls this on every wrapped innovation,
+    # hence the one comparison here and the skipped np.where above when no r is −π
+    return np.where(np.abs(a) < np.pi, a, r)
 
 
 def wrap_components(v, idx):
@@ -116,7 +131,7 @@ def symmetrize(P):
     """Return (P + Pᵀ)/2 on the last two axes."""
     P = _as_float("P", P)
     _check_square("P", P)
-    return 0.5 * (P + np.swapaxes(P, -1, -2))
+    return 0.5 * (P + P.mT)
 
 
 def tria(M):
@@ -456,14 +471,29 @@ def gaussian_logpdf(d, S):
         raise ValueError(f"d must have shape (..., {n}) to match S {S.shape}, got {d.shape}")
     z = solve_lower(S, d[..., None])[..., 0]
     logdet = np.sum(np.log(np.abs(np.diagonal(S, axis1=-2, axis2=-1))), axis=-1)
-    return -0.5 * np.einsum("...i,...i->...", z, z) - logdet - 0.5 * n * _LOG_2PI
+    return -0.5 * np.einsum("...i,...i->...", z, z) - logdet - 0.5 * n * LOG_2PI
+
+
+def _adjugate_index():
+    # adj(S)[i, j] = C[j, i] = S[j+1, i+1] S[j+2, i+2] − S[j+1, i+2] S[j+2, i+1] (indices mod 3),
+    # as positions in the flattened 3×3 matrix
+    idx = np.zeros((4, 9), np.intp)
+    for i in range(3):
+        for j in range(3):
+            r1, r2, c1, c2 = (j + 1) % 3, (j + 2) % 3, (i + 1) % 3, (i + 2) % 3
+            idx[:, 3 * i + j] = (3 * r1 + c1, 3 * r2 + c2, 3 * r1 + c2, 3 * r2 + c1)
+    return idx
+
+
+_ADJ3 = _adjugate_index()
 
 
 def inv_small(S):
     """Batched inverse of small matrices (..., p, p): closed-form adjugate for p ≤ 3, else LAPACK.
 
     For the 3×3 innovation covariances of the robot, the adjugate on (R,) arrays is several times
-    faster than ``np.linalg.inv`` on a batch of tiny matrices.
+    faster than ``np.linalg.inv`` on a batch of tiny matrices; it is computed on the flattened
+    matrices with one gather.
     """
     S = np.asarray(S, dtype=float)
     p = S.shape[-1]
@@ -478,22 +508,11 @@ def inv_small(S):
         out[..., 0, 0], out[..., 0, 1], out[..., 1, 0], out[..., 1, 1] = d / det, -b / det, -c / det, a / det
         return out
     if p == 3:
-        a = S
-        c00 = a[..., 1, 1] * a[..., 2, 2] - a[..., 1, 2] * a[..., 2, 1]
-        c01 = a[..., 1, 2] * a[..., 2, 0] - a[..., 1, 0] * a[..., 2, 2]
-        c02 = a[..., 1, 0] * a[..., 2, 1] - a[..., 1, 1] * a[..., 2, 0]
-        det = a[..., 0, 0] * c00 + a[..., 0, 1] * c01 + a[..., 0, 2] * c02
-        inv = np.empty_like(S)
-        inv[..., 0, 0] = c00
-        inv[..., 1, 0] = c01
-        inv[..., 2, 0] = c02
-        inv[..., 0, 1] = a[..., 0, 2] * a[..., 2, 1] - a[..., 0, 1] * a[..., 2, 2]
-        inv[..., 1, 1] = a[..., 0, 0] * a[..., 2, 2] - a[..., 0, 2] * a[..., 2, 0]
-        inv[..., 2, 1] = a[..., 0, 1] * a[..., 2, 0] - a[..., 0, 0] * a[..., 2, 1]
-        inv[..., 0, 2] = a[..., 0, 1] * a[..., 1, 2] - a[..., 0, 2] * a[..., 1, 1]
-        inv[..., 1, 2] = a[..., 0, 2] * a[..., 1, 0] - a[..., 0, 0] * a[..., 1, 2]
-        inv[..., 2, 2] = a[..., 0, 0] * a[..., 1, 1] - a[..., 0, 1] * a[..., 1, 0]
-        return inv / det[..., None, None]
+        Sf = S.reshape(S.shape[:-2] + (9,))
+        t = Sf[..., _ADJ3]
+        adj = t[..., 0, :] * t[..., 1, :] - t[..., 2, :] * t[..., 3, :]
+        det = np.einsum("...i,...i->...", Sf[..., :3], adj[..., ::3])
+        return (adj / det[..., None]).reshape(S.shape)
     return np.linalg.inv(S)
 
 

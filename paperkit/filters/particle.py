@@ -40,14 +40,11 @@ from typing import Any
 import numpy as np
 
 from .base import Filter, Option
-from .linalg import wrap_angle
+from .linalg import LOG_2PI, LOG_FLOOR, TWO_PI, symmetrize, wrap_angle
 from .resampling import SCHEMES, ancestors_flat, effective_sample_size, normalize_log_weights, resample
 
 __all__ = ["PF", "ParticleState", "LOG_FLOOR"]
 
-LOG_FLOOR = float(np.log(1e-99))          # ReBEL's likelihood floor, in the log domain
-_LOG2PI = float(np.log(2.0 * np.pi))
-_TWO_PI = 2.0 * np.pi
 
 
 def _is_int(v, lo=1):
@@ -79,17 +76,23 @@ class GaussianLikelihood:
         self.H = np.asarray(model.H, float)
         L = np.linalg.cholesky(model.R)
         self.Linv_T = np.linalg.inv(L).T                  # d @ Linv_T = (L⁻¹ d)ᵀ
-        self.const = -np.sum(np.log(np.diag(L))) - 0.5 * model.p * _LOG2PI
+        self.const = -np.sum(np.log(np.diag(L))) - 0.5 * model.p * LOG_2PI
         self.angles = tuple(model.obs_angles)
         self.HT = self.H.T.copy()
 
     def __call__(self, y, X):
         """y (R, p), X (R, N, n) -> (R, N)."""
         d = y[:, None, :] - X @ self.HT
-        for a in self.angles:                  # wrap to [−π, π] (±π give the same density)
-            d[..., a] -= _TWO_PI * np.round(d[..., a] * (1.0 / _TWO_PI))
+        for a in self.angles:
+            _wrap_residual(d[..., a])
         z = d @ self.Linv_T
         return self.const - 0.5 * np.einsum("...i,...i->...", z, z)
+
+
+def _wrap_residual(d):
+    """Wrap the residual angles d in place to [−π, π] by the nearest multiple of 2π (±π both
+    occur; they give the same density, so the likelihoods need not pick one as wrap_angle does)."""
+    d -= TWO_PI * np.round(d * (1.0 / TWO_PI))
 
 
 def apply_floor(logl, floor: bool):
@@ -108,8 +111,7 @@ def weighted_cov(w, X, mean=None, angles=()):
     D = X - m[:, None, :]
     for a in angles:
         D[..., a] = wrap_angle(D[..., a])
-    P = np.swapaxes(D * w[..., None], -1, -2) @ D
-    return 0.5 * (P + np.swapaxes(P, -1, -2))
+    return symmetrize(np.swapaxes(D * w[..., None], -1, -2) @ D)
 
 
 def gather(X, idx):
@@ -168,8 +170,7 @@ def _cov_c(w, Xc, m):
     """Σ_i w_i (X_i − m)(X_i − m)ᵀ (R, n, n), symmetrized, for component-major particles."""
     D = Xc - m.T[:, :, None]                                  # (n, R, N)
     Dw = D * w
-    P = Dw.transpose(1, 0, 2) @ D.transpose(1, 2, 0)
-    return 0.5 * (P + np.swapaxes(P, -1, -2))
+    return symmetrize(Dw.transpose(1, 0, 2) @ D.transpose(1, 2, 0))
 
 
 class PF(Filter):
@@ -271,7 +272,7 @@ class PF(Filter):
                 hx = t if hx is None else hx + t
             di = y[:, i, None] - hx
             if i in self._lik.angles:
-                di -= _TWO_PI * np.round(di * (1.0 / _TWO_PI))
+                _wrap_residual(di)
             d.append(di)
         q = None
         for i, terms in enumerate(self._z_terms):

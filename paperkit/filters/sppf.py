@@ -43,14 +43,11 @@ import numpy as np
 from .base import Filter, Option
 from .particle import (GaussianLikelihood, _is_bool, _is_int, _is_ratio, apply_floor, normalized,
                        resample_step, weighted_cov, weighted_mean)
-from .linalg import wrap_components
+from .linalg import LOG_2PI, wrap_components
 from .resampling import SCHEMES
 from .ukf import SRUKF, SRUKFState
 
 __all__ = ["SPPF", "SPPFState"]
-
-_LOG2PI = float(np.log(2.0 * np.pi))
-
 
 def _real(v):
     return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, (bool, np.bool_)) \
@@ -120,7 +117,7 @@ class SPPF(Filter):
         self._lik = GaussianLikelihood(m)
         Lq = np.linalg.cholesky(m.Q)
         self._LqinvT = np.linalg.inv(Lq).T
-        self._qconst = -np.sum(np.log(np.diag(Lq))) - 0.5 * m.n * _LOG2PI
+        self._qconst = -np.sum(np.log(np.diag(Lq))) - 0.5 * m.n * LOG_2PI
         self._S0 = np.linalg.cholesky(m.P0)
         # (state, u, inner prediction) of predict_mean_ahead's first step, which is exactly the
         # next predict(state, u) of the run loop: that call reuses it instead of recomputing
@@ -188,7 +185,7 @@ class SPPF(Filter):
         z = (xs - self.model.f(st.x_prev, st.u[:, None, :])) @ self._LqinvT
         logprior = apply_floor(self._qconst - 0.5 * np.einsum("...i,...i->...", z, z), floor)
         logdet = np.sum(np.log(np.abs(np.diagonal(Sp, axis1=-2, axis2=-1))), axis=-1)
-        logq = apply_floor(-0.5 * np.einsum("...i,...i->...", eps, eps) - logdet - 0.5 * n * _LOG2PI, floor)
+        logq = apply_floor(-0.5 * np.einsum("...i,...i->...", eps, eps) - logdet - 0.5 * n * LOG_2PI, floor)
         logw = np.where(accept[:, None], st.logw + loglik + logprior - logq, st.logw)
         logw, w = normalized(logw, st.logw, st.w, accept)
 

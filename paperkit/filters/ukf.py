@@ -42,8 +42,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from .base import Filter, Option
-from .ekf import inverse
-from .linalg import cholesky_or_reset, cholupdate, right_chol_solve, tria, wrap_angle
+from .linalg import (cholesky_or_reset, cholupdate, inv_small, right_chol_solve, symmetrize, tria,
+                     wrap_components)
 from .sigma_points import ScaledUnscented
 
 __all__ = ["UKF", "SRUKF", "UKFState", "SRUKFState", "SRUKFStep"]
@@ -64,15 +64,6 @@ _OPTIONS = {
     "augmented": Option(True, lambda v: isinstance(v, (bool, np.bool_)), "True or False",
                         "True: ReBEL's augmented points over [x; v; w]; False: additive noise (FilterPy)"),
 }
-
-
-def _swap(A):
-    return A.mT
-
-
-def _sym(P):
-    """(P + Pᵀ)/2 without the argument checks of linalg.symmetrize (hot path)."""
-    return 0.5 * (P + P.mT)
 
 
 @dataclass
@@ -195,20 +186,10 @@ class _Unscented(Filter):
 
     def _wcov(self, dA, dB):
         """Σ Wc_j dA_j dB_jᵀ over the points axis."""
-        return (_swap(dA) * self._Wc) @ dB
+        return (dA.mT * self._Wc) @ dB
 
     def _resets0(self, x0):
         return np.zeros(x0.shape[:-1], int)
-
-
-def _wrap_cols(d, idx):
-    """Wrap the columns idx of d (a copy); a no-op copy when they already lie in (−π, π]."""
-    sub = d[..., idx]
-    if np.all(np.abs(sub) < np.pi):
-        return d
-    d = d.copy()
-    d[..., idx] = wrap_angle(sub)
-    return d
 
 
 class UKF(_Unscented):
@@ -283,12 +264,12 @@ class UKF(_Unscented):
             dX = Xs - xm[..., None, :]
             Pm = (dX.mT * self._wc) @ dX
             Pm += self._Q
-            return UKFState(x=xm, P=_sym(Pm), resets=resets)
+            return UKFState(x=xm, P=symmetrize(Pm), resets=resets)
         xm, X, dX = self._propagate(st.x, S, u)
         Pm = self._wcov(dX, dX)
         if self._aug:
-            return UKFState(x=xm, P=_sym(Pm), resets=resets, X=X, dX=dX)
-        Pm = _sym(Pm + self.model.Q)
+            return UKFState(x=xm, P=symmetrize(Pm), resets=resets, X=X, dX=dX)
+        Pm = symmetrize(Pm + self.model.Q)
         Sm, Pm, resets = self._factor(Pm, resets)
         X, dX = self._redraw(xm, Sm)
         return UKFState(x=xm, P=Pm, resets=resets, S=Sm, X=X, dX=dX)
@@ -306,18 +287,18 @@ class UKF(_Unscented):
             else:
                 H = self._H
                 Pxy = P @ H.T
-                Pyy = _sym(H @ Pxy + self.model.R)
+                Pyy = symmetrize(H @ Pxy + self.model.R)
                 y_hat = st.x @ H.T
-            return y_hat, Pyy, (Pxy, inverse(Pyy))
+            return y_hat, Pyy, (Pxy, inv_small(Pyy))
         if st.X is None:
             raise ValueError(f"{self.name}: moments() needs a predicted state (call predict first)")
         ym, dY = self._meas_points(st.X)
         Pyy = self._wcov(dY, dY)
         if not self._aug:
             Pyy = Pyy + self.model.R
-        Pyy = _sym(Pyy)
+        Pyy = symmetrize(Pyy)
         Pxy = self._wcov(st.dX, dY)
-        return ym, Pyy, (Pxy, inverse(Pyy))
+        return ym, Pyy, (Pxy, inv_small(Pyy))
 
     def innovation_distance(self, nu, S, aux):
         return np.einsum("...i,...ij,...j->...", nu, aux[1], nu)
@@ -327,13 +308,13 @@ class UKF(_Unscented):
             ym, _, aux = self.moments(st)
             nu = y - ym
             if self._obs_angles:
-                nu = _wrap_cols(nu, self._obs_angles)
+                nu = wrap_components(nu, self._obs_angles)
         Pxy, Pyy_inv = aux
         K = Pxy @ Pyy_inv                                      # Pxy Pyy⁻¹
         x = st.x + np.einsum("...ij,...j->...i", K, nu)
         # P⁻ − K Pyy Kᵀ = P⁻ − K Pxyᵀ; in the fast path Pxyᵀ = H P⁻ up to rounding, a contiguous row slice
         PyxT = st.P[..., self._sel, :] if (self._sel is not None and not self._literal) else Pxy.mT
-        P = _sym(st.P - K @ PyxT)
+        P = symmetrize(st.P - K @ PyxT)
         accept = np.asarray(accept, bool)
         if not accept.all():
             a = accept[..., None]
@@ -373,7 +354,7 @@ class SRUKF(_Unscented):
     def _time(self, x, S, u):
         """x⁻, S⁻, the measurement points X, dX, and the reset mask (failed S⁻ downdate)."""
         xm, X, dX = self._propagate(x, S, u)
-        M = self._sqrtWi * _swap(dX[..., 1:, :])                              # (..., n, 2L)
+        M = self._sqrtWi * dX[..., 1:, :].mT                              # (..., n, 2L)
         if not self._aug:
             M = np.concatenate([M, np.broadcast_to(self._Sq, M.shape[:-1] + (self.model.n,))], axis=-1)
         Sm = tria(M)
@@ -390,7 +371,7 @@ class SRUKF(_Unscented):
     def _measurement(self, X, dX):
         """ŷ, Sy, Pxy and the mask where the Sy downdate (Wc0 < 0) failed."""
         ym, dY = self._meas_points(X)
-        M = self._sqrtWi * _swap(dY[..., 1:, :])                              # (..., p, 2L)
+        M = self._sqrtWi * dY[..., 1:, :].mT                              # (..., p, 2L)
         if not self._aug:
             M = np.concatenate([M, np.broadcast_to(self._Sr, M.shape[:-1] + (self.model.p,))], axis=-1)
         Sy = tria(M)
@@ -414,7 +395,7 @@ class SRUKF(_Unscented):
 
     def _nu(self, y, ym):
         nu = np.asarray(y, dtype=float) - ym
-        return _wrap_cols(nu, self._obs_angles) if self._obs_angles else nu
+        return wrap_components(nu, self._obs_angles) if self._obs_angles else nu
 
     # ---- public batch API (SPPF / GMSPPF) ---------------------------------------------------------
     def time_update(self, x, S, u):
@@ -445,7 +426,7 @@ class SRUKF(_Unscented):
         if st.X is None:
             raise ValueError(f"{self.name}: moments() needs a predicted state (call predict first)")
         ym, Sy, Pxy, failed = self._measurement(st.X, st.dX)
-        return ym, Sy @ _swap(Sy), (Pxy, Sy, failed)
+        return ym, Sy @ Sy.mT, (Pxy, Sy, failed)
 
     def correct(self, st, y, nu, aux, accept):
         if aux is None or nu is None:
@@ -462,4 +443,4 @@ class SRUKF(_Unscented):
         return st.x
 
     def covariance(self, st):
-        return st.S @ _swap(st.S)
+        return st.S @ st.S.mT
