@@ -37,7 +37,6 @@ numbers of its single runs.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, fields
 
 import numpy as np
@@ -49,6 +48,7 @@ from .params import RobotParams
 from .rng import BatchRNG
 from .simulation import Simulation
 from .trajectories import _rate_limit, simulate_noise_free, track
+from .validation import is_int, is_real
 
 __all__ = ["DECOY_TRAJECTORY", "DecoyParams", "DecoySimulation", "line_design", "track", "line_reference",
            "decoy_path", "decoy_probability", "simulate_decoy", "decoy_figure"]
@@ -106,13 +106,12 @@ class DecoyParams:
 
         def number(name):
             v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) or not math.isfinite(v):
+            if not is_real(v):
                 fail(name, "a finite number")
             return float(v)
 
         for name in ("steps", "round_trips"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < (2 if name == "steps" else 1):
+            if not is_int(getattr(self, name), 2 if name == "steps" else 1):
                 fail(name, "an integer ≥ 2" if name == "steps" else "an integer ≥ 1")
         for name in ("speed", "accel", "decoy_speed", "s"):
             if number(name) <= 0:
@@ -201,7 +200,7 @@ def simulate_decoy(model: StateSpaceModel, runs: int = 20, seed: int = 0,
     """The line with the decoy for ``runs`` Monte Carlo runs (run r uses stream (seed, 0, 7, run_offset + r))."""
     if not isinstance(model, StateSpaceModel) or model.robot is None:
         raise ValueError("model: simulate_decoy needs the omni robot model (pk.omni_robot())")
-    if isinstance(runs, bool) or not isinstance(runs, (int, np.integer)) or runs < 1:
+    if not is_int(runs):
         raise ValueError(f"runs={runs!r} is not allowed: expected an integer >= 1")
     p = params or DecoyParams()
     if not isinstance(p, DecoyParams):

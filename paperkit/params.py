@@ -10,11 +10,12 @@ and what is allowed.
 from __future__ import annotations
 
 import dataclasses
-import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+
+from .validation import fail, is_int, is_probability, is_real
 
 __all__ = ["Assumption", "PAPER", "ASSUMPTIONS", "RobotParams", "NoiseParams", "StudyParams",
            "assumptions", "chi2_quantile"]
@@ -98,24 +99,20 @@ def _a(name):
     return ASSUMPTIONS[name].value
 
 
-def _fail(field_name, value, allowed):
-    raise ValueError(f"{field_name}={value!r} is not allowed: expected {allowed}")
-
-
 def _positive(obj, names):
     for n in names:
         v = getattr(obj, n)
-        if not isinstance(v, (int, float, np.floating, np.integer)) or not math.isfinite(v) or v <= 0:
-            _fail(f"{type(obj).__name__}.{n}", v, "a finite number > 0")
+        if not (is_real(v) and v > 0):
+            fail(f"{type(obj).__name__}.{n}", v, "a finite number > 0")
 
 
 def _as_sigma(obj, name, length):
     v = np.asarray(getattr(obj, name), dtype=float)
     if v.shape != (length,):
-        _fail(f"{type(obj).__name__}.{name}", getattr(obj, name), f"{length} standard deviations")
+        fail(f"{type(obj).__name__}.{name}", getattr(obj, name), f"{length} standard deviations")
     if not np.all(np.isfinite(v)) or np.any(v <= 0):
-        _fail(f"{type(obj).__name__}.{name}", getattr(obj, name),
-              "standard deviations that are finite and > 0 (a positive-definite diagonal covariance)")
+        fail(f"{type(obj).__name__}.{name}", getattr(obj, name),
+             "standard deviations that are finite and > 0 (a positive-definite diagonal covariance)")
     object.__setattr__(obj, name, tuple(float(x) for x in v))
 
 
@@ -165,13 +162,13 @@ class NoiseParams:
         _as_sigma(self, "sigma_v", 6)
         _as_sigma(self, "sigma_w", 3)
         if self.q_mode not in ("literal", "rate_T2"):
-            _fail("NoiseParams.q_mode", self.q_mode, "'literal' or 'rate_T2'")
+            fail("NoiseParams.q_mode", self.q_mode, "'literal' or 'rate_T2'")
         p = self.outlier_prob
-        if not isinstance(p, (int, float, np.floating)) or not (0.0 <= p <= 1.0):
-            _fail("NoiseParams.outlier_prob", p, "a probability in [0, 1]")
+        if not is_probability(p):
+            fail("NoiseParams.outlier_prob", p, "a probability in [0, 1]")
         c = np.asarray(self.court, dtype=float)
         if c.shape != (2,) or not np.all(np.isfinite(c)) or np.any(c <= 0):
-            _fail("NoiseParams.court", self.court, "(length, width) in metres, both > 0")
+            fail("NoiseParams.court", self.court, "(length, width) in metres, both > 0")
         object.__setattr__(self, "court", (float(c[0]), float(c[1])))
 
     def Q(self, T: float) -> np.ndarray:
@@ -205,18 +202,18 @@ class StudyParams:
     def __post_init__(self):
         for n in ("steps", "runs", "particles", "sppf_particles", "gmsppf_components", "gmsppf_particles"):
             v = getattr(self, n)
-            if not isinstance(v, (int, np.integer)) or v < 1:
-                _fail(f"StudyParams.{n}", v, "an integer ≥ 1")
+            if not is_int(v):
+                fail(f"StudyParams.{n}", v, "an integer ≥ 1")
         h = tuple(self.horizons)
-        if not h or any((not isinstance(x, (int, np.integer))) or x < 1 or x >= self.steps for x in h):
-            _fail("StudyParams.horizons", self.horizons, f"integers in [1, {self.steps - 1}]")
+        if not h or any(not is_int(x) or x >= self.steps for x in h):
+            fail("StudyParams.horizons", self.horizons, f"integers in [1, {self.steps - 1}]")
         object.__setattr__(self, "horizons", h)
         t = tuple(self.trajectories)
         if not t or any(x not in range(1, 7) for x in t):
-            _fail("StudyParams.trajectories", self.trajectories, "trajectory numbers in 1..6")
+            fail("StudyParams.trajectories", self.trajectories, "trajectory numbers in 1..6")
         object.__setattr__(self, "trajectories", t)
-        if not (0.0 < self.if_probability < 1.0):
-            _fail("StudyParams.if_probability", self.if_probability, "a probability in (0, 1)")
+        if not (is_real(self.if_probability) and 0.0 < self.if_probability < 1.0):
+            fail("StudyParams.if_probability", self.if_probability, "a probability in (0, 1)")
 
     @property
     def if_threshold(self) -> float:

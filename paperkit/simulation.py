@@ -10,6 +10,7 @@ from . import noise as _noise
 from .model import StateSpaceModel
 from .params import PAPER, NoiseParams
 from .trajectories import TRAJECTORIES, reference
+from .validation import fail, is_int
 
 __all__ = ["Simulation", "simulate"]
 
@@ -50,10 +51,10 @@ def simulate(model: StateSpaceModel, trajectory: int = 2, runs: int = 20, seed: 
     """
     if trajectory not in TRAJECTORIES:
         raise ValueError(f"trajectory={trajectory!r} is not allowed: expected an integer in 1..6")
-    if not isinstance(runs, (int, np.integer)) or runs < 1:
-        raise ValueError(f"runs={runs!r} is not allowed: expected an integer >= 1")
-    if not isinstance(steps, (int, np.integer)) or steps < 2:
-        raise ValueError(f"steps={steps!r} is not allowed: expected an integer >= 2")
+    if not is_int(runs):
+        fail("runs", runs, "an integer >= 1")
+    if not is_int(steps, 2):
+        fail("steps", steps, "an integer >= 2")
     if model.robot is None:
         raise ValueError("model: simulate needs the omni robot model (pk.omni_robot())")
     noise = noise or model.noise

@@ -16,6 +16,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from ..model import StateSpaceModel
+from ..validation import is_bool
 from . import gating
 from .linalg import wrap_angle
 
@@ -160,7 +161,7 @@ class Filter:
                  gate_probability: float | None = None, **options):
         if not isinstance(model, StateSpaceModel):
             raise TypeError(f"model: expected a paperkit StateSpaceModel, got {type(model).__name__}")
-        if not isinstance(gate, (bool, np.bool_)):
+        if not is_bool(gate):
             raise ValueError(f"gate={gate!r} is not allowed: expected True or False")
         unknown = sorted(set(options) - set(self.OPTIONS))
         if unknown:

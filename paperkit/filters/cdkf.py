@@ -47,6 +47,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from ..validation import is_real
 from .base import Filter, Option
 from .linalg import (cholesky_or_reset, reset_nonfinite, right_chol_solve, symmetrize, tria,
                      wrap_components)
@@ -55,12 +56,7 @@ from .sigma_points import CentralDifference
 __all__ = ["CDKF", "SRCDKF"]
 
 
-def _is_h(v) -> bool:
-    return (isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, (bool, np.bool_))
-            and math.isfinite(v) and v > 1)
-
-
-H_OPTION = Option(math.sqrt(3.0), _is_h, "a finite real number > 1",
+H_OPTION = Option(math.sqrt(3.0), lambda v: is_real(v) and v > 1, "a finite real number > 1",
                   "central-difference step h; √3 (h² = 3, the Gaussian kurtosis) in every ReBEL demo "
                   "and hard-coded in Kalmtool")
 

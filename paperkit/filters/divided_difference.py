@@ -48,6 +48,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from ..validation import is_bool
 from .base import Filter, Option
 from .cdkf import H_OPTION
 from .linalg import reset_nonfinite, right_chol_solve, tria, wrap_components
@@ -78,7 +79,7 @@ class _DividedDifference(Filter):
     second_order: bool = False
     OPTIONS = {
         "h": H_OPTION,
-        "linear_measurement": Option(True, lambda v: isinstance(v, (bool, np.bool_)), "True or False",
+        "linear_measurement": Option(True, is_bool, "True or False",
                                      "h(x) = Hx is linear: use H S̄x exactly (Kalmtool optpar.C)"),
         "factor": Option("upper", lambda v: v in ("upper", "lower"), "'upper' or 'lower'",
                          "'upper': Kalmtool's triag convention; 'lower': the QR/Cholesky factor of ReBEL"),

@@ -18,6 +18,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..params import chi2_quantile
+from ..validation import fail, is_real
 
 __all__ = ["DEFAULT_GATE_PROBABILITY", "gate_threshold", "mahalanobis_sq", "gate"]
 
@@ -27,12 +28,12 @@ DEFAULT_GATE_PROBABILITY = 0.999
 def gate_threshold(p: int, probability: float | None = None, threshold: float | None = None) -> float:
     """τ: an explicit ``threshold`` > 0, or the χ²_p quantile of ``probability`` in (0, 1)."""
     if threshold is not None:
-        if not np.isfinite(threshold) or threshold <= 0:
-            raise ValueError(f"gate_threshold={threshold!r} is not allowed: expected a number > 0")
+        if not (is_real(threshold) and threshold > 0):
+            fail("gate_threshold", threshold, "a number > 0")
         return float(threshold)
     probability = DEFAULT_GATE_PROBABILITY if probability is None else probability
-    if not (0.0 < probability < 1.0):
-        raise ValueError(f"gate_probability={probability!r} is not allowed: expected a probability in (0, 1)")
+    if not (is_real(probability) and 0.0 < probability < 1.0):
+        fail("gate_probability", probability, "a probability in (0, 1)")
     return chi2_quantile(probability, p)
 
 

@@ -38,13 +38,13 @@ from typing import Any
 
 import numpy as np
 
+from ..validation import is_bool, is_int, is_real
 from .base import Filter, Option
 from .gmm import gmm_fit, gmm_logpdf, gmm_sample
 from .linalg import FLOOR, gaussian_logpdf, wrap_components
-from .particle import (GaussianLikelihood, _is_bool, _is_int, apply_floor, gather,
-                       weighted_cov, weighted_mean)
+from .particle import GaussianLikelihood, apply_floor, gather, weighted_cov, weighted_mean
 from .resampling import SCHEMES, normalize_log_weights, resample
-from .sppf import _real, bank_mean_ahead, bank_moments, mixture_moments
+from .sppf import bank_mean_ahead, bank_moments, mixture_moments
 from .ukf import SRUKF, SRUKFState
 
 __all__ = ["GMSPPF", "GMSPPFState"]
@@ -82,18 +82,18 @@ class GMSPPF(Filter):
     cost = 100
     uses_rng = True
     OPTIONS = {
-        "components": Option(3, _is_int, "an integer >= 1", "mixture components G (ReBEL demos: 3)"),
-        "particles": Option(600, _is_int, "an integer >= 1", "particles N (as the PF)"),
+        "components": Option(3, is_int, "an integer >= 1", "mixture components G (ReBEL demos: 3)"),
+        "particles": Option(600, is_int, "an integer >= 1", "particles N (as the PF)"),
         "em": Option("resample", lambda v: v in ("resample", "weighted"), "'resample' or 'weighted'",
                      "'resample': ReBEL's resample + unweighted EM; 'weighted': weighted EM (paper)"),
         "resampling": Option("residual", lambda v: v in SCHEMES, f"one of {SCHEMES}", "ReBEL: residual"),
-        "em_tol": Option(1e-3, lambda v: _real(v) and v > 0, "a number > 0", "EM relative tolerance"),
-        "em_iterations": Option(10, _is_int, "an integer >= 1", "EM iterations (ReBEL: 10)"),
-        "floor": Option(True, _is_bool, "True or False", "ReBEL's 1e-99 floors"),
-        "alpha": Option(1.0, lambda v: _real(v) and v > 0, "a finite real number > 0", "inner SR-UKF"),
-        "beta": Option(2.0, _real, "a finite real number", "inner SR-UKF"),
-        "kappa": Option(0.0, _real, "a finite real number", "inner SR-UKF"),
-        "predict_noise": Option(True, _is_bool, "True or False",
+        "em_tol": Option(1e-3, lambda v: is_real(v) and v > 0, "a number > 0", "EM relative tolerance"),
+        "em_iterations": Option(10, is_int, "an integer >= 1", "EM iterations (ReBEL: 10)"),
+        "floor": Option(True, is_bool, "True or False", "ReBEL's 1e-99 floors"),
+        "alpha": Option(1.0, lambda v: is_real(v) and v > 0, "a finite real number > 0", "inner SR-UKF"),
+        "beta": Option(2.0, is_real, "a finite real number", "inner SR-UKF"),
+        "kappa": Option(0.0, is_real, "a finite real number", "inner SR-UKF"),
+        "predict_noise": Option(True, is_bool, "True or False",
                                 "horizons: SR-UKF time updates (True) or noise-free f (False)"),
     }
 

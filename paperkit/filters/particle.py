@@ -39,25 +39,13 @@ from typing import Any
 
 import numpy as np
 
+from ..validation import is_bool, is_int, is_ratio
 from .base import Filter, Option
 from .linalg import LOG_2PI, LOG_FLOOR, TWO_PI, symmetrize, wrap_angle
 from .resampling import SCHEMES, ancestors_flat, effective_sample_size, normalize_log_weights, resample
 
 __all__ = ["PF", "ParticleState", "LOG_FLOOR"]
 
-
-
-def _is_int(v, lo=1):
-    return isinstance(v, (int, np.integer)) and not isinstance(v, (bool, np.bool_)) and v >= lo
-
-
-def _is_ratio(v):
-    return (isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, (bool, np.bool_))
-            and np.isfinite(v) and 0.0 < v <= 1.0)
-
-
-def _is_bool(v):
-    return isinstance(v, (bool, np.bool_))
 
 
 @dataclass
@@ -196,13 +184,13 @@ class PF(Filter):
     cost = 50
     uses_rng = True
     OPTIONS = {
-        "particles": Option(600, _is_int, "an integer >= 1", "number of particles N (paper §5: 600)"),
+        "particles": Option(600, is_int, "an integer >= 1", "number of particles N (paper §5: 600)"),
         "resampling": Option("residual", lambda v: v in SCHEMES, f"one of {SCHEMES}",
                              "resampling scheme (ReBEL: residual)"),
-        "resample_threshold": Option(1.0, _is_ratio, "a ratio N_eff/N in (0, 1]",
+        "resample_threshold": Option(1.0, is_ratio, "a ratio N_eff/N in (0, 1]",
                                      "resample when N_eff < threshold·N (Algorithm 2: 1.0, every step)"),
-        "floor": Option(True, _is_bool, "True or False", "ReBEL's 1e-99 likelihood floor"),
-        "predict_noise": Option(True, _is_bool, "True or False",
+        "floor": Option(True, is_bool, "True or False", "ReBEL's 1e-99 likelihood floor"),
+        "predict_noise": Option(True, is_bool, "True or False",
                                 "horizon predictions add process noise (True) or are noise-free"),
     }
 

@@ -19,11 +19,13 @@ from functools import lru_cache
 
 import numpy as np
 
+from ..validation import is_int, is_real
+
 __all__ = ["ScaledUnscented", "CentralDifference"]
 
 
 def _check_L(L):
-    if isinstance(L, bool) or not isinstance(L, (int, np.integer)) or L < 1:
+    if not is_int(L):
         raise ValueError(f"L (the dimension) must be a positive integer, got {L!r}")
     return int(L)
 
@@ -73,7 +75,7 @@ class ScaledUnscented:
 
     def __init__(self, alpha=1.0, beta=2.0, kappa=0.0):
         for name, v in (("alpha", alpha), ("beta", beta), ("kappa", kappa)):
-            if not isinstance(v, (int, float, np.integer, np.floating)) or isinstance(v, bool) or not math.isfinite(v):
+            if not is_real(v):
                 raise ValueError(f"{name} must be a finite real number, got {v!r}")
         if alpha <= 0:
             raise ValueError(f"alpha must be > 0, got {alpha!r}")
@@ -159,7 +161,7 @@ class CentralDifference:
     """
 
     def __init__(self, h=math.sqrt(3.0)):
-        if not isinstance(h, (int, float, np.integer, np.floating)) or isinstance(h, bool) or not math.isfinite(h):
+        if not is_real(h):
             raise ValueError(f"h must be a finite real number > 1, got {h!r}")
         if h <= 1:
             raise ValueError(f"h must be > 1, got {h!r}")

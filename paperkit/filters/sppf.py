@@ -40,19 +40,14 @@ from typing import Any
 
 import numpy as np
 
+from ..validation import is_bool, is_int, is_ratio, is_real
 from .base import Filter, Option
-from .particle import (GaussianLikelihood, _is_bool, _is_int, _is_ratio, apply_floor, normalized,
-                       resample_step, weighted_cov, weighted_mean)
+from .particle import GaussianLikelihood, apply_floor, normalized, resample_step, weighted_cov, weighted_mean
 from .linalg import LOG_2PI, wrap_components
 from .resampling import SCHEMES
 from .ukf import SRUKF, SRUKFState
 
 __all__ = ["SPPF", "SPPFState"]
-
-def _real(v):
-    return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, (bool, np.bool_)) \
-        and bool(np.isfinite(v))
-
 
 @dataclass
 class SPPFState:
@@ -96,14 +91,14 @@ class SPPF(Filter):
     cost = 80
     uses_rng = True
     OPTIONS = {
-        "particles": Option(20, _is_int, "an integer >= 1", "N; the paper does not say (ASSUMPTIONS)"),
+        "particles": Option(20, is_int, "an integer >= 1", "N; the paper does not say (ASSUMPTIONS)"),
         "resampling": Option("residual", lambda v: v in SCHEMES, f"one of {SCHEMES}", "ReBEL: residual"),
-        "resample_threshold": Option(1.0, _is_ratio, "a ratio N_eff/N in (0, 1]", "ReBEL demos: 1"),
-        "floor": Option(True, _is_bool, "True or False", "ReBEL's 1e-99 floors on lik, prior, proposal"),
-        "alpha": Option(1.0, lambda v: _real(v) and v > 0, "a finite real number > 0", "inner SR-UKF"),
-        "beta": Option(2.0, _real, "a finite real number", "inner SR-UKF"),
-        "kappa": Option(0.0, _real, "a finite real number", "inner SR-UKF"),
-        "predict_noise": Option(True, _is_bool, "True or False",
+        "resample_threshold": Option(1.0, is_ratio, "a ratio N_eff/N in (0, 1]", "ReBEL demos: 1"),
+        "floor": Option(True, is_bool, "True or False", "ReBEL's 1e-99 floors on lik, prior, proposal"),
+        "alpha": Option(1.0, lambda v: is_real(v) and v > 0, "a finite real number > 0", "inner SR-UKF"),
+        "beta": Option(2.0, is_real, "a finite real number", "inner SR-UKF"),
+        "kappa": Option(0.0, is_real, "a finite real number", "inner SR-UKF"),
+        "predict_noise": Option(True, is_bool, "True or False",
                                 "horizons: SR-UKF time updates (True) or noise-free f (False)"),
         "carry": Option("sample", lambda v: v in ("sample", "mean"), "'sample' or 'mean'",
                         "what the next step's SR-UKF starts from: the sampled point (ReBEL) or m_i"),

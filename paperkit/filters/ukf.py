@@ -41,6 +41,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..validation import is_bool, is_real
 from .base import Filter, Option
 from .linalg import (cholesky_or_reset, cholupdate, inv_small, right_chol_solve, symmetrize, tria,
                      wrap_components)
@@ -49,19 +50,14 @@ from .sigma_points import ScaledUnscented
 __all__ = ["UKF", "SRUKF", "UKFState", "SRUKFState", "SRUKFStep"]
 
 
-def _real(v) -> bool:
-    return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, (bool, np.bool_)) \
-        and bool(np.isfinite(v))
-
-
 _OPTIONS = {
-    "alpha": Option(1.0, lambda v: _real(v) and v > 0, "a finite real number > 0",
+    "alpha": Option(1.0, lambda v: is_real(v) and v > 0, "a finite real number > 0",
                     "spread of the sigma points; 1 in ReBEL's state-estimation demos (demse1-5)"),
-    "beta": Option(2.0, _real, "a finite real number",
+    "beta": Option(2.0, is_real, "a finite real number",
                    "prior-knowledge weight; 2 (optimal for Gaussian priors) in ReBEL's demos"),
-    "kappa": Option(0.0, _real, "a finite real number with L + kappa > 0",
+    "kappa": Option(0.0, is_real, "a finite real number with L + kappa > 0",
                     "secondary scaling; 0 in ReBEL's demos"),
-    "augmented": Option(True, lambda v: isinstance(v, (bool, np.bool_)), "True or False",
+    "augmented": Option(True, is_bool, "True or False",
                         "True: ReBEL's augmented points over [x; v; w]; False: additive noise (FilterPy)"),
 }
 
@@ -217,7 +213,7 @@ class UKF(_Unscented):
     stream = 3
     cost = 7
     OPTIONS = {**_OPTIONS, "literal": Option(
-        False, lambda v: isinstance(v, (bool, np.bool_)), "True or False",
+        False, is_bool, "True or False",
         "True: every sigma point through f and h, as ReBEL and FilterPy compute them; False: the "
         "algebraically equal fast path (f on the distinct points, exact linear measurement transform)")}
 
