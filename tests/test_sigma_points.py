@@ -176,3 +176,36 @@ def test_points_shape_validation():
         ScaledUnscented().points(np.zeros(3), np.eye(2))
     with pytest.raises(ValueError, match="Y must have shape"):
         CentralDifference().mean(np.zeros((4, 2)))
+
+
+@pytest.mark.parametrize("alpha,beta,kappa", PARAMS)
+def test_point_set_is_the_augmented_set(alpha, beta, kappa):
+    """UnscentedPoints' distinct state parts, index and noise parts rebuild the points of the
+    augmented Gaussian N([x; 0; 0], blockdiag(S, N1, N2)) bit for bit; plain, they are its points."""
+    rng = np.random.default_rng(3)
+    n, d1, d2 = 4, 4, 2
+    su = ScaledUnscented(alpha, beta, kappa)
+    x, S = _random_gaussian(rng, (3,), n)
+    N1 = np.linalg.cholesky(np.diag(rng.uniform(0.5, 2.0, d1)))
+    N2 = tria(rng.standard_normal((d2, 2 * d2)))
+    pts = su.point_set(n, (N1, N2))
+    L = n + d1 + d2
+    assert (pts.n, pts.L, pts.gamma) == (n, L, su.gamma(L))
+    assert np.array_equal(pts.Wm, su.weights(L)[0]) and np.array_equal(pts.Wc, su.weights(L)[1])
+    Z = np.concatenate([pts.state_points(x, S)[..., pts.index, :],
+                        np.broadcast_to(pts.noise[0], (3, 2 * L + 1, d1)),
+                        np.broadcast_to(pts.noise[1], (3, 2 * L + 1, d2))], axis=-1)
+    z = np.concatenate([x, np.zeros((3, d1 + d2))], axis=-1)
+    Sz = np.broadcast_to(scipy.linalg.block_diag(np.zeros((n, n)), N1, N2), (3, L, L)).copy()
+    Sz[:, :n, :n] = S
+    assert np.array_equal(Z, su.points(z, Sz))
+    # the weights of the points that share a state part, summed
+    for k in range(2 * n + 1):
+        assert math.isclose(pts.wm[k], pts.Wm[pts.index == k].sum(), abs_tol=1e-15)
+        assert math.isclose(pts.wc[k], pts.Wc[pts.index == k].sum(), abs_tol=1e-15)
+    plain = su.point_set(n)
+    assert plain.L == n and plain.noise == () and np.array_equal(plain.index, np.arange(2 * n + 1))
+    assert np.array_equal(plain.state_points(x, S), su.points(x, S))
+    X = plain.state_points(x, S)
+    assert np.allclose(plain.mean(X), x)
+    assert np.allclose(plain.covariance(X - x[:, None], X - x[:, None]), S @ S.mT, atol=1e-9)

@@ -97,7 +97,7 @@ def test_linear_model_with_negative_centre_weight():
     for name in ("ukf", "srukf"):
         for aug in (True, False):
             flt = pk.make_filter(name, m, augmented=aug, alpha=0.5)
-            assert flt._Wc0 < 0
+            assert flt.points.Wc[0] < 0
             res = flt.run(y, u, horizons=())
             assert np.abs(res.x - xs).max() < 1e-9 and np.abs(res.P - Ps).max() < 1e-9
 
@@ -111,7 +111,7 @@ def test_srukf_equals_ukf_on_robot(robot, sim, aug, gate, alpha):
     hz = (2,) if gate else ()                       # horizon predictions checked in half the cases
     a = pk.make_filter("ukf", robot, **kw).run(sim.y, sim.u, horizons=hz)
     b = pk.make_filter("srukf", robot, **kw).run(sim.y, sim.u, horizons=hz)
-    assert (pk.make_filter("ukf", robot, **kw)._Wc0 < 0) == (alpha == 0.5)
+    assert (pk.make_filter("ukf", robot, **kw).points.Wc[0] < 0) == (alpha == 0.5)
     assert np.array_equal(a.rejected, b.rejected)
     assert a.resets.sum() == b.resets.sum() == 0
     assert _rel(b.x, a.x) < 1e-9
@@ -293,6 +293,7 @@ def test_defaults_and_weights(robot):
     """Defaults α=1, β=2, κ=0, augmented: L = 15, 31 points, Wm0 = 0, Wc0 = 2; additive L = 6."""
     flt = pk.make_filter("ukf", robot)
     assert flt.options == dict(alpha=1.0, beta=2.0, kappa=0.0, augmented=True, literal=False)
-    assert flt._L == 15 and flt._Wm.size == 31 and flt._Wm[0] == 0 and flt._Wc0 == 2.0
-    assert pk.make_filter("srukf", robot, augmented=False)._L == 6
-    assert pk.make_filter("ukf", robot, kappa=-10.0)._L == 15     # L + κ = 5 > 0 is fine
+    pts = flt.points
+    assert pts.L == 15 and pts.Wm.size == 31 and pts.Wm[0] == 0 and pts.Wc[0] == 2.0
+    assert pk.make_filter("srukf", robot, augmented=False).points.L == 6
+    assert pk.make_filter("ukf", robot, kappa=-10.0).points.L == 15     # L + κ = 5 > 0 is fine

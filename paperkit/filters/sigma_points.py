@@ -21,7 +21,7 @@ import numpy as np
 
 from ..validation import is_int, is_real
 
-__all__ = ["ScaledUnscented", "CentralDifference"]
+__all__ = ["ScaledUnscented", "UnscentedPoints", "CentralDifference"]
 
 
 def _check_L(L):
@@ -110,6 +110,12 @@ class ScaledUnscented:
         L = np.shape(mean)[-1] if np.ndim(mean) else 0
         return _symmetric_points(mean, S, self.gamma(L) if L else 1.0)
 
+    def point_set(self, n, noise=()):
+        """The points of a state of dimension ``n``, augmented by zero-mean noise blocks with the
+        fixed lower factors ``noise`` (none: the plain set, L = n), as the object a filter holds
+        (:class:`UnscentedPoints`)."""
+        return UnscentedPoints(self, n, noise)
+
     def mean(self, Y):
         """Weighted mean Σ Wm_i Y_i over the points axis (−2): (..., 2L+1, m) → (..., m)."""
         Y = np.asarray(Y, dtype=float)
@@ -128,6 +134,78 @@ class ScaledUnscented:
             raise ValueError(f"dY must have the same number of points as dX {dX.shape}, got {dY.shape}")
         _, Wc = self.weights(L)
         return np.swapaxes(dX * Wc[:, None], -1, -2) @ dY
+
+
+class UnscentedPoints:
+    """The scaled unscented points of one Gaussian layout: what the UKF and SR-UKF hold and call
+    (FilterPy's UKF takes such an object as ``points=``); made by :meth:`ScaledUnscented.point_set`.
+
+    The Gaussian is a state x of dimension n, augmented by zero-mean noise blocks with fixed lower
+    factors N_1, N_2, … (ReBEL's augmented UKF: z = [x; v; w], S_z = blockdiag(S, √Q, √R), so
+    L = n + Σ dim N_b), or by none (L = n). Its 2L+1 points in ReBEL's order are
+    z̄, z̄ + γ S_z[:, i], z̄ − γ S_z[:, i] with γ = √(L+λ). Their state parts take only 2n+1 distinct
+    values, x and x ± γ S[:, i], and their noise parts do not depend on the state, so the set is
+    held as
+
+    * :meth:`state_points` (..., 2n+1, n): the distinct state parts, in that order;
+    * ``index`` (2L+1,): which of them is point j's state part;
+    * ``noise``: per noise block, its part of every point (2L+1, dim N_b), a constant;
+    * ``Wm``, ``Wc`` (2L+1,): the mean and covariance weights; ``wm``, ``wc`` (2n+1,): the weights
+      of the points that share a state part, summed.
+
+    Point j of the augmented set is therefore ``[state_points(x, S)[..., index[j], :], noise[0][j],
+    noise[1][j], …]``: a filter with additive noise evaluates f on the 2n+1 distinct state parts
+    only and adds the noise parts afterwards, which gives the same numbers as every point through f.
+    """
+
+    def __init__(self, su: ScaledUnscented, n, noise=()):
+        n = _check_L(n)
+        noise = tuple(np.asarray(N, dtype=float) for N in noise)
+        for N in noise:
+            if N.ndim != 2 or N.shape[0] != N.shape[1] or N.shape[0] < 1:
+                raise ValueError(f"noise: expected square lower factors, got shape {N.shape}")
+        L = n + sum(N.shape[0] for N in noise)
+        self.n, self.L = n, L
+        self.Wm, self.Wc = su.weights(L)
+        self.gamma = g = su.gamma(L)
+        # the offsets 0, +γ e_i, −γ e_i as a matrix: x ± γ S[:, i] = x + (G Sᵀ)_j exactly (the other
+        # terms of each sum are exact zeros), one matrix product for any batch of factors
+        self._G = np.concatenate([np.zeros((1, n)), g * np.eye(n), -g * np.eye(n)])
+        P = 2 * L + 1
+        index = np.zeros(P, np.intp)
+        index[1:n + 1] = np.arange(1, n + 1)
+        index[L + 1:L + n + 1] = np.arange(n + 1, 2 * n + 1)
+        parts, o = [], n                       # o: the first column of the block in S_z
+        for N in noise:
+            d = N.shape[0]
+            part = np.zeros((P, d))
+            part[1 + o:1 + o + d] = g * N.T
+            part[L + 1 + o:L + 1 + o + d] = -g * N.T
+            part.flags.writeable = False
+            parts.append(part)
+            o += d
+        index.flags.writeable = False
+        self.index, self.noise = index, tuple(parts)
+        if noise:
+            self.wm = np.bincount(index, weights=self.Wm, minlength=2 * n + 1)
+            self.wc = np.bincount(index, weights=self.Wc, minlength=2 * n + 1)
+        else:
+            self.wm, self.wc = self.Wm, self.Wc
+
+    def __repr__(self):
+        return f"UnscentedPoints(n={self.n}, L={self.L}, gamma={self.gamma!r})"
+
+    def state_points(self, x, S):
+        """The distinct state parts x, x ± γ S[:, i] (..., 2n+1, n) of x (..., n) and lower S (..., n, n)."""
+        return x[..., None, :] + self._G @ S.mT
+
+    def mean(self, Y):
+        """Σ Wm_j Y_j over the points axis (−2): (..., 2L+1, m) → (..., m)."""
+        return np.einsum("j,...jm->...m", self.Wm, Y)
+
+    def covariance(self, dA, dB):
+        """Σ Wc_j dA_j dB_jᵀ for deviations dA (..., 2L+1, a), dB (..., 2L+1, b) → (..., a, b)."""
+        return (dA.mT * self.Wc) @ dB
 
 
 @lru_cache(maxsize=64)

@@ -98,7 +98,12 @@ class SRUKFStep:
 
 
 class _Unscented(Filter):
-    """What the UKF and SR-UKF share: weights, the augmented point layout, the time propagation."""
+    """What the UKF and SR-UKF share: the point set they hold, the time propagation, the
+    measurement transform.
+
+    ``self.points`` is the :class:`~paperkit.filters.sigma_points.UnscentedPoints` of the options:
+    over [x; v; w] (noise factors √Q, √R) when ``augmented``, over x alone otherwise.
+    """
 
     OPTIONS = _OPTIONS
 
@@ -107,82 +112,52 @@ class _Unscented(Filter):
         n, p = m.n, m.p
         aug = bool(self.options["augmented"])
         L = n + n + p if aug else n
-        self._sp = sp = ScaledUnscented(self.options["alpha"], self.options["beta"], self.options["kappa"])
         if L + self.options["kappa"] <= 0:
             raise ValueError(f"{self.name}: option kappa={self.options['kappa']!r} is not allowed: "
                              f"expected L + kappa > 0 with L = {L} (augmented={aug})")
-        self._aug, self._L = aug, L
-        Wm, Wc = sp.weights(L)
-        self._Wm, self._Wc = np.array(Wm), np.array(Wc)
-        self._gamma = g = sp.gamma(L)
-        # the point offsets 0, +γ e_i, −γ e_i as a matrix: x ± γ S[:, i] = x + (G Sᵀ)_j exactly
-        # (the other terms of each sum are exact zeros)
-        self._G = np.concatenate([np.zeros((1, n)), g * np.eye(n), -g * np.eye(n)])
-        self._Wi = float(Wc[1])
-        self._sqrtWi = np.sqrt(self._Wi)
-        self._Wc0 = float(Wc[0])
-        self._sqrtWc0 = np.sqrt(abs(self._Wc0))
-        self._sign0 = 1 if self._Wc0 > 0 else -1
+        self._aug = aug
         self._S0 = np.linalg.cholesky(m.P0)
         self._Sq = np.linalg.cholesky(m.Q)
         self._Sr = np.linalg.cholesky(m.R)
+        su = ScaledUnscented(self.options["alpha"], self.options["beta"], self.options["kappa"])
+        self.points = su.point_set(n, (self._Sq, self._Sr) if aug else ())
+        Wc = self.points.Wc
+        self._sqrtWi = np.sqrt(float(Wc[1]))
+        self._Wc0 = float(Wc[0])
+        self._sqrtWc0 = np.sqrt(abs(self._Wc0))
+        self._sign0 = 1 if self._Wc0 > 0 else -1
         self._H = m.H
         sel = m.measured_states                  # H = rows of the identity: slice instead of multiply
         if sel is not None and tuple(sel) == tuple(range(sel[0], sel[0] + len(sel))):
             sel = slice(sel[0], sel[0] + len(sel))
         self._sel = None if sel is None else (sel if isinstance(sel, slice) else list(sel))
         self._obs_angles = tuple(m.obs_angles)
-        if aug:
-            # augmented point j uses state point idx[j]; Voff/Noff are its process/measurement noise
-            P = 2 * L + 1
-            idx = np.zeros(P, np.intp)
-            idx[1:n + 1] = np.arange(1, n + 1)
-            idx[L + 1:L + n + 1] = np.arange(n + 1, 2 * n + 1)
-            Voff = np.zeros((P, n))
-            Voff[n + 1:2 * n + 1] = g * self._Sq.T
-            Voff[L + n + 1:L + 2 * n + 1] = -g * self._Sq.T
-            Noff = np.zeros((P, p))
-            Noff[2 * n + 1:L + 1] = g * self._Sr.T
-            Noff[L + 2 * n + 1:] = -g * self._Sr.T
-            self._idx, self._Voff, self._Noff = idx, Voff, Noff
-            # the fast path: every augmented point is a state point plus a ± noise offset, so the
-            # weights of the points sharing a state point add up (bincount), and the ± noise offsets
-            # contribute exactly Q to P⁻ and R to P_yy (their cross terms cancel in pairs)
-            self._wm = np.bincount(idx, weights=self._Wm, minlength=2 * n + 1)
-            self._wc = np.bincount(idx, weights=self._Wc, minlength=2 * n + 1)
-        else:
-            self._idx = self._Voff = self._Noff = None
-            self._wm, self._wc = self._Wm, self._Wc
 
     # ---- shared pieces ----------------------------------------------------------------------------
-    def _points(self, x, S):
-        """The 2n+1 state points x, x ± γ S[:, i] (ReBEL order), shape (..., 2n+1, n)."""
-        return x[..., None, :] + self._G @ S.mT
-
     def _propagate(self, x, S, u):
-        """Time propagation of the points: (x⁻, X, dX) with X (..., 2L+1, n)."""
+        """Time propagation of the points: (x⁻, X, dX) with X (..., 2L+1, n).
+
+        f runs on the 2n+1 distinct state parts; augmented, point j then takes its state part's
+        image and adds its process-noise part (additive noise: the same as f on every point)."""
+        pts = self.points
         u = np.asarray(u, dtype=float)
-        Xs = self.model.f(self._points(x, S), u[..., None, :])
-        X = Xs[..., self._idx, :] + self._Voff if self._aug else Xs
-        xm = np.einsum("j,...jn->...n", self._Wm, X)
+        Xs = self.model.f(pts.state_points(x, S), u[..., None, :])
+        X = Xs[..., pts.index, :] + pts.noise[0] if self._aug else Xs
+        xm = pts.mean(X)
         return xm, X, X - xm[..., None, :]
 
     def _redraw(self, x, S):
         """Additive form: new points from (x⁻, S⁻) for the measurement update (as FilterPy)."""
-        X = self._points(x, S)
+        X = self.points.state_points(x, S)
         return X, X - x[..., None, :]
 
     def _meas_points(self, X):
         Y = self.model.h(X)
         if self._aug:
-            Y = Y + self._Noff
-        ym = np.einsum("j,...jp->...p", self._Wm, Y)
+            Y = Y + self.points.noise[1]
+        ym = self.points.mean(Y)
         dY = Y - ym[..., None, :]       # not wrapped: the state heading is continuous and h is linear, so these deviations never cross ±π; wrapping them would break once the spread itself exceeds π
         return ym, dY
-
-    def _wcov(self, dA, dB):
-        """Σ Wc_j dA_j dB_jᵀ over the points axis."""
-        return (dA.mT * self._Wc) @ dB
 
     def _resets0(self, x0):
         return np.zeros(x0.shape[:-1], int)
@@ -254,15 +229,16 @@ class UKF(_Unscented):
             S, _, resets = self._factor(st.P, resets)
         if not self._literal:
             # fast path: f on the 2n+1 distinct state points with the aggregated weights
+            pts = self.points
             u = np.asarray(u, dtype=float)
-            Xs = self.model.f(self._points(st.x, S), u[..., None, :])
-            xm = self._wm @ Xs
+            Xs = self.model.f(pts.state_points(st.x, S), u[..., None, :])
+            xm = pts.wm @ Xs
             dX = Xs - xm[..., None, :]
-            Pm = (dX.mT * self._wc) @ dX
+            Pm = (dX.mT * pts.wc) @ dX
             Pm += self._Q
             return UKFState(x=xm, P=symmetrize(Pm), resets=resets)
         xm, X, dX = self._propagate(st.x, S, u)
-        Pm = self._wcov(dX, dX)
+        Pm = self.points.covariance(dX, dX)
         if self._aug:
             return UKFState(x=xm, P=symmetrize(Pm), resets=resets, X=X, dX=dX)
         Pm = symmetrize(Pm + self.model.Q)
@@ -289,11 +265,11 @@ class UKF(_Unscented):
         if st.X is None:
             raise ValueError(f"{self.name}: moments() needs a predicted state (call predict first)")
         ym, dY = self._meas_points(st.X)
-        Pyy = self._wcov(dY, dY)
+        Pyy = self.points.covariance(dY, dY)
         if not self._aug:
             Pyy = Pyy + self.model.R
         Pyy = symmetrize(Pyy)
-        Pxy = self._wcov(st.dX, dY)
+        Pxy = self.points.covariance(st.dX, dY)
         return ym, Pyy, (Pxy, inv_small(Pyy))
 
     def innovation_distance(self, nu, S, aux):
@@ -376,7 +352,7 @@ class SRUKF(_Unscented):
             Sy1, ok = cholupdate(Sy, self._sqrtWc0 * dY[..., 0, :], self._sign0)
             failed = ~ok                      # fallback: keep the outer-point factor, count a reset
             Sy = Sy1
-        Pxy = self._wcov(dX, dY)
+        Pxy = self.points.covariance(dX, dY)
         return ym, Sy, Pxy, failed
 
     def _update(self, x, Sm, Pxy, Sy, nu):
