@@ -149,3 +149,13 @@ def test_bad_options_raise(name, opt, value):
         kw["particles"] = 5
     with pytest.raises(ValueError, match=opt):
         pk.make_filter(name, pk.omni_robot(), **kw)
+
+
+def test_bank_filters_share_the_srukf_bank_and_keep_their_facts():
+    """SPPF and GMSPPF are SR-UKF banks; each still states its own registry facts and options."""
+    from paperkit.filters.bank import SRUKFBank
+    for cls in (pk.filters.SPPF, pk.filters.GMSPPF):
+        assert issubclass(cls, SRUKFBank)
+        for attr in ("name", "label", "family", "stream", "study_options", "cost", "OPTIONS"):
+            assert attr in vars(cls), (cls.__name__, attr)
+    assert not hasattr(SRUKFBank, "stream") or SRUKFBank.stream is None

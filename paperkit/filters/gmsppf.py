@@ -39,13 +39,12 @@ from typing import Any
 import numpy as np
 
 from ..validation import is_bool, is_int, is_real
-from .base import Filter, Option
+from .bank import BANK_OPTIONS, SRUKFBank, mixture_moments
+from .base import Option
 from .gmm import gmm_fit, gmm_logpdf, gmm_sample
-from .linalg import FLOOR, gaussian_logpdf, wrap_components
-from .particle import GaussianLikelihood, apply_floor, gather, weighted_cov, weighted_mean
+from .linalg import FLOOR, gaussian_logpdf
+from .particle import apply_floor, gather, weighted_cov, weighted_mean
 from .resampling import SCHEMES, normalize_log_weights, resample
-from .sppf import bank_mean_ahead, bank_moments, mixture_moments
-from .ukf import SRUKF, SRUKFState
 
 __all__ = ["GMSPPF", "GMSPPFState"]
 
@@ -63,7 +62,7 @@ class GMSPPFState:
     w: Any = None             # (R, N) particle weights of the last update (introspection)
 
 
-class GMSPPF(Filter):
+class GMSPPF(SRUKFBank):
     """Gaussian-mixture sigma-point particle filter (ReBEL ``gmsppf.m``).
 
     Defaults: ``components=3`` (ReBEL demos; the paper does not say), ``particles=600`` (as the PF;
@@ -90,11 +89,7 @@ class GMSPPF(Filter):
         "em_tol": Option(1e-3, lambda v: is_real(v) and v > 0, "a number > 0", "EM relative tolerance"),
         "em_iterations": Option(10, is_int, "an integer >= 1", "EM iterations (ReBEL: 10)"),
         "floor": Option(True, is_bool, "True or False", "ReBEL's 1e-99 floors"),
-        "alpha": Option(1.0, lambda v: is_real(v) and v > 0, "a finite real number > 0", "inner SR-UKF"),
-        "beta": Option(2.0, is_real, "a finite real number", "inner SR-UKF"),
-        "kappa": Option(0.0, is_real, "a finite real number", "inner SR-UKF"),
-        "predict_noise": Option(True, is_bool, "True or False",
-                                "horizons: SR-UKF time updates (True) or noise-free f (False)"),
+        **BANK_OPTIONS,                  # alpha, beta, kappa of the inner SR-UKF; predict_noise
     }
 
     def _configure(self):
@@ -104,21 +99,16 @@ class GMSPPF(Filter):
         if self.G > self.N:
             raise ValueError(f"{self.name}: option components={self.G} is not allowed: expected at most "
                              f"particles={self.N}")
-        self.ukf = SRUKF(m, alpha=self.options["alpha"], beta=self.options["beta"], kappa=self.options["kappa"])
-        self._lik = GaussianLikelihood(m)
+        super()._configure()
         self._L0T = np.linalg.cholesky(m.P0).T
         self._floor = FLOOR if self.options["floor"] else None
-        # (state, u, inner prediction) of predict_mean_ahead's first step, which is exactly the
-        # next predict(state, u) of the run loop: that call reuses it instead of recomputing
-        self._ahead = None
+
+    def _members(self, st):
+        return st.mu, st.S, st.alpha
 
     def _fit(self, X, weights, init):
         return gmm_fit(X, G=self.G, weights=weights, init=init, tol=self.options["em_tol"],
                        max_iter=self.options["em_iterations"], check_cov=True, floor=self._floor)
-
-    def _uflat(self, u):
-        R = u.shape[0]
-        return np.broadcast_to(u[:, None, :], (R, self.G, u.shape[-1])).reshape(R * self.G, -1)
 
     # ---- contract ------------------------------------------------------------------------------
     def initialize(self, x0, rng=None):
@@ -130,40 +120,14 @@ class GMSPPF(Filter):
         est, P = mixture_moments(alpha, mu, S @ np.swapaxes(S, -1, -2))
         return GMSPPFState(alpha=alpha, mu=mu, S=S, est=est, P=P, rng=rng, resets=np.zeros(R, int))
 
-    def _inner_predict(self, st, u):
-        """The SR-UKF time update of every component (flat batch R·G); resets counted in it."""
-        R, G, n = st.mu.shape
-        cached = self._ahead
-        self._ahead = None
-        if cached is not None and cached[0] is st and np.array_equal(cached[1], u):
-            return cached[2]
-        return self.ukf.predict(SRUKFState(x=st.mu.reshape(R * G, n), S=st.S.reshape(R * G, n, n),
-                                           resets=np.zeros(R * G, int)), self._uflat(u))
-
     def predict(self, st, u):
-        R, G, n = st.mu.shape
-        inner = self._inner_predict(st, u)
-        resets = st.resets + inner.resets.reshape(R, G).sum(axis=1)
-        inner = replace(inner, resets=np.zeros(R * G, int))
-        return replace(st, inner=inner, mu=inner.x.reshape(R, G, n), S=inner.S.reshape(R, G, n, n),
-                       resets=resets)
-
-    def _inner_moments(self, st):
-        ym, _, aux = self.ukf.moments(st.inner)
-        return ym, aux
-
-    def moments(self, st):
-        return bank_moments(self, st, st.alpha)
+        inner, mu, S, resets = self._predict_bank(st, u)
+        return replace(st, inner=inner, mu=mu, S=S, resets=resets)
 
     def correct(self, st, y, nu, aux, accept):
         R, G, n = st.mu.shape
         N = self.N
-        ym, inner_aux = aux if aux is not None else self._inner_moments(st)
-        yf = np.broadcast_to(y[:, None, :], (R, G, y.shape[-1])).reshape(R * G, -1)
-        nu_g = wrap_components(yf - ym, self.model.obs_angles)
-        post = self.ukf.correct(st.inner, yf, nu_g, inner_aux, np.repeat(accept, G))
-        resets = st.resets + post.resets.reshape(R, G).sum(axis=1)
-        mu_p, S_p = post.x.reshape(R, G, n), post.S.reshape(R, G, n, n)
+        mu_p, S_p, resets, nu_g, inner_aux = self._correct_bank(st, y, aux, accept)
         # posterior component weights α_g ∝ α_g⁻ (N(ν_g; 0, Sy Syᵀ) + floor)
         lev = apply_floor(gaussian_logpdf(nu_g, inner_aux[1]).reshape(R, G), self.options["floor"])
         with np.errstate(divide="ignore"):
@@ -198,6 +162,3 @@ class GMSPPF(Filter):
 
     def covariance(self, st):
         return st.P
-
-    def predict_mean_ahead(self, st, inputs):
-        return bank_mean_ahead(self, st, st.mu, st.alpha, inputs)

@@ -40,12 +40,12 @@ from typing import Any
 
 import numpy as np
 
-from ..validation import is_bool, is_int, is_ratio, is_real
-from .base import Filter, Option
-from .particle import GaussianLikelihood, apply_floor, normalized, resample_step, weighted_cov, weighted_mean
-from .linalg import LOG_2PI, wrap_components
+from ..validation import is_bool, is_int, is_ratio
+from .bank import BANK_OPTIONS, SRUKFBank, mixture_moments
+from .base import Option
+from .linalg import LOG_2PI
+from .particle import apply_floor, normalized, resample_step, weighted_cov, weighted_mean
 from .resampling import SCHEMES
-from .ukf import SRUKF, SRUKFState
 
 __all__ = ["SPPF", "SPPFState"]
 
@@ -65,13 +65,7 @@ class SPPFState:
     m: Any = None             # (R, N, n) proposal means of the last update (introspection)
 
 
-def mixture_moments(w, mu, C, angles=()):
-    """Mean and covariance of Σ_i w_i N(mu_i, C_i): w (R, N), mu (R, N, d), C (R, N, d, d)."""
-    mean = weighted_mean(w, mu)
-    return mean, weighted_cov(w, mu, mean, angles) + np.einsum("rn,rnij->rij", w, C)
-
-
-class SPPF(Filter):
+class SPPF(SRUKFBank):
     """Sigma-point particle filter with SR-UKF proposals (ReBEL ``sppf.m``).
 
     Defaults: ``particles=20`` (the paper does not say; params.ASSUMPTIONS['sppf_particles']);
@@ -95,36 +89,22 @@ class SPPF(Filter):
         "resampling": Option("residual", lambda v: v in SCHEMES, f"one of {SCHEMES}", "ReBEL: residual"),
         "resample_threshold": Option(1.0, is_ratio, "a ratio N_eff/N in (0, 1]", "ReBEL demos: 1"),
         "floor": Option(True, is_bool, "True or False", "ReBEL's 1e-99 floors on lik, prior, proposal"),
-        "alpha": Option(1.0, lambda v: is_real(v) and v > 0, "a finite real number > 0", "inner SR-UKF"),
-        "beta": Option(2.0, is_real, "a finite real number", "inner SR-UKF"),
-        "kappa": Option(0.0, is_real, "a finite real number", "inner SR-UKF"),
-        "predict_noise": Option(True, is_bool, "True or False",
-                                "horizons: SR-UKF time updates (True) or noise-free f (False)"),
+        **BANK_OPTIONS,                  # alpha, beta, kappa of the inner SR-UKF; predict_noise
         "carry": Option("sample", lambda v: v in ("sample", "mean"), "'sample' or 'mean'",
                         "what the next step's SR-UKF starts from: the sampled point (ReBEL) or m_i"),
     }
 
     def _configure(self):
+        super()._configure()
         m = self.model
         self.N = int(self.options["particles"])
-        self.ukf = SRUKF(m, alpha=self.options["alpha"], beta=self.options["beta"],
-                         kappa=self.options["kappa"])
-        self._lik = GaussianLikelihood(m)
         Lq = np.linalg.cholesky(m.Q)
         self._LqinvT = np.linalg.inv(Lq).T
         self._qconst = -np.sum(np.log(np.diag(Lq))) - 0.5 * m.n * LOG_2PI
         self._S0 = np.linalg.cholesky(m.P0)
-        # (state, u, inner prediction) of predict_mean_ahead's first step, which is exactly the
-        # next predict(state, u) of the run loop: that call reuses it instead of recomputing
-        self._ahead = None
 
-    # ---- helpers -------------------------------------------------------------------------------
-    def _flat(self, a, k):
-        return a.reshape((-1,) + a.shape[k:])
-
-    def _uflat(self, u):
-        R = u.shape[0]
-        return np.broadcast_to(u[:, None, :], (R, self.N, u.shape[-1])).reshape(R * self.N, -1)
+    def _members(self, st):
+        return st.x, st.S, st.w
 
     # ---- contract ------------------------------------------------------------------------------
     def initialize(self, x0, rng=None):
@@ -137,40 +117,14 @@ class SPPF(Filter):
                          est=x0.copy(), P=np.broadcast_to(self.model.P0, (R, n, n)).copy(), rng=rng,
                          resets=np.zeros(R, int))
 
-    def _inner_predict(self, st, u):
-        """The SR-UKF time update of every particle (flat batch R·N); resets counted in it."""
-        R, N, _ = st.x.shape
-        cached = self._ahead
-        self._ahead = None
-        if cached is not None and cached[0] is st and np.array_equal(cached[1], u):
-            return cached[2]
-        return self.ukf.predict(SRUKFState(x=self._flat(st.x, 2), S=self._flat(st.S, 2),
-                                           resets=np.zeros(R * N, int)), self._uflat(u))
-
     def predict(self, st, u):
-        R, N, n = st.x.shape
-        inner = self._inner_predict(st, u)
-        resets = st.resets + inner.resets.reshape(R, N).sum(axis=1)
-        inner = replace(inner, resets=np.zeros(R * N, int))
-        return replace(st, inner=inner, x_prev=st.x, u=u, x=inner.x.reshape(R, N, n),
-                       S=inner.S.reshape(R, N, n, n), resets=resets)
-
-    def _inner_moments(self, st):
-        ym, _, aux = self.ukf.moments(st.inner)
-        return ym, aux
-
-    def moments(self, st):
-        return bank_moments(self, st, st.w)
+        inner, x, S, resets = self._predict_bank(st, u)
+        return replace(st, inner=inner, x_prev=st.x, u=u, x=x, S=S, resets=resets)
 
     def correct(self, st, y, nu, aux, accept):
         R, N, n = st.x.shape
-        ym, inner_aux = aux if aux is not None else self._inner_moments(st)
-        yf = np.broadcast_to(y[:, None, :], (R, N, y.shape[-1])).reshape(R * N, -1)
-        acc_f = np.repeat(accept, N)
-        post = self.ukf.correct(st.inner, yf, wrap_components(yf - ym, self.model.obs_angles), inner_aux, acc_f)
-        resets = st.resets + post.resets.reshape(R, N).sum(axis=1)
-        m = post.x.reshape(R, N, n)              # proposal means (= x⁻ where not accepted)
-        Sp = post.S.reshape(R, N, n, n)
+        # the proposals N(m, Sp Spᵀ): every particle's SR-UKF update (m = x⁻ where not accepted)
+        m, Sp, resets, _, _ = self._correct_bank(st, y, aux, accept)
 
         # sample from the proposal (every run draws, so a batch equals single runs)
         eps = st.rng.standard_normal((N, n))
@@ -203,45 +157,3 @@ class SPPF(Filter):
 
     def covariance(self, st):
         return st.P
-
-    def predict_mean_ahead(self, st, inputs):
-        return bank_mean_ahead(self, st, st.x, st.w, inputs)
-
-
-def bank_mean_ahead(flt, st, points, weights, inputs):
-    """h-step predicted means of a weighted bank of SR-UKF means (SPPF particles, GMSPPF components).
-
-    With ``predict_noise`` the bank's own SR-UKF time update is iterated: its first step is the full
-    time update the run loop's next ``predict(st, u)`` reuses (cached in ``flt._ahead``), the last
-    needs only the mean. Without it the means are pushed through the noise-free f.
-    """
-    R, M, n = points.shape
-    out = []
-    if not flt.options["predict_noise"]:
-        x = points.reshape(R * M, n)
-        for u in inputs:
-            x = flt.model.f(x, flt._uflat(u))
-            out.append(weighted_mean(weights, x.reshape(R, M, n)))
-        return out
-    for j, u in enumerate(inputs):
-        if j == 0:              # the full time update, kept for the next predict(st, u)
-            inner = flt._inner_predict(st, u)
-            flt._ahead = (st, np.array(u, copy=True), inner)
-            x, S = inner.x, inner.S
-        elif j < len(inputs) - 1:
-            x, S = flt.ukf.time_update(x, S, flt._uflat(u))
-        else:                   # the last mean needs no factor
-            x = flt.ukf._propagate(x, S, flt._uflat(u))[0]
-        out.append(weighted_mean(weights, x.reshape(R, M, n)))
-    return out
-
-
-def bank_moments(flt, st, weights):
-    """Predictive measurement moments of a weighted bank of SR-UKFs (SPPF particles, GMSPPF
-    components): the mixture Σ_i w_i N(ŷ_i, S_y,i S_y,iᵀ) moment-matched, for the IF and the NIS."""
-    R, M = weights.shape
-    ym, aux = flt._inner_moments(st)
-    Sy = aux[1]
-    p = ym.shape[-1]
-    y_hat, S = mixture_moments(weights, ym.reshape(R, M, p), (Sy @ np.swapaxes(Sy, -1, -2)).reshape(R, M, p, p))
-    return y_hat, S, (ym, aux)

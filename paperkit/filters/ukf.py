@@ -304,9 +304,9 @@ class SRUKF(_Unscented):
     """Square-root unscented Kalman filter (ReBEL ``srukf.m``); the same options as :class:`UKF`.
 
     Works on any leading batch shape (..., n). Besides the Filter contract it offers
-    :meth:`time_update` and :meth:`step` (one ungated time + measurement update) for the SPPF and
-    GMSPPF, which run one SR-UKF per particle; a model with other Q, R is made with
-    ``dataclasses.replace(model, Q=..., R=...)``.
+    :meth:`time_update` and :meth:`time_update_mean` (the SPPF's and GMSPPF's horizon predictions,
+    which iterate one SR-UKF per particle or component) and :meth:`step` (one ungated time +
+    measurement update); a model with other Q, R is made with ``dataclasses.replace(model, Q=..., R=...)``.
 
     Defaults as :class:`UKF`: α = 1, β = 2, κ = 0 (ReBEL demos), ``augmented=True`` (ReBEL).
     """
@@ -374,6 +374,10 @@ class SRUKF(_Unscented):
         """x⁻, S⁻ from x (..., n), lower S (..., n, n), u broadcastable to (..., m)."""
         xm, Sm, _, _, _ = self._time(np.asarray(x, float), np.asarray(S, float), u)
         return xm, Sm
+
+    def time_update_mean(self, x, S, u):
+        """x⁻ alone (the time update without its factor) from x (..., n), lower S (..., n, n)."""
+        return self._propagate(np.asarray(x, float), np.asarray(S, float), u)[0]
 
     def step(self, x, S, y, u):
         """One ungated time + measurement update on a batch: ``(x_post, S_post, info)``.
