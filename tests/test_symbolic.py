@@ -1,5 +1,7 @@
 """The sympy derivation, its errata and the generated code."""
 
+import difflib
+
 import numpy as np
 import pytest
 import sympy as sp
@@ -11,11 +13,22 @@ from paperkit.symbolic.derivation import PARAMETER_SYMBOLS, STATE, INPUT, derive
 from paperkit.symbolic.errata import errata, printed
 
 
+DIFF_LINES = 40          # how much of a stale file's diff the failure shows
+
+
 def test_generated_file_is_fresh():
-    """The committed generated module equals what the derivation generates now."""
-    assert codegen.TARGET.read_text() == codegen.generate_source()
-    assert gen.SOURCE_HASH == codegen.source_hash()
-    assert gen.SYMPY_VERSION == sp.__version__
+    """The committed generated module equals what the derivation generates now (as SymForce's
+    ``compare_or_update``: a stale file fails with what to run and the start of the diff)."""
+    committed, fresh = codegen.TARGET.read_text(), codegen.generate_source()
+    if committed != fresh:
+        name = f"paperkit/generated/{codegen.TARGET.name}"
+        diff = list(difflib.unified_diff(committed.splitlines(keepends=True), fresh.splitlines(keepends=True),
+                                         fromfile=f"{name} (committed)", tofile=f"{name} (generated now)"))
+        more = f"... {len(diff) - DIFF_LINES} more diff lines\n" if len(diff) > DIFF_LINES else ""
+        pytest.fail(f"{name} is stale: run `make generate` and commit the result.\n"
+                    + "".join(diff[:DIFF_LINES]) + more, pytrace=False)
+    assert gen.SOURCE_HASH == codegen.source_hash(), "run `make generate` (the imported module is stale)"
+    assert gen.SYMPY_VERSION == sp.__version__, "run `make generate` (generated with another sympy)"
 
 
 def _values(rng):
