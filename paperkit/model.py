@@ -1,6 +1,6 @@
 r"""State-space models: the omni robot of the paper, and a linear-Gaussian model for testing.
 
-A :class:`StateSpaceModel` is what every filter consumes (DESIGN.md): the noise-free transition
+A :class:`StateSpaceModel` is what every filter consumes: the noise-free transition
 :math:`f(x, u)`, its Jacobian :math:`F = \partial f/\partial x`, the measurement function
 :math:`h(x)` with Jacobian :math:`H`, the additive noise covariances Q and R, the initial
 covariance P0, and which state and measurement components are angles (they are wrapped in every

@@ -1,9 +1,9 @@
 """The paper's published results (tables tab:result1–3), used ONLY as the reference column.
 
 Nothing in paperkit computes a result from these numbers: the report puts them beside the values the
-pipeline computes, and compares ranks. Transcribed from the LaTeX source
-(``shared/paper/robotica2008-bayesian-prediction.tex``); ``None`` where the paper prints "---"
-(the PF was not run with the IF). The superscripts a/b/c (best, second, third) are kept as ranks.
+pipeline computes, and compares ranks. Transcribed from the paper's LaTeX source; ``None`` where the
+paper prints "---" (the PF was not run with the IF). The superscripts a/b/c (best, second, third)
+are kept as ranks.
 """
 
 from __future__ import annotations

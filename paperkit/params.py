@@ -69,7 +69,7 @@ ASSUMPTIONS: dict[str, Assumption] = {a.name: a for a in [
     _A("court", (4.9, 3.4), "m", "2006-era RoboCup SSL field; outliers relocate the robot uniformly on it."),
     _A("outlier_prob", 0.01, "–", "Bernoulli probability of an 'instantaneous relocation' per frame; "
        "the paper gives none. 0.01 gives about six visible jumps per 20 s run, as in its figure Ntrj, and an "
-       "EKF-without-IF error of the order of the paper's; 0.05 (ALGORITHMS.md's proposal) makes every Gaussian "
+       "EKF-without-IF error of the order of the paper's; 0.05 (the value we first assumed) makes every Gaussian "
        "filter without the IF an order of magnitude worse than the paper reports. Notebook 05 sweeps 0.002–0.05."),
     _A("first_frame_clean", True, "–", "The first frame initializes every filter (x0 = measured pose, §4.2), "
        "so it is taken free of outliers: a tracker starts on a confirmed detection."),

@@ -1,9 +1,9 @@
 """Per-run random streams, drawn in a vectorized way.
 
-The study's design (DESIGN.md, *Randomness*) gives every Monte Carlo run its own
-``numpy.random.Generator``: one stream per (trajectory, run) for the measurements and one per
-(filter, trajectory, run) for a filter's own sampling. A batch of R runs must produce the same
-numbers as R single runs, so the draws of run r may only come from run r's stream.
+The study gives every Monte Carlo run its own ``numpy.random.Generator``: one stream per
+(trajectory, run) for the measurements and one per (filter, trajectory, run) for a filter's own
+sampling. A batch of R runs must produce the same numbers as R single runs, so the draws of run r
+may only come from run r's stream.
 
 :class:`BatchRNG` keeps R generators and serves draws of shape ``(R, *shape)``. To keep the Python
 loop over runs out of the time loop, each generator pre-draws a *chunk* of standard normals and

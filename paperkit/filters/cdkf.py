@@ -1,5 +1,5 @@
 r"""Central difference Kalman filter (CDKF) and its square-root form (SR-CDKF), ReBEL ``cdkf.m`` /
-``srcdkf.m`` (Ito & Xiong 2000; Nørgaard, Poulsen & Ravn 2000; ALGORITHMS.md §5).
+``srcdkf.m`` (Ito & Xiong 2000; Nørgaard, Poulsen & Ravn 2000).
 
 The central-difference point set (:class:`~paperkit.filters.sigma_points.CentralDifference`) over
 a mean :math:`\bar z` and a lower factor :math:`S_z` of dimension L is

@@ -1,5 +1,5 @@
 r"""Divided-difference filters DD1 and DD2 (Nørgaard, Poulsen & Ravn 2000; Kalmtool ``dd1.m`` /
-``dd2.m``; ALGORITHMS.md §6).
+``dd2.m``).
 
 Both are square-root filters built on Stirling's interpolation formula with step h (h² = 3).
 With the factor :math:`S_x` of the current estimate, every column j is perturbed in turn,

@@ -1,5 +1,5 @@
 r"""Gaussian-mixture sigma-point particle filter (GMSPPF; van der Merwe & Wan 2003, ReBEL
-``gmsppf.m``; ALGORITHMS.md §9).
+``gmsppf.m``).
 
 The posterior is a Gaussian mixture :math:`\{\alpha_g, \mu_g, S_g\}_{g=1}^G` (lower factors). With
 Gaussian Q and R (one noise component each) one step is
@@ -21,8 +21,9 @@ Gaussian Q and R (one noise component each) one step is
 initialization. (G identical components N(x0, P0) would be the exact prior, but EM can never
 separate identical components, so the mixture would stay one Gaussian forever.)
 
-**Improbability Filter** (§10): the gate uses the posterior predictive measurement density of the
-predicted mixture, :math:`\hat y = \sum_g \alpha_g \hat y_g`,
+**Improbability Filter**: the paper gates the GMSPPF but does not say with what density; here the
+gate uses the posterior predictive measurement density of the predicted mixture,
+:math:`\hat y = \sum_g \alpha_g \hat y_g`,
 :math:`S = \sum_g \alpha_g (S_{y,g}S_{y,g}^T + (\hat y_g - \hat y)(\hat y_g - \hat y)^T)`. A rejected
 (or missing) measurement keeps the time-updated components and their weights, and skips sampling
 and EM.

@@ -1,7 +1,7 @@
 """Batched linear-algebra helpers shared by the Kalman-type filters.
 
 Every function accepts leading batch axes: vectors are ``(..., n)`` and
-matrices ``(..., n, n)`` (runs first, then particles, as in DESIGN.md).
+matrices ``(..., n, n)`` (runs first, then particles, as everywhere in paperkit).
 Nothing here loops in Python over batch elements; the few loops that exist run
 over the small state dimension ``n`` (rows of a triangular factor).
 

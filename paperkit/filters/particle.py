@@ -12,7 +12,7 @@ the effective sample size :math:`N_{eff} = 1/\sum_i (w^{(i)})^2` falls below ``t
 cloud is resampled and the weights reset to 1/N. The estimate is the weighted mean
 :math:`\hat x_k = \sum_i w^{(i)} x^{(i)}`, taken after resampling (as ReBEL does).
 
-**The likelihood floor** (ReBEL adds 1e-99; ALGORITHMS.md §7). Weights live in the log domain and the
+**The likelihood floor** (ReBEL's ``pf.m`` adds 1e-99 to every particle's likelihood). Weights live in the log domain and the
 floor is applied as :math:`\log\ell = \operatorname{logaddexp}(\log\mathcal N, \log 10^{-99})`. A
 measurement far from every particle (an outlier metres away) then has ℓ = 1e-99 for *all*
 particles, so the normalized weights do not change: the floor is an implicit gate at about 22σ.

@@ -68,9 +68,9 @@ class ScaledUnscented:
 
     Notes
     -----
-    Defaults α = 1, β = 2, κ = 0 are those of ReBEL's state-estimation demos
-    (demse1–5; ReBEL itself has no built-in default), see ALGORITHMS.md §3 and
-    §12.  Then λ = 0, Wm0 = 0 and Wc0 = 2.
+    Defaults α = 1, β = 2, κ = 0 are those of every UKF and SR-UKF run in ReBEL's
+    state-estimation demos (demse1–5); ReBEL itself has no built-in default.
+    Then λ = 0, Wm0 = 0 and Wc0 = 2 for any L.
     """
 
     def __init__(self, alpha=1.0, beta=2.0, kappa=0.0):

@@ -1,4 +1,4 @@
-r"""Sigma-point particle filter (SPPF; van der Merwe 2004, ReBEL ``sppf.m``; ALGORITHMS.md §8).
+r"""Sigma-point particle filter (SPPF; van der Merwe 2004, ReBEL ``sppf.m``).
 
 A particle filter whose proposal is a Gaussian computed, for each particle, by a square-root
 unscented Kalman filter that has already seen the current measurement. Particle i carries a point
@@ -20,8 +20,9 @@ carries :math:`m^{(i)}` instead (a diagnostic: with one particle the SPPF then *
 **Initialization**: every particle at x0 with S = chol(P0), so the particle mixture is exactly the
 prior N(x0, P0) (ReBEL's demo sets the particles to x0).
 
-**Improbability Filter** (§10). The gate uses the moment-matched predictive measurement density of
-the particles' own SR-UKF predictions, the mixture :math:`\sum_i w_i \mathcal N(\hat y_i, S_{y,i}S_{y,i}^T)`:
+**Improbability Filter.** The paper gates the SPPF but does not say with what density; here the
+gate uses the moment-matched predictive measurement density of the particles' own SR-UKF
+predictions, the mixture :math:`\sum_i w_i \mathcal N(\hat y_i, S_{y,i}S_{y,i}^T)`:
 :math:`\hat y = \sum_i w_i \hat y_i`, :math:`S = \sum_i w_i (S_{y,i}S_{y,i}^T + (\hat y_i - \hat y)(\hat y_i - \hat y)^T)`.
 It is the density the filter itself predicts (R and Q are inside every :math:`S_{y,i}`), and for one
 particle it is exactly the SR-UKF's gate. A rejected (or missing) measurement time-updates every
@@ -71,7 +72,7 @@ class SPPF(SRUKFBank):
     Defaults: ``particles=20`` (the paper does not say; params.ASSUMPTIONS['sppf_particles']);
     ``resampling="residual"`` and ``resample_threshold=1.0`` (ReBEL's demos); ``floor=True``
     (ReBEL's 1e-99 floors); ``alpha, beta, kappa = 1, 2, 0`` for the inner SR-UKF: ReBEL's SPPF demo
-    uses [1 0 2], but we keep the values of our SR-UKF (ReBEL's UKF demos, ALGORITHMS.md §12) so the
+    uses [1 0 2], but we keep the values of our SR-UKF (α, β, κ = 1, 2, 0 of ReBEL's UKF demos) so the
     proposal is the same filter as the stand-alone SR-UKF of the comparison; augmented points
     (ReBEL); ``predict_noise=True`` (horizons iterate SR-UKF time updates); ``carry="sample"``
     (ReBEL: the sampled point is the next SR-UKF's mean).
