@@ -81,6 +81,17 @@ class StateSpaceModel:
             return tuple(int(i) for i in H.argmax(axis=1))
         return None
 
+    @property
+    def measured_index(self) -> slice | list | None:
+        """``measured_states`` as an index of the last axis: H x = x[..., index]. A slice (a view)
+        when the states are consecutive, else a list; None when H is not a selection."""
+        sel = self.measured_states
+        if sel is None:
+            return None
+        if sel == tuple(range(sel[0], sel[0] + len(sel))):
+            return slice(sel[0], sel[0] + len(sel))
+        return list(sel)
+
     def x0(self, y0: np.ndarray) -> np.ndarray:
         """Initial state estimate from the first measurement y0 (..., p)."""
         y0 = np.asarray(y0, dtype=float)

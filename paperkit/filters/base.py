@@ -228,6 +228,15 @@ class Filter:
             out.append(self.mean(state))
         return out
 
+    def _f_iterated(self, x: np.ndarray, inputs: list[np.ndarray]):
+        """The means x pushed through the noise-free f with each input in turn: predict_mean_ahead
+        for a filter whose predicted mean is f of its mean (the EKF, DD1)."""
+        out = []
+        for u in inputs:
+            x = self.model.f(x, u)
+            out.append(x)
+        return out
+
     def innovation_distance(self, nu: np.ndarray, S: np.ndarray, aux) -> np.ndarray:
         """νᵀ S⁻¹ ν (R,) (the NIS and the IF's d_M); a filter that already holds S⁻¹ may override this."""
         return gating.mahalanobis_sq(nu, S)

@@ -94,7 +94,6 @@ class _CentralDifferenceCore(Filter):
         n, p = m.n, m.p
         self._cd = CentralDifference(self.options["h"])
         h = self._cd.h
-        self._h = h
         self._c1, self._c2 = self._cd.c1, self._cd.c2
         self._Lx, self._Ly = n + n, n + p                      # n_v = n (additive process noise)
         self._Wx = self._cd.weights(self._Lx)                  # (2Lx+1,)
@@ -105,7 +104,6 @@ class _CentralDifferenceCore(Filter):
         self._hSwT = h * self._Sw.T
         self._S0 = np.linalg.cholesky(m.P0)
         self._Ht = m.H.T
-        self._ang = list(m.obs_angles)
 
     # ---- time update -----------------------------------------------------------------------
     def _time_update(self, x, S, u):

@@ -42,7 +42,6 @@ a nonlinear f (option ``factor``).
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, replace
 from typing import NamedTuple
 
@@ -52,6 +51,7 @@ from ..validation import is_bool
 from .base import Filter, Option
 from .cdkf import H_OPTION
 from .linalg import reset_nonfinite, right_chol_solve, tria, wrap_components
+from .sigma_points import CentralDifference
 
 __all__ = ["DD1", "DD2"]
 
@@ -87,10 +87,10 @@ class _DividedDifference(Filter):
 
     def _configure(self):
         m = self.model
-        h = float(self.options["h"])
+        cd = CentralDifference(self.options["h"])
+        h = cd.h
         self._h, self._h2 = h, h * h
-        self._c1 = 1.0 / (2.0 * h)                       # Kalmtool scal1
-        self._c2 = math.sqrt(h * h - 1.0) / (2.0 * h * h)  # Kalmtool scal2
+        self._c1, self._c2 = cd.c1, cd.c2               # Kalmtool's scal1 = 1/(2h), scal2 = √(h²−1)/(2h²)
         self._tri = _triag_upper if self.options["factor"] == "upper" else tria
         # Kalmtool square-roots P0, Q, R by eigendecomposition; only Sv Svᵀ and Sw Swᵀ matter for
         # additive noise, so Cholesky factors serve; P0's factor is triangularized like Kalmtool's.
@@ -195,11 +195,7 @@ class DD1(_DividedDifference):
 
     def predict_mean_ahead(self, st, inputs):
         # DD1's predicted mean is f iterated on the mean (no mean correction): S is not needed
-        out, x = [], st.x
-        for u in inputs:
-            x = self.model.f(x, u)
-            out.append(x)
-        return out
+        return self._f_iterated(st.x, inputs)
 
 
 class DD2(_DividedDifference):

@@ -59,11 +59,7 @@ class EKF(Filter):
         else:
             self._jac = m.F
         self._H = m.H
-        self._I = np.eye(m.n)
-        sel = m.measured_states                  # H = rows of the identity: slice instead of multiply
-        if sel is not None and sel == tuple(range(sel[0], sel[0] + len(sel))):
-            sel = slice(sel[0], sel[0] + len(sel))   # a view instead of a gather
-        self._sel = None if sel is None else (sel if isinstance(sel, slice) else list(sel))
+        self._sel = m.measured_index             # H = rows of the identity: index instead of multiply
         self._Q, self._R = m.Q, m.R
         self._fF = m.f_and_F if self.options["jacobian"] == "full" else None
 
@@ -120,8 +116,4 @@ class EKF(Filter):
 
     def predict_mean_ahead(self, st, inputs):
         # the EKF's predicted mean is f iterated on the mean: the covariance is not needed
-        out, x = [], st.x
-        for u in inputs:
-            x = self.model.f(x, u)
-            out.append(x)
-        return out
+        return self._f_iterated(st.x, inputs)

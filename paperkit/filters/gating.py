@@ -15,12 +15,11 @@ hypothesis :math:`d_M \sim \chi^2_p`, so :math:`\tau` is set from a quantile; th
 
 from __future__ import annotations
 
-import numpy as np
-
 from ..params import chi2_quantile
 from ..validation import fail, is_real
+from .linalg import mahalanobis_sq   # νᵀ S⁻¹ ν, the gate's d_M
 
-__all__ = ["DEFAULT_GATE_PROBABILITY", "gate_threshold", "mahalanobis_sq", "gate"]
+__all__ = ["DEFAULT_GATE_PROBABILITY", "gate_threshold", "mahalanobis_sq"]
 
 DEFAULT_GATE_PROBABILITY = 0.999
 
@@ -35,14 +34,3 @@ def gate_threshold(p: int, probability: float | None = None, threshold: float | 
     if not (is_real(probability) and 0.0 < probability < 1.0):
         fail("gate_probability", probability, "a probability in (0, 1)")
     return chi2_quantile(probability, p)
-
-
-def mahalanobis_sq(nu: np.ndarray, S: np.ndarray) -> np.ndarray:
-    """νᵀ S⁻¹ ν for ν (..., p) and a covariance S (..., p, p)."""
-    return np.einsum("...i,...i->...", nu, np.linalg.solve(S, nu[..., None])[..., 0])
-
-
-def gate(nu: np.ndarray, S: np.ndarray, tau: float) -> tuple[np.ndarray, np.ndarray]:
-    """(accept, d_M): accept where d_M ≤ τ."""
-    d2 = mahalanobis_sq(nu, S)
-    return d2 <= tau, d2

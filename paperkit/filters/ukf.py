@@ -127,10 +127,7 @@ class _Unscented(Filter):
         self._sqrtWc0 = np.sqrt(abs(self._Wc0))
         self._sign0 = 1 if self._Wc0 > 0 else -1
         self._H = m.H
-        sel = m.measured_states                  # H = rows of the identity: slice instead of multiply
-        if sel is not None and tuple(sel) == tuple(range(sel[0], sel[0] + len(sel))):
-            sel = slice(sel[0], sel[0] + len(sel))
-        self._sel = None if sel is None else (sel if isinstance(sel, slice) else list(sel))
+        self._sel = m.measured_index             # H = rows of the identity: index instead of multiply
         self._obs_angles = tuple(m.obs_angles)
 
     # ---- shared pieces ----------------------------------------------------------------------------
