@@ -9,7 +9,7 @@ assumption (:class:`DecoyParams`, each field documented).
 
 **The tracked robot.** Its court-frame velocity target is a square wave along :math:`y^w`,
 :math:`\pm v_c` with ``round_trips`` periods in ``duration`` seconds (the heading fixed), limited to
-the acceleration ``accel`` per axis (:func:`paperkit.trajectories._rate_limit`), integrated to the
+the acceleration ``accel`` per axis (:func:`paperkit.trajectories.rate_limit`), integrated to the
 designed path and turned into a motor-voltage program by the same tracking controller as the six
 study trajectories (:func:`paperkit.trajectories.track`, gains :data:`paperkit.trajectories.K_POS`, ``K_HEAD``). The
 reference is the noise-free generated model driven by those voltages, so it is exactly a
@@ -47,7 +47,7 @@ from .noise import measurement_seeds
 from .params import RobotParams
 from .rng import BatchRNG
 from .simulation import Simulation
-from .trajectories import _rate_limit, simulate_noise_free, track
+from .trajectories import rate_limit, simulate_noise_free, track
 from .validation import is_int, is_real
 
 __all__ = ["DECOY_TRAJECTORY", "DecoyParams", "DecoySimulation", "line_design", "track", "line_reference",
@@ -159,7 +159,7 @@ def line_design(params: DecoyParams | None = None, T: float = 1.0 / 30.0):
     v_target = np.zeros((K, 2))
     lead = p.speed / p.accel            # start at rest at one end: the first switch comes `lead` early
     v_target[:, 1] = np.where(((t + lead) % period) < period / 2, p.speed, -p.speed)
-    v_d = _rate_limit(v_target, p.accel, T)
+    v_d = rate_limit(v_target, p.accel, T)
     pos = np.concatenate([[0.0], np.cumsum(v_d[:-1, 1]) * T])
     pos -= (pos.min() + pos.max()) / 2
     p_d = np.column_stack([np.full(K, p.line_x), p.line_y + pos])

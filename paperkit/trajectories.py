@@ -22,7 +22,8 @@ import numpy as np
 
 from .params import PAPER, RobotParams
 
-__all__ = ["TRAJECTORIES", "Trajectory", "design", "track", "voltage_program", "reference", "simulate_noise_free"]
+__all__ = ["TRAJECTORIES", "Trajectory", "design", "track", "voltage_program", "reference", "simulate_noise_free",
+           "rate_limit"]
 
 A_LIN = 1.0     # m/s², linear-acceleration limit used when designing the programs
 A_ANG = 1.0     # rad/s², angular-acceleration limit
@@ -101,7 +102,7 @@ def _targets(number: int, t: np.ndarray):
     return v, w
 
 
-def _rate_limit(target: np.ndarray, limit: float, T: float) -> np.ndarray:
+def rate_limit(target: np.ndarray, limit: float, T: float) -> np.ndarray:
     """Follow ``target`` (K, d) with |Δ| ≤ limit·T per step (constant-acceleration ramps)."""
     out = np.zeros_like(target)
     for k in range(1, target.shape[0]):
@@ -118,8 +119,8 @@ def design(number: int, T: float = PAPER["T"], steps: int = PAPER["steps"]):
         raise ValueError(f"trajectory={number!r} is not allowed: expected an integer in 1..6")
     t = np.arange(steps) * T
     v_target, w_target = _targets(number, t)
-    v_d = _rate_limit(v_target, A_LIN, T)
-    w_d = _rate_limit(w_target[:, None], A_ANG, T)[:, 0]
+    v_d = rate_limit(v_target, A_LIN, T)
+    w_d = rate_limit(w_target[:, None], A_ANG, T)[:, 0]
     p_d = np.vstack([np.zeros((1, 2)), np.cumsum(v_d[:-1], axis=0) * T])
     p_d -= (p_d.min(axis=0) + p_d.max(axis=0)) / 2           # centre the path on the court
     th_d = TRAJECTORIES[number].start[2] + np.concatenate([[0.0], np.cumsum(w_d[:-1]) * T])
