@@ -72,7 +72,7 @@ class SPPF(SRUKFBank):
     Defaults: ``particles=20`` (the paper does not say; params.ASSUMPTIONS['sppf_particles']);
     ``resampling="residual"`` and ``resample_threshold=1.0`` (ReBEL's demos); ``floor=True``
     (ReBEL's 1e-99 floors); ``alpha, beta, kappa = 1, 2, 0`` for the inner SR-UKF: ReBEL's SPPF demo
-    uses [1 0 2], but we keep the values of our SR-UKF (α, β, κ = 1, 2, 0 of ReBEL's UKF demos) so the
+    uses [1 0 2], but we keep the values of our SR-UKF (those of ReBEL's UKF demos) so the
     proposal is the same filter as the stand-alone SR-UKF of the comparison; augmented points
     (ReBEL); ``predict_noise=True`` (horizons iterate SR-UKF time updates); ``carry="sample"``
     (ReBEL: the sampled point is the next SR-UKF's mean).

@@ -225,7 +225,8 @@ class UKF(_Unscented):
         else:
             S, _, resets = self._factor(st.P, resets)
         if not self._literal:
-            # fast path: f on the 2n+1 distinct state points with the aggregated weights
+            # fast path: f on the 2n+1 distinct state points with their summed weights; the ± noise
+            # parts of the augmented points contribute exactly Q (their cross terms cancel in pairs)
             pts = self.points
             u = np.asarray(u, dtype=float)
             Xs = self.model.f(pts.state_points(st.x, S), u[..., None, :])
@@ -303,7 +304,8 @@ class SRUKF(_Unscented):
     Works on any leading batch shape (..., n). Besides the Filter contract it offers
     :meth:`time_update` and :meth:`time_update_mean` (the SPPF's and GMSPPF's horizon predictions,
     which iterate one SR-UKF per particle or component) and :meth:`step` (one ungated time +
-    measurement update); a model with other Q, R is made with ``dataclasses.replace(model, Q=..., R=...)``.
+    measurement update); a model with other Q, R is made with
+    ``dataclasses.replace(model, Q=..., R=...)``.
 
     Defaults as :class:`UKF`: α = 1, β = 2, κ = 0 (ReBEL demos), ``augmented=True`` (ReBEL).
     """
@@ -323,7 +325,7 @@ class SRUKF(_Unscented):
     def _time(self, x, S, u):
         """x⁻, S⁻, the measurement points X, dX, and the reset mask (failed S⁻ downdate)."""
         xm, X, dX = self._propagate(x, S, u)
-        M = self._sqrtWi * dX[..., 1:, :].mT                              # (..., n, 2L)
+        M = self._sqrtWi * dX[..., 1:, :].mT                                  # (..., n, 2L)
         if not self._aug:
             M = np.concatenate([M, np.broadcast_to(self._Sq, M.shape[:-1] + (self.model.n,))], axis=-1)
         Sm = tria(M)
@@ -340,7 +342,7 @@ class SRUKF(_Unscented):
     def _measurement(self, X, dX):
         """ŷ, Sy, Pxy and the mask where the Sy downdate (Wc0 < 0) failed."""
         ym, dY = self._meas_points(X)
-        M = self._sqrtWi * dY[..., 1:, :].mT                              # (..., p, 2L)
+        M = self._sqrtWi * dY[..., 1:, :].mT                                  # (..., p, 2L)
         if not self._aug:
             M = np.concatenate([M, np.broadcast_to(self._Sr, M.shape[:-1] + (self.model.p,))], axis=-1)
         Sy = tria(M)
