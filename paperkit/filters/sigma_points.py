@@ -155,7 +155,8 @@ class UnscentedPoints:
 
     Point j of the augmented set is therefore ``[state_points(x, S)[..., index[j], :], noise[0][j],
     noise[1][j], …]``: a filter with additive noise evaluates f on the 2n+1 distinct state parts
-    only and adds the noise parts afterwards, which gives the same numbers as every point through f.
+    only and adds the noise parts afterwards, which gives the same numbers as every point through f
+    (f acts point by point). The methods take float arrays and check nothing: they run at every step.
     """
 
     def __init__(self, su: ScaledUnscented, n, noise=()):
