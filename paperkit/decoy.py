@@ -9,7 +9,7 @@ assumption (:class:`DecoyParams`, each field documented).
 
 **The tracked robot.** Its court-frame velocity target is a square wave along :math:`y^w`,
 :math:`\pm v_c` with ``round_trips`` periods in ``duration`` seconds (the heading fixed), limited to
-the acceleration ``accel`` per axis (:func:`paperkit.trajectories._rate_limit`), integrated to the
+the acceleration ``accel`` per axis (:func:`paperkit.trajectories.rate_limit`), integrated to the
 designed path and turned into a motor-voltage program by the same tracking controller as the six
 study trajectories (:func:`paperkit.trajectories.track`, gains :data:`paperkit.trajectories.K_POS`, ``K_HEAD``). The
 reference is the noise-free generated model driven by those voltages, so it is exactly a
@@ -37,7 +37,6 @@ numbers of its single runs.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, fields
 
 import numpy as np
@@ -49,7 +48,8 @@ from .noise import measurement_seeds
 from .params import NoiseParams, RobotParams
 from .rng import BatchRNG
 from .simulation import Simulation
-from .trajectories import _rate_limit, simulate_noise_free, track
+from .trajectories import rate_limit, simulate_noise_free, track
+from .validation import is_int, is_real
 
 __all__ = ["DECOY_TRAJECTORY", "DecoyParams", "DecoySimulation", "line_design", "track", "line_reference",
            "decoy_path", "decoy_probability", "simulate_decoy", "run_ekf"]
@@ -107,13 +107,12 @@ class DecoyParams:
 
         def number(name):
             v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) or not math.isfinite(v):
+            if not is_real(v):
                 fail(name, "a finite number")
             return float(v)
 
         for name in ("steps", "round_trips"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < (2 if name == "steps" else 1):
+            if not is_int(getattr(self, name), 2 if name == "steps" else 1):
                 fail(name, "an integer ≥ 2" if name == "steps" else "an integer ≥ 1")
         for name in ("speed", "accel", "decoy_speed", "s"):
             if number(name) <= 0:
@@ -161,7 +160,7 @@ def line_design(params: DecoyParams | None = None, T: float = 1.0 / 30.0):
     v_target = np.zeros((K, 2))
     lead = p.speed / p.accel            # start at rest at one end: the first switch comes `lead` early
     v_target[:, 1] = np.where(((t + lead) % period) < period / 2, p.speed, -p.speed)
-    v_d = _rate_limit(v_target, p.accel, T)
+    v_d = rate_limit(v_target, p.accel, T)
     pos = np.concatenate([[0.0], np.cumsum(v_d[:-1, 1]) * T])
     pos -= (pos.min() + pos.max()) / 2
     p_d = np.column_stack([np.full(K, p.line_x), p.line_y + pos])
@@ -202,7 +201,7 @@ def simulate_decoy(model: StateSpaceModel, runs: int = 20, seed: int = 0,
     """The line with the decoy for ``runs`` Monte Carlo runs (run r uses stream (seed, 0, 7, run_offset + r))."""
     if not isinstance(model, StateSpaceModel) or model.robot is None:
         raise ValueError("model: simulate_decoy needs the omni robot model (pk.omni_robot())")
-    if isinstance(runs, bool) or not isinstance(runs, (int, np.integer)) or runs < 1:
+    if not is_int(runs):
         raise ValueError(f"runs={runs!r} is not allowed: expected an integer >= 1")
     p = params or DecoyParams()
     if not isinstance(p, DecoyParams):

@@ -1,6 +1,6 @@
 r"""State-space models: the omni robot of the paper, and a linear-Gaussian model for testing.
 
-A :class:`StateSpaceModel` is what every filter consumes (DESIGN.md): the noise-free transition
+A :class:`StateSpaceModel` is what every filter consumes: the noise-free transition
 :math:`f(x, u)`, its Jacobian :math:`F = \partial f/\partial x`, the measurement function
 :math:`h(x)` with Jacobian :math:`H`, the additive noise covariances Q and R, the initial
 covariance P0, and which state and measurement components are angles (they are wrapped in every
@@ -86,6 +86,17 @@ class StateSpaceModel:
         if np.all((H == 0) | (H == 1)) and np.all(H.sum(axis=1) == 1) and np.all(H.sum(axis=0) <= 1):
             return tuple(int(i) for i in H.argmax(axis=1))
         return None
+
+    @property
+    def measured_index(self) -> slice | list | None:
+        """``measured_states`` as an index of the last axis: H x = x[..., index]. A slice (a view)
+        when the states are consecutive, else a list; None when H is not a selection."""
+        sel = self.measured_states
+        if sel is None:
+            return None
+        if sel == tuple(range(sel[0], sel[0] + len(sel))):
+            return slice(sel[0], sel[0] + len(sel))
+        return list(sel)
 
     def x0(self, y0: np.ndarray) -> np.ndarray:
         """Initial state estimate from the first measurement y0 (..., p)."""

@@ -125,3 +125,13 @@ def test_more_components_than_particles_raises():
     """components > particles is refused, naming both (each option's own range is a contract test)."""
     with pytest.raises(ValueError, match="gmsppf: option components=7 is not allowed: expected at most particles=5"):
         pk.make_filter("gmsppf", pk.omni_robot(), components=7, particles=5)
+
+
+def test_bank_filters_share_the_srukf_bank_and_keep_their_facts():
+    """SPPF and GMSPPF are SR-UKF banks; each still states its own registry facts and options."""
+    from paperkit.filters.bank import SRUKFBank
+    for cls in (pk.filters.SPPF, pk.filters.GMSPPF):
+        assert issubclass(cls, SRUKFBank)
+        for attr in ("name", "label", "family", "stream", "study_options", "cost", "OPTIONS"):
+            assert attr in vars(cls), (cls.__name__, attr)
+    assert not hasattr(SRUKFBank, "stream") or SRUKFBank.stream is None

@@ -16,7 +16,9 @@ from typing import Any, ClassVar
 import numpy as np
 
 from ..model import StateSpaceModel
+from ..validation import is_bool
 from . import gating
+from .linalg import wrap_angle
 
 __all__ = ["Filter", "FilterResult", "Option"]
 
@@ -172,7 +174,7 @@ class Filter:
                  **options):
         if not isinstance(model, StateSpaceModel):
             raise TypeError(f"model: expected a paperkit StateSpaceModel, got {type(model).__name__}")
-        if not isinstance(gate, (bool, np.bool_)):
+        if not is_bool(gate):
             raise ValueError(f"gate={gate!r} is not allowed: expected True or False")
         unknown = sorted(set(options) - set(self.OPTIONS))
         if unknown:
@@ -256,6 +258,15 @@ class Filter:
             out.append(self.mean(state))
         return out
 
+    def _f_iterated(self, x: np.ndarray, inputs: list[np.ndarray]):
+        """The means x pushed through the noise-free f with each input in turn: predict_mean_ahead
+        for a filter whose predicted mean is f of its mean (the EKF, DD1)."""
+        out = []
+        for u in inputs:
+            x = self.model.f(x, u)
+            out.append(x)
+        return out
+
     def innovation_distance(self, nu: np.ndarray, S: np.ndarray, aux) -> np.ndarray:
         """νᵀ S⁻¹ ν (R,) (the NIS and the IF's d_M); a filter that already holds S⁻¹ may override this."""
         return gating.mahalanobis_sq(nu, S)
@@ -312,7 +323,7 @@ class Filter:
             for i in self.model.obs_angles:
                 c = nu[:, i]
                 if not (-np.pi < c.min() and c.max() <= np.pi):    # False with NaN too
-                    nu[:, i] = _wrap(c)
+                    nu[:, i] = wrap_angle(c)
             d2 = self.innovation_distance(nu, S, aux)
             if have is None:
                 accept = d2 <= self.threshold if gate_on else _every(R)
@@ -478,17 +489,6 @@ def _every(R: int) -> np.ndarray:
 
 _EVERY: dict = {}
 _AHEAD_BLOCK = 1024     # runs × steps per block of the vectorized predictions (cache-sized)
-
-
-def _wrap(a):
-    """linalg.wrap_angle for a float array (the same values) with fewer calls, for the hot loop."""
-    r = np.remainder(a + np.pi, _TWO_PI) - np.pi             # in [−π, π)
-    if not r.min() > -np.pi:                                 # (True with NaN too)
-        r = np.where(r <= -np.pi, r + _TWO_PI, r)             # −π ↦ π
-    return np.where(np.abs(a) < np.pi, a, r)                   # |a| = π gives ±π ↦ π, as wrap_angle
-
-
-_TWO_PI = 2.0 * np.pi
 
 
 def _as_batch_rng(rng, R):

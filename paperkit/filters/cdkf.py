@@ -1,5 +1,5 @@
 r"""Central difference Kalman filter (CDKF) and its square-root form (SR-CDKF), ReBEL ``cdkf.m`` /
-``srcdkf.m`` (Ito & Xiong 2000; Nørgaard, Poulsen & Ravn 2000; ALGORITHMS.md §5).
+``srcdkf.m`` (Ito & Xiong 2000; Nørgaard, Poulsen & Ravn 2000).
 
 The central-difference point set (:class:`~paperkit.filters.sigma_points.CentralDifference`) over
 a mean :math:`\bar z` and a lower factor :math:`S_z` of dimension L is
@@ -47,6 +47,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from ..validation import is_real
 from .base import Filter, Option
 from .linalg import (cholesky_or_reset, reset_nonfinite, right_chol_solve, symmetrize, tria,
                      wrap_components)
@@ -55,12 +56,7 @@ from .sigma_points import CentralDifference
 __all__ = ["CDKF", "SRCDKF"]
 
 
-def _is_h(v) -> bool:
-    return (isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, (bool, np.bool_))
-            and math.isfinite(v) and v > 1)
-
-
-H_OPTION = Option(math.sqrt(3.0), _is_h, "a finite real number > 1",
+H_OPTION = Option(math.sqrt(3.0), lambda v: is_real(v) and v > 1, "a finite real number > 1",
                   "central-difference step h; √3 (h² = 3, the Gaussian kurtosis) in every ReBEL demo "
                   "and hard-coded in Kalmtool")
 
@@ -98,7 +94,6 @@ class _CentralDifferenceCore(Filter):
         n, p = m.n, m.p
         self._cd = CentralDifference(self.options["h"])
         h = self._cd.h
-        self._h = h
         self._c1, self._c2 = self._cd.c1, self._cd.c2
         self._Lx, self._Ly = n + n, n + p                      # n_v = n (additive process noise)
         self._Wx = self._cd.weights(self._Lx)                  # (2Lx+1,)
@@ -109,7 +104,6 @@ class _CentralDifferenceCore(Filter):
         self._hSwT = h * self._Sw.T
         self._S0 = np.linalg.cholesky(m.P0)
         self._Ht = m.H.T
-        self._ang = list(m.obs_angles)
 
     # ---- time update -----------------------------------------------------------------------
     def _time_update(self, x, S, u):

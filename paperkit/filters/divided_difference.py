@@ -1,5 +1,5 @@
 r"""Divided-difference filters DD1 and DD2 (Nørgaard, Poulsen & Ravn 2000; Kalmtool ``dd1.m`` /
-``dd2.m``; ALGORITHMS.md §6).
+``dd2.m``).
 
 Both are square-root filters built on Stirling's interpolation formula with step h (h² = 3).
 With the factor :math:`S_x` of the current estimate, every column j is perturbed in turn,
@@ -42,15 +42,16 @@ a nonlinear f (option ``factor``).
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, replace
 from typing import NamedTuple
 
 import numpy as np
 
+from ..validation import is_bool
 from .base import Filter, Option
 from .cdkf import H_OPTION
 from .linalg import reset_nonfinite, right_chol_solve, tria, wrap_components
+from .sigma_points import CentralDifference
 
 __all__ = ["DD1", "DD2"]
 
@@ -78,7 +79,7 @@ class _DividedDifference(Filter):
     second_order: bool = False
     OPTIONS = {
         "h": H_OPTION,
-        "linear_measurement": Option(True, lambda v: isinstance(v, (bool, np.bool_)), "True or False",
+        "linear_measurement": Option(True, is_bool, "True or False",
                                      "h(x) = Hx is linear: use H S̄x exactly (Kalmtool optpar.C)"),
         "factor": Option("upper", lambda v: v in ("upper", "lower"), "'upper' or 'lower'",
                          "'upper': Kalmtool's triag convention; 'lower': the QR/Cholesky factor of ReBEL"),
@@ -86,10 +87,10 @@ class _DividedDifference(Filter):
 
     def _configure(self):
         m = self.model
-        h = float(self.options["h"])
+        cd = CentralDifference(self.options["h"])
+        h = cd.h
         self._h, self._h2 = h, h * h
-        self._c1 = 1.0 / (2.0 * h)                       # Kalmtool scal1
-        self._c2 = math.sqrt(h * h - 1.0) / (2.0 * h * h)  # Kalmtool scal2
+        self._c1, self._c2 = cd.c1, cd.c2               # Kalmtool's scal1 = 1/(2h), scal2 = √(h²−1)/(2h²)
         self._tri = _triag_upper if self.options["factor"] == "upper" else tria
         # Kalmtool square-roots P0, Q, R by eigendecomposition; only Sv Svᵀ and Sw Swᵀ matter for
         # additive noise, so Cholesky factors serve; P0's factor is triangularized like Kalmtool's.
@@ -194,11 +195,7 @@ class DD1(_DividedDifference):
 
     def predict_mean_ahead(self, st, inputs):
         # DD1's predicted mean is f iterated on the mean (no mean correction): S is not needed
-        out, x = [], st.x
-        for u in inputs:
-            x = self.model.f(x, u)
-            out.append(x)
-        return out
+        return self._f_iterated(st.x, inputs)
 
 
 class DD2(_DividedDifference):

@@ -24,35 +24,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from .base import Filter, Option
-from .linalg import inv_small
+from .linalg import inv_small, symmetrize
 
-__all__ = ["EKF", "inverse"]
-
-
-def _adjugate_index():
-    # adj(S)[i, j] = C[j, i] = S[j+1, i+1] S[j+2, i+2] − S[j+1, i+2] S[j+2, i+1] (indices mod 3),
-    # as positions in the flattened 3×3 matrix
-    idx = np.zeros((4, 9), np.intp)
-    for i in range(3):
-        for j in range(3):
-            r1, r2, c1, c2 = (j + 1) % 3, (j + 2) % 3, (i + 1) % 3, (i + 2) % 3
-            idx[:, 3 * i + j] = (3 * r1 + c1, 3 * r2 + c2, 3 * r1 + c2, 3 * r2 + c1)
-    return idx
-
-
-_ADJ3 = _adjugate_index()
-
-
-def inverse(S: np.ndarray) -> np.ndarray:
-    """Batched inverse of small matrices (..., p, p): LAPACK for a handful, else the 3×3 adjugate
-    computed on the flattened matrices with one gather (≈ half the time of linalg.inv_small)."""
-    if S.shape[-1] != 3 or S.size <= 72:
-        return inv_small(S)
-    Sf = S.reshape(S.shape[:-2] + (9,))
-    t = Sf[..., _ADJ3]
-    adj = t[..., 0, :] * t[..., 1, :] - t[..., 2, :] * t[..., 3, :]
-    det = np.einsum("...i,...i->...", Sf[..., :3], adj[..., ::3])
-    return (adj / det[..., None]).reshape(S.shape)
+__all__ = ["EKF"]
 
 
 @dataclass
@@ -85,11 +59,7 @@ class EKF(Filter):
         else:
             self._jac = m.F
         self._H = m.H
-        self._I = np.eye(m.n)
-        sel = m.measured_states                  # H = rows of the identity: slice instead of multiply
-        if sel is not None and sel == tuple(range(sel[0], sel[0] + len(sel))):
-            sel = slice(sel[0], sel[0] + len(sel))   # a view instead of a gather
-        self._sel = None if sel is None else (sel if isinstance(sel, slice) else list(sel))
+        self._sel = m.measured_index             # H = rows of the identity: index instead of multiply
         self._Q, self._R = m.Q, m.R
         self._fF = m.f_and_F if self.options["jacobian"] == "full" else None
 
@@ -118,7 +88,7 @@ class EKF(Filter):
             PHt = st.P @ self._H.T
             S = self._H @ PHt + self._R
             y_hat = st.x @ self._H.T
-        return y_hat, S, (PHt, inverse(S))
+        return y_hat, S, (PHt, inv_small(S))
 
     def innovation_distance(self, nu, S, aux):
         return np.einsum("...i,...ij,...j->...", nu, aux[1], nu)
@@ -129,8 +99,7 @@ class EKF(Filter):
         x = st.x + np.einsum("...ij,...j->...i", K, nu)
         # P⁻ − K S Kᵀ = P⁻ − K H P⁻ = (I − KH) P⁻; H P⁻ = (P⁻Hᵀ)ᵀ up to rounding, and a row slice is contiguous
         HP = st.P[..., self._sel, :] if self._sel is not None else PHt.mT
-        P = st.P - K @ HP
-        P = 0.5 * (P + P.mT)                                         # symmetrize
+        P = symmetrize(st.P - K @ HP)
         if not accept.all():
             a = accept[:, None]
             x, P = np.where(a, x, st.x), np.where(a[..., None], P, st.P)
@@ -169,8 +138,4 @@ class EKF(Filter):
 
     def predict_mean_ahead(self, st, inputs):
         # the EKF's predicted mean is f iterated on the mean: the covariance is not needed
-        out, x = [], st.x
-        for u in inputs:
-            x = self.model.f(x, u)
-            out.append(x)
-        return out
+        return self._f_iterated(st.x, inputs)

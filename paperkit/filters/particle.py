@@ -12,7 +12,7 @@ the effective sample size :math:`N_{eff} = 1/\sum_i (w^{(i)})^2` falls below ``t
 cloud is resampled and the weights reset to 1/N. The estimate is the weighted mean
 :math:`\hat x_k = \sum_i w^{(i)} x^{(i)}`, taken after resampling (as ReBEL does).
 
-**The likelihood floor** (ReBEL adds 1e-99; ALGORITHMS.md §7). Weights live in the log domain and the
+**The likelihood floor** (ReBEL's ``pf.m`` adds 1e-99 to every particle's likelihood). Weights live in the log domain and the
 floor is applied as :math:`\log\ell = \operatorname{logaddexp}(\log\mathcal N, \log 10^{-99})`. A
 measurement far from every particle (an outlier metres away) then has ℓ = 1e-99 for *all*
 particles, so the normalized weights do not change: the floor is an implicit gate at about 22σ.
@@ -39,28 +39,13 @@ from typing import Any
 
 import numpy as np
 
+from ..validation import is_bool, is_int, is_ratio
 from .base import Filter, Option
-from .linalg import wrap_angle
+from .linalg import LOG_2PI, LOG_FLOOR, TWO_PI, symmetrize, wrap_angle
 from .resampling import SCHEMES, ancestors_flat, effective_sample_size, normalize_log_weights, resample
 
 __all__ = ["PF", "ParticleState", "LOG_FLOOR"]
 
-LOG_FLOOR = float(np.log(1e-99))          # ReBEL's likelihood floor, in the log domain
-_LOG2PI = float(np.log(2.0 * np.pi))
-_TWO_PI = 2.0 * np.pi
-
-
-def _is_int(v, lo=1):
-    return isinstance(v, (int, np.integer)) and not isinstance(v, (bool, np.bool_)) and v >= lo
-
-
-def _is_ratio(v):
-    return (isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, (bool, np.bool_))
-            and np.isfinite(v) and 0.0 < v <= 1.0)
-
-
-def _is_bool(v):
-    return isinstance(v, (bool, np.bool_))
 
 
 @dataclass
@@ -79,17 +64,23 @@ class GaussianLikelihood:
         self.H = np.asarray(model.H, float)
         L = np.linalg.cholesky(model.R)
         self.Linv_T = np.linalg.inv(L).T                  # d @ Linv_T = (L⁻¹ d)ᵀ
-        self.const = -np.sum(np.log(np.diag(L))) - 0.5 * model.p * _LOG2PI
+        self.const = -np.sum(np.log(np.diag(L))) - 0.5 * model.p * LOG_2PI
         self.angles = tuple(model.obs_angles)
         self.HT = self.H.T.copy()
 
     def __call__(self, y, X):
         """y (R, p), X (R, N, n) -> (R, N)."""
         d = y[:, None, :] - X @ self.HT
-        for a in self.angles:                  # wrap to [−π, π] (±π give the same density)
-            d[..., a] -= _TWO_PI * np.round(d[..., a] * (1.0 / _TWO_PI))
+        for a in self.angles:
+            _wrap_residual(d[..., a])
         z = d @ self.Linv_T
         return self.const - 0.5 * np.einsum("...i,...i->...", z, z)
+
+
+def _wrap_residual(d):
+    """Wrap the residual angles d in place to [−π, π] by the nearest multiple of 2π (±π both
+    occur; they give the same density, so the likelihoods need not pick one as wrap_angle does)."""
+    d -= TWO_PI * np.round(d * (1.0 / TWO_PI))
 
 
 def apply_floor(logl, floor: bool):
@@ -108,8 +99,7 @@ def weighted_cov(w, X, mean=None, angles=()):
     D = X - m[:, None, :]
     for a in angles:
         D[..., a] = wrap_angle(D[..., a])
-    P = np.swapaxes(D * w[..., None], -1, -2) @ D
-    return 0.5 * (P + np.swapaxes(P, -1, -2))
+    return symmetrize(np.swapaxes(D * w[..., None], -1, -2) @ D)
 
 
 def gather(X, idx):
@@ -168,8 +158,7 @@ def _cov_c(w, Xc, m):
     """Σ_i w_i (X_i − m)(X_i − m)ᵀ (R, n, n), symmetrized, for component-major particles."""
     D = Xc - m.T[:, :, None]                                  # (n, R, N)
     Dw = D * w
-    P = Dw.transpose(1, 0, 2) @ D.transpose(1, 2, 0)
-    return 0.5 * (P + np.swapaxes(P, -1, -2))
+    return symmetrize(Dw.transpose(1, 0, 2) @ D.transpose(1, 2, 0))
 
 
 class PF(Filter):
@@ -195,13 +184,13 @@ class PF(Filter):
     cost = 50
     uses_rng = True
     OPTIONS = {
-        "particles": Option(600, _is_int, "an integer >= 1", "number of particles N (paper §5: 600)"),
+        "particles": Option(600, is_int, "an integer >= 1", "number of particles N (paper §5: 600)"),
         "resampling": Option("residual", lambda v: v in SCHEMES, f"one of {SCHEMES}",
                              "resampling scheme (ReBEL: residual)"),
-        "resample_threshold": Option(1.0, _is_ratio, "a ratio N_eff/N in (0, 1]",
+        "resample_threshold": Option(1.0, is_ratio, "a ratio N_eff/N in (0, 1]",
                                      "resample when N_eff < threshold·N (Algorithm 2: 1.0, every step)"),
-        "floor": Option(True, _is_bool, "True or False", "ReBEL's 1e-99 likelihood floor"),
-        "predict_noise": Option(True, _is_bool, "True or False",
+        "floor": Option(True, is_bool, "True or False", "ReBEL's 1e-99 likelihood floor"),
+        "predict_noise": Option(True, is_bool, "True or False",
                                 "horizon predictions add process noise (True) or are noise-free"),
     }
 
@@ -271,7 +260,7 @@ class PF(Filter):
                 hx = t if hx is None else hx + t
             di = y[:, i, None] - hx
             if i in self._lik.angles:
-                di -= _TWO_PI * np.round(di * (1.0 / _TWO_PI))
+                _wrap_residual(di)
             d.append(di)
         q = None
         for i, terms in enumerate(self._z_terms):

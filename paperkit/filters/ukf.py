@@ -41,38 +41,25 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..validation import is_bool, is_real
 from .base import Filter, Option
-from .ekf import inverse
-from .linalg import cholesky_or_reset, cholupdate, right_chol_solve, tria, wrap_angle
+from .linalg import (cholesky_or_reset, cholupdate, inv_small, right_chol_solve, symmetrize, tria,
+                     wrap_components)
 from .sigma_points import ScaledUnscented
 
 __all__ = ["UKF", "SRUKF", "UKFState", "SRUKFState", "SRUKFStep"]
 
 
-def _real(v) -> bool:
-    return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, (bool, np.bool_)) \
-        and bool(np.isfinite(v))
-
-
 _OPTIONS = {
-    "alpha": Option(1.0, lambda v: _real(v) and v > 0, "a finite real number > 0",
+    "alpha": Option(1.0, lambda v: is_real(v) and v > 0, "a finite real number > 0",
                     "spread of the sigma points; 1 in ReBEL's state-estimation demos (demse1-5)"),
-    "beta": Option(2.0, _real, "a finite real number",
+    "beta": Option(2.0, is_real, "a finite real number",
                    "prior-knowledge weight; 2 (optimal for Gaussian priors) in ReBEL's demos"),
-    "kappa": Option(0.0, _real, "a finite real number with L + kappa > 0",
+    "kappa": Option(0.0, is_real, "a finite real number with L + kappa > 0",
                     "secondary scaling; 0 in ReBEL's demos"),
-    "augmented": Option(True, lambda v: isinstance(v, (bool, np.bool_)), "True or False",
+    "augmented": Option(True, is_bool, "True or False",
                         "True: ReBEL's augmented points over [x; v; w]; False: additive noise (FilterPy)"),
 }
-
-
-def _swap(A):
-    return A.mT
-
-
-def _sym(P):
-    """(P + Pᵀ)/2 without the argument checks of linalg.symmetrize (hot path)."""
-    return 0.5 * (P + P.mT)
 
 
 @dataclass
@@ -111,7 +98,12 @@ class SRUKFStep:
 
 
 class _Unscented(Filter):
-    """What the UKF and SR-UKF share: weights, the augmented point layout, the time propagation."""
+    """What the UKF and SR-UKF share: the point set they hold, the time propagation, the
+    measurement transform.
+
+    ``self.points`` is the :class:`~paperkit.filters.sigma_points.UnscentedPoints` of the options:
+    over [x; v; w] (noise factors √Q, √R) when ``augmented``, over x alone otherwise.
+    """
 
     OPTIONS = _OPTIONS
 
@@ -120,95 +112,52 @@ class _Unscented(Filter):
         n, p = m.n, m.p
         aug = bool(self.options["augmented"])
         L = n + n + p if aug else n
-        self._sp = sp = ScaledUnscented(self.options["alpha"], self.options["beta"], self.options["kappa"])
         if L + self.options["kappa"] <= 0:
             raise ValueError(f"{self.name}: option kappa={self.options['kappa']!r} is not allowed: "
                              f"expected L + kappa > 0 with L = {L} (augmented={aug})")
-        self._aug, self._L = aug, L
-        Wm, Wc = sp.weights(L)
-        self._Wm, self._Wc = np.array(Wm), np.array(Wc)
-        self._gamma = g = sp.gamma(L)
-        # the point offsets 0, +γ e_i, −γ e_i as a matrix: x ± γ S[:, i] = x + (G Sᵀ)_j exactly
-        # (the other terms of each sum are exact zeros)
-        self._G = np.concatenate([np.zeros((1, n)), g * np.eye(n), -g * np.eye(n)])
-        self._Wi = float(Wc[1])
-        self._sqrtWi = np.sqrt(self._Wi)
-        self._Wc0 = float(Wc[0])
-        self._sqrtWc0 = np.sqrt(abs(self._Wc0))
-        self._sign0 = 1 if self._Wc0 > 0 else -1
+        self._aug = aug
         self._S0 = np.linalg.cholesky(m.P0)
         self._Sq = np.linalg.cholesky(m.Q)
         self._Sr = np.linalg.cholesky(m.R)
+        su = ScaledUnscented(self.options["alpha"], self.options["beta"], self.options["kappa"])
+        self.points = su.point_set(n, (self._Sq, self._Sr) if aug else ())
+        Wc = self.points.Wc
+        self._sqrtWi = np.sqrt(float(Wc[1]))
+        self._Wc0 = float(Wc[0])
+        self._sqrtWc0 = np.sqrt(abs(self._Wc0))
+        self._sign0 = 1 if self._Wc0 > 0 else -1
         self._H = m.H
-        sel = m.measured_states                  # H = rows of the identity: slice instead of multiply
-        if sel is not None and tuple(sel) == tuple(range(sel[0], sel[0] + len(sel))):
-            sel = slice(sel[0], sel[0] + len(sel))
-        self._sel = None if sel is None else (sel if isinstance(sel, slice) else list(sel))
+        self._sel = m.measured_index             # H = rows of the identity: index instead of multiply
         self._obs_angles = tuple(m.obs_angles)
-        if aug:
-            # augmented point j uses state point idx[j]; Voff/Noff are its process/measurement noise
-            P = 2 * L + 1
-            idx = np.zeros(P, np.intp)
-            idx[1:n + 1] = np.arange(1, n + 1)
-            idx[L + 1:L + n + 1] = np.arange(n + 1, 2 * n + 1)
-            Voff = np.zeros((P, n))
-            Voff[n + 1:2 * n + 1] = g * self._Sq.T
-            Voff[L + n + 1:L + 2 * n + 1] = -g * self._Sq.T
-            Noff = np.zeros((P, p))
-            Noff[2 * n + 1:L + 1] = g * self._Sr.T
-            Noff[L + 2 * n + 1:] = -g * self._Sr.T
-            self._idx, self._Voff, self._Noff = idx, Voff, Noff
-            # the fast path: every augmented point is a state point plus a ± noise offset, so the
-            # weights of the points sharing a state point add up (bincount), and the ± noise offsets
-            # contribute exactly Q to P⁻ and R to P_yy (their cross terms cancel in pairs)
-            self._wm = np.bincount(idx, weights=self._Wm, minlength=2 * n + 1)
-            self._wc = np.bincount(idx, weights=self._Wc, minlength=2 * n + 1)
-        else:
-            self._idx = self._Voff = self._Noff = None
-            self._wm, self._wc = self._Wm, self._Wc
 
     # ---- shared pieces ----------------------------------------------------------------------------
-    def _points(self, x, S):
-        """The 2n+1 state points x, x ± γ S[:, i] (ReBEL order), shape (..., 2n+1, n)."""
-        return x[..., None, :] + self._G @ S.mT
-
     def _propagate(self, x, S, u):
-        """Time propagation of the points: (x⁻, X, dX) with X (..., 2L+1, n)."""
+        """Time propagation of the points: (x⁻, X, dX) with X (..., 2L+1, n).
+
+        f runs on the 2n+1 distinct state parts; augmented, point j then takes its state part's
+        image and adds its process-noise part (additive noise: the same as f on every point)."""
+        pts = self.points
         u = np.asarray(u, dtype=float)
-        Xs = self.model.f(self._points(x, S), u[..., None, :])
-        X = Xs[..., self._idx, :] + self._Voff if self._aug else Xs
-        xm = np.einsum("j,...jn->...n", self._Wm, X)
+        Xs = self.model.f(pts.state_points(x, S), u[..., None, :])
+        X = Xs[..., pts.index, :] + pts.noise[0] if self._aug else Xs
+        xm = pts.mean(X)
         return xm, X, X - xm[..., None, :]
 
     def _redraw(self, x, S):
         """Additive form: new points from (x⁻, S⁻) for the measurement update (as FilterPy)."""
-        X = self._points(x, S)
+        X = self.points.state_points(x, S)
         return X, X - x[..., None, :]
 
     def _meas_points(self, X):
         Y = self.model.h(X)
         if self._aug:
-            Y = Y + self._Noff
-        ym = np.einsum("j,...jp->...p", self._Wm, Y)
+            Y = Y + self.points.noise[1]
+        ym = self.points.mean(Y)
         dY = Y - ym[..., None, :]       # not wrapped: the state heading is continuous and h is linear, so these deviations never cross ±π; wrapping them would break once the spread itself exceeds π
         return ym, dY
 
-    def _wcov(self, dA, dB):
-        """Σ Wc_j dA_j dB_jᵀ over the points axis."""
-        return (_swap(dA) * self._Wc) @ dB
-
     def _resets0(self, x0):
         return np.zeros(x0.shape[:-1], int)
-
-
-def _wrap_cols(d, idx):
-    """Wrap the columns idx of d (a copy); a no-op copy when they already lie in (−π, π]."""
-    sub = d[..., idx]
-    if np.all(np.abs(sub) < np.pi):
-        return d
-    d = d.copy()
-    d[..., idx] = wrap_angle(sub)
-    return d
 
 
 class UKF(_Unscented):
@@ -236,7 +185,7 @@ class UKF(_Unscented):
     stream = 3
     cost = 7
     OPTIONS = {**_OPTIONS, "literal": Option(
-        False, lambda v: isinstance(v, (bool, np.bool_)), "True or False",
+        False, is_bool, "True or False",
         "True: every sigma point through f and h, as ReBEL and FilterPy compute them; False: the "
         "algebraically equal fast path (f on the distinct points, exact linear measurement transform)")}
 
@@ -276,19 +225,21 @@ class UKF(_Unscented):
         else:
             S, _, resets = self._factor(st.P, resets)
         if not self._literal:
-            # fast path: f on the 2n+1 distinct state points with the aggregated weights
+            # fast path: f on the 2n+1 distinct state points with their summed weights; the ± noise
+            # parts of the augmented points contribute exactly Q (their cross terms cancel in pairs)
+            pts = self.points
             u = np.asarray(u, dtype=float)
-            Xs = self.model.f(self._points(st.x, S), u[..., None, :])
-            xm = self._wm @ Xs
+            Xs = self.model.f(pts.state_points(st.x, S), u[..., None, :])
+            xm = pts.wm @ Xs
             dX = Xs - xm[..., None, :]
-            Pm = (dX.mT * self._wc) @ dX
+            Pm = (dX.mT * pts.wc) @ dX
             Pm += self._Q
-            return UKFState(x=xm, P=_sym(Pm), resets=resets)
+            return UKFState(x=xm, P=symmetrize(Pm), resets=resets)
         xm, X, dX = self._propagate(st.x, S, u)
-        Pm = self._wcov(dX, dX)
+        Pm = self.points.covariance(dX, dX)
         if self._aug:
-            return UKFState(x=xm, P=_sym(Pm), resets=resets, X=X, dX=dX)
-        Pm = _sym(Pm + self.model.Q)
+            return UKFState(x=xm, P=symmetrize(Pm), resets=resets, X=X, dX=dX)
+        Pm = symmetrize(Pm + self.model.Q)
         Sm, Pm, resets = self._factor(Pm, resets)
         X, dX = self._redraw(xm, Sm)
         return UKFState(x=xm, P=Pm, resets=resets, S=Sm, X=X, dX=dX)
@@ -306,18 +257,18 @@ class UKF(_Unscented):
             else:
                 H = self._H
                 Pxy = P @ H.T
-                Pyy = _sym(H @ Pxy + self.model.R)
+                Pyy = symmetrize(H @ Pxy + self.model.R)
                 y_hat = st.x @ H.T
-            return y_hat, Pyy, (Pxy, inverse(Pyy))
+            return y_hat, Pyy, (Pxy, inv_small(Pyy))
         if st.X is None:
             raise ValueError(f"{self.name}: moments() needs a predicted state (call predict first)")
         ym, dY = self._meas_points(st.X)
-        Pyy = self._wcov(dY, dY)
+        Pyy = self.points.covariance(dY, dY)
         if not self._aug:
             Pyy = Pyy + self.model.R
-        Pyy = _sym(Pyy)
-        Pxy = self._wcov(st.dX, dY)
-        return ym, Pyy, (Pxy, inverse(Pyy))
+        Pyy = symmetrize(Pyy)
+        Pxy = self.points.covariance(st.dX, dY)
+        return ym, Pyy, (Pxy, inv_small(Pyy))
 
     def innovation_distance(self, nu, S, aux):
         return np.einsum("...i,...ij,...j->...", nu, aux[1], nu)
@@ -327,13 +278,13 @@ class UKF(_Unscented):
             ym, _, aux = self.moments(st)
             nu = y - ym
             if self._obs_angles:
-                nu = _wrap_cols(nu, self._obs_angles)
+                nu = wrap_components(nu, self._obs_angles)
         Pxy, Pyy_inv = aux
         K = Pxy @ Pyy_inv                                      # Pxy Pyy⁻¹
         x = st.x + np.einsum("...ij,...j->...i", K, nu)
         # P⁻ − K Pyy Kᵀ = P⁻ − K Pxyᵀ; in the fast path Pxyᵀ = H P⁻ up to rounding, a contiguous row slice
         PyxT = st.P[..., self._sel, :] if (self._sel is not None and not self._literal) else Pxy.mT
-        P = _sym(st.P - K @ PyxT)
+        P = symmetrize(st.P - K @ PyxT)
         accept = np.asarray(accept, bool)
         if not accept.all():
             a = accept[..., None]
@@ -351,8 +302,9 @@ class SRUKF(_Unscented):
     """Square-root unscented Kalman filter (ReBEL ``srukf.m``); the same options as :class:`UKF`.
 
     Works on any leading batch shape (..., n). Besides the Filter contract it offers
-    :meth:`time_update` and :meth:`step` (one ungated time + measurement update) for the SPPF and
-    GMSPPF, which run one SR-UKF per particle; a model with other Q, R is made with
+    :meth:`time_update` and :meth:`time_update_mean` (the SPPF's and GMSPPF's horizon predictions,
+    which iterate one SR-UKF per particle or component) and :meth:`step` (one ungated time +
+    measurement update); a model with other Q, R is made with
     ``dataclasses.replace(model, Q=..., R=...)``.
 
     Defaults as :class:`UKF`: α = 1, β = 2, κ = 0 (ReBEL demos), ``augmented=True`` (ReBEL).
@@ -373,7 +325,7 @@ class SRUKF(_Unscented):
     def _time(self, x, S, u):
         """x⁻, S⁻, the measurement points X, dX, and the reset mask (failed S⁻ downdate)."""
         xm, X, dX = self._propagate(x, S, u)
-        M = self._sqrtWi * _swap(dX[..., 1:, :])                              # (..., n, 2L)
+        M = self._sqrtWi * dX[..., 1:, :].mT                                  # (..., n, 2L)
         if not self._aug:
             M = np.concatenate([M, np.broadcast_to(self._Sq, M.shape[:-1] + (self.model.n,))], axis=-1)
         Sm = tria(M)
@@ -390,7 +342,7 @@ class SRUKF(_Unscented):
     def _measurement(self, X, dX):
         """ŷ, Sy, Pxy and the mask where the Sy downdate (Wc0 < 0) failed."""
         ym, dY = self._meas_points(X)
-        M = self._sqrtWi * _swap(dY[..., 1:, :])                              # (..., p, 2L)
+        M = self._sqrtWi * dY[..., 1:, :].mT                                  # (..., p, 2L)
         if not self._aug:
             M = np.concatenate([M, np.broadcast_to(self._Sr, M.shape[:-1] + (self.model.p,))], axis=-1)
         Sy = tria(M)
@@ -399,7 +351,7 @@ class SRUKF(_Unscented):
             Sy1, ok = cholupdate(Sy, self._sqrtWc0 * dY[..., 0, :], self._sign0)
             failed = ~ok                      # fallback: keep the outer-point factor, count a reset
             Sy = Sy1
-        Pxy = self._wcov(dX, dY)
+        Pxy = self.points.covariance(dX, dY)
         return ym, Sy, Pxy, failed
 
     def _update(self, x, Sm, Pxy, Sy, nu):
@@ -414,13 +366,17 @@ class SRUKF(_Unscented):
 
     def _nu(self, y, ym):
         nu = np.asarray(y, dtype=float) - ym
-        return _wrap_cols(nu, self._obs_angles) if self._obs_angles else nu
+        return wrap_components(nu, self._obs_angles) if self._obs_angles else nu
 
     # ---- public batch API (SPPF / GMSPPF) ---------------------------------------------------------
     def time_update(self, x, S, u):
         """x⁻, S⁻ from x (..., n), lower S (..., n, n), u broadcastable to (..., m)."""
         xm, Sm, _, _, _ = self._time(np.asarray(x, float), np.asarray(S, float), u)
         return xm, Sm
+
+    def time_update_mean(self, x, S, u):
+        """x⁻ alone (the time update without its factor) from x (..., n), lower S (..., n, n)."""
+        return self._propagate(np.asarray(x, float), np.asarray(S, float), u)[0]
 
     def step(self, x, S, y, u):
         """One ungated time + measurement update on a batch: ``(x_post, S_post, info)``.
@@ -445,7 +401,7 @@ class SRUKF(_Unscented):
         if st.X is None:
             raise ValueError(f"{self.name}: moments() needs a predicted state (call predict first)")
         ym, Sy, Pxy, failed = self._measurement(st.X, st.dX)
-        return ym, Sy @ _swap(Sy), (Pxy, Sy, failed)
+        return ym, Sy @ Sy.mT, (Pxy, Sy, failed)
 
     def correct(self, st, y, nu, aux, accept):
         if aux is None or nu is None:
@@ -462,4 +418,4 @@ class SRUKF(_Unscented):
         return st.x
 
     def covariance(self, st):
-        return st.S @ _swap(st.S)
+        return st.S @ st.S.mT
