@@ -1,0 +1,315 @@
+"""Independent checks: metrics, moments and the gate against hand-computed cases or other libraries.
+
+Each test computes what it expects without the code it checks (by hand, with explicit loops, or
+with scipy), so a wrong horizon alignment, a missing 1/√n, a dropped mixture term or a shifted gate
+boundary fails here even where the filters' own cross-checks agree with each other.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy import stats
+
+import paperkit as pk
+from paperkit import metrics
+from paperkit.filters import REGISTRY, gating
+from paperkit.filters.sppf import bank_moments, mixture_moments
+from paperkit.filters.ukf import SRUKFState
+from paperkit.rng import BatchRNG, spawn_streams
+
+TWO_PI = 2 * math.pi
+
+
+# ---- metrics.rmse: the horizon alignment and the heading wrap -------------------------------------
+def _rmse_case():
+    """Two runs, K = 6 steps, horizon h = 2, with prediction errors set by hand.
+
+    The truth moves 1 m in x and 2 m in y per step, so comparing pred[k] with any frame other than
+    k + h adds a whole step of displacement to every error. Run 0's heading truth at k + h = 3 is
+    3.1 rad and its prediction −3.1 rad: the raw difference −6.2 wraps to 2π − 6.2 ≈ 0.083 rad.
+    """
+    K, h = 6, 2
+    truth = np.zeros((2, K, 3))
+    truth[..., 0] = np.arange(K)
+    truth[..., 1] = 2.0 * np.arange(K)
+    truth[0, 3, 2] = 3.1
+    dpos = {0: [(3.0, 4.0), (0.0, 1.0), (6.0, 8.0), (0.0, 0.0)],        # norms 5, 1, 10, 0
+            1: [(1.0, 0.0), (1.0, 0.0), (1.0, 0.0), (1.0, 0.0)]}        # norms 1, 1, 1, 1
+    dth = {0: [0.1, -6.2, -0.2, 0.0], 1: [0.0, 0.0, 0.0, 0.3]}
+    pred = np.full((2, K, 3), np.nan)          # as Filter.run: NaN past the end of the data
+    for r in (0, 1):
+        for k in range(K - h):
+            pred[r, k, :2] = truth[r, k + h, :2] + dpos[r][k]
+            pred[r, k, 2] = truth[r, k + h, 2] + dth[r][k]
+    want_pos = [math.sqrt((25 + 1 + 100 + 0) / 4), 1.0]
+    want_head = [math.sqrt((0.1**2 + (TWO_PI - 6.2) ** 2 + 0.2**2) / 4), math.sqrt(0.3**2 / 4)]
+    return pred, truth, h, want_pos, want_head
+
+
+def test_rmse_hand_case_horizon_alignment_and_heading_wrap():
+    """metrics.rmse compares the prediction made at k with the truth at k + h (not k + h ± 1), skips
+    the h NaN predictions past the end, wraps the heading error (−6.2 rad ↦ 2π − 6.2) and returns
+    one RMSE per run: position √(126/4) and 1 m, heading as computed by hand."""
+    pred, truth, h, want_pos, want_head = _rmse_case()
+    pos, head = metrics.rmse(pred, truth, h)
+    assert pos.shape == head.shape == (2,)
+    np.testing.assert_allclose(pos, want_pos, rtol=1e-12)
+    np.testing.assert_allclose(head, want_head, rtol=1e-12)
+
+
+def test_prediction_errors_hand_case():
+    """metrics.prediction_errors returns K − h per-step errors: the position norms 5, 1, 10, 0 and
+    the wrapped heading errors of run 0 of the hand case."""
+    pred, truth, h, _, _ = _rmse_case()
+    e_pos, e_th = metrics.prediction_errors(pred, truth, h)
+    assert e_pos.shape == (2, 4)
+    np.testing.assert_allclose(e_pos[0], [5, 1, 10, 0], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(e_th[0], [0.1, TWO_PI - 6.2, -0.2, 0.0], rtol=0, atol=1e-12)
+
+
+def test_rmse_horizon_zero_is_the_filtering_error():
+    """Horizon 0 compares pred[k] with truth[k] over all K steps (no shift, nothing dropped)."""
+    truth = np.zeros((1, 3, 3))
+    pred = truth.copy()
+    pred[0, :, 0] = [3.0, 0.0, 0.0]
+    pos, head = metrics.rmse(pred, truth, 0)
+    np.testing.assert_allclose(pos, [math.sqrt(9 / 3)])
+    np.testing.assert_allclose(head, [0.0])
+
+
+# ---- metrics.mean_ci against scipy -------------------------------------------------------------
+@pytest.mark.parametrize("n", [2, 5, 30])
+@pytest.mark.parametrize("confidence", [0.9, 0.95, 0.99])
+def test_mean_ci_equals_scipy_t_interval(n, confidence):
+    """The (mean, half-width) of metrics.mean_ci equal the centre and half the length of
+    scipy.stats.t.interval(confidence, n − 1, loc=mean, scale=s/√n) over axis 0 and over axis 1."""
+    rng = np.random.default_rng(n)
+    v = rng.normal(2.0, 3.0, size=(n, 4))
+    for axis in (0, 1):
+        vv = v if axis == 0 else v.T
+        mean, half = metrics.mean_ci(vv, confidence, axis=axis)
+        for j in range(4):
+            col = v[:, j]
+            lo, hi = stats.t.interval(confidence, n - 1, loc=col.mean(), scale=stats.sem(col))
+            assert mean[j] == pytest.approx((lo + hi) / 2, rel=1e-12)
+            assert half[j] == pytest.approx((hi - lo) / 2, rel=1e-12)
+
+
+def test_mean_ci_hand_case_and_single_value():
+    """Values 1, 2, 3: mean 2, s = 1, half-width t_0.975,2 · 1/√3 = 4.302653 / 1.732051 = 2.484138;
+    one value has no interval (NaN)."""
+    mean, half = metrics.mean_ci([1.0, 2.0, 3.0])
+    assert mean == 2.0 and half == pytest.approx(2.484138, abs=1e-6)
+    m1, h1 = metrics.mean_ci([[5.0, 6.0]])
+    np.testing.assert_array_equal(m1, [5.0, 6.0])
+    assert np.isnan(h1).all()
+
+
+# ---- NEES, NIS and the χ² bounds on hand cases -----------------------------------------------------
+def test_nees_hand_case_with_wrapped_heading():
+    """e = (1, 2, −0.2) with P = diag(1, 4, 0.04) gives 1 + 1 + 1 = 3: the heading error of
+    (π − 0.1) − (−π + 0.1) wraps to −0.2. A correlated P = [[2, 1], [1, 2]] with e = (1, 1) gives
+    eᵀP⁻¹e = 2/3; ``components`` selects the sub-state first."""
+    x_true = np.array([[[0.0, 0.0, -math.pi + 0.1]]])
+    x_est = np.array([[[1.0, 2.0, math.pi - 0.1]]])
+    P = np.diag([1.0, 4.0, 0.04])[None, None]
+    np.testing.assert_allclose(metrics.nees(x_est, P, x_true), [[3.0]], rtol=1e-12)
+    x_est2 = np.array([[[1.0, 1.0, 5.0]]])
+    P2 = np.array([[2.0, 1.0, 0.0], [1.0, 2.0, 0.0], [0.0, 0.0, 1e-6]])[None, None]
+    got = metrics.nees(x_est2, P2, np.zeros((1, 1, 3)), angles=(), components=(0, 1))
+    np.testing.assert_allclose(got, [[2.0 / 3.0]], rtol=1e-12)
+
+
+def test_nis_hand_case_on_the_linear_model():
+    """FilterResult.nis at k = 1 of the linear model: x0 = (y0, 0, 0), P0 = diag(r², r², 1, 1), u = 0,
+    so ŷ = y0 and S = (2r² + T² + q²T⁴/4 + 10⁻⁶) I. With ν = (0.3, 0.4), NIS = 0.25 / s."""
+    m = pk.linear_gaussian_model(T=0.1, q=0.5, r=0.2)
+    y = np.array([[[1.0, -2.0], [1.3, -1.6]]])
+    s = 2 * 0.2**2 + 0.1**2 + 0.5**2 * 0.1**4 / 4 + 1e-6
+    for name in ("ekf", "ukf", "cdkf"):
+        res = pk.make_filter(name, m).run(y, np.zeros((2, 2)), horizons=())
+        assert np.isnan(res.nis[0, 0])
+        assert res.nis[0, 1] == pytest.approx(0.25 / s, rel=1e-9), name
+
+
+def test_chi2_bounds_table_values():
+    """Bounds of the run-average of R χ²_dof variables are χ²_(R·dof) quantiles / R; table values:
+    χ²_3 (2.5%, 97.5%) = (0.2158, 9.348); χ²_20 = (9.591, 34.170), so dof 2, 10 runs: (0.9591, 3.4170)."""
+    lo, hi = metrics.chi2_bounds(3, 1)
+    assert (lo, hi) == (pytest.approx(0.2158, abs=1e-4), pytest.approx(9.348, abs=1e-3))
+    lo, hi = metrics.chi2_bounds(2, 10)
+    assert (lo, hi) == (pytest.approx(0.9591, abs=1e-4), pytest.approx(3.4170, abs=1e-4))
+
+
+def test_consistency_hand_case():
+    """Run-averaged values 1, 3, 10 (the NaN skipped) against the χ²_6/2 bounds (0.62, 7.22): two of
+    three inside; the mean is 14/3."""
+    v = np.array([[1.0, 3.0, 10.0], [1.0, np.nan, 10.0]])
+    c = metrics.consistency(v, dof=3)
+    assert c["lower"] == pytest.approx(stats.chi2.ppf(0.025, 6) / 2)
+    assert c["inside"] == pytest.approx(2 / 3) and c["mean"] == pytest.approx(14 / 3)
+
+
+# ---- the SPPF and GMSPPF bank moments with several particles / components ---------------------------
+def _reference_bank(flt, x_prev, S_prev, w, u):
+    """The moment-matched predictive measurement density of a weighted bank, one member at a time:
+    each member's own SR-UKF time update and moments, then ŷ = Σ w_i ŷ_i and
+    S = Σ w_i (S_i + (ŷ_i − ŷ)(ŷ_i − ŷ)ᵀ), with explicit loops."""
+    R, M, n = x_prev.shape
+    p = flt.model.p
+    y_hat, S = np.zeros((R, p)), np.zeros((R, p, p))
+    for r in range(R):
+        ys, Ss = [], []
+        for i in range(M):
+            one = flt.ukf.predict(SRUKFState(x=x_prev[r, i][None], S=S_prev[r, i][None],
+                                             resets=np.zeros(1, int)), u[r][None])
+            yi, Si, _ = flt.ukf.moments(one)
+            ys.append(yi[0])
+            Ss.append(Si[0])
+        ybar = sum(w[r, i] * ys[i] for i in range(M))
+        y_hat[r] = ybar
+        S[r] = sum(w[r, i] * (Ss[i] + np.outer(ys[i] - ybar, ys[i] - ybar)) for i in range(M))
+    return y_hat, S
+
+
+def _spread_share(flt, x_prev, S_prev, w, u):
+    """How much of the reference S's trace the spread of the member means makes up (must be > 0)."""
+    y_ref, S_ref = _reference_bank(flt, x_prev, S_prev, w, u)
+    R, M, n = x_prev.shape
+    within = np.zeros_like(S_ref)
+    for r in range(R):
+        for i in range(M):
+            one = flt.ukf.predict(SRUKFState(x=x_prev[r, i][None], S=S_prev[r, i][None],
+                                             resets=np.zeros(1, int)), u[r][None])
+            within[r] += w[r, i] * flt.ukf.moments(one)[1][0]
+    return 1 - np.trace(within, axis1=-2, axis2=-1) / np.trace(S_ref, axis1=-2, axis2=-1)
+
+
+def _robot_data(runs=2, steps=8, seed=3):
+    m = pk.omni_robot()
+    return m, pk.simulate(m, 2, runs=runs, seed=seed, steps=steps)
+
+
+def test_sppf_bank_moments_several_particles():
+    """SPPF with 6 particles of unequal weight (no resampling, so the sampled points differ): the gate's
+    ŷ and S (SPPF.moments, bank_moments) equal the explicit weighted mixture of every particle's own
+    SR-UKF moments, including the covariance of the particle means ŷ_i (a few % of S here)."""
+    m, sim = _robot_data()
+    R = 2
+    flt = pk.make_filter("sppf", m, particles=6, resample_threshold=1e-9)
+    st = flt.initialize(m.x0(sim.y[:, 0]), BatchRNG([spawn_streams(4, r) for r in range(R)]))
+    for k in range(1, 6):
+        u = np.broadcast_to(sim.u[k - 1], (R, 3))
+        prev = st
+        st = flt.predict(st, u)
+        y_hat, S, aux = flt.moments(st)
+        y_ref, S_ref = _reference_bank(flt, prev.x, prev.S, prev.w, u)
+        np.testing.assert_allclose(y_hat, y_ref, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(S, S_ref, rtol=1e-9, atol=1e-15)
+        if k >= 3:
+            assert np.all(_spread_share(flt, prev.x, prev.S, prev.w, u) > 1e-3)
+            assert np.ptp(prev.w, axis=1).min() > 1e-3          # the weights are not uniform
+        st = flt.correct(st, sim.y[:, k], None, aux, np.ones(R, bool))
+
+
+def test_gmsppf_bank_moments_several_components():
+    """GMSPPF with 3 components (EM-fitted, unequal weights and means): GMSPPF.moments equals the
+    explicit α-weighted mixture of every component's SR-UKF moments plus the spread of the ŷ_g."""
+    m, sim = _robot_data()
+    R = 2
+    flt = pk.make_filter("gmsppf", m, components=3, particles=200)
+    st = flt.initialize(m.x0(sim.y[:, 0]), BatchRNG([spawn_streams(6, r) for r in range(R)]))
+    for k in range(1, 4):
+        u = np.broadcast_to(sim.u[k - 1], (R, 3))
+        prev = st
+        st = flt.predict(st, u)
+        y_hat, S, aux = flt.moments(st)
+        y_ref, S_ref = _reference_bank(flt, prev.mu, prev.S, prev.alpha, u)
+        np.testing.assert_allclose(y_hat, y_ref, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(S, S_ref, rtol=1e-9, atol=1e-15)
+        assert np.all(_spread_share(flt, prev.mu, prev.S, prev.alpha, u) > 1e-3)
+        st = flt.correct(st, sim.y[:, k], None, aux, np.ones(R, bool))
+
+
+def test_mixture_moments_explicit():
+    """mixture_moments(w, μ, C) = (Σ w_i μ_i, Σ w_i (C_i + (μ_i − μ̄)(μ_i − μ̄)ᵀ)) on random inputs,
+    computed with loops; the mean spread is a large part of the covariance here."""
+    rng = np.random.default_rng(11)
+    R, M, d = 3, 5, 3
+    w = rng.random((R, M))
+    w /= w.sum(axis=1, keepdims=True)
+    mu = rng.normal(0, 2, (R, M, d))
+    A = rng.normal(size=(R, M, d, d))
+    C = A @ np.swapaxes(A, -1, -2) + 0.1 * np.eye(d)
+    mean, cov = mixture_moments(w, mu, C)
+    for r in range(R):
+        mb = sum(w[r, i] * mu[r, i] for i in range(M))
+        cb = sum(w[r, i] * (C[r, i] + np.outer(mu[r, i] - mb, mu[r, i] - mb)) for i in range(M))
+        np.testing.assert_allclose(mean[r], mb, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(cov[r], cb, rtol=1e-12, atol=1e-12)
+
+
+def test_bank_moments_is_the_mixture_of_the_inner_moments():
+    """bank_moments on a stand-in bank with given ŷ_i and S_y,i (no filter): the moment-matched mixture."""
+    rng = np.random.default_rng(5)
+    R, M, p = 2, 4, 3
+    ym = rng.normal(size=(R * M, p))
+    Sy = np.tril(rng.normal(size=(R * M, p, p))) + 2 * np.eye(p)
+    w = rng.random((R, M))
+    w /= w.sum(axis=1, keepdims=True)
+
+    class Bank:
+        def _inner_moments(self, st):
+            return ym, (None, Sy, None)
+
+    y_hat, S, aux = bank_moments(Bank(), None, w)
+    assert aux[0] is ym
+    for r in range(R):
+        ys = ym.reshape(R, M, p)[r]
+        Cs = (Sy @ np.swapaxes(Sy, -1, -2)).reshape(R, M, p, p)[r]
+        yb = w[r] @ ys
+        Sb = sum(w[r, i] * (Cs[i] + np.outer(ys[i] - yb, ys[i] - yb)) for i in range(M))
+        np.testing.assert_allclose(y_hat[r], yb, rtol=1e-12)
+        np.testing.assert_allclose(S[r], Sb, rtol=1e-12)
+
+
+# ---- the gate boundary: d² = τ is accepted ------------------------------------------------------------
+def test_gating_gate_accepts_at_the_threshold():
+    """gating.gate accepts d_M = τ exactly (the IF rejects only d_M > τ) and rejects the next float below τ."""
+    nu = np.array([[0.3, -0.2, 0.1]])
+    S = np.array([[[0.5, 0.1, 0.0], [0.1, 0.4, 0.05], [0.0, 0.05, 0.2]]])
+    d2 = gating.mahalanobis_sq(nu, S)
+    accept, got = gating.gate(nu, S, float(d2[0]))
+    assert got[0] == d2[0] and accept[0]
+    assert not gating.gate(nu, S, float(np.nextafter(d2[0], 0)))[0][0]
+
+
+def _boundary_runs(name, y, u, tau):
+    kw = {"particles": 50} if name in ("pf", "gmsppf") else {"particles": 3} if name == "sppf" else {}
+    flt = pk.make_filter(name, pk.omni_robot(), gate=True, gate_threshold=tau, **kw)
+    return flt.run(y, u, horizons=(), rng=7)
+
+
+@pytest.mark.parametrize("name", list(REGISTRY))
+@pytest.mark.parametrize("missing", [False, True], ids=["all-measured", "one-run-missing"])
+def test_run_loop_accepts_a_measurement_exactly_at_the_threshold(name, missing):
+    """Filter.run gates with d² ≤ τ: with τ set (gate_threshold=) to the d² that the filter itself
+    computes for run 0 at k = 1, that measurement is accepted; with τ one float lower it is rejected.
+    Both branches of the loop: every run measured, and another run with a missing frame."""
+    m, sim = _robot_data(runs=2, steps=3, seed=5)
+    y = sim.y.copy()
+    if missing:
+        y[1, 1] = np.nan
+    probe = _boundary_runs(name, y, sim.u, 1e300)               # the same path, nothing rejected
+    d2 = probe.nis[0, 1]
+    assert np.isfinite(d2) and not probe.rejected.any()
+    at = _boundary_runs(name, y, sim.u, float(d2))
+    assert at.nis[0, 1] == d2                                   # the same number, bit for bit
+    assert not at.rejected[0, 1]
+    below = _boundary_runs(name, y, sim.u, float(np.nextafter(d2, 0)))
+    assert below.rejected[0, 1]
+    if missing:
+        assert not at.rejected[1, 1] and not below.rejected[1, 1] and at.missing[1, 1]
