@@ -23,26 +23,30 @@ def _values(rng):
     return {s: float(v) for s, v in zip(PARAMETER_SYMBOLS, rng.uniform(0.2, 3.0, len(PARAMETER_SYMBOLS)))}
 
 
-@pytest.mark.parametrize("name", ["f", "F", "A", "B"])
+@pytest.mark.parametrize("name", ["f", "F", "A", "B", "f_and_F"])
 def test_generated_matches_lambdify(name):
-    """Every generated function equals a fresh sympy.lambdify of the derivation on batched inputs."""
+    """Every generated function equals a fresh sympy.lambdify of the derivation on batched inputs
+    (f_and_F, which the EKF calls, returns f and F in one call: both are compared)."""
     d = derive()
     rng = np.random.default_rng(1)
     vals = _values(rng)
-    expr = {"f": d.f, "F": d.F, "A": d.A, "B": d.B}[name]
-    ref = sp.lambdify((list(STATE), list(INPUT)), expr.subs(vals), "numpy")
+    exprs = {"f": [d.f], "F": [d.F], "A": [d.A], "B": [d.B], "f_and_F": [d.f, d.F]}[name]
+    refs = [sp.lambdify((list(STATE), list(INPUT)), e.subs(vals), "numpy") for e in exprs]
     x = rng.normal(size=(4, 5, 6))
     u = rng.normal(size=(4, 5, 3))
     kw = dict(zip(["m", "I0", "L", "r", "N", "J0", "K_T", "K_G", "R_a", "b0", "T"],
                   [vals[s] for s in PARAMETER_SYMBOLS]))
     fn = getattr(gen, name)
-    args = {"f": (x, u), "F": (x,), "A": (x,), "B": ()}[name]
-    got = fn(*args, **kw)
-    for idx in np.ndindex(4, 5):
-        want = np.array(ref(x[idx], u[idx]), dtype=float)
-        want = want.reshape(-1) if name == "f" else want
-        g = got if name == "B" else got[idx]
-        np.testing.assert_allclose(g, want, rtol=1e-12, atol=1e-12)
+    args = {"f": (x, u), "F": (x,), "A": (x,), "B": (), "f_and_F": (x, u)}[name]
+    out = fn(*args, **kw)
+    outs = list(out) if name == "f_and_F" else [out]
+    assert len(outs) == len(refs)
+    for got, ref, expr in zip(outs, refs, exprs):
+        for idx in np.ndindex(4, 5):
+            want = np.array(ref(x[idx], u[idx]), dtype=float)
+            want = want.reshape(-1) if expr.shape[1] == 1 else want
+            g = got if name == "B" else got[idx]
+            np.testing.assert_allclose(g, want, rtol=1e-12, atol=1e-12)
 
 
 def test_jacobian_is_derivative_of_f():
