@@ -41,14 +41,17 @@ def test_sppf_one_particle_proposal_is_its_srukf():
 
 
 def test_gmsppf_one_component_tracks_like_the_srukf():
-    """GMSPPF with G = 1 on outlier-free data: position RMSE within 20% of the SR-UKF's."""
+    """GMSPPF with G = 1 on outlier-free data: position RMSE within 2.5% of the SR-UKF's."""
     m, sim = _clean(steps=120, runs=6)
     rmse = {}
     for name, kw in (("gmsppf", dict(components=1, particles=300)), ("srukf", {})):
         res = pk.make_filter(name, m, **kw).run(sim.y, sim.u, horizons=(), rng=1)
         e = res.x[:, 1:, :2] - sim.x_true[:, 1:, :2]
         rmse[name] = np.sqrt(np.mean(np.sum(e ** 2, axis=-1)))
-    assert abs(rmse["gmsppf"] / rmse["srukf"] - 1) < 0.2, rmse
+    # one component is the SR-UKF posterior re-estimated from 300 importance-weighted particles: over
+    # data seeds 1-6 x filter seeds 1-3 the ratio lies in 0.995-1.009 (Monte Carlo noise of ~0.5%),
+    # so 2.5% leaves room for other streams and still fails a filter that does not follow its SR-UKF
+    assert abs(rmse["gmsppf"] / rmse["srukf"] - 1) < 0.025, rmse
 
 
 def test_gmsppf_weighted_em_tracks_too():
