@@ -1,24 +1,36 @@
-"""paperkit/paper.py against the paper's LaTeX source: every published value and rank."""
+"""paperkit/paper.py against the paper's LaTeX source: every published value and rank.
 
+The source is ``shared/paper/`` beside the repository (as in CI). Without it these tests skip, except
+when the environment variable ``CI`` is set: there shared/ is always laid beside the clone, so a
+missing source is an error, not a reason to test nothing.
+"""
+
+import os
 import re
 from pathlib import Path
 
 import pytest
 
-import paperkit
 from paperkit import paper
 
 TEX = "robotica2008-bayesian-prediction.tex"
 COLUMNS = ("pos_if", "head_if", "pos", "head", "tc_if", "tc")
+# tests/ -> the repository -> the folder that holds the repository and shared/
+SOURCE = Path(__file__).resolve().parents[2] / "shared" / "paper" / TEX
 
 
 def _tex_path() -> Path | None:
-    here = Path(paperkit.__file__).resolve()
-    for base in (here.parents[2], here.parents[1].parent):
-        p = base / "shared" / "paper" / TEX
-        if p.exists():
-            return p
-    return None
+    return SOURCE if SOURCE.exists() else None
+
+
+def _source_text() -> str:
+    p = _tex_path()
+    if p is None:
+        msg = f"the paper's LaTeX source is not at {SOURCE}"
+        if os.environ.get("CI"):
+            pytest.fail(msg + " (CI is set: CI lays shared/ beside the clone)")
+        pytest.skip(msg)
+    return p.read_text(encoding="utf-8", errors="replace")
 
 
 def parse_tables(text: str) -> dict:
@@ -47,11 +59,13 @@ def parse_tables(text: str) -> dict:
 
 
 @pytest.fixture(scope="module")
-def published():
-    p = _tex_path()
-    if p is None:
-        pytest.skip(f"the paper's LaTeX source ({TEX}) is not next to the repository")
-    return parse_tables(p.read_text(encoding="utf-8", errors="replace"))
+def source():
+    return _source_text()
+
+
+@pytest.fixture(scope="module")
+def published(source):
+    return parse_tables(source)
 
 
 def test_every_filter_row_is_in_the_source(published):
