@@ -17,6 +17,7 @@ configurations present in the study; the reason says how many that is when fewer
 from __future__ import annotations
 
 import math
+from decimal import ROUND_HALF_UP, Decimal
 from typing import Callable
 
 import numpy as np
@@ -33,6 +34,13 @@ GAUSSIAN_FILTERS = tuple(n for n in paper.FILTER_ORDER if REGISTRY[n].family == 
 REAL_TIME_MS = 1000.0 / 30.0          # the frame period, 33.3 ms
 ALL_CONFIGS = sum(1 + REGISTRY[n].paper_gate for n in paper.FILTER_ORDER)   # 19
 L = paper.LABELS
+_V, _T = paper.value, paper.text_value        # the published numbers: tables, text (paper.py)
+
+
+def _printed(v: float, places: int) -> str:
+    """A published value rounded half up to ``places`` decimals, as a reader rounds the printed digits
+    (0.125 -> 0.13, where formatting the float gives 0.12)."""
+    return str(Decimal(repr(v)).quantize(Decimal(1).scaleb(-places), rounding=ROUND_HALF_UP))
 
 
 def _cfg(name: str, gate: bool) -> str:
@@ -93,7 +101,7 @@ def _tc(results, name, gate, h) -> float:
 def pf_best_1_4(results, predictions=None) -> dict:
     """Reproduced if our PF has the lowest mean position RMSE of all configurations at 1 and at 4
     frames, partly if at one of them, else not reproduced."""
-    says = "PF lowest position RMSE: 0.0014 m (1 frame), 0.0191 m (4 frames)"
+    says = f"PF lowest position RMSE: {_V(1, 'pf', 'pos'):.4f} m (1 frame), {_V(4, 'pf', 'pos'):.4f} m (4 frames)"
     why = _need(results, [("pf", False)], (1, 4))
     if why:
         return _untestable(why, says)
@@ -114,7 +122,7 @@ def pf_best_1_4(results, predictions=None) -> dict:
 def sppf_if_best_8(results, predictions=None) -> dict:
     """Reproduced if SPPF + IF has the lowest mean position RMSE of all configurations at 8 frames;
     partly if it beats the PF but another configuration is lower; else not reproduced."""
-    says = "8 frames: SPPF + IF 0.0308 m < PF 0.0416 m"
+    says = f"8 frames: SPPF + IF {_V(8, 'sppf', 'pos_if'):.4f} m < PF {_V(8, 'pf', 'pos'):.4f} m"
     why = _need(results, [("sppf", True), ("pf", False)], (8,))
     if why:
         return _untestable(why, says)
@@ -133,7 +141,8 @@ def ekf_if_tradeoff(results, predictions=None) -> dict:
     """Per horizon two conditions: EKF + IF within the three lowest position RMSE of the w/IF column
     (paper: 2nd/2nd/3rd) and the fastest of the w/IF column (Tc). Reproduced if all hold, partly if
     some, else not reproduced."""
-    says = "EKF + IF position rank b/b/c at 1/4/8 frames, Tc/Tcmin = 1 (fastest)"
+    rk = "/".join(paper.TABLES[h]["ekf"]["pos_if"].rank for h in (1, 4, 8))
+    says = f"EKF + IF position rank {rk} at 1/4/8 frames, Tc/Tcmin = {_V(1, 'ekf', 'tc_if'):g} (fastest)"
     hs = [h for h in (1, 4, 8) if h in results.settings.horizons]
     why = _need(results, [("ekf", True)], timing=True) or (None if hs else "none of the horizons 1, 4, 8 was run")
     if why:
@@ -193,18 +202,20 @@ def if_improves_gaussian(results, predictions=None) -> dict:
 
 
 def pf_5x_ekf_if(results, predictions=None) -> dict:
-    """Our Tc(PF) / Tc(EKF + IF) at 1 frame against the paper's 4.9: reproduced within a factor 2
-    (2.45–9.8), partly within a factor 4, else not reproduced."""
-    says = "Tc(PF)/Tc(EKF + IF) ≈ 5 (table 1: 4.901; tables 2, 3: 20.4, 28.8)"
+    """Our Tc(PF) / Tc(EKF + IF) at 1 frame against the paper's (table 1's Tc/Tcmin of the PF):
+    reproduced within a factor 2, partly within a factor 4, else not reproduced."""
+    ref = _V(1, "pf", "tc")
+    says = (f"Tc(PF)/Tc(EKF + IF) ≈ {_T('pf_over_ekf_if_per_period'):g} (table 1: {ref:.3f}; tables 2, 3: "
+            f"{_V(4, 'pf', 'tc'):.1f}, {_V(8, 'pf', 'tc'):.1f})")
     why = _need(results, [("pf", False), ("ekf", True)], (1,), timing=True)
     if why:
         return _untestable(why, says)
     nums = {f"ratio_{h}": _tc(results, "pf", False, h) / _tc(results, "ekf", True, h) for h in results.settings.horizons}
     r = nums["ratio_1"]
-    f = max(r / 4.901, 4.901 / r)
+    f = max(r / ref, ref / r)
     verdict = "reproduced" if f <= 2 else "partly" if f <= 4 else "not reproduced"
     return _out(verdict, ", ".join(f"{k.split('_')[1]} frame(s): {v:.1f}×" for k, v in nums.items()),
-                f"at 1 frame our ratio is {r:.1f}, a factor {f:.1f} from the paper's 4.9 "
+                f"at 1 frame our ratio is {r:.1f}, a factor {f:.1f} from the paper's {ref:.1f} "
                 "(reproduced within 2, partly within 4).", nums, says)
 
 
@@ -212,7 +223,11 @@ def sppf_gmsppf_costliest(results, predictions=None) -> dict:
     """In each Tc column (w/IF, wo/IF) at each horizon, are the GMSPPF and SPPF the two costliest
     filters? Reproduced if in every column, partly if in some or if one of them is the costliest in
     every column, else not reproduced."""
-    says = "GMSPPF and SPPF: Tc/Tcmin 32–221, all others ≤ 29"
+    costly = [_V(h, n, c) for h in (1, 4, 8) for n in ("gmsppf", "sppf") for c in ("tc_if", "tc")]
+    others = [v for h in (1, 4, 8) for n in paper.FILTER_ORDER if n not in ("gmsppf", "sppf")
+              for c in ("tc_if", "tc") if (v := _V(h, n, c)) is not None]
+    says = (f"GMSPPF and SPPF: Tc/Tcmin {min(costly):.0f}–{max(costly):.0f}, "
+            f"all others ≤ {math.ceil(max(others))}")
     why = _need(results, [("sppf", True), ("sppf", False), ("gmsppf", True), ("gmsppf", False)], timing=True)
     if why:
         return _untestable(why, says)
@@ -252,13 +267,15 @@ def _overhead(results, name, paper_pct: dict, says: str) -> dict:
 
 
 def if_overhead_ekf(results, predictions=None) -> dict:
-    """See :func:`_overhead`; paper 8.9, 6.3, 5.3% at 1, 4, 8 frames."""
-    return _overhead(results, "ekf", {1: 8.9, 4: 6.3, 8: 5.3}, "IF overhead on the EKF: 8.9%, 6.3%, 5.3%")
+    """See :func:`_overhead`; the paper's percentages at 1, 4 and 8 frames (paper.TEXT_VALUES)."""
+    pct = {h: _T(f"if_overhead_ekf_{h}") for h in (1, 4, 8)}
+    return _overhead(results, "ekf", pct, "IF overhead on the EKF: " + ", ".join(f"{v:g}%" for v in pct.values()))
 
 
 def if_overhead_sppf(results, predictions=None) -> dict:
-    """See :func:`_overhead`; paper about 2.7% at every horizon."""
-    return _overhead(results, "sppf", {None: 2.7}, "IF overhead on the SPPF: about 2.7%")
+    """See :func:`_overhead`; the paper gives one percentage for every horizon (paper.TEXT_VALUES)."""
+    pct = _T("if_overhead_sppf")
+    return _overhead(results, "sppf", {None: pct}, f"IF overhead on the SPPF: about {pct:g}%")
 
 
 def roughness(pred: np.ndarray) -> float:
@@ -308,8 +325,11 @@ def sppf_gmsppf_heading(results, predictions=None) -> dict:
     """At 4 and 8 frames, with the IF, each of GMSPPF and SPPF against each of CDKF, SR-UKF, SR-CDKF
     (12 pairs): reproduced if the heading RMSE is higher in every pair, partly if in at least half,
     else not reproduced. The same count without the IF is reported beside it."""
-    says = "4, 8 frames w/IF: GMSPPF 0.135/0.420, SPPF 0.148/0.384 rad vs CDKF, SR-UKF, SR-CDKF 0.03–0.07 rad"
     a, b = ("gmsppf", "sppf"), ("cdkf", "srukf", "srcdkf")
+    ref = [_V(h, n, "head_if") for n in b for h in (4, 8)]
+    says = ("4, 8 frames w/IF: " + ", ".join(
+        f"{L[n]} {_printed(_V(4, n, 'head_if'), 3)}/{_printed(_V(8, n, 'head_if'), 3)}" for n in a)
+        + f" rad vs {', '.join(L[n] for n in b)} {_printed(min(ref), 2)}–{_printed(max(ref), 2)} rad")
     hs = [h for h in (4, 8) if h in results.settings.horizons]
     if not hs:
         return _untestable("horizons 4 and 8 not in this study", says)
@@ -335,7 +355,7 @@ def sppf_gmsppf_heading(results, predictions=None) -> dict:
 def ekf_realtime(results, predictions=None) -> dict:
     """Our EKF time per step of a 4-frame prediction (with and without the IF) against the 33.3 ms
     frame period: reproduced if both are below it."""
-    says = "EKF 4-frame prediction: 1.31 ms per cycle (Matlab 7), < 33.3 ms"
+    says = f"EKF 4-frame prediction: {_T('ekf_ms_per_cycle'):g} ms per cycle (Matlab 7), < {_T('frame_period_ms'):.1f} ms"
     h = 4 if 4 in results.settings.horizons else max(results.settings.horizons)
     present = [g for g in (True, False) if ("ekf", g) in results.timings]
     if not present:
@@ -347,7 +367,7 @@ def ekf_realtime(results, predictions=None) -> dict:
     return _out(verdict, ", ".join(f"{'with' if k.endswith('_if') else 'without'} IF {v:.3f} ms" for k, v in nums.items())
                 + f" per step ({h}-frame prediction, {steps} steps)",
                 f"{worst:.3f} ms {'<' if worst < REAL_TIME_MS else '≥'} {REAL_TIME_MS:.1f} ms; the paper's "
-                "1.31 ms is Matlab on a 2006 laptop.", nums, says)
+                f"{_T('ekf_ms_per_cycle'):g} ms is Matlab on a 2006 laptop.", nums, says)
 
 
 CHECKS: dict[str, Callable] = {

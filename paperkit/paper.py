@@ -12,8 +12,8 @@ from dataclasses import dataclass
 
 from .filters import REGISTRY as _REGISTRY
 
-__all__ = ["Cell", "TABLES", "FILTER_ORDER", "LABELS", "value", "TEXT_CLAIMS"]
-
+__all__ = ["Cell", "TABLES", "FILTER_ORDER", "LABELS", "value", "TextValue", "TEXT_VALUES", "text_value",
+           "TEXT_CLAIMS"]
 
 
 @dataclass(frozen=True)
@@ -89,6 +89,52 @@ def value(horizon: int, filter_name: str, column: str) -> float | None:
     return TABLES[horizon][filter_name][column].value
 
 
+@dataclass(frozen=True)
+class TextValue:
+    """A number the paper states in its text (not in a table), with where it says it."""
+
+    value: float
+    unit: str
+    section: int           # the paper's section: 5 (Experimental Results) or 6 (Conclusions)
+    quote: str             # the words around it, exactly as in the LaTeX source
+    printed: str = ""      # the number as the text prints it, when that is not f"{value:g}" (a word)
+
+
+# Every number of the text that paperkit quotes or checks against (claims.py reads them here); the
+# transcription test finds each quote in its section of the LaTeX source and the number in the quote.
+TEXT_VALUES = {
+    "pf_particles": TextValue(600, "particles", 5, "The PF was implemented with 600 particles."),
+    "pf_over_ekf_if_tc_4": TextValue(
+        20.4, "×", 5, "took on average approximately 20.4 times longer than the same 4-frame ahead predictions "
+        "using the EKF with the IF"),
+    "ekf_points": TextValue(601, "points", 5, "the EKF 4-frame ahead prediction of the total 601 points"),
+    "ekf_4_frame_ms": TextValue(789.84, "ms", 5, "of the robot's trajectory took on average 789.84 ms running in Matlab 7.0"),
+    "ekf_ms_per_cycle": TextValue(1.31, "ms", 5, "each 4-frames ahead prediction using the EKF takes approximately 1.31 ms"),
+    "frame_period_ms": TextValue(33.33, "ms", 5, "Since this value is smaller than the 33.33 ms acquisition period"),
+    "if_overhead_ekf_1": TextValue(8.9, "%", 5, r"there is an extra 8.9\% computational cost in the 1-frame ahead "
+                                   "prediction when the EKF is used together with the IF"),
+    "if_overhead_ekf_4": TextValue(6.3, "%", 5, r"This extra computational cost decreases to 6.3\% and 5.3\% for "
+                                   "the 4 and 8-frame prediction horizons"),
+    "if_overhead_ekf_8": TextValue(5.3, "%", 5, r"This extra computational cost decreases to 6.3\% and 5.3\% for "
+                                   "the 4 and 8-frame prediction horizons"),
+    "if_overhead_sppf": TextValue(2.7, "%", 5, r"the additional computational cost introduced by the IF is negligible "
+                                  r"and around 2.7\% for the three prediction horizons"),
+    "sppf_if_over_pf_tc_8": TextValue(7.1, "×", 5, "the SPPF with IF is 7.1 times computationally more demanding "
+                                      "than the PF"),
+    "pf_over_ekf_if_per_cycle": TextValue(5, "×", 5, "the computational demand of the PF is about five times greater "
+                                          "per prediction cycle than that of the simpler EKF with IF", "five"),
+    "pf_over_ekf_if_per_period": TextValue(5, "×", 6, "the PF was about 5 times slower than the EKF with IF per "
+                                           "sampling period"),
+}
+
+
+def text_value(key: str) -> float:
+    """A number of the paper's text: :data:`TEXT_VALUES` [key].value."""
+    return TEXT_VALUES[key].value
+
+
+_T = text_value
+
 # Statements of §5 and §6 that the report checks, each with the paper's own numbers.
 TEXT_CLAIMS = {
     "pf_best_1_4": "The PF has the smallest position RMSE for the 1- and 4-frame predictions (tables 1, 2).",
@@ -96,12 +142,14 @@ TEXT_CLAIMS = {
     "ekf_if_tradeoff": "The EKF with the IF offers the best trade-off between accuracy and speed: ranked second or "
                        "third in position RMSE and first in speed.",
     "if_improves_gaussian": "The IF significantly improves every filter that assumes Gaussian noise.",
-    "pf_5x_ekf_if": "The PF costs about 5 times the EKF with the IF per sampling period.",
+    "pf_5x_ekf_if": f"The PF costs about {_T('pf_over_ekf_if_per_period'):g} times the EKF with the IF per sampling period.",
     "sppf_gmsppf_costliest": "The GMSPPF and SPPF are the most expensive filters.",
-    "if_overhead_ekf": "The IF adds 8.9%, 6.3% and 5.3% to the EKF's cost at 1, 4 and 8 frames.",
-    "if_overhead_sppf": "The IF adds about 2.7% to the SPPF's cost.",
+    "if_overhead_ekf": f"The IF adds {_T('if_overhead_ekf_1'):g}%, {_T('if_overhead_ekf_4'):g}% and "
+                       f"{_T('if_overhead_ekf_8'):g}% to the EKF's cost at 1, 4 and 8 frames.",
+    "if_overhead_sppf": f"The IF adds about {_T('if_overhead_sppf'):g}% to the SPPF's cost.",
     "pf_not_smooth": "The PF does not generate reasonably smoothed trajectories (figure PF_4fr).",
     "sppf_gmsppf_heading": "The GMSPPF and SPPF predict the heading worse than the CDKF, SR-UKF or SR-CDKF at 4 and 8 frames.",
-    "ekf_realtime": "The EKF predicts 601 points 4 frames ahead in 789.84 ms in Matlab (1.31 ms per cycle), well within "
-                    "the 33.3 ms frame period.",
+    "ekf_realtime": f"The EKF predicts {_T('ekf_points'):g} points 4 frames ahead in {_T('ekf_4_frame_ms'):g} ms in "
+                    f"Matlab ({_T('ekf_ms_per_cycle'):g} ms per cycle), well within the {_T('frame_period_ms'):.1f} ms "
+                    "frame period.",
 }
