@@ -8,6 +8,7 @@ boundary fails here even where the filters' own cross-checks agree with each oth
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 import pytest
@@ -80,6 +81,14 @@ def test_rmse_horizon_zero_is_the_filtering_error():
     np.testing.assert_allclose(head, [0.0])
 
 
+@pytest.mark.parametrize("horizon", [-1, 6, 7])
+def test_rmse_rejects_a_horizon_outside_the_data(horizon):
+    """A horizon below 0 or ≥ K (no prediction could be compared) raises ValueError naming [0, K − 1]."""
+    pred, truth, _, _, _ = _rmse_case()
+    with pytest.raises(ValueError, match=r"horizon=-?\d+: expected an integer in \[0, 5\]"):
+        metrics.rmse(pred, truth, horizon)
+
+
 # ---- metrics.mean_ci against scipy -------------------------------------------------------------
 @pytest.mark.parametrize("n", [2, 5, 30])
 @pytest.mark.parametrize("confidence", [0.9, 0.95, 0.99])
@@ -123,6 +132,12 @@ def test_nees_hand_case_with_wrapped_heading():
     np.testing.assert_allclose(got, [[2.0 / 3.0]], rtol=1e-12)
 
 
+def test_nees_ignores_angle_indices_beyond_the_state():
+    """The default angles=(2,) does not apply to a 2-state estimate (nothing to wrap, no IndexError)."""
+    got = metrics.nees(np.array([[[1.0, 2.0]]]), np.eye(2)[None, None], np.zeros((1, 1, 2)))
+    np.testing.assert_allclose(got, [[5.0]])
+
+
 def test_nis_hand_case_on_the_linear_model():
     """FilterResult.nis at k = 1 of the linear model: x0 = (y0, 0, 0), P0 = diag(r², r², 1, 1), u = 0,
     so ŷ = y0 and S = (2r² + T² + q²T⁴/4 + 10⁻⁶) I. With ν = (0.3, 0.4), NIS = 0.25 / s."""
@@ -150,7 +165,21 @@ def test_consistency_hand_case():
     v = np.array([[1.0, 3.0, 10.0], [1.0, np.nan, 10.0]])
     c = metrics.consistency(v, dof=3)
     assert c["lower"] == pytest.approx(stats.chi2.ppf(0.025, 6) / 2)
+    assert c["upper"] == pytest.approx(stats.chi2.ppf(0.975, 6) / 2) and c["dof"] == 3
     assert c["inside"] == pytest.approx(2 / 3) and c["mean"] == pytest.approx(14 / 3)
+
+
+def test_consistency_bounds_are_inclusive_and_follow_the_confidence():
+    """A run-average exactly at either bound counts as inside; a step with no finite value is left out
+    of the fraction; confidence=0.9 gives the 5%/95% quantiles; all-NaN values give NaN."""
+    lo, hi = metrics.chi2_bounds(2, 1, 0.9)
+    assert (lo, hi) == (pytest.approx(stats.chi2.ppf(0.05, 2)), pytest.approx(stats.chi2.ppf(0.95, 2)))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)          # nanmean of an all-NaN column
+        c = metrics.consistency(np.array([[lo, hi, np.nan, 100.0]]), dof=2, confidence=0.9)
+        assert (c["lower"], c["upper"]) == (lo, hi)
+        assert c["inside"] == pytest.approx(2 / 3)
+        assert math.isnan(metrics.consistency(np.full((2, 3), np.nan), dof=2)["inside"])
 
 
 # ---- the SPPF and GMSPPF bank moments with several particles / components ---------------------------
@@ -285,6 +314,24 @@ def test_gating_gate_accepts_at_the_threshold():
     accept, got = gating.gate(nu, S, float(d2[0]))
     assert got[0] == d2[0] and accept[0]
     assert not gating.gate(nu, S, float(np.nextafter(d2[0], 0)))[0][0]
+
+
+@pytest.mark.parametrize("kw", [dict(gate_threshold=0.0), dict(gate_threshold=-1.0), dict(gate_threshold=np.inf),
+                                dict(gate_threshold=np.nan), dict(gate_probability=0.0),
+                                dict(gate_probability=1.0), dict(gate_probability=1.5)])
+def test_gate_options_at_their_boundaries_raise(kw):
+    """τ must be a finite number > 0 (τ = 0 rejects everything) and the probability lie in the open
+    interval (0, 1) (1 would give τ = ∞): the boundary values themselves raise ValueError."""
+    with pytest.raises(ValueError, match=next(iter(kw))):
+        pk.make_filter("ekf", pk.omni_robot(), gate=True, **kw)
+
+
+def test_gate_options_just_inside_are_allowed():
+    """The smallest positive τ and probabilities just inside (0, 1) are accepted."""
+    m = pk.omni_robot()
+    assert pk.make_filter("ekf", m, gate=True, gate_threshold=5e-324).threshold == 5e-324
+    for prob in (1e-9, 1 - 1e-9):
+        assert np.isfinite(pk.make_filter("ekf", m, gate=True, gate_probability=prob).threshold)
 
 
 def _boundary_runs(name, y, u, tau):
