@@ -13,7 +13,7 @@ export MPLBACKEND := Agg
 export OPENBLAS_NUM_THREADS := 1
 export OMP_NUM_THREADS := 1
 
-.PHONY: help env lock generate check-generated test test-lib test-notebooks study report bench clean
+.PHONY: help env lock generate check-generated test test-lib test-notebooks study report bench mutate clean
 
 help:  ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-16s %s\n", $$1, $$2}'
@@ -56,6 +56,15 @@ study: $(STAMP)  ## run the simulation study alone (PROFILE=paper|smoke; cached,
 
 bench: $(STAMP)  ## speed benchmarks against named baselines (not a test)
 	$(PY) benchmarks/run.py $(BENCH_ARGS)
+
+# mutmut is a developer's tool, not a dependency of the tests: it is installed here on demand, pinned,
+# into .venv (it brings libcst and a terminal UI, textual and rich, that nothing else uses), not in the lock
+MUTMUT := mutmut==3.10.0
+PATHS ?= paperkit/filters paperkit/metrics.py paperkit/study.py
+mutate: $(STAMP)  ## mutation testing (mutmut) of PATHS= with the fast tests (TESTS= to choose); prints score, survivors
+	@$(PY) -m pip show mutmut 2>/dev/null | grep -qx "Version: $(lastword $(subst ==, ,$(MUTMUT)))" || \
+	  $(PY) -m pip install --quiet "$(MUTMUT)"
+	$(PY) tools/mutate.py $(if $(TESTS),--tests "$(TESTS)") $(PATHS)
 
 clean:  ## remove the environment and caches (keeps committed outputs)
 	rm -rf $(VENV) .pytest_cache .cache build *.egg-info
