@@ -186,10 +186,11 @@ def test_consistency_bounds_are_inclusive_and_follow_the_confidence():
 def _reference_bank(flt, x_prev, S_prev, w, u):
     """The moment-matched predictive measurement density of a weighted bank, one member at a time:
     each member's own SR-UKF time update and moments, then ŷ = Σ w_i ŷ_i and
-    S = Σ w_i (S_i + (ŷ_i − ŷ)(ŷ_i − ŷ)ᵀ), with explicit loops."""
+    S = Σ w_i (S_i + (ŷ_i − ŷ)(ŷ_i − ŷ)ᵀ), with explicit loops. Also returns the share of tr S that
+    the spread of the member means ŷ_i makes up (zero for one member, or for identical ones)."""
     R, M, n = x_prev.shape
     p = flt.model.p
-    y_hat, S = np.zeros((R, p)), np.zeros((R, p, p))
+    y_hat, S, within = np.zeros((R, p)), np.zeros((R, p, p)), np.zeros((R, p, p))
     for r in range(R):
         ys, Ss = [], []
         for i in range(M):
@@ -201,66 +202,44 @@ def _reference_bank(flt, x_prev, S_prev, w, u):
         ybar = sum(w[r, i] * ys[i] for i in range(M))
         y_hat[r] = ybar
         S[r] = sum(w[r, i] * (Ss[i] + np.outer(ys[i] - ybar, ys[i] - ybar)) for i in range(M))
-    return y_hat, S
+        within[r] = sum(w[r, i] * Ss[i] for i in range(M))
+    spread = 1 - np.trace(within, axis1=-2, axis2=-1) / np.trace(S, axis1=-2, axis2=-1)
+    return y_hat, S, spread
 
 
-def _spread_share(flt, x_prev, S_prev, w, u):
-    """How much of the reference S's trace the spread of the member means makes up (must be > 0)."""
-    y_ref, S_ref = _reference_bank(flt, x_prev, S_prev, w, u)
-    R, M, n = x_prev.shape
-    within = np.zeros_like(S_ref)
-    for r in range(R):
-        for i in range(M):
-            one = flt.ukf.predict(SRUKFState(x=x_prev[r, i][None], S=S_prev[r, i][None],
-                                             resets=np.zeros(1, int)), u[r][None])
-            within[r] += w[r, i] * flt.ukf.moments(one)[1][0]
-    return 1 - np.trace(within, axis1=-2, axis2=-1) / np.trace(S_ref, axis1=-2, axis2=-1)
-
-
-def _robot_data(runs=2, steps=8, seed=3):
+def _check_bank(name, members, steps, seed, check_from=1, **options):
+    """Step a bank filter by hand on robot data; at every predict compare flt.moments with
+    :func:`_reference_bank` of the members (points, factors, weights) of the state before it."""
     m = pk.omni_robot()
-    return m, pk.simulate(m, 2, runs=runs, seed=seed, steps=steps)
+    sim = pk.simulate(m, 2, runs=2, seed=3, steps=8)
+    R = 2
+    flt = pk.make_filter(name, m, **options)
+    st = flt.initialize(m.x0(sim.y[:, 0]), BatchRNG([spawn_streams(seed, r) for r in range(R)]))
+    for k in range(1, steps + 1):
+        u = np.broadcast_to(sim.u[k - 1], (R, 3))
+        x_prev, S_prev, w = members(st)
+        st = flt.predict(st, u)
+        y_hat, S, aux = flt.moments(st)
+        y_ref, S_ref, spread = _reference_bank(flt, x_prev, S_prev, w, u)
+        np.testing.assert_allclose(y_hat, y_ref, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(S, S_ref, rtol=1e-9, atol=1e-15)
+        if k >= check_from:                    # the case is one where the spread term matters
+            assert np.all(spread > 1e-3) and np.ptp(w, axis=1).min() > 1e-3, (spread, w)
+        st = flt.correct(st, sim.y[:, k], None, aux, np.ones(R, bool))
 
 
 def test_sppf_bank_moments_several_particles():
     """SPPF with 6 particles of unequal weight (no resampling, so the sampled points differ): the gate's
     ŷ and S (SPPF.moments, bank_moments) equal the explicit weighted mixture of every particle's own
     SR-UKF moments, including the covariance of the particle means ŷ_i (a few % of S here)."""
-    m, sim = _robot_data()
-    R = 2
-    flt = pk.make_filter("sppf", m, particles=6, resample_threshold=1e-9)
-    st = flt.initialize(m.x0(sim.y[:, 0]), BatchRNG([spawn_streams(4, r) for r in range(R)]))
-    for k in range(1, 6):
-        u = np.broadcast_to(sim.u[k - 1], (R, 3))
-        prev = st
-        st = flt.predict(st, u)
-        y_hat, S, aux = flt.moments(st)
-        y_ref, S_ref = _reference_bank(flt, prev.x, prev.S, prev.w, u)
-        np.testing.assert_allclose(y_hat, y_ref, rtol=0, atol=1e-12)
-        np.testing.assert_allclose(S, S_ref, rtol=1e-9, atol=1e-15)
-        if k >= 3:
-            assert np.all(_spread_share(flt, prev.x, prev.S, prev.w, u) > 1e-3)
-            assert np.ptp(prev.w, axis=1).min() > 1e-3          # the weights are not uniform
-        st = flt.correct(st, sim.y[:, k], None, aux, np.ones(R, bool))
+    _check_bank("sppf", lambda st: (st.x, st.S, st.w), steps=5, seed=4, check_from=3,
+                particles=6, resample_threshold=1e-9)
 
 
 def test_gmsppf_bank_moments_several_components():
     """GMSPPF with 3 components (EM-fitted, unequal weights and means): GMSPPF.moments equals the
     explicit α-weighted mixture of every component's SR-UKF moments plus the spread of the ŷ_g."""
-    m, sim = _robot_data()
-    R = 2
-    flt = pk.make_filter("gmsppf", m, components=3, particles=200)
-    st = flt.initialize(m.x0(sim.y[:, 0]), BatchRNG([spawn_streams(6, r) for r in range(R)]))
-    for k in range(1, 4):
-        u = np.broadcast_to(sim.u[k - 1], (R, 3))
-        prev = st
-        st = flt.predict(st, u)
-        y_hat, S, aux = flt.moments(st)
-        y_ref, S_ref = _reference_bank(flt, prev.mu, prev.S, prev.alpha, u)
-        np.testing.assert_allclose(y_hat, y_ref, rtol=0, atol=1e-12)
-        np.testing.assert_allclose(S, S_ref, rtol=1e-9, atol=1e-15)
-        assert np.all(_spread_share(flt, prev.mu, prev.S, prev.alpha, u) > 1e-3)
-        st = flt.correct(st, sim.y[:, k], None, aux, np.ones(R, bool))
+    _check_bank("gmsppf", lambda st: (st.mu, st.S, st.alpha), steps=3, seed=6, components=3, particles=200)
 
 
 def test_mixture_moments_explicit():
@@ -346,7 +325,7 @@ def test_run_loop_accepts_a_measurement_exactly_at_the_threshold(name, missing):
     """Filter.run gates with d² ≤ τ: with τ set (gate_threshold=) to the d² that the filter itself
     computes for run 0 at k = 1, that measurement is accepted; with τ one float lower it is rejected.
     Both branches of the loop: every run measured, and another run with a missing frame."""
-    m, sim = _robot_data(runs=2, steps=3, seed=5)
+    sim = pk.simulate(pk.omni_robot(), 2, runs=2, seed=5, steps=3)
     y = sim.y.copy()
     if missing:
         y[1, 1] = np.nan
