@@ -339,3 +339,134 @@ def test_run_loop_accepts_a_measurement_exactly_at_the_threshold(name, missing):
     assert below.rejected[0, 1]
     if missing:
         assert not at.rejected[1, 1] and not below.rejected[1, 1] and at.missing[1, 1]
+
+
+# ---- the filter contract's options and the run loop's inputs (what mutation testing found unpinned) ----
+def test_gate_is_off_by_default_and_tau_follows_the_options():
+    """No gate unless asked; τ is None then. gate_threshold or gate_probability alone set τ without
+    gating (for the NIS); gate=True alone gives the χ²_3 99.9% quantile, 16.27."""
+    m = pk.omni_robot()
+    plain = pk.make_filter("ekf", m)
+    assert plain.gate is False and plain.threshold is None
+    t = pk.make_filter("ekf", m, gate_threshold=9.0)
+    assert t.gate is False and t.threshold == 9.0
+    p = pk.make_filter("ekf", m, gate_probability=0.99)
+    assert p.gate is False and p.threshold == pytest.approx(stats.chi2.ppf(0.99, 3))
+    assert pk.make_filter("ekf", m, gate=True).threshold == pytest.approx(16.2662, abs=1e-4)
+
+
+def test_unknown_and_failing_options_raise_naming_them():
+    """An unknown option names the allowed ones; a value whose check itself raises (an array where a
+    string is expected) is rejected like any value the check refuses."""
+    m = pk.omni_robot()
+    with pytest.raises(ValueError, match=r"ekf: unknown option 'bogus'; allowed options: jacobian, gate, "
+                                         r"gate_threshold, gate_probability$"):
+        pk.make_filter("ekf", m, bogus=1)
+    with pytest.raises(ValueError, match=r"ekf: option jacobian=.* is not allowed: expected 'full' or 'A'"):
+        pk.make_filter("ekf", m, jacobian=np.array(["full", "A"]))
+    with pytest.raises(TypeError, match="model: expected a paperkit StateSpaceModel, got dict"):
+        pk.make_filter("ekf", {})
+
+
+def test_run_input_checks_name_the_problem():
+    """Filter.run: one run may be given as (K, p); wrong shapes, fewer than 2 steps, a horizon outside
+    [1, K − 1] and a NaN first measurement raise ValueError saying which."""
+    m = pk.omni_robot()
+    sim = pk.simulate(m, 2, runs=1, seed=1, steps=5)
+    flt = pk.make_filter("ekf", m)
+    np.testing.assert_array_equal(flt.run(sim.y[0], sim.u, horizons=(1,)).x, flt.run(sim.y, sim.u, horizons=(1,)).x)
+    cases = [
+        (dict(y=sim.y[..., :2]), r"y: expected shape \(runs, steps, 3\), got \(1, 5, 2\)"),
+        (dict(y=sim.y[:, :1], u=sim.u[:1]), "y: need at least 2 steps, got 1"),
+        (dict(u=sim.u[:4]), r"u: expected shape \(5, m\) or \(1, 5, m\), got \(1, 4, 3\)"),
+        (dict(horizons=(5,)), r"horizons=\(5,\): each must be an integer in \[1, 4\]"),
+        (dict(horizons=(0, 2)), r"each must be an integer in \[1, 4\]"),
+    ]
+    for kw, msg in cases:
+        args = dict(y=sim.y, u=sim.u, horizons=(1,)) | kw
+        with pytest.raises(ValueError, match=msg):
+            flt.run(args["y"], args["u"], horizons=args["horizons"])
+    y = sim.y.copy()
+    y[0, 0, 1] = np.nan
+    with pytest.raises(ValueError, match="y: the first measurement initializes the filter and must not be NaN"):
+        flt.run(y, sim.u, horizons=())
+    assert flt.run(sim.y, sim.u, horizons=(4,)).pred[4][0, 1].shape == (6,)        # K − 1 = 4 is allowed
+
+
+def test_run_uses_the_seed_and_x0_it_is_given():
+    """rng= seeds a sampling filter (another seed, other numbers; None is seed 0) and x0= replaces the
+    initial estimate from the first measurement. The bookkeeping arrays are boolean."""
+    m = pk.omni_robot()
+    sim = pk.simulate(m, 2, runs=2, seed=1, steps=6)
+    pf = pk.make_filter("pf", m, particles=30)
+    a, b, c = (pf.run(sim.y, sim.u, horizons=(), rng=s) for s in (1, 1, 2))
+    np.testing.assert_array_equal(a.x, b.x)
+    assert not np.allclose(a.x[:, 1:], c.x[:, 1:])
+    np.testing.assert_array_equal(pf.run(sim.y, sim.u, horizons=(), rng=None).x,
+                                  pf.run(sim.y, sim.u, horizons=(), rng=0).x)
+    x0 = np.array([0.1, -0.2, 0.3, 0.0, 0.0, 0.0])
+    res = pk.make_filter("ekf", m, gate=True).run(sim.y, sim.u, horizons=(), x0=x0)
+    np.testing.assert_array_equal(res.x[:, 0], np.broadcast_to(x0, (2, 6)))
+    assert res.rejected.dtype == bool and res.missing.dtype == bool
+
+
+def test_heading_innovation_of_exactly_minus_pi_is_wrapped_to_plus_pi():
+    """With the robot at rest at heading 0, a measured heading of exactly −π gives the innovation −π,
+    which the loop wraps to +π (the interval is (−π, π]): the EKF's heading moves up, not down."""
+    m = pk.omni_robot()
+    y = np.array([[[0.0, 0.0, 0.0], [0.0, 0.0, -np.pi]]])
+    res = pk.make_filter("ekf", m).run(y, np.zeros((2, 3)), horizons=())
+    assert res.x[0, 1, 2] > 0.1
+
+
+@pytest.mark.parametrize("name", ["pf", "sppf"])
+def test_particle_filter_without_gate_only_predicts_a_missing_frame(name):
+    """A particle filter without the gate (no moments needed) on data where run 1 misses frame 2: the
+    run loop equals stepping the filter by hand, with predict alone at the missing frame."""
+    m = pk.omni_robot()
+    sim = pk.simulate(m, 2, runs=2, seed=2, steps=5)
+    y = sim.y.copy()
+    y[1, 2] = np.nan
+    kw = {"particles": 40} if name == "pf" else {"particles": 4}
+    flt = pk.make_filter(name, m, **kw)
+    res = flt.run(y, sim.u, horizons=(), rng=BatchRNG([spawn_streams(3, r) for r in range(2)]))
+    assert res.missing[1, 2] and not res.missing[0, 2] and np.isfinite(res.x).all()
+    st = flt.initialize(m.x0(y[:, 0]), BatchRNG([spawn_streams(3, r) for r in range(2)]))
+    for k in range(1, 5):
+        st = flt.predict(st, np.broadcast_to(sim.u[k - 1], (2, 3)))
+        have = np.isfinite(y[:, k]).all(axis=-1)
+        st = flt.correct(st, np.where(have[:, None], y[:, k], 0.0), None, None, have)
+        np.testing.assert_allclose(res.x[:, k], flt.mean(st), rtol=0, atol=1e-12)
+
+
+def test_seed_streams_are_per_run_and_checked():
+    """A seed s means the streams spawn_streams(s, 1, r) of runs r = 0 … R − 1: two runs with the same
+    measurements get different particles; a BatchRNG with the wrong number of runs is refused."""
+    m = pk.omni_robot()
+    sim = pk.simulate(m, 2, runs=1, seed=1, steps=5)
+    y = np.repeat(sim.y, 2, axis=0)
+    pf = pk.make_filter("pf", m, particles=30)
+    a = pf.run(y, sim.u, horizons=(), rng=5)
+    b = pf.run(y, sim.u, horizons=(), rng=BatchRNG([spawn_streams(5, 1, r) for r in range(2)]))
+    np.testing.assert_array_equal(a.x, b.x)
+    assert not np.allclose(a.x[0, 1:], a.x[1, 1:])
+    with pytest.raises(ValueError, match="rng: has 3 streams for 2 runs"):
+        pf.run(y, sim.u, horizons=(), rng=BatchRNG([spawn_streams(5, 1, r) for r in range(3)]))
+
+
+@pytest.mark.parametrize("store", [True, False])
+def test_vectorized_predictions_over_many_blocks(store):
+    """With 600 runs the after-the-loop predictions are computed in blocks of one step each: they equal
+    the per-step predictions at every step, the last block included, with or without stored P."""
+    m = pk.omni_robot()
+    sim = pk.simulate(m, 2, runs=1, seed=4, steps=7)
+    rng = np.random.default_rng(0)
+    y = sim.y + 0.01 * rng.standard_normal((600,) + sim.y.shape[1:])
+    fast = pk.make_filter("ekf", m)
+    slow = pk.make_filter("ekf", m)
+    slow.ahead_from = None
+    a = fast.run(y, sim.u, horizons=(1, 3), store_covariance=store)
+    b = slow.run(y, sim.u, horizons=(1, 3))
+    for h in (1, 3):
+        np.testing.assert_allclose(a.pred[h], b.pred[h], rtol=1e-12, atol=1e-12)
+        assert np.isfinite(a.pred[h][:, :-h]).all() and np.isnan(a.pred[h][:, -h:]).all()

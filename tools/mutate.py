@@ -104,13 +104,27 @@ def main(argv=None) -> int:
     if total:
         print(f"mutate: score {detected}/{total} = {100 * detected / total:.1f}% "
               f"(killed or timed out / all but the skipped)")
+    # functions that no selected test calls: one line each (their mutants all survive)
+    uncovered = Counter(_function(n) for n, s in status.items() if s == "no tests")
+    if uncovered:
+        print("mutate: not reached by the selected tests: "
+              + ", ".join(f"{f} ({k})" for f, k in sorted(uncovered.items())))
     for name, s in status.items():
-        if s in UNDETECTED:
+        if s in UNDETECTED - {"no tests"}:
             diff = subprocess.run(mutmut + ["show", name], cwd=WORK, env=env, capture_output=True, text=True).stdout
             body = [ln for ln in diff.splitlines() if ln[:1] in "+-" and not ln.startswith(("+++", "---"))]
             print(f"\n{name}: {s}")
-            print("\n".join("    " + ln for ln in body))
+            print("\n".join("    " + ln for ln in body), flush=True)
     return 0
+
+
+def _function(mutant: str) -> str:
+    """paperkit.filters.base.xǁFilterǁrun__mutmut_3 -> paperkit.filters.base.Filter.run"""
+    mod, _, rest = mutant.rpartition(".")
+    rest = rest.split("__mutmut_")[0]
+    if rest.startswith("xǁ"):                  # a method: xǁClassǁname
+        return mod + "." + rest[2:].replace("ǁ", ".")
+    return mod + "." + rest[2:] if rest.startswith("x_") else mutant      # a function: x_name
 
 
 if __name__ == "__main__":
