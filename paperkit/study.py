@@ -11,7 +11,9 @@ so the filter is vectorized over all of them. Each finished cell is written to t
 hash of everything that determines it (settings, profile, the source code of paperkit): a rerun
 recomputes nothing, an interrupted run resumes without losing a finished cell, and a corrupted or
 stale file is detected (its stored key and checksum) and recomputed. Cells run in parallel over the
-machine's cores (``concurrent.futures.ProcessPoolExecutor``).
+machine's cores (a process pool) or on a Dask cluster (``executor='dask'``, ``scheduler=``), through
+:mod:`paperkit.engine`: workers return their cells and this process writes the cache, one lock file
+per cell, so concurrent studies on one cache compute each cell once.
 
 Computation time is measured as the paper reports it: one run at a time over a whole trajectory,
 for each horizon, relative to the fastest filter of the column (Tc/Tc_min), in the main process
@@ -25,14 +27,15 @@ import hashlib
 import json
 import os
 import platform
-import sys
+import tempfile
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 
 import numpy as np
 
+from . import engine
 from . import metrics
 from . import filters as _filters
 from .filters import filter_class, make_filter
@@ -42,7 +45,7 @@ from .rng import BatchRNG, spawn_streams
 from .simulation import simulate
 
 __all__ = ["PROFILES", "CONFIGS", "configs", "Settings", "settings_for", "run_cell", "run_study", "Results",
-           "code_hash", "FILTER_STREAM"]
+           "code_hash", "check_cache", "FILTER_STREAM"]
 
 FILTER_STREAM = 1          # first spawn key of the filters' own streams (measurements use 0)
 
@@ -111,6 +114,8 @@ def settings_for(profile: str = "paper", *, seed: int | None = None, horizons=No
     for n in filters:
         if n not in _filters.REGISTRY:
             raise ValueError(f"filter {n!r} is unknown: expected names from {', '.join(_filters.REGISTRY)}")
+    if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0):
+        raise ValueError(f"seed={seed!r} is not allowed: expected a whole number >= 0")
     # StudyParams validates runs, horizons, trajectories and the particle counts
     StudyParams(steps=p["steps"], horizons=horizons, runs=p["runs"], trajectories=tuple(p["trajectories"]),
                 particles=p["particles"], sppf_particles=p["sppf_particles"],
@@ -135,6 +140,7 @@ _CODE_HASH = None
 # modules that only present results: editing them does not change a number of the study
 _PRESENTATION = {"tables.py", "claims.py", "report_html.py", "report.py", "paper.py", "plots.py",
                  "plots_filters.py", "decoy.py", "__main__.py"}
+_SCHEDULING = {"engine.py"}    # runs the cells (pool, Dask, locks): where a cell runs does not change it
 
 
 def code_hash() -> str:
@@ -144,7 +150,8 @@ def code_hash() -> str:
     if _CODE_HASH is None:
         h = hashlib.sha256()
         pkg = Path(__file__).resolve().parent
-        for f in sorted(p for p in pkg.rglob("*.py") if p.relative_to(pkg).as_posix() not in _PRESENTATION):
+        skip = _PRESENTATION | _SCHEDULING
+        for f in sorted(p for p in pkg.rglob("*.py") if p.relative_to(pkg).as_posix() not in skip):
             h.update(str(f.relative_to(pkg)).encode())
             h.update(f.read_bytes())
         _CODE_HASH = h.hexdigest()[:16]
@@ -250,35 +257,64 @@ def load_cell(path: Path, key: str):
 def save_cell(path: Path, key: str, data: dict) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(f".tmp{os.getpid()}.npz")
-    np.savez(tmp, __key__=np.array(key), __checksum__=np.array(_checksum(data)), **data)
-    os.replace(tmp, path)             # atomic: an interrupted write never leaves a half file
+    try:
+        np.savez(tmp, __key__=np.array(key), __checksum__=np.array(_checksum(data)), **data)
+        os.replace(tmp, path)         # atomic: an interrupted write never leaves a half file
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
 
 
-def _compute_and_save(s: Settings, name: str, gate: bool, path: str, key: str) -> tuple:
+def _compute_cell(s: Settings, name: str, gate: bool) -> tuple:
+    """One cell where it runs (this process, a pool worker, a Dask worker): (the code hash there, the
+    arrays). It writes nothing: the process that runs the study stores it."""
     import warnings
-    warnings.simplefilter("ignore", RuntimeWarning)
-    data = run_cell(s, name, gate)
-    save_cell(Path(path), key, data)
-    return name, gate
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return code_hash(), run_cell(s, name, gate)
 
 
-class _Progress:
-    def __init__(self, total: int, stream=sys.stderr, label="study"):
-        self.total, self.done, self.stream, self.label, self.t0 = total, 0, stream, label, time.perf_counter()
-
-    def step(self, what: str):
-        self.done += 1
-        width = 24
-        filled = int(width * self.done / max(1, self.total))
-        self.stream.write(f"\r{self.label} [{'#' * filled}{'.' * (width - filled)}] {self.done}/{self.total} "
-                          f"{time.perf_counter() - self.t0:6.1f}s  {what:<22s}")
-        if self.done == self.total:
-            self.stream.write("\n")
-        self.stream.flush()
+def _store_cell(path: Path, key: str, value: tuple) -> dict:
+    """Write a cell returned by :func:`_compute_cell` and read it back (what the study keeps)."""
+    code, data = value
+    if code != code_hash():
+        raise RuntimeError(f"the worker runs other paperkit code (code hash {code}, here {code_hash()}): "
+                           "install this version of paperkit where the workers run")
+    save_cell(path, key, data)
+    back = load_cell(path, key)
+    if back is None:
+        raise RuntimeError(f"cache file {path} could not be read back after it was written")
+    return back
 
 
 def default_cache() -> Path:
-    return Path(os.environ.get("PAPERKIT_CACHE", Path(__file__).resolve().parents[1] / ".cache" / "study"))
+    return Path(os.environ.get("PAPERKIT_CACHE") or Path(__file__).resolve().parents[1] / ".cache" / "study")
+
+
+def check_cache(cache=None) -> Path:
+    """The cache folder (default :func:`default_cache`), checked before anything is computed: not empty,
+    and neither it nor a folder above it is a file."""
+    if cache is None:
+        cache = default_cache()
+    if not str(cache).strip():
+        raise engine.BadSetting("cache", f"cache={str(cache)!r} is not allowed: expected a folder path "
+                                "(default .cache/study or $PAPERKIT_CACHE)")
+    cache = Path(cache).expanduser()
+    for p in (cache, *cache.parents):
+        if p.exists():
+            if not p.is_dir():
+                raise engine.BadSetting("cache", f"cache={str(cache)!r} is not allowed: {p} is a file, not a folder")
+            break
+    return cache
+
+
+def _check_writable(folder: Path) -> None:
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=folder):
+            pass
+    except OSError as exc:
+        raise engine.BadSetting("cache", f"cache folder {folder} is not writable: {exc.strerror or exc}") from None
 
 
 def _label(name: str, gate: bool) -> str:
@@ -299,44 +335,81 @@ def _from_cache(s: Settings, cache: Path, kind: str):
     return found, todo
 
 
-def run_study(s: Settings, cache: Path | None = None, jobs: int | None = None, timing: bool = True,
-              progress: bool = True) -> "Results":
-    """Run (or load from the cache) every cell, then the timings; returns :class:`Results`."""
-    cache = Path(cache) if cache is not None else default_cache()
-    t_start = time.perf_counter()
-    cells, todo = _from_cache(s, cache, "rmse")
-    prog = _Progress(len(todo), label=f"study[{s.profile}] cells") if (progress and todo) else None
-    todo.sort(key=lambda t: -filter_class(t[0]).cost)      # slowest first, for a balanced pool
-    jobs = jobs or os.cpu_count() or 1
-    if todo:
-        if jobs == 1:
-            for name, gate, path, key in todo:
-                _compute_and_save(s, name, gate, str(path), key)
+def _run_timings(s: Settings, cache: Path, timings: dict, progress: bool, say) -> None:
+    """Fill ``timings`` from the cache and time the rest: serially, here, under the cache's exclusive
+    load lock (after the other studies' cells, and before any more of them)."""
+    timings.update(_from_cache(s, cache, "timing")[0])
+    if len(timings) == len(s.configs()):
+        return
+    _check_writable(cache / s.profile)
+    with engine.load_lock(cache).acquire(shared=False, on_wait=lambda: say(
+            f"study[{s.profile}]: waiting for the other studies on {cache} to finish their cells (Tc is timed alone)")):
+        found, todo = _from_cache(s, cache, "timing")            # timed meanwhile by another study?
+        timings.update(found)
+        prog = engine.Progress(len(todo), f"study[{s.profile}] timing") if (progress and todo) else None
+        try:
+            for i, (name, gate, path, key) in enumerate(todo):
                 if prog:
-                    prog.step(_label(name, gate))
-        else:
-            with ProcessPoolExecutor(max_workers=min(jobs, len(todo))) as pool:
-                futs = [pool.submit(_compute_and_save, s, n, g, str(p), k) for n, g, p, k in todo]
-                for fut in as_completed(futs):
-                    name, gate = fut.result()
-                    if prog:
-                        prog.step(_label(name, gate))
-        for name, gate, path, key in todo:
-            data = load_cell(path, key)
-            if data is None:
-                raise RuntimeError(f"cache file {path} could not be read back after it was written")
-            cells[(name, gate)] = data
+                    prog.show(i, 1, 0, last=_label(name, gate))
+                data = {f"tc_{h}": np.array(time_config(s, name, gate, h)) for h in s.horizons}
+                save_cell(path, key, data)
+                timings[(name, gate)] = data
+            if prog:
+                prog.show(len(todo), 0, 0)
+        finally:
+            if prog:
+                prog.close()
+
+
+def run_study(s: Settings, cache: Path | None = None, jobs: int | None = None, timing: bool = True,
+              progress: bool = True, executor: str | None = None, scheduler: str | None = None) -> "Results":
+    """Run (or load from the cache) every cell, then the timings; returns :class:`Results`.
+
+    ``executor``: 'pool' (processes on this machine, the default) or 'dask' (a ``LocalCluster`` here, or
+    the cluster whose scheduler is at ``scheduler`` or ``$PAPERKIT_SCHEDULER``; either implies 'dask').
+    ``jobs``: worker processes (default all cores; ``jobs=1`` with the pool: in this process; with a
+    scheduler: at most this many cells at once). Every argument is checked before anything is computed
+    (:class:`engine.BadSetting`, a ValueError). Ctrl-C raises :class:`engine.Interrupted` at once (a
+    KeyboardInterrupt; finished cells stay cached); cells that raise do not stop the others and are
+    reported together at the end (:class:`engine.TasksFailed`). The Tc timing waits until no other
+    study computes on this cache and keeps them waiting while it runs.
+    """
+    executor, scheduler, jobs = engine.resolve_executor(executor, scheduler, jobs)
+    cache = check_cache(cache)
+    t_start = time.perf_counter()
+    total = len(s.configs())
+    cells, todo = _from_cache(s, cache, "rmse")
+    counts = {"loaded": len(cells), "computed": 0, "reused": 0}
     timings = {}
-    if timing:
-        timings, tkey_todo = _from_cache(s, cache, "timing")
-        tprog = _Progress(len(tkey_todo), label=f"study[{s.profile}] timing") if (progress and tkey_todo) else None
-        for name, gate, path, key in tkey_todo:        # serial, in this process, nothing else running
-            data = {f"tc_{h}": np.array(time_config(s, name, gate, h)) for h in s.horizons}
-            save_cell(path, key, data)
-            timings[(name, gate)] = data
-            if tprog:
-                tprog.step(_label(name, gate))
-    return Results(settings=s, cells=cells, timings=timings, wall=time.perf_counter() - t_start)
+    say = engine.note if progress else (lambda message: None)
+    timing_phase = False
+    try:
+        if todo:
+            _check_writable(cache / s.profile)
+            todo.sort(key=lambda t: -filter_class(t[0]).cost)      # slowest first, for a balanced pool
+            tasks = [engine.Task(key=(n, g), label=_label(n, g), name=f"cell-{n}-{'if' if g else 'noif'}",
+                                 args=(s, n, g), lock=p.with_suffix(".lock"), load=partial(load_cell, p, k),
+                                 save=partial(_store_cell, p, k)) for n, g, p, k in todo]
+            with engine.load_lock(cache).acquire(shared=True, on_wait=lambda: say(
+                    f"study[{s.profile}]: waiting: another study on {cache} is timing Tc (it runs alone)")):
+                with engine.open_backend(executor, jobs, scheduler, tasks=len(tasks)) as backend:
+                    say(f"study[{s.profile}]: {len(tasks)} of {total} cells to compute; {backend.describe()}")
+                    prog = engine.Progress(len(tasks), f"study[{s.profile}] cells") if progress else None
+                    out = engine.run_tasks(_compute_cell, tasks, backend, prog)
+            cells.update(out.results)
+            counts.update(computed=out.computed, reused=out.reused)
+            if out.failures:
+                raise engine.TasksFailed([(t.label, e) for t, e in out.failures], total) from out.failures[0][1]
+        if timing:
+            timing_phase = True
+            _run_timings(s, cache, timings, progress, say)
+    except KeyboardInterrupt as exc:
+        if isinstance(exc, engine.Interrupted) and hasattr(exc, "outcome"):
+            cells.update(exc.outcome.results)
+        timed = f", {len(timings)} of {total} timings" if timing_phase else ""
+        raise engine.Interrupted(f"interrupted: {len(cells)} of {total} cells cached{timed}; "
+                                 "rerun to resume") from None
+    return Results(settings=s, cells=cells, timings=timings, wall=time.perf_counter() - t_start, counts=counts)
 
 
 # ---- results --------------------------------------------------------------------------------
@@ -346,6 +419,7 @@ class Results:
     cells: dict          # (name, gate) -> arrays
     timings: dict        # (name, gate) -> {"tc_h": seconds}
     wall: float = float("nan")
+    counts: dict = field(default_factory=dict)   # cells loaded from the cache, computed, reused from another study
 
     def rmse(self, name: str, gate: bool, horizon: int, what: str = "pos") -> np.ndarray:
         """Per-run RMSE (all trajectories × runs) of one configuration."""
