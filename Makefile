@@ -38,10 +38,15 @@ generate: $(STAMP)  ## regenerate paperkit/generated/ from the sympy derivation
 check-generated: $(STAMP)  ## fail if paperkit/generated/ is stale
 	$(PY) -m paperkit generate --check
 
+# notebooks: one pytest each, stopped at its first failing cell (-x: the cells after it would only fail
+# with NameErrors); every notebook runs, and the target fails if any did
 test: $(STAMP)  ## run every test: the library, then the notebooks under nbval (smoke profile)
 	PAPERKIT_PROFILE=smoke $(PY) -m pytest -q tests
-	@out=$$(mktemp -d); echo "notebooks (smoke profile; their outputs go to $$out)"; \
-	  PAPERKIT_PROFILE=smoke PAPERKIT_OUTPUT=$$out $(PY) -m pytest -q --nbval-lax $(NOTEBOOKS)
+	@out=$$(mktemp -d); echo "notebooks (smoke profile; their outputs go to $$out)"; failed=; \
+	  for nb in $(NOTEBOOKS); do \
+	    PAPERKIT_PROFILE=smoke PAPERKIT_OUTPUT=$$out $(PY) -m pytest -q -x --nbval-lax "$$nb" || failed="$$failed $$nb"; \
+	  done; \
+	  if [ -n "$$failed" ]; then echo "notebooks that failed:$$failed"; exit 1; fi
 
 report: $(STAMP)  ## rebuild every output: run the notebooks in order (PROFILE=paper) with papermill
 	@mkdir -p report/notebooks figures
