@@ -240,6 +240,9 @@ class _Serial:
     def lost(self, exc) -> bool:
         return False
 
+    def differ(self, fn) -> list:
+        return []
+
     def abort(self, futs):
         pass
 
@@ -273,6 +276,9 @@ class _Pool:
 
     def lost(self, exc) -> bool:
         return isinstance(exc, cf.process.BrokenProcessPool)
+
+    def differ(self, fn) -> list:
+        return []                       # forked from this process: the same code
 
     def recover(self):
         """A worker died and broke the pool: a fresh one for the lost tasks."""
@@ -368,11 +374,10 @@ class _Dask:
             if self.cluster is not None:
                 self.cluster.close(timeout=5)
 
-    def workers(self) -> dict:
-        return self.client.nthreads()
-
-    def run_on_workers(self, fn) -> dict:
-        return self.client.run(fn)
+    def differ(self, fn) -> list:
+        """The workers where ``fn()`` returns something else than here (e.g. other code)."""
+        here = fn()
+        return sorted(w for w, v in self.client.run(fn).items() if v != here)
 
     def describe(self) -> str:
         n = self.client.nthreads()

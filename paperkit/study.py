@@ -394,6 +394,10 @@ def run_study(s: Settings, cache: Path | None = None, jobs: int | None = None, t
                     f"study[{s.profile}]: waiting: another study on {cache} is timing Tc (it runs alone)")):
                 with engine.open_backend(executor, jobs, scheduler, tasks=len(tasks)) as backend:
                     say(f"study[{s.profile}]: {len(tasks)} of {total} cells to compute; {backend.describe()}")
+                    stale = backend.differ(code_hash)
+                    if stale:
+                        raise engine.BadSetting("scheduler", f"the workers {', '.join(stale)} run other paperkit "
+                                                f"code than this process ({code_hash()}): install this version there")
                     prog = engine.Progress(len(tasks), f"study[{s.profile}] cells") if progress else None
                     out = engine.run_tasks(_compute_cell, tasks, backend, prog)
             cells.update(out.results)

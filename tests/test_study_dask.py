@@ -112,7 +112,8 @@ def _stop(procs):
 
 def test_scheduler_and_workers_started_by_hand(pool_cells, tmp_path, monkeypatch):
     """`dask scheduler` and `dask worker` (2 processes) started here by hand; the study connects with
-    --scheduler (command line) and with $PAPERKIT_SCHEDULER (library); the cells equal the pool's."""
+    --scheduler (command line) and with $PAPERKIT_SCHEDULER (library); the cells equal the pool's.
+    Workers that run other paperkit code are refused before anything is computed."""
     port = _free_port()
     address = f"tcp://127.0.0.1:{port}"
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1")
@@ -141,6 +142,9 @@ def test_scheduler_and_workers_started_by_hand(pool_cells, tmp_path, monkeypatch
         res = st.run_study(st.settings_for("smoke", filters=("dd1",)), cache=tmp_path, timing=False, progress=False)
         assert res.counts["computed"] == 2
         _same_as_pool(res.cells, pool_cells)
+        monkeypatch.setattr(st, "_CODE_HASH", "0" * 16)                 # as if this process ran other code
+        with pytest.raises(engine.BadSetting, match="run other paperkit code"):
+            st.run_study(st.settings_for("smoke", filters=("dd2",)), cache=tmp_path, timing=False, progress=False)
     finally:
         _stop(procs[::-1])
 
