@@ -167,14 +167,14 @@ class NoiseParams:
         _as_sigma(self, "sigma_v", 6)
         _as_sigma(self, "sigma_w", 3)
         if self.outlier_model not in self.OUTLIER_MODELS:
-            _fail("NoiseParams.outlier_model", self.outlier_model, "'uniform', 'local' or 'decoy'")
+            fail("NoiseParams.outlier_model", self.outlier_model, "'uniform', 'local' or 'decoy'")
         for name in ("outlier_jump", "q_scale"):
             v = getattr(self, name)
             if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, float, np.floating)) or not (
                     np.isfinite(v) and v > 0):
-                _fail(f"NoiseParams.{name}", v, "a finite number > 0")
+                fail(f"NoiseParams.{name}", v, "a finite number > 0")
         if not isinstance(self.first_frame_clean, (bool, np.bool_)):
-            _fail("NoiseParams.first_frame_clean", self.first_frame_clean, "True or False")
+            fail("NoiseParams.first_frame_clean", self.first_frame_clean, "True or False")
         if self.q_mode not in ("literal", "rate_T2"):
             fail("NoiseParams.q_mode", self.q_mode, "'literal' or 'rate_T2'")
         p = self.outlier_prob

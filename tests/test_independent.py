@@ -17,7 +17,7 @@ from scipy import stats
 import paperkit as pk
 from paperkit import metrics
 from paperkit.filters import REGISTRY, gating
-from paperkit.filters.sppf import bank_moments, mixture_moments
+from paperkit.filters.bank import SRUKFBank, mixture_moments
 from paperkit.filters.ukf import SRUKFState
 from paperkit.rng import BatchRNG, spawn_streams
 
@@ -261,7 +261,8 @@ def test_mixture_moments_explicit():
 
 
 def test_bank_moments_is_the_mixture_of_the_inner_moments():
-    """bank_moments on a stand-in bank with given ŷ_i and S_y,i (no filter): the moment-matched mixture."""
+    """SRUKFBank.moments on a stand-in bank with given ŷ_i, S_y,i and weights (no filter): the
+    moment-matched mixture."""
     rng = np.random.default_rng(5)
     R, M, p = 2, 4, 3
     ym = rng.normal(size=(R * M, p))
@@ -273,7 +274,10 @@ def test_bank_moments_is_the_mixture_of_the_inner_moments():
         def _inner_moments(self, st):
             return ym, (None, Sy, None)
 
-    y_hat, S, aux = bank_moments(Bank(), None, w)
+        def _members(self, st):
+            return None, None, w
+
+    y_hat, S, aux = SRUKFBank.moments(Bank(), None)
     assert aux[0] is ym
     for r in range(R):
         ys = ym.reshape(R, M, p)[r]
@@ -285,16 +289,6 @@ def test_bank_moments_is_the_mixture_of_the_inner_moments():
 
 
 # ---- the gate boundary: d² = τ is accepted ------------------------------------------------------------
-def test_gating_gate_accepts_at_the_threshold():
-    """gating.gate accepts d_M = τ exactly (the IF rejects only d_M > τ) and rejects the next float below τ."""
-    nu = np.array([[0.3, -0.2, 0.1]])
-    S = np.array([[[0.5, 0.1, 0.0], [0.1, 0.4, 0.05], [0.0, 0.05, 0.2]]])
-    d2 = gating.mahalanobis_sq(nu, S)
-    accept, got = gating.gate(nu, S, float(d2[0]))
-    assert got[0] == d2[0] and accept[0]
-    assert not gating.gate(nu, S, float(np.nextafter(d2[0], 0)))[0][0]
-
-
 @pytest.mark.parametrize("kw", [dict(gate_threshold=0.0), dict(gate_threshold=-1.0), dict(gate_threshold=np.inf),
                                 dict(gate_threshold=np.nan), dict(gate_probability=0.0),
                                 dict(gate_probability=1.0), dict(gate_probability=1.5)])

@@ -14,8 +14,7 @@ from hypothesis import HealthCheck, given, settings, strategies as st
 from hypothesis.extra.numpy import arrays
 
 import paperkit as pk
-from paperkit.filters.base import _wrap
-from paperkit.filters.ekf import inverse
+from paperkit.filters import compiled
 from paperkit.filters.linalg import cholupdate, inv_small, tria, wrap_angle
 from paperkit.filters.resampling import SCHEMES, resample
 from paperkit.generated import omni_robot as gen
@@ -111,12 +110,12 @@ def test_tria_equals_cholesky_of_M_Mt(B, n, extra, data):
 @given(st.floats(allow_nan=False, allow_infinity=False))
 def test_wrap_angle_range_on_any_float(a):
     """wrap_angle(a) lies in (−π, π] for every finite float, is a unchanged where a is already in
-    (−π, π], and the run loop's fast copy (base._wrap) gives the same number."""
+    (−π, π], and the compiled kernels' scalar copy (compiled.wrap) gives the same number."""
     r = float(wrap_angle(np.array([a]))[0])
     assert -np.pi < r <= np.pi
     if -np.pi < a <= np.pi:
         assert r == a
-    assert float(_wrap(np.array([a]))[0]) == r
+    assert compiled.wrap(float(a)) == r
 
 
 @fixed(300)
@@ -139,12 +138,12 @@ def test_wrap_angle_boundaries():
 @fixed(60)
 @given(st.integers(1, 40), st.sampled_from([1, 2, 3]), st.data())
 def test_small_inverses_equal_lapack(B, p, data):
-    """ekf.inverse and linalg.inv_small (adjugate for p ≤ 3 beyond a handful of matrices, LAPACK
+    """linalg.inv_small (adjugate for p ≤ 3 beyond a handful of matrices, LAPACK
     below) equal np.linalg.inv on diagonally dominant matrices A + 4I, |A_ij| ≤ 1, and M M⁻¹ = I."""
     A = data.draw(arrays(float, (B, p, p), elements=_floats(-1, 1)))
     M = A + 4 * np.eye(p)
     want = np.linalg.inv(M)
-    for fn in (inv_small, inverse):
+    for fn in (inv_small,):
         got = fn(M)
         np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-14)
         np.testing.assert_allclose(M @ got, np.broadcast_to(np.eye(p), M.shape), rtol=0, atol=1e-13)

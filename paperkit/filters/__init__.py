@@ -15,7 +15,7 @@ study, the tables and the tests treat it as one of the ten.
 
 from __future__ import annotations
 
-from .base import Filter, FilterResult, Option, options_doc
+from .base import Filter, FilterResult, Option
 from .cdkf import CDKF, SRCDKF
 from .divided_difference import DD1, DD2
 from .ekf import EKF
