@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 import os
+import weakref
 
 import numpy as np
 
@@ -52,7 +53,39 @@ def supports_model(model) -> str | None:
         return f"no compiled kernel for the model {model.name!r} (only the omni robot ships scalar code)"
     if model.measured_states != (0, 1, 2) or tuple(model.obs_angles) != (2,):
         return "the kernels measure (x, y, θ) directly, with a wrapped heading"
+    if not _same_f_and_F(model):
+        return "the model's f or F is not the generated robot code (replaced?): the kernels would ignore it"
     return None
+
+
+_PROBE_X = np.array([0.3, -0.2, 0.7, 0.4, -0.1, 0.25])
+_PROBE_U = np.array([1.0, -2.0, 0.5])
+
+
+def _same_f_and_F(model) -> bool:
+    """Whether model.f and model.F equal the scalar code at a probe point (a model made with
+    dataclasses.replace(robot, f=...) keeps its name and robot, but not its f); cached per model."""
+    ok = _PROBED.get(model)
+    if ok is None:
+        ok = _PROBED[model] = _probe(model)
+    return ok
+
+
+_PROBED: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+
+
+def _probe(model) -> bool:
+    p = model_params(model)
+    f_ref, F_ref = np.empty(6), np.empty((6, 6))
+    gen.f_into(_PROBE_X, _PROBE_U, p, f_ref)
+    gen.F_into(_PROBE_X, p, F_ref)
+    try:
+        fx = np.asarray(model.f(_PROBE_X, _PROBE_U), dtype=float)
+        Fx = np.asarray(model.F(_PROBE_X, _PROBE_U), dtype=float)
+    except Exception:
+        return False
+    return (fx.shape == (6,) and Fx.shape == (6, 6) and np.allclose(fx, f_ref, rtol=1e-12, atol=1e-14)
+            and np.allclose(Fx, F_ref, rtol=1e-12, atol=1e-14))
 
 
 def resolve_backend(flt, backend: str, reason: str | None) -> str:
