@@ -1,5 +1,6 @@
 """The unscented kernels (paperkit.filters.compiled_unscented) beyond the study's defaults, which
-tests/test_compiled.py covers: what stays on NumPy."""
+tests/test_compiled.py covers: the other forms and weights (additive points, a negative centre
+weight), the failure branches step by step against the NumPy methods, and what stays on NumPy."""
 
 from __future__ import annotations
 
@@ -10,17 +11,187 @@ import pytest
 
 import paperkit as pk
 from paperkit.filters import compiled
+from paperkit.filters.ukf import UKFState
+from paperkit.params import NoiseParams
 
 pytestmark = pytest.mark.skipif(not compiled.AVAILABLE, reason="numba is not installed")
 
 MODEL = pk.omni_robot()
 
 
-def test_replaced_f_stays_on_numpy():
-    """A model whose f was replaced (dataclasses.replace keeps the name and the robot) runs on NumPy;
-    backend='numba' says why. Other Q, R, P0 are read by the kernels: those stay compiled."""
+@pytest.fixture(scope="module")
+def data():
+    """3 runs, 120 steps, 5% outliers, NaN frames."""
+    sim = pk.simulate(MODEL, 3, runs=3, seed=21, steps=120, noise=NoiseParams(outlier_prob=0.05))
+    y = sim.y.copy()
+    y[:, 30:32] = np.nan
+    y[1, 70] = np.nan
+    return sim, y
+
+
+def _close(a, b, what, tol=1e-10):
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    np.testing.assert_array_equal(np.isnan(a), np.isnan(b), err_msg=f"{what}: NaN pattern")
+    scale = np.nanmax(np.abs(a)) or 1.0
+    err = np.nanmax(np.abs(a - b)) / scale if a.size else 0.0
+    assert err <= tol, f"{what}: relative difference {err:.2e}"
+
+
+def _both(name, model, y, u, horizons=(1, 3), rng=None, **opts):
+    out = {}
+    for backend in ("numpy", "numba"):
+        flt = pk.make_filter(name, model, backend=backend, **opts)
+        assert flt.backend == backend
+        out[backend] = flt.run(y, u, horizons=horizons, rng=rng() if rng else None)
+    return out["numpy"], out["numba"]
+
+
+def _equal(a, b):
+    _close(a.x, b.x, "x")
+    _close(a.P, b.P, "P")
+    for h in a.pred:
+        _close(a.pred[h], b.pred[h], f"pred[{h}]")
+    _close(a.nis, b.nis, "nis")
+    np.testing.assert_array_equal(a.rejected, b.rejected)
+    np.testing.assert_array_equal(a.resets, b.resets)
+
+
+GAUSS_OPTIONS = [dict(augmented=False), dict(alpha=0.5), dict(alpha=0.5, augmented=False),
+                 dict(alpha=0.3, beta=0.0, kappa=1.0), dict(beta=0.0)]
+
+
+@pytest.mark.parametrize("gate", [False, True])
+@pytest.mark.parametrize("opts", GAUSS_OPTIONS, ids=lambda o: ",".join(f"{k}={v}" for k, v in o.items()))
+@pytest.mark.parametrize("name", ["ukf", "srukf"])
+def test_other_forms_equal_numpy(data, name, opts, gate):
+    """The additive form, a negative centre weight (α = 0.5: Wc0 = −0.25, so the SR-UKF downdates
+    S⁻ and Sy) and Wc0 = 0 (no rank-one term) equal the NumPy filter, gated or not."""
+    sim, y = data
+    a, b = _both(name, MODEL, y, sim.u, gate=gate, **opts)
+    _equal(a, b)
+
+
+def test_without_covariance_and_horizons(data):
+    """store_covariance=False gives P None and the same x; no horizons gives no predictions."""
+    sim, y = data
+    for name in ("ukf", "srukf"):
+        a = pk.make_filter(name, MODEL, backend="numba").run(y, sim.u, horizons=())
+        b = pk.make_filter(name, MODEL, backend="numba").run(y, sim.u, horizons=(2,), store_covariance=False)
+        assert a.pred == {} and b.P is None
+        np.testing.assert_array_equal(a.x, b.x)
+
+
+def test_what_stays_on_numpy():
+    """literal=True and a model whose f was replaced run on NumPy; backend='numba' says why."""
+    assert pk.make_filter("ukf", MODEL).backend == "numba"
+    assert pk.make_filter("srukf", MODEL).backend == "numba"
+    assert pk.make_filter("ukf", MODEL, literal=True).backend == "numpy"
+    with pytest.raises(ValueError, match="fast path"):
+        pk.make_filter("ukf", MODEL, literal=True, backend="numba")
     wild = dataclasses.replace(MODEL, f=lambda x, u: MODEL.f(x, u) + 0.05 * np.sin(40 * x))
-    assert pk.make_filter("ekf", wild).backend == "numpy"
-    with pytest.raises(ValueError, match="not the generated robot code"):
-        pk.make_filter("ekf", wild, backend="numba")
-    assert pk.make_filter("ekf", dataclasses.replace(MODEL, Q=MODEL.Q * 2)).backend == "numba"
+    for name in ("ekf", "ukf", "srukf"):
+        assert pk.make_filter(name, wild).backend == "numpy"
+        with pytest.raises(ValueError, match="not the generated robot code"):
+            pk.make_filter(name, wild, backend="numba")
+    # other Q, R, P0 and robot parameters are read by the kernels: they stay compiled
+    assert pk.make_filter("ukf", dataclasses.replace(MODEL, Q=MODEL.Q * 2)).backend == "numba"
+
+
+# ----------------------------------------------------------------------------- failure branches
+def _ukf_consts(flt):
+    return (compiled.model_params(flt.model), float(flt._gamma), np.array(flt._wm, float),
+            np.array(flt._wc, float))
+
+
+@pytest.mark.parametrize("aug", [True, False])
+def test_ukf_time_update_reset_branch(aug):
+    """A non-PD P makes the kernel's time update use chol(P0) and report it, as UKF.predict does."""
+    from paperkit.filters import compiled_unscented as cu
+    flt = pk.make_filter("ukf", MODEL, augmented=aug)
+    n = 6
+    x = np.array([0.1, -0.3, 0.4, 0.2, 0.1, -0.5])
+    u = np.array([0.5, -1.0, 2.0])
+    p, gamma, wm, wc = _ukf_consts(flt)
+    for P, fails in ((-np.eye(n), True), (np.full((n, n), np.nan), True), (MODEL.P0 * 3, False)):
+        ref = flt.predict(UKFState(x=x[None], P=P[None], resets=np.zeros(1, int)), u[None])
+        xm, Pm = np.empty(n), np.empty((n, n))
+        failed = cu._ukf_time(x, P, u, p, gamma, wm, wc, MODEL.Q, flt._S0, np.empty((n, n)), np.empty(n),
+                              np.empty((wm.size, n)), xm, Pm, False)
+        assert failed == fails == bool(ref.resets[0])
+        _close(ref.x[0], xm, "x⁻")
+        _close(ref.P[0], Pm, "P⁻")
+
+
+@pytest.mark.parametrize("aug", [True, False])
+def test_srukf_failure_branches(data, aug):
+    """The kernel's SR-UKF pieces equal SRUKF._time/_measurement/_update, including a failed S⁻
+    downdate (S⁻ = S0), a failed Sy downdate (the outer-point factor kept) and a failed posterior
+    downdate (S = S0), each reported."""
+    from paperkit.filters import compiled_unscented as cu
+    sim, y = data
+    n = 6
+    seen = set()
+    for alpha, beta in ((1.0, 2.0), (0.5, 2.0), (1.0, -40.0)):
+        flt = pk.make_filter("srukf", MODEL, augmented=aug, alpha=alpha, beta=beta)
+        sc, Wm, Wc, idx, Voff, Noff, Sq, Sr, S0 = cu.sr_constants(flt)
+        p = compiled.model_params(MODEL)
+        P = Wm.size
+        x = MODEL.x0(sim.y[0, 0]) + np.array([0.0, 0.0, 0.0, 0.3, -0.2, 1.0])
+        for S in (flt._S0, flt._S0 * 30.0, np.diag([1e-3, 1e-3, 2.0, 1e-3, 1e-3, 3.0])):
+            u = sim.u[5]
+            xm_r, Sm_r, X_r, dX_r, f1 = flt._time(x[None], S[None], u[None])
+            xm, Sm, X, dX, v = np.empty(n), np.empty((n, n)), np.empty((P, n)), np.empty((P, n)), np.empty(n)
+            ma = P - 1 if aug else P - 1 + n
+            failed = cu.sr_time(x, S, u, p, sc, Wm, Wc, idx, Voff, Sq, S0, np.empty(n), np.empty((2 * n + 1, n)),
+                                np.empty((n, ma)), X, dX, xm, Sm, v, False)
+            assert failed == bool(f1[0])
+            seen.add(("time", failed))
+            _close(xm_r[0], xm, "x⁻")
+            _close(Sm_r[0], Sm, "S⁻")
+            _close(X_r[0], X, "X")
+            ym_r, Sy_r, Pxy_r, f2 = flt._measurement(X_r, dX_r)
+            ym, Sy, Pxy = np.empty(3), np.empty((3, 3)), np.empty((n, 3))
+            mb = P - 1 if aug else P - 1 + 3
+            fsy = cu.sr_measurement(X, dX, sc, Wm, Wc, Noff, Sr, np.empty((3, mb)), ym, np.empty((P, 3)), Sy,
+                                    np.empty((3, 3)), np.empty(3), Pxy)
+            assert fsy == bool(f2[0])
+            _close(ym_r[0], ym, "ŷ")
+            _close(Sy_r[0], Sy, "Sy")
+            _close(Pxy_r[0], Pxy, "Pxy")
+            nu = flt._nu(sim.y[0, 6], ym_r)
+            for shrink in (1.0, 1e-3):
+                xp_r, Sp_r, f3 = flt._update(xm_r, Sm_r * shrink, Pxy_r, Sy_r, nu)
+                xp, Sp = np.empty(n), np.empty((n, n))
+                fup = cu.sr_update(xm, Sm * shrink, Pxy, Sy, nu[0], S0, np.empty(3), np.empty((n, 3)),
+                                   np.empty((n, 3)), np.empty(n), xp, Sp)
+                assert fup == bool(f3[0])
+                seen.add(("update", fup))
+                _close(xp_r[0], xp, "x")
+                _close(Sp_r[0], Sp, "S")
+        # the Sy downdate only fails by rounding on the robot's points: far-off centre points force it
+        rng = np.random.default_rng(1)
+        X = 0.01 * rng.normal(size=(P, n))
+        X[0] += 5.0
+        dX = X - Wm @ X
+        ym_r, Sy_r, Pxy_r, f2 = flt._measurement(X[None], dX[None])
+        ym, Sy, Pxy = np.empty(3), np.empty((3, 3)), np.empty((n, 3))
+        fsy = cu.sr_measurement(X, dX, sc, Wm, Wc, Noff, Sr, np.empty((3, mb)), ym, np.empty((P, 3)), Sy,
+                                np.empty((3, 3)), np.empty(3), Pxy)
+        assert fsy == bool(f2[0])
+        seen.add(("Sy", fsy))
+        _close(Sy_r[0], Sy, "Sy (outer-point factor)")
+        _close(Pxy_r[0], Pxy, "Pxy")
+    assert seen == {(what, flag) for what in ("time", "Sy", "update") for flag in (True, False)}
+
+
+def test_tria_rows_equals_linalg_tria():
+    """The Householder LQ equals linalg.tria (a QR), zero rows and columns included."""
+    from paperkit.filters import compiled_unscented as cu
+    from paperkit.filters import linalg
+    rng = np.random.default_rng(5)
+    for n, m in ((3, 3), (3, 30), (6, 30), (6, 18)):
+        for M in (rng.normal(size=(n, m)), np.vstack([np.zeros((1, m)), rng.normal(size=(n - 1, m))]),
+                  np.hstack([np.zeros((n, 1)), rng.normal(size=(n, m - 1))])):
+            S = np.empty((n, n))
+            cu.tria_rows(M.copy(), S)
+            np.testing.assert_allclose(S, linalg.tria(M), rtol=1e-12, atol=1e-14)

@@ -346,6 +346,14 @@ class UKF(_Unscented):
     def covariance(self, st):
         return st.P
 
+    def compiled_unavailable(self):
+        from . import compiled_unscented
+        return compiled_unscented.ukf_unavailable(self)
+
+    def _run_compiled(self, y, u, horizons, x0, rng, store_covariance):
+        from . import compiled_unscented
+        return compiled_unscented.run_ukf(self, y, u, horizons, x0, store_covariance)
+
 
 class SRUKF(_Unscented):
     """Square-root unscented Kalman filter (ReBEL ``srukf.m``); the same options as :class:`UKF`.
@@ -463,3 +471,11 @@ class SRUKF(_Unscented):
 
     def covariance(self, st):
         return st.S @ _swap(st.S)
+
+    def compiled_unavailable(self):
+        from . import compiled_unscented
+        return compiled_unscented.srukf_unavailable(self)
+
+    def _run_compiled(self, y, u, horizons, x0, rng, store_covariance):
+        from . import compiled_unscented
+        return compiled_unscented.run_srukf(self, y, u, horizons, x0, store_covariance)
