@@ -31,7 +31,7 @@ def test_report_pages_use_the_same_renderer():
     page = report_html.render_markdown([report_html.Section("S", [report_html.Table(rows, caption="Cap")])])
     assert "*Cap*\n\n" + report.markdown_table(rows) in page
     html = report_html.render_html([report_html.Section("S", [report_html.Table(rows)])])
-    assert "<td>0.3333</td>" in html and "<td>[1, &quot;a&quot;]</td>" in html
+    assert '<td class="num">0.3333</td>' in html and "<td>[1, &quot;a&quot;]</td>" in html   # numbers never wrap
 
 
 # ---- the study's tables and figures (notebook 05) ---------------------------------------------
@@ -47,24 +47,51 @@ def study_results(pos=good_pos, **kw):
     return res
 
 
-def test_study_table_prints_tiny_cis_with_two_digits():
-    """A CI of ~1e-6 prints as '9.9e-07', never '± 0.0000'; PF w/IF (not run) is '—'; paper order."""
+def test_study_table_prints_tiny_cis_in_fixed_point():
+    """A CI of ~1e-6 prints in fixed point with a non-zero digit, never '± 0.0000' nor '9.9e-07', and every
+    cell of a column has the same decimals (one notation per column); PF w/IF (not run) is '—'; paper order."""
     rows = tables.study_table(study_results(), 4)
     assert [r["filter"] for r in rows] == [paper.LABELS[n] for n in paper.FILTER_ORDER]
     ekf = rows[0]
-    assert ekf["pos w/IF [m]"].startswith("0.0250 ± ") and "e-0" in ekf["pos w/IF [m]"]
-    assert not any("0.0000" in str(v) for r in rows for v in r.values())
+    assert ekf["pos w/IF [m]"].startswith("0.0250 ± ") and "e-" not in ekf["pos w/IF [m]"]
+    assert float(ekf["pos w/IF [m]"].split(" ± ")[1]) > 0
+    cis = [r["pos w/IF [m]"].split(" ± ")[1] for r in rows if " ± " in r["pos w/IF [m]"]]
+    assert len({len(c.split(".")[1]) for c in cis}) == 1
     pf = rows[paper.FILTER_ORDER.index("pf")]
     assert pf["pos w/IF [m]"] == pf["Tc/Tcmin w/IF"] == "—" and pf["pos wo/IF [m]"].startswith("0.0100 ± ")
-    assert ekf["Tc/Tcmin wo/IF"] == 1.0
+    assert ekf["Tc/Tcmin wo/IF"] == "1.000"
 
 
 def test_fmt_mean_ci():
-    """4 decimals, the half-width by fmt_ci (two significant digits below 1e-3), the mean alone without a CI."""
+    """The mean to 4 decimals, the half-width in fixed point with one significant digit (two for 10–29),
+    at least 4 decimals; the mean alone without a CI; a column shares the half-widths' decimals."""
     assert tables.fmt_mean_ci(0.01234, 0.0456) == "0.0123 ± 0.0456"
-    assert tables.fmt_mean_ci(0.01234, 3.3e-5) == "0.0123 ± 3.3e-05"
+    assert tables.fmt_mean_ci(0.01234, 3.3e-5) == "0.0123 ± 0.00003"
+    assert tables.fmt_mean_ci(0.01234, 1.4e-5) == "0.0123 ± 0.000014"
     assert tables.fmt_mean_ci(0.01234, math.nan) == "0.0123" and tables.fmt_mean_ci(0.5, 0.0) == "0.5000 ± 0"
     assert tables.fmt_mean_ci(0.0123456, 0.0001, scale=1e3) == "12.3456 ± 0.1000"
+    rows = tables.format_ci_columns([{"c": tables.MeanCI(0.0118, 4.9e-5, suffix="ᵃ")}, {"c": tables.MeanCI(0.29, 0.0165)}])
+    assert [r["c"] for r in rows] == ["0.0118 ± 0.00005ᵃ", "0.2900 ± 0.01650"]
+
+
+def test_columns_share_one_notation():
+    """markdown_table formats a column's floats together: fixed point with the smallest value's 4 significant
+    digits, scientific for all when that needs more than 6 decimals; ints and strings are left alone."""
+    md = report.markdown_table([{"tau": -0.1667, "p": 0.6122, "err": 1e-15, "n": 3},
+                                {"tau": 0.02273, "p": 0.01591, "err": 2.5e-12, "n": 10}])
+    lines = md.splitlines()[2:]
+    assert lines[0] == "| -0.16670 | 0.61220 | 1.000e-15 | 3 |"
+    assert lines[1] == "| 0.02273 | 0.01591 | 2.500e-12 | 10 |"
+
+
+def test_paper_values_print_as_the_paper_prints_them():
+    """1.000, 3.790, 0.1160 — never 1, 3.79, 0.116 — in the table beside ours, the README headline and the
+    paper's own rank check."""
+    assert tables.paper_text(1.0, "tc_if") == "1.000" and tables.paper_text(3.79, "tc") == "3.790"
+    assert tables.paper_text(0.116, "pos") == "0.1160" and tables.paper_text(None, "pos") == "---"
+    head = report_html.headline_markdown(study_results(), [])
+    assert "| 3.790 |" in head and "| 0.1160 |" in head and "| 1.000 |" in head
+    assert {r["value"] for r in tables.paper_rank_check()} >= {"0.1360"}
 
 
 def test_gate_and_timing_tables():

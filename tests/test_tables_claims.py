@@ -244,7 +244,7 @@ def test_markdown_has_headline_table_and_links(pages):
         assert "| " + " | ".join(row[c] for c in tables.display_columns()) + " |" in head
     ekf = next(r for r in tables.results_table(res, 4) if r[tables.display_columns()[0]] == "EKF")
     ours = ekf[tables.display_columns()[1]]
-    assert ours.startswith("0.0250 ± ") and ours.endswith("ᵇ") and "0.0000" not in ours   # CI keeps 2 digits
+    assert ours.startswith("0.0250 ± ") and ours.endswith("ᵇ") and float(ours[9:-1]) > 0   # the CI never prints as 0
     assert "| EKF | " + ours + " | 0.0234ᵇ |" in head
     assert "](../figures/demo.png)" in md
     assert "## Claims of §5 and §6" in md and "reproduced" in md

@@ -27,7 +27,8 @@ from .. import paper
 
 __all__ = ["COLUMNS", "COLUMN_TITLES", "our_value", "ranks", "results_table", "results_values",
            "display_columns", "rank_agreement", "trajectory_table", "assumptions_table",
-           "errata_table", "paper_rank_check", "write_all", "SUPERSCRIPT", "fmt_ci", "fmt_mean_ci",
+           "errata_table", "paper_rank_check", "write_all", "SUPERSCRIPT", "fmt_ci", "fmt_mean_ci", "ci_decimals",
+           "MeanCI", "format_ci_columns", "paper_text",
            "config_label", "table_title", "study_table", "gate_table", "timing_table", "sensitivity_table",
            "decoy_table", "decoy_distance_table"]
 
@@ -105,19 +106,61 @@ def results_values(results, horizon: int) -> list[dict]:
     return rows
 
 
-def fmt_ci(ci: float) -> str:
-    """A CI half-width with two significant digits (a 4-decimal rounding would print 0.0000); 0 when it is 0."""
+def ci_decimals(cis) -> int:
+    """Decimals for the CI half-widths of one column: the smallest finite non-zero one keeps one
+    significant digit (two when they are 10–29), never fewer than the paper's 4, at most 8."""
+    c = [abs(float(x)) for x in cis if x is not None and np.isfinite(x) and x != 0]
+    if not c:
+        return 4
+    e = math.floor(math.log10(min(c)))
+    lead = min(c) / 10.0 ** e
+    return int(min(8, max(4, -e + (1 if lead < 3 else 0))))
+
+
+def fmt_ci(ci: float, decimals: int | None = None) -> str:
+    """A CI half-width in fixed point (:func:`ci_decimals` of itself unless ``decimals``); 0 when it is 0."""
     if ci == 0:
         return "0"
-    return f"{ci:.4f}" if ci >= 1e-3 else f"{ci:.1e}"
+    return f"{ci:.{ci_decimals([ci]) if decimals is None else decimals}f}"
 
 
-def fmt_mean_ci(m: float, ci: float, scale: float = 1.0) -> str:
-    """'mean ± CI half-width' (4 decimals, the half-width by :func:`fmt_ci`), the mean alone when the
-    half-width is not finite; both times ``scale`` (e.g. 1e3 for millimetres)."""
+def fmt_mean_ci(m: float, ci: float, scale: float = 1.0, decimals: int | None = None) -> str:
+    """'mean ± CI half-width': the mean to 4 decimals (the paper's precision, which the ranks compare),
+    the half-width in fixed point to ``decimals`` (a column's :func:`ci_decimals`; its own by default);
+    the mean alone when the half-width is not finite; both times ``scale`` (e.g. 1e3 for millimetres)."""
     if not np.isfinite(ci):
         return f"{scale * m:.4f}"
-    return f"{scale * m:.4f} ± {fmt_ci(scale * ci)}"
+    return f"{scale * m:.4f} ± {fmt_ci(scale * ci, decimals)}"
+
+
+class MeanCI(tuple):
+    """A (mean, CI half-width) table cell that :func:`format_ci_columns` prints with its column."""
+    __slots__ = ()
+
+    def __new__(cls, mean: float, ci: float, scale: float = 1.0, suffix: str = ""):
+        return super().__new__(cls, (float(mean), float(ci), float(scale), suffix))
+
+
+def format_ci_columns(rows: list[dict]) -> list[dict]:
+    """Replace every :class:`MeanCI` cell by its text, the half-widths of a column to one
+    :func:`ci_decimals` (one notation per column); returns ``rows``."""
+    cols = {k for r in rows for k, v in r.items() if isinstance(v, MeanCI)}
+    for col in cols:
+        cells = [r[col] for r in rows if isinstance(r.get(col), MeanCI)]
+        d = ci_decimals([ci * sc for _, ci, sc, _ in cells])
+        for r in rows:
+            v = r.get(col)
+            if isinstance(v, MeanCI):
+                m, ci, sc, suffix = v
+                r[col] = fmt_mean_ci(m, ci, sc, d) + suffix
+    return rows
+
+
+def paper_text(value, column: str) -> str:
+    """A published value as the paper prints it: 4 decimals for RMSE, 3 for Tc/Tc_min; '---' when absent."""
+    if value is None:
+        return DASH
+    return f"{value:.3f}" if column.startswith("tc") else f"{value:.4f}"
 
 
 def config_label(name: str, gate: bool) -> str:
@@ -125,16 +168,14 @@ def config_label(name: str, gate: bool) -> str:
     return paper.LABELS[name] + (" +IF" if gate else "")
 
 
-def _fmt_ours(m: float, ci: float, rank: str, tc: bool) -> str:
+def _fmt_ours(m: float, ci: float, rank: str, tc: bool):
     if not np.isfinite(m):
         return ABSENT
-    return (f"{m:.3f}" if tc else fmt_mean_ci(m, ci)) + SUPERSCRIPT[rank]
+    return f"{m:.3f}{SUPERSCRIPT[rank]}" if tc else MeanCI(m, ci, suffix=SUPERSCRIPT[rank])
 
 
 def _fmt_paper(v, rank: str, tc: bool) -> str:
-    if v is None:
-        return DASH
-    return (f"{v:.3f}" if tc else f"{v:.4f}") + SUPERSCRIPT[rank]
+    return paper_text(v, "tc" if tc else "pos") + ("" if v is None else SUPERSCRIPT[rank])
 
 
 def display_columns() -> list[str]:
@@ -161,7 +202,7 @@ def results_table(results, horizon: int) -> list[dict]:
             row["paper " + COLUMN_TITLES[key].split(" [")[0]] = _fmt_paper(v[f"{key}_paper"],
                                                                          v[f"{key}_paper_rank"], tc)
         rows.append(row)
-    return rows
+    return format_ci_columns(rows)
 
 
 def rank_agreement(results, horizons: Sequence[int] | None = None) -> list[dict]:
@@ -203,22 +244,30 @@ def trajectory_table(results, horizon: int, what: str = "pos") -> list[dict]:
             m, ci = mean_ci(v, axis=1)
             row = {"configuration": paper.LABELS[n] + (" + IF" if gate else "")}
             for t, mm, cc in zip(trajs, np.atleast_1d(m), np.atleast_1d(ci)):
-                row[f"trajectory {t}"] = fmt_mean_ci(mm, cc)
+                row[f"trajectory {t}"] = MeanCI(mm, cc)
             rows.append(row)
-    return rows
+    return format_ci_columns(rows)
 
 
 def assumptions_table() -> list[dict]:
-    """Every value the paper does not give (paperkit.params.assumptions())."""
+    """Every value the paper does not give (paperkit.params.assumptions()); each value is its own
+    quantity, so it is printed for itself (4 significant digits), not with a column's notation."""
     from ..params import assumptions
-    return [{"name": a.name, "value": a.value if isinstance(a.value, (int, float, str)) else str(a.value),
+    from .report import cell_text
+    return [{"name": a.name, "value": cell_text(a.value) if isinstance(a.value, (int, float, str)) else str(a.value),
              "unit": a.unit, "rationale": a.rationale} for a in assumptions()]
 
 
 def errata_table() -> list[dict]:
-    """The paper's printed equations against the derivation (paperkit.symbolic.errata)."""
+    """The paper's printed equations against the derivation (paperkit.symbolic.errata), their TeX
+    marked as ``$…$`` math (:func:`paperkit.presentation.texmath.mark_math`) for the report pages."""
     from ..symbolic.errata import errata_table as _errata
-    return _errata()
+    from .texmath import mark_math
+    rows = _errata()
+    for r in rows:
+        r.update(quantity=mark_math(r["quantity"]), consequence=mark_math(r["consequence"]),
+                 printed=f"${r['printed']}$", derived=f"${r['derived']}$")
+    return rows
 
 
 def paper_rank_check() -> list[dict]:
@@ -232,7 +281,7 @@ def paper_rank_check() -> list[dict]:
                 printed = table[n][key].rank
                 if (printed and printed != rk[n]) or (not printed and rk[n] and not key.startswith("tc")):
                     out.append({"horizon": h, "column": COLUMN_TITLES[key], "filter": paper.LABELS[n],
-                                "value": vals[n], "printed rank": printed or "none",
+                                "value": paper_text(vals[n], key), "printed rank": printed or "none",
                                 "rank of the printed values": rk[n] or "none"})
     return out
 
@@ -296,11 +345,11 @@ def study_table(results, horizon: int) -> list[dict]:
             if (n, gate) not in results.cells:
                 row.update(dict.fromkeys(cols, NOT_RUN))
                 continue
-            row[cols[0]] = fmt_mean_ci(*results.summary(n, gate, horizon, "pos"))
-            row[cols[1]] = fmt_mean_ci(*results.summary(n, gate, horizon, "head"))
-            row[cols[2]] = round(results.tc_ratio(n, gate, horizon), 2)
+            row[cols[0]] = MeanCI(*results.summary(n, gate, horizon, "pos"))
+            row[cols[1]] = MeanCI(*results.summary(n, gate, horizon, "head"))
+            row[cols[2]] = f"{results.tc_ratio(n, gate, horizon):.3f}"
         rows.append(row)
-    return rows
+    return format_ci_columns(rows)
 
 
 def gate_table(results) -> list[dict]:
@@ -330,13 +379,13 @@ def timing_table(results) -> list[dict]:
         for h in H:
             r, lo, hi = results.tc_ratio_interval(n, gate, h)
             row[f"Tc/Tcmin h={h}"] = f"{r:.2f} [{lo:.2f}, {hi:.2f}]" if np.isfinite(lo) else f"{r:.2f}"
-        row.update({f"Tc h={h} [ms]": fmt_mean_ci(1000 * results.tc_seconds(n, gate, h),
-                                                  1000 * (results.tc_interval(n, gate, h)[2] - results.tc_seconds(n, gate, h)))
+        row.update({f"Tc h={h} [ms]": MeanCI(results.tc_seconds(n, gate, h),
+                                             results.tc_interval(n, gate, h)[2] - results.tc_seconds(n, gate, h), 1000.0)
                     for h in H})
         row["batched µs/run-step"] = round(results.batched_us_per_run_step(n, gate), 2)
         row["backend"] = str(results.timings.get((n, gate), {}).get("backend", ""))
         rows.append(row)
-    return rows
+    return format_ci_columns(rows)
 
 
 def sensitivity_table(sweep: dict, horizon: int, reference: str = "ekf") -> list[dict]:
@@ -374,9 +423,9 @@ def decoy_table(runs: dict, horizon: int) -> list[dict]:
                          "decoy frames / run": round(float(sim.outlier.sum(axis=1).mean()), 1),
                          "decoy frames rejected %": round(100 * float(res.rejected[sim.outlier].mean()), 1),
                          "good frames rejected %": round(100 * float(res.rejected[~sim.outlier].mean()), 2),
-                         f"pos RMSE {horizon} fr [m]": fmt_mean_ci(*mean_ci(ep)),
-                         f"head RMSE {horizon} fr [rad]": fmt_mean_ci(*mean_ci(eth))})
-    return rows
+                         f"pos RMSE {horizon} fr [m]": MeanCI(*mean_ci(ep)),
+                         f"head RMSE {horizon} fr [rad]": MeanCI(*mean_ci(eth))})
+    return format_ci_columns(rows)
 
 
 def decoy_distance_table(runs: dict, bins=(0.0, 0.3, 0.4, 0.6, math.inf)) -> list[dict]:

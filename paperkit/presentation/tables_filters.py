@@ -3,7 +3,7 @@
 Each function takes results the library computed (filter results on a simulation, or the
 experiments of :mod:`paperkit.experiments`) and returns a list of dicts, one per row, ready for
 :func:`paperkit.presentation.report.markdown_table` and ``write_table``. Means ± 95% CIs are printed
-by :func:`paperkit.presentation.tables.fmt_mean_ci`.
+with one number of decimals per column (:func:`paperkit.presentation.tables.format_ci_columns`).
 """
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from .. import metrics, paper
-from .tables import fmt_mean_ci
+from .tables import MeanCI, format_ci_columns, paper_text
 
 __all__ = ["HORIZONS", "rmse_ci_table", "gate_statistics", "gate_sweep_table", "rmse_table",
            "unscented_weights_table", "central_difference_table", "moment_error_table", "agreement_table",
@@ -28,7 +28,7 @@ def _scores(res, sim, h):
 
 def _paper_pair(h: int, name: str, what: str) -> str:
     cells = paper.TABLES[h][name]
-    return ", ".join("---" if cells[k].value is None else f"{cells[k].value:.4f}" for k in (f"{what}_if", what))
+    return ", ".join(paper_text(cells[k].value, k) for k in (f"{what}_if", what))
 
 
 def _rejected(res, sim) -> tuple[float, float]:
@@ -46,12 +46,12 @@ def rmse_ci_table(sim, by_tag: dict, name: str = "ekf", horizons=HORIZONS) -> li
         row = {"horizon": h}
         for tag, res in by_tag.items():
             ep, eth = _scores(res, sim, h)
-            row[f"pos {tag} [m]"] = fmt_mean_ci(*metrics.mean_ci(ep))
-            row[f"head {tag} [rad]"] = fmt_mean_ci(*metrics.mean_ci(eth))
+            row[f"pos {tag} [m]"] = MeanCI(*metrics.mean_ci(ep))
+            row[f"head {tag} [rad]"] = MeanCI(*metrics.mean_ci(eth))
         row["paper pos w/IF, wo/IF"] = _paper_pair(h, name, "pos")
         row["paper head w/IF, wo/IF"] = _paper_pair(h, name, "head")
         rows.append(row)
-    return rows
+    return format_ci_columns(rows)
 
 
 def gate_statistics(res, sim) -> list[dict]:
@@ -235,7 +235,7 @@ def smoothness_table(sim, predictors: dict, horizon: int) -> list[dict]:
     ref = metrics.second_difference_rms(sim.x_true[:, horizon:])
     paths = {f"reference x(k+{horizon})": (ref, None)}
     paths.update({k: (metrics.second_difference_rms(r.pred[horizon][:, :K]), r) for k, r in predictors.items()})
-    return [{"path": k, "RMS 2nd difference [mm/frame²]": fmt_mean_ci(*metrics.mean_ci(v), scale=1e3),
-             "× reference": v.mean() / ref.mean(),
-             f"pos RMSE {horizon} [m]": None if r is None else _scores(r, sim, horizon)[0].mean()}
-            for k, (v, r) in paths.items()]
+    return format_ci_columns([{"path": k, "RMS 2nd difference [mm/frame²]": MeanCI(*metrics.mean_ci(v), scale=1e3),
+                               "× reference": v.mean() / ref.mean(),
+                               f"pos RMSE {horizon} [m]": None if r is None else _scores(r, sim, horizon)[0].mean()}
+                              for k, (v, r) in paths.items()])
