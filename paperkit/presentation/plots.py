@@ -4,21 +4,44 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["court_axes", "trajectory_grid", "noisy_grid", "path_figure", "prediction_figure",
+__all__ = ["court_axes", "wrap_heading", "trajectory_grid", "noisy_grid", "path_figure", "prediction_figure",
            "components_figure", "decoy_figure", "rmse_horizon_figure", "trajectory_heatmap", "atlas_distance_figure",
            "ours_vs_paper_figure", "replication_figure"]
 
 
+COURT_FACE, COURT_EDGE = "#eef5ea", "#7fa877"     # the court: a pale green field, not a grey that data lines use
+
+
 def court_axes(ax, court=(4.9, 3.4)):
-    """Square axes showing the court outline (metres)."""
+    """Square axes showing the court (metres) as a pale green field with a green outline."""
+    from matplotlib.patches import Rectangle
     L, W = court
-    ax.plot([-L / 2, L / 2, L / 2, -L / 2, -L / 2], [-W / 2, -W / 2, W / 2, W / 2, -W / 2], color="0.6", lw=0.8)
+    ax.add_patch(Rectangle((-L / 2, -W / 2), L, W, facecolor=COURT_FACE, edgecolor=COURT_EDGE, lw=1.0, zorder=0))
     ax.set_aspect("equal")
     ax.set_xlim(-L / 2 - 0.1, L / 2 + 0.1)
     ax.set_ylim(-W / 2 - 0.1, W / 2 + 0.1)
     ax.set_xlabel("$x^w$ [m]")
     ax.set_ylabel("$y^w$ [m]")
     return ax
+
+
+def _include(ax, *arrays, margin=0.1):
+    """Widen the limits of ``ax`` (never narrow them) to show every finite point of ``arrays`` (…, ≥2)."""
+    pts = np.concatenate([np.asarray(a, float)[..., :2].reshape(-1, 2) for a in arrays])
+    pts = pts[np.isfinite(pts).all(axis=1)]
+    if not len(pts):
+        return
+    (x0, x1), (y0, y1) = ax.get_xlim(), ax.get_ylim()
+    ax.set_xlim(min(x0, pts[:, 0].min() - margin), max(x1, pts[:, 0].max() + margin))
+    ax.set_ylim(min(y0, pts[:, 1].min() - margin), max(y1, pts[:, 1].max() + margin))
+
+
+def wrap_heading(theta):
+    """θ wrapped to (−π, π], with NaN inserted where it jumps by a turn (so a line does not draw the jump);
+    returns (index positions with the NaNs, wrapped values)."""
+    w = np.angle(np.exp(1j * np.asarray(theta, float)))
+    jumps = np.flatnonzero(np.abs(np.diff(w)) > np.pi) + 1
+    return np.insert(np.arange(len(w), dtype=float), jumps, np.nan), np.insert(w, jumps, np.nan)
 
 
 def _heading_ticks(ax, x, every=30, scale=0.12, **kw):
@@ -41,17 +64,20 @@ def trajectory_grid(refs: dict, names: dict, court=(4.9, 3.4)):
 
 
 def noisy_grid(sim, runs=(0, 1, 2, 3), court=(4.9, 3.4)):
-    """Measured positions of several runs of one trajectory (paper figure Ntrj)."""
+    """Measured positions of several runs of one trajectory (paper figure Ntrj), the reference drawn
+    over them in black."""
     import matplotlib.pyplot as plt
-    fig, axes = plt.subplots(2, 2, figsize=(7.5, 5.6))
+    fig, axes = plt.subplots(2, 2, figsize=(7.5, 5.9))
     for ax, r in zip(axes.flat, runs):
         court_axes(ax, court)
-        ax.plot(sim.x_true[r, :, 0], sim.x_true[r, :, 1], color="0.5", lw=0.8, label="reference")
-        ax.plot(sim.y[r, :, 0], sim.y[r, :, 1], ".", ms=2, color="C0", label="measured")
+        ax.plot(sim.y[r, :, 0], sim.y[r, :, 1], ".", ms=2.5, color="C0", alpha=0.6, zorder=2, label="measured")
+        ax.plot(sim.x_true[r, :, 0], sim.x_true[r, :, 1], color="k", lw=0.6, zorder=3, label="reference")
         o = sim.outlier[r]
-        ax.plot(sim.y[r, o, 0], sim.y[r, o, 1], "x", ms=4, color="C3", label="relocations")
+        ax.plot(sim.y[r, o, 0], sim.y[r, o, 1], "x", ms=5, mew=1.3, color="C3", zorder=4, label="relocations")
         ax.set_title(f"run {r + 1}: {o.sum()} relocations")
-    axes.flat[0].legend(loc="upper right", fontsize=7)
+    for ax in axes.flat[len(list(runs)):]:
+        ax.set_visible(False)
+    fig.legend(*axes.flat[0].get_legend_handles_labels(), loc="outside upper center", ncol=3, fontsize=8)
     return fig
 
 
@@ -67,19 +93,33 @@ def path_figure(x, title="", court=(4.9, 3.4), style="-", label=None, ax=None):
     return fig if fig is not None else ax.figure
 
 
-def components_figure(t, series: dict, labels=("$x^w$ [m]", "$y^w$ [m]", r"$\theta$ [rad]"), title=""):
-    """Time series of x^w, y^w, θ for several named (K, ≥3) arrays or (style, array) pairs."""
+def components_figure(t, series: dict, labels=("$x^w$ [m]", "$y^w$ [m]", r"$\theta$ [rad]"), title="",
+                      wrap: bool = True):
+    """Time series of x^w, y^w, θ for several named (K, ≥3) arrays or (style, array) pairs; with
+    ``wrap`` the heading of every series is drawn wrapped to (−π, π] (as a camera measures it)."""
     import matplotlib.pyplot as plt
-    fig, axes = plt.subplots(3, 1, figsize=(7.0, 6.0), sharex=True)
+    fig, axes = plt.subplots(3, 1, figsize=(7.0, 6.2), sharex=True)
+    t = np.asarray(t, float)
     for name, val in series.items():
         style, arr = val if isinstance(val, tuple) else ("-", val)
         for i, ax in enumerate(axes):
-            ax.plot(t, arr[:, i], style, ms=2, lw=1.0, label=name)
+            if i == 2 and wrap:
+                idx, th = wrap_heading(arr[:, 2])
+                tt = np.interp(idx, np.arange(len(t)), t)
+                tt[np.isnan(idx)] = np.nan
+                ax.plot(tt, th, style, ms=2, lw=1.0, label=name)
+            else:
+                ax.plot(t, arr[:, i], style, ms=2, lw=1.0, label=name)
     for ax, lab in zip(axes, labels):
         ax.set_ylabel(lab)
+    if wrap:
+        axes[2].set_ylim(-3.4, 3.4)
+        axes[2].set_yticks([-np.pi, 0, np.pi], [r"$-\pi$", "0", r"$\pi$"])
+        axes[2].set_ylabel(r"$\theta$ [rad], wrapped")
     axes[-1].set_xlabel("t [s]")
-    axes[0].legend(loc="upper right", fontsize=7, ncol=3)
-    axes[0].set_title(title)
+    fig.legend(*axes[0].get_legend_handles_labels(), loc="outside lower center", ncol=3, fontsize=8)
+    if title:
+        fig.suptitle(title)
     return fig
 
 
@@ -87,24 +127,27 @@ def prediction_figure(sim, res, horizon: int, run: int = 0, title="", court=(4.9
     """Reference, measurements and the h-frame prediction of one run (figures EKF_woIF, EKF_wIF, PF_4fr).
 
     The prediction made at frame k is drawn at frame k + h, where it is compared with the reference.
+    The axes cover the court and the whole prediction, however far it strays.
     """
     import matplotlib.pyplot as plt
-    fig, axes = plt.subplots(1, 2, figsize=(9.0, 3.8), gridspec_kw={"width_ratios": [1.25, 1]})
+    fig, axes = plt.subplots(1, 2, figsize=(9.0, 4.2), gridspec_kw={"width_ratios": [1.25, 1]})
     ax = court_axes(axes[0], court)
-    ax.plot(sim.y[run, :, 0], sim.y[run, :, 1], ".", ms=2, color="0.65", label="measured")
-    ax.plot(sim.x_true[run, :, 0], sim.x_true[run, :, 1], color="k", lw=1.0, label="reference")
+    ax.plot(sim.y[run, :, 0], sim.y[run, :, 1], ".", ms=2, color="0.55", zorder=2, label="measured")
+    ax.plot(sim.x_true[run, :, 0], sim.x_true[run, :, 1], color="k", lw=1.0, zorder=3, label="reference")
     p = res.pred[horizon][run, :-horizon]
-    ax.plot(p[:, 0], p[:, 1], color="C3", lw=1.0, label=f"{horizon}-frame prediction")
+    ax.plot(p[:, 0], p[:, 1], color="C3", lw=1.0, zorder=4, label=f"{horizon}-frame prediction")
     if res.rejected[run].any():
         rj = res.rejected[run]
-        ax.plot(sim.y[run, rj, 0], sim.y[run, rj, 1], "x", ms=4, color="C0", label="rejected by IF")
-    ax.legend(loc="upper right", fontsize=7)
-    ax.set_title(title)
+        ax.plot(sim.y[run, rj, 0], sim.y[run, rj, 1], "x", ms=4, color="C0", zorder=5, label="rejected by IF")
+    _include(ax, p, sim.x_true[run])
     err = np.linalg.norm(p[:, :2] - sim.x_true[run, horizon:, :2], axis=-1)
     axes[1].semilogy(sim.t[horizon:], np.maximum(err, 1e-5), lw=0.8, color="C3")
     axes[1].set_xlabel("t [s]")
     axes[1].set_ylabel("position error [m]")
-    axes[1].set_title(f"RMSE {np.sqrt(np.mean(err**2)):.4f} m")
+    axes[1].set_title(f"RMSE {np.sqrt(np.mean(err**2)):.4f} m", fontsize=9)
+    fig.legend(*ax.get_legend_handles_labels(), loc="outside lower center", ncol=4, fontsize=8)
+    if title:
+        fig.suptitle(title)
     return fig
 
 
@@ -130,8 +173,9 @@ def decoy_figure(sim, res, horizon: int = 4, run: int = 0, title: str = ""):
     for ax in axes:
         ax.set_ylim(lo, hi)
     axes[-1].set_xlabel("t [s]")
-    axes[0].legend(loc="upper right", fontsize=7, ncol=3)
-    axes[0].set_title(title)
+    fig.legend(*axes[0].get_legend_handles_labels(), loc="outside lower center", ncol=6, fontsize=8)
+    if title:
+        fig.suptitle(title)
     return fig
 
 

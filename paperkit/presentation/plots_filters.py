@@ -98,36 +98,43 @@ def weights_figure(panels: dict, truth=None, measurement=None):
     """Particle clouds coloured by weight, one panel per case.
 
     ``panels``: title -> (particles (N, ≥2), weights (N,), estimate (≥2,)); ``truth`` and
-    ``measurement`` (≥2,) are marked in every panel (the measurement may lie outside the view).
+    ``measurement`` (≥2,) are marked in every panel. A measurement outside the view is an arrow on the
+    panel's edge pointing at it, its distance in the panel's title, so no label covers the cloud; the
+    legend sits under the panels.
     """
     import matplotlib.pyplot as plt
     n = len(panels)
-    fig, axes = plt.subplots(1, n, figsize=(3.3 * n, 3.4), squeeze=False)
+    fig, axes = plt.subplots(1, n, figsize=(3.3 * n, 3.9), squeeze=False)
     for ax, (title, (X, w, est)) in zip(axes[0], panels.items()):
         order = np.argsort(w)
         sc = ax.scatter(X[order, 0], X[order, 1], c=np.log10(np.maximum(w[order], 1e-300)), s=6,
-                        cmap="viridis", vmin=-8, vmax=0)
+                        cmap="viridis", vmin=-8, vmax=0, zorder=2)
         if truth is not None:
-            ax.plot(*truth[:2], "r*", ms=10, label="true position")
-        ax.plot(*est[:2], "kx", ms=8, mew=2, label="estimate")
+            ax.plot(*truth[:2], "r*", ms=10, zorder=4, label="true position")
+        ax.plot(*est[:2], "kx", ms=8, mew=2, zorder=4, label="estimate")
         span = np.ptp(X[:, :2], axis=0).max() * 0.6 + 1e-3
         c = np.median(X[:, :2], axis=0)
         ax.set_xlim(c[0] - span, c[0] + span)
         ax.set_ylim(c[1] - span, c[1] + span)
         if measurement is not None:
             m = np.asarray(measurement)[:2]
-            inside = np.all(np.abs(m - c) < span)
-            if inside:
-                ax.plot(*m, "bs", ms=6, label="measurement")
+            d = m - c
+            if np.all(np.abs(d) < span):
+                ax.plot(*m, "bs", ms=6, zorder=4, label="measurement")
             else:
-                d = m - c
-                tip = c + 0.85 * span * d / np.abs(d).max()
-                ax.annotate(f"measurement {np.linalg.norm(d):.2f} m away", xy=tip, xytext=c + 0.2 * span * d / np.abs(d).max(),
-                            fontsize=7, color="b", arrowprops=dict(arrowstyle="->", color="b"))
+                u = d / np.abs(d).max()                     # on the square's edge, towards the measurement
+                ax.annotate("", xy=c + 0.98 * span * u, xytext=c + 0.78 * span * u, zorder=5,
+                            arrowprops=dict(arrowstyle="-|>", color="b", lw=1.5))
+                ax.plot([], [], color="b", marker=r"$\rightarrow$", ls="none", ms=9, label="towards the measurement")
+                title = f"{title}\nmeasurement {np.linalg.norm(d):.2f} m away"
         ax.set_aspect("equal")
         ax.set_title(title, fontsize=8)
         ax.set_xlabel("$x^w$ [m]")
     axes[0][0].set_ylabel("$y^w$ [m]")
-    axes[0][0].legend(fontsize=6, loc="lower left")
+    handles = {}
+    for ax in axes[0]:
+        for h, lab in zip(*ax.get_legend_handles_labels()):
+            handles.setdefault(lab, h)
+    fig.legend(list(handles.values()), list(handles), loc="outside lower center", ncol=len(handles), fontsize=7)
     fig.colorbar(sc, ax=axes[0].tolist(), label="log10 weight", shrink=0.85)
     return fig
