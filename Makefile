@@ -46,6 +46,7 @@ test: $(STAMP)  ## run every test: the library, then the notebooks under nbval (
 
 report: $(STAMP)  ## rebuild every output: run the notebooks in order (PROFILE=paper) with papermill
 	@mkdir -p report/notebooks figures
+	@for f in report/notebooks/*.ipynb; do [ ! -e "$$f" ] || [ -e "notebooks/$$(basename $$f)" ] || rm -v "$$f"; done
 	@for nb in $(NOTEBOOKS); do \
 	  echo "== $$nb"; \
 	  PAPERKIT_PROFILE=$(PROFILE) $(PY) -m papermill --cwd notebooks -k python3 --no-progress-bar \
