@@ -40,7 +40,7 @@ check-generated: $(STAMP)  ## fail if paperkit/generated/ is stale
 	$(PY) -m paperkit generate --check
 
 test: $(STAMP)  ## run every test: the library, then the notebooks under nbval (smoke profile)
-	PAPERKIT_PROFILE=smoke $(PY) -m pytest -q tests
+	PAPERKIT_PROFILE=smoke $(PY) -m pytest -q -rs tests
 	@out=$$(mktemp -d); echo "notebooks (smoke profile; their outputs go to $$out)"; \
 	  PAPERKIT_PROFILE=smoke PAPERKIT_OUTPUT=$$out $(PY) -m pytest -q --nbval-lax $(NOTEBOOKS)
 
