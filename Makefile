@@ -42,7 +42,7 @@ check-generated: $(STAMP)  ## fail if paperkit/generated/ is stale
 # notebooks: one pytest each, stopped at its first failing cell (-x: the cells after it would only fail
 # with NameErrors); every notebook runs, and the target fails if any did
 test: $(STAMP)  ## run every test: the library, then the notebooks under nbval (smoke profile)
-	PAPERKIT_PROFILE=smoke $(PY) -m pytest -q tests
+	PAPERKIT_PROFILE=smoke $(PY) -m pytest -q -rs tests
 	@out=$$(mktemp -d); echo "notebooks (smoke profile; their outputs go to $$out)"; failed=; \
 	  for nb in $(NOTEBOOKS); do \
 	    PAPERKIT_PROFILE=smoke PAPERKIT_OUTPUT=$$out $(PY) -m pytest -q -x --nbval-lax "$$nb" || failed="$$failed $$nb"; \
@@ -51,6 +51,7 @@ test: $(STAMP)  ## run every test: the library, then the notebooks under nbval (
 
 report: $(STAMP)  ## rebuild every output: run the notebooks in order (PROFILE=paper) with papermill
 	@mkdir -p report/notebooks figures
+	@for f in report/notebooks/*.ipynb; do [ ! -e "$$f" ] || [ -e "notebooks/$$(basename $$f)" ] || rm -v "$$f"; done
 	@for nb in $(NOTEBOOKS); do \
 	  echo "== $$nb"; \
 	  PAPERKIT_PROFILE=$(PROFILE) $(PY) -m papermill --cwd notebooks -k python3 --no-progress-bar \

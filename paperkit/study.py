@@ -282,15 +282,22 @@ def time_config(s: Settings, name: str, gate: bool, horizon: int, repeats: int |
 def time_configs(s: Settings, configs, repeats: int | None = None, progress=None) -> dict:
     """Tc of every configuration and horizon: ``{(name, gate): {"tc_h": seconds (repeats,)}}``.
 
-    One run over the study's first trajectory, as the paper defines Tc, on the filter's default
-    backend (compiled where it has a kernel). Each (configuration, horizon) runs once untimed
+    One run over the study's first trajectory, as the paper defines Tc, on one backend for every
+    configuration: compiled when every filter has a kernel, else NumPy (a ratio of a compiled to a
+    NumPy run would measure the interpreter, not the algorithms). Each (configuration, horizon) runs once untimed
     (compilation, caches), then the repeats are interleaved — every configuration once per round —
     so that a change of the machine's load during the measurement falls on all of them alike.
     """
     repeats = max(1, int(s.timing_repeats if repeats is None else repeats))
     model, y, u, _, _ = stacked_data(dataclasses.replace(s, runs=1, trajectories=(s.trajectories[0],)))
-    flts = {c: make_filter(c[0], model, gate=c[1], gate_probability=s.gate_probability if c[1] else None,
-                           **filter_options(c[0], s)) for c in configs}
+
+    def build(c, backend="auto"):
+        return make_filter(c[0], model, gate=c[1], gate_probability=s.gate_probability if c[1] else None,
+                           backend=backend, **filter_options(c[0], s))
+
+    flts = {c: build(c) for c in configs}
+    if len({f.backend for f in flts.values()}) > 1:      # Tc/Tc_min compares like with like
+        flts = {c: build(c, "numpy") for c in configs}
 
     def once(c, h, rep):
         rng = BatchRNG([spawn_streams(s.seed, FILTER_STREAM, filter_class(c[0]).stream, 99, rep)])
