@@ -13,7 +13,7 @@ export MPLBACKEND := Agg
 export OPENBLAS_NUM_THREADS := 1
 export OMP_NUM_THREADS := 1
 
-.PHONY: help env lock generate check-generated test test-lib test-notebooks study report bench mutate clean
+.PHONY: help env lock generate check-generated test test-lib test-notebooks study atlas report bench mutate clean
 
 help:  ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-16s %s\n", $$1, $$2}'
@@ -60,6 +60,9 @@ report: $(STAMP)  ## rebuild every output: run the notebooks in order (PROFILE=p
 
 study: $(STAMP)  ## run the simulation study alone (PROFILE=paper|smoke; cached, resumable)
 	$(PY) -m paperkit study --profile $(PROFILE)
+
+atlas: $(STAMP)  ## the study under every reading of what the paper leaves unstated (PROFILE=paper|smoke; cached)
+	$(PY) -m paperkit atlas --profile $(PROFILE)
 
 bench: $(STAMP)  ## speed benchmarks against named baselines (not a test)
 	$(PY) benchmarks/run.py $(BENCH_ARGS)

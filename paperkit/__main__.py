@@ -118,6 +118,37 @@ def _study(args) -> int:
     return 0
 
 
+def _atlas(args) -> int:
+    from . import atlas
+    from .presentation import report
+    try:
+        at = atlas.run_atlas(args.profile, readings=args.readings, cache=args.cache, jobs=args.jobs,
+                             executor=args.executor, scheduler=args.scheduler)
+    except engine.BadSetting as exc:
+        args.parser.error(f"argument --{exc.name}: {exc}")
+    except ValueError as exc:
+        args.parser.error(str(exc))
+    except KeyboardInterrupt as exc:
+        print(str(exc) or "interrupted", file=sys.stderr)
+        return 130
+    rows = at.rows()
+    print(report.markdown_table(rows, ["reading", "configurations", "d", "d pos_if", "d pos", "mean tau",
+                                       "lock-outs (runs, with IF)"]))
+    mover, delta = at.biggest_single_move() if len(at.results) > 1 else ("—", 0.0)
+    print(f"closest reading: {at.closest()}; the single option that moves d the most: {mover} ({delta:+.2f})")
+    return 0
+
+
+def _readings(text: str):
+    from . import atlas
+    names = [t.strip() for t in text.split(",") if t.strip()]
+    unknown = [n for n in names if n not in atlas.READINGS]
+    if not names or unknown:
+        raise argparse.ArgumentTypeError(f"unknown reading {unknown[0] if unknown else text!r}; expected "
+                                         f"comma-separated names from: {', '.join(atlas.READINGS)}")
+    return names
+
+
 def _bench(args) -> int:
     script = Path(__file__).resolve().parents[1] / "benchmarks" / "run.py"
     if not script.exists():
@@ -151,6 +182,15 @@ def main(argv=None) -> int:
                    help=f"an existing Dask scheduler (implies --executor dask; default ${engine.SCHEDULER_ENV})")
     s.add_argument("--no-timing", action="store_true", help="skip the Tc timing runs")
     s.set_defaults(func=_study, parser=s)
+    a = sub.add_parser("atlas", help="the study under every reading of what the paper leaves unstated")
+    a.add_argument("--profile", type=_profile, default="paper", help="paper or smoke")
+    a.add_argument("--readings", type=_readings, default=None, help="comma-separated reading names (default all)")
+    a.add_argument("--jobs", type=_whole(1, "a whole number >= 1 (worker processes)"), default=None)
+    a.add_argument("--cache", type=_cache, default=None, help="cache folder (default .cache/study or $PAPERKIT_CACHE)")
+    a.add_argument("--executor", choices=engine.EXECUTORS, default=None, help="pool (default) or dask")
+    a.add_argument("--scheduler", type=_scheduler, default=None, metavar="tcp://HOST:PORT",
+                   help=f"an existing Dask scheduler (implies --executor dask; default ${engine.SCHEDULER_ENV})")
+    a.set_defaults(func=_atlas, parser=a)
     b = sub.add_parser("bench", help="speed benchmarks (benchmarks/run.py)")
     b.add_argument("rest", nargs=argparse.REMAINDER)
     b.set_defaults(func=_bench)

@@ -342,15 +342,38 @@ def load_cell(path: Path, key: str):
         return None
     if str(data.pop("__key__", "")) != key:
         return None
+    data.pop("__commit__", None)             # provenance of the computation, not part of the cell
     stored = str(data.pop("__checksum__", ""))
     return data if stored == _checksum(data) else None
+
+
+_COMMIT = None
+
+
+def _commit_stamp() -> str:
+    """'<commit>[ dirty] <UTC date>' of the checkout computing now (stored in every cache file, so a
+    report built from a cache can say which code computed its cells)."""
+    global _COMMIT
+    if _COMMIT is None:
+        import subprocess
+        root = Path(__file__).resolve().parents[1]
+        try:
+            sha = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True,
+                                 timeout=10).stdout.strip() or "unknown"
+            dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no",
+                                    "paperkit"], capture_output=True, text=True, timeout=10).stdout.strip()
+        except (OSError, subprocess.SubprocessError):
+            sha, dirty = "unknown", ""
+        _COMMIT = sha + (" dirty" if dirty else "")
+    return f"{_COMMIT} {time.strftime('%Y-%m-%dT%H:%M:%SZ', time.gmtime())}"
 
 
 def save_cell(path: Path, key: str, data: dict) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(f".tmp{os.getpid()}.npz")
     try:
-        np.savez(tmp, __key__=np.array(key), __checksum__=np.array(_checksum(data)), **data)
+        np.savez(tmp, __key__=np.array(key), __checksum__=np.array(_checksum(data)),
+                 __commit__=np.array(_commit_stamp()), **data)
         os.replace(tmp, path)         # atomic: an interrupted write never leaves a half file
     except BaseException:
         tmp.unlink(missing_ok=True)
