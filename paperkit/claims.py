@@ -246,24 +246,38 @@ def sppf_gmsppf_costliest(results, predictions=None) -> dict:
 
 
 def _overhead(results, name, paper_pct: dict, says: str) -> dict:
-    """IF overhead Tc(w/IF)/Tc(wo/IF) − 1 per horizon against the paper's percentage: a horizon
-    agrees if 0 < ours ≤ 2 × paper. Reproduced if all agree; partly if some agree or every overhead
-    is below 25% (the IF is cheap, the size differs); else not reproduced."""
+    """IF overhead Tc(w/IF)/Tc(wo/IF) − 1 per horizon, with its 95% interval over the timing repeats
+    (:func:`paperkit.study.tc_ratio_ci`), against the paper's percentage. A horizon whose interval
+    contains 0 and is wider than the paper's effect is *not testable at this resolution*; the
+    others agree if 0 < ours ≤ 2 × paper. Not testable when no horizon is resolved; reproduced if
+    every resolved horizon agrees; partly if some agree or every overhead is below 25% (the IF is
+    cheap, the size differs); else not reproduced."""
+    from .study import tc_ratio_ci
     why = _need(results, [(name, True), (name, False)], timing=True)
     if why:
         return _untestable(why, says)
-    nums, agree, small = {}, 0, 0
+    nums, agree, small, resolved = {}, 0, 0, 0
     hs = results.settings.horizons
+    parts = []
     for h in hs:
-        o = 100 * (_tc(results, name, True, h) / _tc(results, name, False, h) - 1)
-        nums[f"overhead_pct_{h}"] = o
+        r, lo, hi = tc_ratio_ci(results.tc_samples(name, True, h), results.tc_samples(name, False, h))
+        o, olo, ohi = 100 * (r - 1), 100 * (lo - 1), 100 * (hi - 1)
+        nums[f"overhead_pct_{h}"], nums[f"overhead_ci_{h}"] = o, (olo, ohi)
         p = paper_pct.get(h, paper_pct.get(None))
+        unresolved = np.isfinite(olo) and olo <= 0 <= ohi and (ohi - olo) > (p or 0)
+        parts.append(f"{h} frame(s): {o:+.1f}% [{olo:+.1f}, {ohi:+.1f}]" if np.isfinite(olo) else f"{h} frame(s): {o:+.1f}%")
+        if unresolved:
+            continue
+        resolved += 1
         agree += p is not None and 0 < o <= 2 * p
         small += o < 25
-    verdict = "reproduced" if agree == len(hs) else "partly" if (agree or small == len(hs)) else "not reproduced"
-    return _out(verdict, ", ".join(f"{k.rsplit('_', 1)[1]} frame(s): {v:+.1f}%" for k, v in nums.items()),
-                f"{agree} of {len(hs)} horizons within (0, 2× the paper's]; {small} below 25%. Single-run "
-                "timings of a few ms are noisy at the level of a few percent.", nums, says)
+    if not resolved:
+        return _out("not testable", "; ".join(parts), "not testable at this resolution: at every horizon the 95% "
+                    "interval of the overhead contains 0 and is wider than the paper's effect", nums, says)
+    verdict = "reproduced" if agree == resolved else "partly" if (agree or small == resolved) else "not reproduced"
+    return _out(verdict, "; ".join(parts),
+                f"{resolved} of {len(hs)} horizons resolved by the timing repeats; of those, {agree} within (0, 2× the "
+                f"paper's] and {small} below 25%.", nums, says)
 
 
 def if_overhead_ekf(results, predictions=None) -> dict:

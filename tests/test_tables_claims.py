@@ -249,3 +249,19 @@ def test_markdown_has_headline_table_and_links(pages):
     assert "](../figures/demo.png)" in md
     assert "## Claims of §5 and §6" in md and "reproduced" in md
     assert "## Assumptions" in md and "## Errata" in md and "## Provenance" in md
+
+
+def test_if_overhead_inside_the_timing_noise_is_not_testable():
+    """With repeated Tc whose noise (±20%) swamps the paper's 5–9% IF overhead, the EKF overhead claim is
+    'not testable' at this resolution; with tight repeats (±0.1%) and an overhead of +6% it is reproduced."""
+    rng = np.random.default_rng(1)
+
+    def results(noise, extra):
+        def tc(n, g, h):
+            base = 1.0 + (extra if g else 0.0)
+            return base * (1 + noise * rng.standard_normal(10))
+        return fake_results(lambda n, g, h: 0.01, lambda n, g, h: 0.1, tc, filters=("ekf",))
+    noisy = claims.if_overhead_ekf(results(0.2, 0.06))
+    assert noisy["verdict"] == "not testable" and "resolution" in noisy["reason"]
+    tight = claims.if_overhead_ekf(results(0.001, 0.06))
+    assert tight["verdict"] == "reproduced", tight
