@@ -40,3 +40,12 @@ def test_ekf_slice_equals_committed_tables(gate):
         row = _committed(h)["ekf"]
         assert float(row[f"pos{tag}_mean"]) == pytest.approx(np.mean(cell[f"pos_{h}"]), rel=1e-9)
         assert float(row[f"head{tag}_mean"]) == pytest.approx(np.mean(cell[f"head_{h}"]), rel=1e-9)
+
+
+def test_report_was_made_by_this_code():
+    """The committed report's provenance names the code hash of the modules that compute the study's numbers;
+    any change to them since (a filter, the model, the study) makes every committed number suspect."""
+    prov = json.loads((ROOT / "report" / "provenance.json").read_text())
+    assert prov.get("study_code_hash") == study.code_hash(), (
+        f"the committed report was computed by paperkit code {prov.get('study_code_hash')}, this checkout is "
+        f"{study.code_hash()}: run make report and commit its outputs")
