@@ -77,6 +77,8 @@ def data():
 def _close(a, b, what):
     a, b = np.asarray(a, float), np.asarray(b, float)
     np.testing.assert_array_equal(np.isnan(a), np.isnan(b), err_msg=f"{what}: NaN pattern")
+    if np.isnan(a).all():             # e.g. the PF's NIS without the gate (it forms no S then)
+        return
     scale = np.nanmax(np.abs(a)) or 1.0
     err = np.nanmax(np.abs(a - b)) / scale if a.size else 0.0
     assert err <= 1e-10, f"{what}: relative difference {err:.2e}"
@@ -153,3 +155,101 @@ def test_compiled_linalg_equals_the_numpy_helpers():
         inv = np.empty((n, n))
         cl.chol_inverse(np.linalg.cholesky(P), inv)
         np.testing.assert_allclose(inv, np.linalg.inv(P), rtol=1e-9, atol=1e-12)
+
+
+# ------------------------------------------------------------------ the PF: options, random numbers
+PF_OPTIONS = [dict(floor=False), dict(resample_threshold=0.5), dict(resampling="stratified"),
+              dict(resampling="systematic"), dict(predict_noise=False)]
+
+
+@pytest.mark.parametrize("opts", PF_OPTIONS, ids=lambda o: ",".join(f"{k}={v}" for k, v in o.items()))
+def test_pf_kernel_options_equal_numpy(data, opts, monkeypatch):
+    """The PF kernel with each option equals the NumPy PF (gated, so the IF path is in), whether it
+    draws the numbers itself or has them served from Python (then bit for bit the same run); the
+    BatchRNG continues identically after either run."""
+    from paperkit.filters import compiled_particle
+    sim, y = data
+    res, rngs = {}, {}
+    for key, backend, generate in (("numpy", "numpy", True), ("gen", "numba", True), ("served", "numba", False)):
+        monkeypatch.setattr(compiled_particle, "GENERATE", generate)
+        flt = pk.make_filter("pf", MODEL, gate=True, backend=backend, particles=60, **opts)
+        rngs[key] = BatchRNG([spawn_streams(4, r) for r in range(sim.runs)], chunk=4000)
+        res[key] = flt.run(y, sim.u, horizons=(1, 4), rng=rngs[key])
+    a = res["numpy"]
+    for key in ("gen", "served"):
+        b = res[key]
+        _close(a.x, b.x, f"{key} x")
+        _close(a.P, b.P, f"{key} P")
+        _close(a.pred[4], b.pred[4], f"{key} pred[4]")
+        _close(a.nis, b.nis, f"{key} nis")
+        np.testing.assert_array_equal(a.rejected, b.rejected)
+    np.testing.assert_array_equal(res["gen"].x, res["served"].x)
+    for _ in range(2):
+        normals = [r.standard_normal((2500,)) for r in rngs.values()]
+        uniforms = [r.random((1500,)) for r in rngs.values()]
+        for other in normals[1:]:
+            np.testing.assert_array_equal(normals[0], other)
+        for other in uniforms[1:]:
+            np.testing.assert_array_equal(uniforms[0], other)
+
+
+def test_pf_kernel_names_its_limits():
+    with pytest.raises(ValueError, match="backend='numba' is not available: the kernel resamples with"):
+        pk.make_filter("pf", MODEL, resampling="multinomial", backend="numba")
+    assert pk.make_filter("pf", MODEL, resampling="residual_multinomial").backend == "numpy"
+
+
+def test_compiled_random_is_numpys_stream():
+    """PCG64 and the ziggurat in compiled code give NumPy's numbers bit for bit (200 000 normals
+    reach the ziggurat's rejection and tail branches), and take() replays BatchRNG's buffers."""
+    from paperkit.filters import compiled_random as cr
+    g = np.random.default_rng(2024)
+    st = BatchRNG([2024]).export_pcg64()[0][0].copy()
+    buf = np.empty(200_000)
+    o, pos, end = cr.take(buf, 0, 0, 150_000, 150_000, st, True)
+    want = g.standard_normal(150_000)
+    assert (np.abs(want) > cr.ziggurat_nor_r).sum() > 5          # the tail branch was taken
+    np.testing.assert_array_equal(buf[o:o + 150_000], want)
+    o, pos, end = cr.take(buf, 0, 0, 50_000, 50_000, st, False)
+    np.testing.assert_array_equal(buf[o:o + 50_000], g.random(50_000))
+    s = g.bit_generator.state["state"]
+    assert (int(st[0]) << 64 | int(st[1])) == s["state"] and (int(st[2]) << 64 | int(st[3])) == s["inc"]
+
+
+def test_batch_rng_draws_equal_the_calls():
+    """BatchRNG.draws serves what the calls would, in order, and leaves the streams where they would."""
+    rng = np.random.default_rng(5)
+    for _ in range(60):
+        R, chunk = int(rng.integers(1, 4)), int(rng.integers(5, 200))
+        plan = [(int(rng.integers(0, 2)), int(rng.integers(0, 80))) for _ in range(int(rng.integers(1, 30)))]
+        a, b = BatchRNG(range(R), chunk=chunk), BatchRNG(range(R), chunk=chunk)
+        a.standard_normal((7,)), b.standard_normal((7,))
+        ref = [[], []]
+        for kind, c in plan:
+            ref[kind].append((a.standard_normal((c,)) if kind == 0 else a.random((c,))).copy())
+        served = b.draws(plan)
+        for kind, (arr, off) in enumerate(served):
+            want = np.concatenate(ref[kind], axis=1) if ref[kind] else np.empty((R, 0))
+            np.testing.assert_array_equal(arr[:, off:off + want.shape[1]], want)
+        del served, arr
+        np.testing.assert_array_equal(a.standard_normal((50,)), b.standard_normal((50,)))
+        np.testing.assert_array_equal(a.random((50,)), b.random((50,)))
+
+
+def test_pairwise_sum_and_weighted_moments():
+    """pairwise_sum equals np.sum bit for bit (every branch of NumPy's pairwise scheme); the weighted
+    moments of points stored as columns equal the NumPy formulas."""
+    from paperkit.filters import compiled_linalg as cl
+    rng = np.random.default_rng(7)
+    for n in (0, 1, 7, 8, 9, 127, 128, 129, 600, 1031, 100_000):
+        a = rng.random(n + 3) ** 5
+        assert cl.pairwise_sum(a, 3, n) == a[3:].sum()
+    X, w = rng.normal(size=(6, 300)), rng.random(300)
+    w /= w.sum()
+    m, P, D = np.empty(6), np.empty((6, 6)), np.empty((6, 300))
+    cl.weighted_moments(X, w, 6, m, P, D)
+    np.testing.assert_allclose(m, X @ w, rtol=1e-13)
+    np.testing.assert_allclose(P, ((X - m[:, None]) * w) @ (X - m[:, None]).T, rtol=1e-12, atol=1e-15)
+    m3 = np.empty(3)
+    cl.weighted_mean(X, w, 3, m3)
+    np.testing.assert_allclose(m3, m[:3], rtol=1e-14)
