@@ -1,7 +1,7 @@
 """Outputs: figure style and saving, tables (CSV, Markdown, LaTeX) and the provenance stamp.
 
-Notebooks write figures and tables only through this module, so every output carries provenance
-(DESIGN.md): the git commit and dirty flag, a hash of the parameters, package versions, machine and
+Notebooks write figures and tables only through this module, so every output carries provenance:
+the git commit and dirty flag, a hash of the parameters, package versions, machine and
 date. Figures go to ``figures/`` and tables to ``report/tables/`` under the repository root, or
 under ``$PAPERKIT_OUTPUT`` when that is set.
 """
