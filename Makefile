@@ -13,7 +13,7 @@ export MPLBACKEND := Agg
 export OPENBLAS_NUM_THREADS := 1
 export OMP_NUM_THREADS := 1
 
-.PHONY: help env lock generate check-generated test test-lib test-notebooks study report bench clean
+.PHONY: help env lock generate check-generated test test-lib test-notebooks study atlas report bench mutate clean
 
 help:  ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-16s %s\n", $$1, $$2}'
@@ -39,13 +39,19 @@ generate: $(STAMP)  ## regenerate paperkit/generated/ from the sympy derivation
 check-generated: $(STAMP)  ## fail if paperkit/generated/ is stale
 	$(PY) -m paperkit generate --check
 
+# notebooks: one pytest each, stopped at its first failing cell (-x: the cells after it would only fail
+# with NameErrors); every notebook runs, and the target fails if any did
 test: $(STAMP)  ## run every test: the library, then the notebooks under nbval (smoke profile)
-	PAPERKIT_PROFILE=smoke $(PY) -m pytest -q tests
-	@out=$$(mktemp -d); echo "notebooks (smoke profile; their outputs go to $$out)"; \
-	  PAPERKIT_PROFILE=smoke PAPERKIT_OUTPUT=$$out $(PY) -m pytest -q --nbval-lax $(NOTEBOOKS)
+	PAPERKIT_PROFILE=smoke $(PY) -m pytest -q -rs tests
+	@out=$$(mktemp -d); echo "notebooks (smoke profile; their outputs go to $$out)"; failed=; \
+	  for nb in $(NOTEBOOKS); do \
+	    PAPERKIT_PROFILE=smoke PAPERKIT_OUTPUT=$$out $(PY) -m pytest -q -x --nbval-lax "$$nb" || failed="$$failed $$nb"; \
+	  done; \
+	  if [ -n "$$failed" ]; then echo "notebooks that failed:$$failed"; exit 1; fi
 
 report: $(STAMP)  ## rebuild every output: run the notebooks in order (PROFILE=paper) with papermill
 	@mkdir -p report/notebooks figures
+	@for f in report/notebooks/*.ipynb; do [ ! -e "$$f" ] || [ -e "notebooks/$$(basename $$f)" ] || rm -v "$$f"; done
 	@for nb in $(NOTEBOOKS); do \
 	  echo "== $$nb"; \
 	  PAPERKIT_PROFILE=$(PROFILE) $(PY) -m papermill --cwd notebooks -k python3 --no-progress-bar \
@@ -55,8 +61,20 @@ report: $(STAMP)  ## rebuild every output: run the notebooks in order (PROFILE=p
 study: $(STAMP)  ## run the simulation study alone (PROFILE=paper|smoke; cached, resumable)
 	$(PY) -m paperkit study --profile $(PROFILE)
 
+atlas: $(STAMP)  ## the study under every reading of what the paper leaves unstated (PROFILE=paper|smoke; cached)
+	$(PY) -m paperkit atlas --profile $(PROFILE)
+
 bench: $(STAMP)  ## speed benchmarks against named baselines (not a test)
 	$(PY) benchmarks/run.py $(BENCH_ARGS)
+
+# mutmut is a developer's tool, not a dependency of the tests: it is installed here on demand, pinned,
+# into .venv (it brings libcst and a terminal UI, textual and rich, that nothing else uses), not in the lock
+MUTMUT := mutmut==3.10.0
+PATHS ?= paperkit/filters paperkit/metrics.py paperkit/study.py
+mutate: $(STAMP)  ## mutation testing (mutmut) of PATHS= with the fast tests (TESTS= to choose); prints score, survivors
+	@$(PY) -m pip show mutmut 2>/dev/null | grep -qx "Version: $(lastword $(subst ==, ,$(MUTMUT)))" || \
+	  $(PY) -m pip install --quiet "$(MUTMUT)"
+	$(PY) tools/mutate.py $(if $(TESTS),--tests "$(TESTS)") $(PATHS)
 
 clean:  ## remove the environment and caches (keeps committed outputs)
 	rm -rf $(VENV) .pytest_cache .cache build *.egg-info

@@ -19,7 +19,8 @@ from scipy import stats
 
 from .filters.linalg import wrap_angle
 
-__all__ = ["prediction_errors", "rmse", "mean_ci", "nees", "chi2_bounds", "consistency"]
+__all__ = ["prediction_errors", "rmse", "mean_ci", "nees", "chi2_bounds", "consistency", "accepted_nis",
+           "second_difference_rms"]
 
 
 def prediction_errors(pred: np.ndarray, x_true: np.ndarray, horizon: int, heading: int = 2):
@@ -43,6 +44,22 @@ def rmse(pred: np.ndarray, x_true: np.ndarray, horizon: int):
     return np.sqrt(np.mean(e_pos**2, axis=1)), np.sqrt(np.mean(e_th**2, axis=1))
 
 
+def accepted_nis(res) -> float:
+    """Mean NIS of the frames the gate accepted (3 for a consistent filter of the pose); NaN when no
+    frame has a NIS."""
+    if not np.isfinite(res.nis).any():
+        return float("nan")
+    return float(np.nanmean(np.where(res.rejected, np.nan, res.nis)))
+
+
+def second_difference_rms(path: np.ndarray) -> np.ndarray:
+    """RMS second difference of the positions of a path (R, K, ≥2), per run (R,):
+    sqrt(mean_k ‖p_(k+1) − 2 p_k + p_(k−1)‖²), the frame-to-frame change of its displacement."""
+    p = np.asarray(path, dtype=float)[..., :2]
+    d2 = p[:, 2:] - 2 * p[:, 1:-1] + p[:, :-2]
+    return np.sqrt(np.mean(np.sum(d2**2, axis=-1), axis=1))
+
+
 def mean_ci(values, confidence: float = 0.95, axis: int = 0):
     """(mean, half-width) of a Student-t confidence interval over ``axis``."""
     v = np.asarray(values, dtype=float)
@@ -54,20 +71,36 @@ def mean_ci(values, confidence: float = 0.95, axis: int = 0):
     return mean, half
 
 
-def nees(x_est: np.ndarray, P: np.ndarray, x_true: np.ndarray, angles=(2,), components=None):
+def nees(x_est: np.ndarray, P: np.ndarray, x_true: np.ndarray, angles=(2,), components=None,
+         return_singular: bool = False):
     """NEES (R, K) of estimates x_est (R, K, n) with covariances P (R, K, n, n).
 
     ``components`` selects a sub-state (e.g. (0, 1, 2) for the pose); angle errors are wrapped.
+    Where a covariance is singular (a particle filter's weighted sample covariance after its weight
+    collapsed on fewer particles than states; smallest eigenvalue ≤ 1e-12 × the largest, or not
+    finite), the NEES uses the pseudo-inverse, eᵀP⁺e (the error in the directions the filter
+    believes possible); ``return_singular=True`` also returns that (R, K) mask.
     """
-    e = x_est - x_true
+    e = np.array(x_est - x_true, dtype=float)
     for a in angles:
         if a < e.shape[-1]:
             e[..., a] = wrap_angle(e[..., a])
+    P = np.asarray(P, dtype=float)
     if components is not None:
         idx = np.asarray(components)
         e = e[..., idx]
         P = P[..., idx[:, None], idx[None, :]]
-    return np.einsum("...i,...i->...", e, np.linalg.solve(P, e[..., None])[..., 0])
+    finite = np.isfinite(P).all(axis=(-2, -1))
+    w = np.linalg.eigvalsh(np.where(finite[..., None, None], P, 0.0))
+    singular = ~finite | ~(w[..., 0] > 1e-12 * np.abs(w[..., -1]))
+    out = np.full(P.shape[:-2], np.nan)
+    ok = ~singular
+    if ok.any():
+        out[ok] = np.einsum("...i,...i->...", e[ok], np.linalg.solve(P[ok], e[ok][..., None])[..., 0])
+    bad = singular & finite
+    if bad.any():
+        out[bad] = np.einsum("...i,...ij,...j->...", e[bad], np.linalg.pinv(P[bad], rcond=1e-12, hermitian=True), e[bad])
+    return (out, singular) if return_singular else out
 
 
 def chi2_bounds(dof: int, runs: int, confidence: float = 0.95):

@@ -1,6 +1,6 @@
 r"""State-space models: the omni robot of the paper, and a linear-Gaussian model for testing.
 
-A :class:`StateSpaceModel` is what every filter consumes (DESIGN.md): the noise-free transition
+A :class:`StateSpaceModel` is what every filter consumes: the noise-free transition
 :math:`f(x, u)`, its Jacobian :math:`F = \partial f/\partial x`, the measurement function
 :math:`h(x)` with Jacobian :math:`H`, the additive noise covariances Q and R, the initial
 covariance P0, and which state and measurement components are angles (they are wrapped in every
@@ -44,6 +44,7 @@ class StateSpaceModel:
     robot: RobotParams | None = None
     noise: NoiseParams | None = None
     info: dict = field(default_factory=dict)
+    input_dim: int | None = None       # m, the length of u (None: not declared, not checked)
 
     def __post_init__(self):
         H = np.atleast_2d(np.asarray(self.H, dtype=float))
@@ -67,6 +68,11 @@ class StateSpaceModel:
         return self.H.shape[1]
 
     @property
+    def m(self) -> int | None:
+        """The input dimension m (None when the model does not declare it)."""
+        return self.input_dim
+
+    @property
     def p(self) -> int:
         return self.H.shape[0]
 
@@ -81,6 +87,17 @@ class StateSpaceModel:
             return tuple(int(i) for i in H.argmax(axis=1))
         return None
 
+    @property
+    def measured_index(self) -> slice | list | None:
+        """``measured_states`` as an index of the last axis: H x = x[..., index]. A slice (a view)
+        when the states are consecutive, else a list; None when H is not a selection."""
+        sel = self.measured_states
+        if sel is None:
+            return None
+        if sel == tuple(range(sel[0], sel[0] + len(sel))):
+            return slice(sel[0], sel[0] + len(sel))
+        return list(sel)
+
     def x0(self, y0: np.ndarray) -> np.ndarray:
         """Initial state estimate from the first measurement y0 (..., p)."""
         y0 = np.asarray(y0, dtype=float)
@@ -88,6 +105,30 @@ class StateSpaceModel:
             return self.init_from_measurement(y0)
         return np.linalg.lstsq(self.H, y0.reshape(-1, self.p).T, rcond=None)[0].T.reshape(
             y0.shape[:-1] + (self.n,))
+
+    def simulate(self, u, runs: int = 1, rng=None, x0=None):
+        """States and measurements drawn from the model itself, ``runs`` runs driven by the inputs ``u``.
+
+        x_0 ~ N(x0, P0) (x0 defaults to 0), x_k = f(x_{k-1}, u_{k-1}) + v, y_k = h(x_k) + w, with the
+        measured angles wrapped to (−π, π]; no outliers (for the robot study see :func:`paperkit.simulate`).
+        ``u`` (K, m) gives K frames; ``rng`` a numpy Generator or a seed. The draws, in this order: the
+        initial deviations (runs, n), the process noise of each step (runs, n), then all the
+        measurement noise (runs, K, p), each a standard normal times the Cholesky factor.
+        Returns x (runs, K, n) and y (runs, K, p).
+        """
+        from .filters.linalg import wrap_angle
+        rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
+        u = np.asarray(u, dtype=float)
+        K = u.shape[0]
+        Lq, Lr, L0 = (np.linalg.cholesky(M) for M in (self.Q, self.R, self.P0))
+        x = np.zeros((runs, K, self.n))
+        x[:, 0] = (0.0 if x0 is None else np.asarray(x0, dtype=float)) + rng.standard_normal((runs, self.n)) @ L0.T
+        for k in range(1, K):
+            x[:, k] = self.f(x[:, k - 1], u[k - 1]) + rng.standard_normal((runs, self.n)) @ Lq.T
+        y = self.h(x) + rng.standard_normal((runs, K, self.p)) @ Lr.T
+        for i in self.obs_angles:
+            y[..., i] = wrap_angle(y[..., i])
+        return x, y
 
 
 def _robot_x0(y0: np.ndarray) -> np.ndarray:
@@ -119,7 +160,7 @@ def omni_robot(robot: RobotParams | None = None, noise: NoiseParams | None = Non
     return StateSpaceModel(
         name="omni_robot", f=lambda x, u, out=None: f(x, u, out=out), F=F, H=H, Q=noise.Q(robot.T), R=noise.R(),
         P0=noise.P0(robot.T), T=robot.T, state_angles=(2,), obs_angles=(2,),
-        init_from_measurement=_robot_x0, F_A=F_A, f_and_F=lambda x, u: fF(x, u), robot=robot, noise=noise,
+        init_from_measurement=_robot_x0, F_A=F_A, f_and_F=lambda x, u: fF(x, u), robot=robot, noise=noise, input_dim=3,
         info={"B": gen.B(**kw), "q_mode": noise.q_mode})
 
 
@@ -143,7 +184,7 @@ def linear_gaussian_model(T: float = 0.1, q: float = 0.5, r: float = 0.2) -> Sta
         return np.broadcast_to(A, np.shape(x)[:-1] + (4, 4))
 
     return StateSpaceModel(name="linear_gaussian", f=f, F=F, H=H, Q=Q, R=R, P0=np.diag([r**2, r**2, 1.0, 1.0]),
-                           T=T, info={"A": A, "B": B})
+                           T=T, info={"A": A, "B": B}, input_dim=2)
 
 
 def robot_limits(robot: RobotParams | None = None, directions: int = 360) -> dict:

@@ -1,9 +1,9 @@
 """Per-run random streams, drawn in a vectorized way.
 
-The study's design (DESIGN.md, *Randomness*) gives every Monte Carlo run its own
-``numpy.random.Generator``: one stream per (trajectory, run) for the measurements and one per
-(filter, trajectory, run) for a filter's own sampling. A batch of R runs must produce the same
-numbers as R single runs, so the draws of run r may only come from run r's stream.
+The study gives every Monte Carlo run its own ``numpy.random.Generator``: one stream per
+(trajectory, run) for the measurements and one per (filter, trajectory, run) for a filter's own
+sampling. A batch of R runs must produce the same numbers as R single runs, so the draws of run r
+may only come from run r's stream.
 
 :class:`BatchRNG` keeps R generators and serves draws of shape ``(R, *shape)``. To keep the Python
 loop over runs out of the time loop, each generator pre-draws a *chunk* of standard normals and
@@ -80,6 +80,17 @@ class BatchRNG:
     @property
     def runs(self) -> int:
         return len(self.generators)
+
+    def subset(self, runs) -> "BatchRNG":
+        """A BatchRNG over the generators of some runs (a boolean mask or indices), drawing from
+        them directly (small buffers): what a run draws depends on its own generator only, so a
+        batch still equals its single runs."""
+        idx = np.flatnonzero(runs) if np.asarray(runs).dtype == bool else np.asarray(runs, int)
+        sub = BatchRNG.__new__(BatchRNG)
+        sub.generators = [self.generators[i] for i in idx]
+        sub._normal = _Buffer(sub.generators, lambda g, out: g.standard_normal(out=out), 1)
+        sub._uniform = _Buffer(sub.generators, lambda g, out: g.random(out=out), 1)
+        return sub
 
     def standard_normal(self, shape=()) -> np.ndarray:
         shape = tuple(np.atleast_1d(shape)) if np.ndim(shape) else ((shape,) if shape != () else ())

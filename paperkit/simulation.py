@@ -10,8 +10,14 @@ from . import noise as _noise
 from .model import StateSpaceModel
 from .params import PAPER, NoiseParams
 from .trajectories import TRAJECTORIES, reference
+from .validation import fail, is_int
 
-__all__ = ["Simulation", "simulate"]
+__all__ = ["Simulation", "simulate", "decoy_trajectory"]
+
+
+def decoy_trajectory(trajectory: int) -> int:
+    """The trajectory the other robot of the 'decoy' outlier model drives (the next of the six)."""
+    return trajectory % len(TRAJECTORIES) + 1
 
 
 @dataclass(frozen=True, eq=False)
@@ -50,16 +56,19 @@ def simulate(model: StateSpaceModel, trajectory: int = 2, runs: int = 20, seed: 
     """
     if trajectory not in TRAJECTORIES:
         raise ValueError(f"trajectory={trajectory!r} is not allowed: expected an integer in 1..6")
-    if not isinstance(runs, (int, np.integer)) or runs < 1:
-        raise ValueError(f"runs={runs!r} is not allowed: expected an integer >= 1")
-    if not isinstance(steps, (int, np.integer)) or steps < 2:
-        raise ValueError(f"steps={steps!r} is not allowed: expected an integer >= 2")
+    if not is_int(runs):
+        fail("runs", runs, "an integer >= 1")
+    if not is_int(steps, 2):
+        fail("steps", steps, "an integer >= 2")
     if model.robot is None:
         raise ValueError("model: simulate needs the omni robot model (pk.omni_robot())")
     noise = noise or model.noise
     u, x_ref = reference(trajectory, model.robot, steps)
     x_true = np.broadcast_to(x_ref, (runs,) + x_ref.shape)
     seeds = _noise.measurement_seeds(seed, trajectory, range(run_offset, run_offset + runs))
-    y, outlier = _noise.measure(x_true, noise, seeds)
+    other = None
+    if noise.outlier_model == "decoy":            # the team-mate drives the next of the six programs
+        other = np.broadcast_to(reference(decoy_trajectory(trajectory), model.robot, steps)[1], x_true.shape)
+    y, outlier = _noise.measure(x_true, noise, seeds, other)
     return Simulation(trajectory=trajectory, seed=seed, x_true=x_true, u=u, y=y, outlier=outlier,
                       t=np.arange(steps) * model.T, noise=noise)

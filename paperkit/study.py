@@ -11,7 +11,9 @@ so the filter is vectorized over all of them. Each finished cell is written to t
 hash of everything that determines it (settings, profile, the source code of paperkit): a rerun
 recomputes nothing, an interrupted run resumes without losing a finished cell, and a corrupted or
 stale file is detected (its stored key and checksum) and recomputed. Cells run in parallel over the
-machine's cores (``concurrent.futures.ProcessPoolExecutor``).
+machine's cores (a process pool) or on a Dask cluster (``executor='dask'``, ``scheduler=``), through
+:mod:`paperkit.engine`: workers return their cells and this process writes the cache, one lock file
+per cell, so concurrent studies on one cache compute each cell once.
 
 Computation time is measured as the paper reports it: one run at a time over a whole trajectory,
 for each horizon, relative to the fastest filter of the column (Tc/Tc_min), in the main process
@@ -23,16 +25,17 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import math
 import os
-import platform
-import sys
+import tempfile
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 
 import numpy as np
 
+from . import engine
 from . import metrics
 from . import filters as _filters
 from .filters import filter_class, make_filter
@@ -42,15 +45,28 @@ from .rng import BatchRNG, spawn_streams
 from .simulation import simulate
 
 __all__ = ["PROFILES", "CONFIGS", "configs", "Settings", "settings_for", "run_cell", "run_study", "Results",
-           "code_hash", "FILTER_STREAM"]
+           "code_hash", "check_cache", "FILTER_STREAM", "SENSITIVITY_FILTERS", "sensitivity_variants",
+           "sensitivity", "time_configs", "run_timings", "tc_ratio_ci"]
 
 FILTER_STREAM = 1          # first spawn key of the filters' own streams (measurements use 0)
 
+# The study's sizes (the first line of each profile), then the sizes of the notebooks' own
+# experiments, which read them from here: the particles of the SPPF's extra row (notebook 04), the
+# Monte Carlo samples of the point-set demo and the linear check's runs × steps (03), the resampling
+# repetitions (04), the gate quantiles (02), the decoy runs (05), and the worker processes of the
+# sensitivity sweep (05; None: one per core), the atlas's readings (06; None: all) and its replications. Runs and steps of a notebook's single trajectory are the
+# study's ``runs`` and ``steps``.
 PROFILES = {
     "paper": dict(runs=20, trajectories=(1, 2, 3, 4, 5, 6), steps=601, particles=600, sppf_particles=20,
-                  gmsppf_particles=600, timing_repeats=3),
+                  gmsppf_particles=600, timing_repeats=10,
+                  sppf_particles_more=100, point_set_samples=200_000, linear_runs=10, linear_steps=300,
+                  resampling_reps=20_000, gate_quantiles=(0.9, 0.99, 0.999, 0.9999), decoy_runs=20,
+                  sensitivity_jobs=None, atlas_readings=None, replications=50),
     "smoke": dict(runs=2, trajectories=(2, 5), steps=121, particles=100, sppf_particles=4,
-                  gmsppf_particles=100, timing_repeats=1),
+                  gmsppf_particles=100, timing_repeats=3,
+                  sppf_particles_more=8, point_set_samples=20_000, linear_runs=3, linear_steps=100,
+                  resampling_reps=4_000, gate_quantiles=(0.99, 0.999), decoy_runs=4,
+                  sensitivity_jobs=1, atlas_readings=("default", "Q x0.1", "no CRN"), replications=3),
 }
 
 
@@ -85,6 +101,9 @@ class Settings:
     timing_repeats: int
     robot: RobotParams = field(default_factory=RobotParams)
     noise: NoiseParams = field(default_factory=NoiseParams)
+    filter_inputs: str = "known"      # 'known': the filters use the voltages; 'none': B·u = 0 (no input)
+    ahead_inputs: str = "known"       # the h-frame predictions' inputs: 'known' future, 'hold' the last, 'zero'
+    crn: bool = True                  # common random numbers: every filter on the same measurements
     filters: tuple = field(default_factory=lambda: _filters.registered())
 
     def configs(self):
@@ -98,11 +117,26 @@ class Settings:
         return d
 
 
+INPUT_READINGS = ("known", "none")
+AHEAD_READINGS = ("known", "hold", "zero")
+
+
 def settings_for(profile: str = "paper", *, seed: int | None = None, horizons=None, filters=None,
-                 noise: NoiseParams | None = None, robot: RobotParams | None = None, **overrides) -> Settings:
-    """Settings of a profile ('paper' or 'smoke'), validated before anything is computed."""
+                 noise: NoiseParams | None = None, robot: RobotParams | None = None, filter_inputs: str = "known",
+                 ahead_inputs: str = "known", crn: bool = True, **overrides) -> Settings:
+    """Settings of a profile ('paper' or 'smoke'), validated before anything is computed.
+
+    ``filter_inputs``, ``ahead_inputs`` and ``crn`` are readings of what the paper leaves unstated
+    (see :class:`Settings`); ``noise`` carries the others (outlier model and rate, first frame, Q).
+    """
     if profile not in PROFILES:
         raise ValueError(f"profile={profile!r} is not allowed: expected one of {', '.join(PROFILES)}")
+    if filter_inputs not in INPUT_READINGS:
+        raise ValueError(f"filter_inputs={filter_inputs!r} is not allowed: expected one of {INPUT_READINGS}")
+    if ahead_inputs not in AHEAD_READINGS:
+        raise ValueError(f"ahead_inputs={ahead_inputs!r} is not allowed: expected one of {AHEAD_READINGS}")
+    if not isinstance(crn, (bool, np.bool_)):
+        raise ValueError(f"crn={crn!r} is not allowed: expected True or False")
     base = StudyParams()
     p = dict(PROFILES[profile])
     p.update(overrides)
@@ -111,6 +145,8 @@ def settings_for(profile: str = "paper", *, seed: int | None = None, horizons=No
     for n in filters:
         if n not in _filters.REGISTRY:
             raise ValueError(f"filter {n!r} is unknown: expected names from {', '.join(_filters.REGISTRY)}")
+    if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0):
+        raise ValueError(f"seed={seed!r} is not allowed: expected a whole number >= 0")
     # StudyParams validates runs, horizons, trajectories and the particle counts
     StudyParams(steps=p["steps"], horizons=horizons, runs=p["runs"], trajectories=tuple(p["trajectories"]),
                 particles=p["particles"], sppf_particles=p["sppf_particles"],
@@ -120,7 +156,7 @@ def settings_for(profile: str = "paper", *, seed: int | None = None, horizons=No
                     sppf_particles=p["sppf_particles"], gmsppf_particles=p["gmsppf_particles"],
                     gmsppf_components=base.gmsppf_components, gate_probability=base.if_probability,
                     timing_repeats=p["timing_repeats"], robot=robot or RobotParams(), noise=noise or NoiseParams(),
-                    filters=filters)
+                    filters=filters, filter_inputs=filter_inputs, ahead_inputs=ahead_inputs, crn=bool(crn))
 
 
 def filter_options(name: str, s: Settings) -> dict:
@@ -132,9 +168,23 @@ def filter_options(name: str, s: Settings) -> dict:
 _CODE_HASH = None
 
 
-# modules that only present results: editing them does not change a number of the study
-_PRESENTATION = {"tables.py", "claims.py", "report_html.py", "report.py", "paper.py", "plots.py",
-                 "plots_filters.py", "decoy.py", "__main__.py"}
+# what does not compute a number of the study, as paths under the package (a folder stands for
+# everything in it): the presentation, the claims, the paper's values, the notebooks' side experiments
+_PRESENTATION = {"presentation", "claims.py", "paper.py", "decoy.py", "experiments.py", "atlas.py", "__main__.py"}
+
+
+_SCHEDULING = {"engine.py"}    # runs the cells (pool, Dask, locks): where a cell runs does not change it
+
+
+def _presents(rel: str) -> bool:
+    skip = _PRESENTATION | _SCHEDULING
+    return rel in skip or rel.split("/", 1)[0] in skip
+
+
+def hashed_sources() -> list:
+    """The source files the code hash covers, relative to the package: all of it but :data:`_PRESENTATION`."""
+    pkg = Path(__file__).resolve().parent
+    return sorted(p.relative_to(pkg).as_posix() for p in pkg.rglob("*.py") if not _presents(p.relative_to(pkg).as_posix()))
 
 
 def code_hash() -> str:
@@ -144,9 +194,9 @@ def code_hash() -> str:
     if _CODE_HASH is None:
         h = hashlib.sha256()
         pkg = Path(__file__).resolve().parent
-        for f in sorted(p for p in pkg.rglob("*.py") if p.relative_to(pkg).as_posix() not in _PRESENTATION):
-            h.update(str(f.relative_to(pkg)).encode())
-            h.update(f.read_bytes())
+        for rel in hashed_sources():
+            h.update(rel.encode())
+            h.update((pkg / rel).read_bytes())
         _CODE_HASH = h.hexdigest()[:16]
     return _CODE_HASH
 
@@ -164,12 +214,23 @@ def cell_key(s: Settings, name: str, gate: bool, kind: str = "rmse") -> str:
 
 
 # ---- data -----------------------------------------------------------------------------------
-def stacked_data(s: Settings):
-    """Measurements, inputs and references of every (trajectory, run), stacked into one batch."""
+def measurement_seed(s: Settings, name: str | None = None) -> int:
+    """The root seed of the measurements filter ``name`` sees: the study's seed with common random
+    numbers (every filter on the same data), else one derived from the filter's stream id, as if
+    each filter had been run by a separate program on data of its own."""
+    if s.crn or name is None:
+        return s.seed
+    return int(np.random.SeedSequence([s.seed, 2, filter_class(name).stream]).generate_state(1)[0])
+
+
+def stacked_data(s: Settings, name: str | None = None):
+    """Measurements, inputs and references of every (trajectory, run), stacked into one batch (the
+    data of filter ``name`` when the study has no common random numbers)."""
     model = omni_robot(s.robot, s.noise)
+    seed = measurement_seed(s, name)
     ys, us, xs, outl = [], [], [], []
     for traj in s.trajectories:
-        sim = simulate(model, traj, runs=s.runs, seed=s.seed, steps=s.steps)
+        sim = simulate(model, traj, runs=s.runs, seed=seed, steps=s.steps)
         ys.append(sim.y)
         us.append(np.broadcast_to(sim.u, (s.runs,) + sim.u.shape))
         xs.append(sim.x_true)
@@ -187,17 +248,21 @@ def filter_rng(s: Settings, name: str) -> BatchRNG:
 # ---- one cell -------------------------------------------------------------------------------
 def run_cell(s: Settings, name: str, gate: bool) -> dict:
     """RMSE of one configuration on every (trajectory, run): arrays with one row per run."""
-    model, y, u, x_true, outlier = stacked_data(s)
+    model, y, u, x_true, outlier = stacked_data(s, name)
+    if s.filter_inputs == "none":
+        u = np.zeros_like(u)                       # the filter knows the free dynamics only
     flt = make_filter(name, model, gate=gate, gate_probability=s.gate_probability if gate else None,
                       **filter_options(name, s))
     t0 = time.perf_counter()
-    res = flt.run(y, u, horizons=s.horizons, rng=filter_rng(s, name), store_covariance=False)
+    res = flt.run(y, u, horizons=s.horizons, rng=filter_rng(s, name), store_covariance=False,
+                  ahead_inputs=s.ahead_inputs)
     elapsed = time.perf_counter() - t0
     out = {"elapsed": np.array(elapsed), "runs_total": np.array(y.shape[0]),
            "rejected": res.rejected.mean(axis=1), "resets": res.resets.astype(float),
+           "lockouts": res.lockouts.astype(float),
            "outliers_rejected": np.array(res.rejected[outlier].mean() if outlier.any() else np.nan),
            "inliers_rejected": np.array(res.rejected[~outlier].mean()),
-           "nis_mean": np.array(np.nanmean(np.where(res.rejected, np.nan, res.nis)) if np.isfinite(res.nis).any() else np.nan),
+           "nis_mean": np.array(metrics.accepted_nis(res)),
            "finite": np.array(bool(np.isfinite(res.x).all()))}
     for h in s.horizons:
         ep, eth = metrics.rmse(res.pred[h], x_true, h)
@@ -207,18 +272,52 @@ def run_cell(s: Settings, name: str, gate: bool) -> dict:
     return out
 
 
-def time_config(s: Settings, name: str, gate: bool, horizon: int) -> float:
-    """Seconds for one run over a whole trajectory, median of ``timing_repeats`` (the paper's Tc)."""
+def time_config(s: Settings, name: str, gate: bool, horizon: int, repeats: int | None = None) -> np.ndarray:
+    """Seconds for one run over a whole trajectory (the paper's Tc), ``repeats`` times (default
+    ``timing_repeats``), on the filter's default backend. See :func:`time_configs` for the study's
+    interleaved measurement of every configuration."""
+    return time_configs(s, [(name, gate)], repeats)[(name, gate)][f"tc_{horizon}"]
+
+
+def time_configs(s: Settings, configs, repeats: int | None = None, progress=None) -> dict:
+    """Tc of every configuration and horizon: ``{(name, gate): {"tc_h": seconds (repeats,)}}``.
+
+    One run over the study's first trajectory, as the paper defines Tc, on one backend for every
+    configuration: compiled when every filter has a kernel, else NumPy (a ratio of a compiled to a
+    NumPy run would measure the interpreter, not the algorithms). Each (configuration, horizon) runs once untimed
+    (compilation, caches), then the repeats are interleaved — every configuration once per round —
+    so that a change of the machine's load during the measurement falls on all of them alike.
+    """
+    repeats = max(1, int(s.timing_repeats if repeats is None else repeats))
     model, y, u, _, _ = stacked_data(dataclasses.replace(s, runs=1, trajectories=(s.trajectories[0],)))
-    flt = make_filter(name, model, gate=gate, gate_probability=s.gate_probability if gate else None,
-                      **filter_options(name, s))
-    times = []
-    for rep in range(max(1, s.timing_repeats)):
-        rng = BatchRNG([spawn_streams(s.seed, FILTER_STREAM, filter_class(name).stream, 99, rep)])
+
+    def build(c, backend="auto"):
+        return make_filter(c[0], model, gate=c[1], gate_probability=s.gate_probability if c[1] else None,
+                           backend=backend, **filter_options(c[0], s))
+
+    flts = {c: build(c) for c in configs}
+    if len({f.backend for f in flts.values()}) > 1:      # Tc/Tc_min compares like with like
+        flts = {c: build(c, "numpy") for c in configs}
+
+    def once(c, h, rep):
+        rng = BatchRNG([spawn_streams(s.seed, FILTER_STREAM, filter_class(c[0]).stream, 99, rep)])
         t0 = time.perf_counter()
-        flt.run(y, u, horizons=(horizon,), rng=rng)
-        times.append(time.perf_counter() - t0)
-    return float(np.median(times))
+        flts[c].run(y, u, horizons=(h,), rng=rng, store_covariance=False)
+        return time.perf_counter() - t0
+
+    out = {c: {f"tc_{h}": np.empty(repeats) for h in s.horizons} for c in configs}
+    for c in configs:
+        for h in s.horizons:
+            once(c, h, repeats)                        # warm-up, not timed
+    for rep in range(repeats):
+        for c in configs:
+            for h in s.horizons:
+                out[c][f"tc_{h}"][rep] = once(c, h, rep)
+        if progress:
+            progress.show(rep + 1, last=f"round {rep + 1}")
+    for c in configs:
+        out[c]["backend"] = np.array(flts[c].backend)
+    return out
 
 
 # ---- cache ----------------------------------------------------------------------------------
@@ -243,42 +342,94 @@ def load_cell(path: Path, key: str):
         return None
     if str(data.pop("__key__", "")) != key:
         return None
+    data.pop("__commit__", None)             # provenance of the computation, not part of the cell
     stored = str(data.pop("__checksum__", ""))
     return data if stored == _checksum(data) else None
+
+
+_COMMIT = None
+
+
+def _commit_stamp() -> str:
+    """'<commit>[ dirty] <UTC date>' of the checkout computing now (stored in every cache file, so a
+    report built from a cache can say which code computed its cells)."""
+    global _COMMIT
+    if _COMMIT is None:
+        import subprocess
+        root = Path(__file__).resolve().parents[1]
+        try:
+            sha = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True,
+                                 timeout=10).stdout.strip() or "unknown"
+            dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no",
+                                    "paperkit"], capture_output=True, text=True, timeout=10).stdout.strip()
+        except (OSError, subprocess.SubprocessError):
+            sha, dirty = "unknown", ""
+        _COMMIT = sha + (" dirty" if dirty else "")
+    return f"{_COMMIT} {time.strftime('%Y-%m-%dT%H:%M:%SZ', time.gmtime())}"
 
 
 def save_cell(path: Path, key: str, data: dict) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(f".tmp{os.getpid()}.npz")
-    np.savez(tmp, __key__=np.array(key), __checksum__=np.array(_checksum(data)), **data)
-    os.replace(tmp, path)             # atomic: an interrupted write never leaves a half file
+    try:
+        np.savez(tmp, __key__=np.array(key), __checksum__=np.array(_checksum(data)),
+                 __commit__=np.array(_commit_stamp()), **data)
+        os.replace(tmp, path)         # atomic: an interrupted write never leaves a half file
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
 
 
-def _compute_and_save(s: Settings, name: str, gate: bool, path: str, key: str) -> tuple:
+def _compute_cell(s: Settings, name: str, gate: bool) -> tuple:
+    """One cell where it runs (this process, a pool worker, a Dask worker): (the code hash there, the
+    arrays). It writes nothing: the process that runs the study stores it."""
     import warnings
-    warnings.simplefilter("ignore", RuntimeWarning)
-    data = run_cell(s, name, gate)
-    save_cell(Path(path), key, data)
-    return name, gate
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return code_hash(), run_cell(s, name, gate)
 
 
-class _Progress:
-    def __init__(self, total: int, stream=sys.stderr, label="study"):
-        self.total, self.done, self.stream, self.label, self.t0 = total, 0, stream, label, time.perf_counter()
-
-    def step(self, what: str):
-        self.done += 1
-        width = 24
-        filled = int(width * self.done / max(1, self.total))
-        self.stream.write(f"\r{self.label} [{'#' * filled}{'.' * (width - filled)}] {self.done}/{self.total} "
-                          f"{time.perf_counter() - self.t0:6.1f}s  {what:<22s}")
-        if self.done == self.total:
-            self.stream.write("\n")
-        self.stream.flush()
+def _store_cell(path: Path, key: str, value: tuple) -> dict:
+    """Write a cell returned by :func:`_compute_cell` and read it back (what the study keeps)."""
+    code, data = value
+    if code != code_hash():
+        raise RuntimeError(f"the worker runs other paperkit code (code hash {code}, here {code_hash()}): "
+                           "install this version of paperkit where the workers run")
+    save_cell(path, key, data)
+    back = load_cell(path, key)
+    if back is None:
+        raise RuntimeError(f"cache file {path} could not be read back after it was written")
+    return back
 
 
 def default_cache() -> Path:
-    return Path(os.environ.get("PAPERKIT_CACHE", Path(__file__).resolve().parents[1] / ".cache" / "study"))
+    return Path(os.environ.get("PAPERKIT_CACHE") or Path(__file__).resolve().parents[1] / ".cache" / "study")
+
+
+def check_cache(cache=None) -> Path:
+    """The cache folder (default :func:`default_cache`), checked before anything is computed: not empty,
+    and neither it nor a folder above it is a file."""
+    if cache is None:
+        cache = default_cache()
+    if not str(cache).strip():
+        raise engine.BadSetting("cache", f"cache={str(cache)!r} is not allowed: expected a folder path "
+                                "(default .cache/study or $PAPERKIT_CACHE)")
+    cache = Path(cache).expanduser()
+    for p in (cache, *cache.parents):
+        if p.exists():
+            if not p.is_dir():
+                raise engine.BadSetting("cache", f"cache={str(cache)!r} is not allowed: {p} is a file, not a folder")
+            break
+    return cache
+
+
+def _check_writable(folder: Path) -> None:
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=folder):
+            pass
+    except OSError as exc:
+        raise engine.BadSetting("cache", f"cache folder {folder} is not writable: {exc.strerror or exc}") from None
 
 
 def _label(name: str, gate: bool) -> str:
@@ -300,43 +451,123 @@ def _from_cache(s: Settings, cache: Path, kind: str):
 
 
 def run_study(s: Settings, cache: Path | None = None, jobs: int | None = None, timing: bool = True,
-              progress: bool = True) -> "Results":
-    """Run (or load from the cache) every cell, then the timings; returns :class:`Results`."""
-    cache = Path(cache) if cache is not None else default_cache()
+              progress: bool = True, executor: str | None = None, scheduler: str | None = None) -> "Results":
+    """Run (or load from the cache) every cell, then the timings; returns :class:`Results`.
+
+    ``executor``: 'pool' (processes on this machine, the default) or 'dask' (a ``LocalCluster`` here, or
+    the cluster whose scheduler is at ``scheduler`` or ``$PAPERKIT_SCHEDULER``; either implies 'dask').
+    ``jobs``: worker processes (default all cores; ``jobs=1`` with the pool: in this process; with a
+    scheduler: at most this many cells at once). Every argument is checked before anything is computed
+    (:class:`engine.BadSetting`, a ValueError). Ctrl-C raises :class:`engine.Interrupted` at once (a
+    KeyboardInterrupt; finished cells stay cached); cells that raise do not stop the others and are
+    reported together at the end (:class:`engine.TasksFailed`). The Tc timing waits until no other
+    study computes on this cache and keeps them waiting while it runs.
+    """
+    executor, scheduler, jobs = engine.resolve_executor(executor, scheduler, jobs)
+    cache = check_cache(cache)
     t_start = time.perf_counter()
+    total = len(s.configs())
     cells, todo = _from_cache(s, cache, "rmse")
-    prog = _Progress(len(todo), label=f"study[{s.profile}] cells") if (progress and todo) else None
-    todo.sort(key=lambda t: -filter_class(t[0]).cost)      # slowest first, for a balanced pool
-    jobs = jobs or os.cpu_count() or 1
-    if todo:
-        if jobs == 1:
-            for name, gate, path, key in todo:
-                _compute_and_save(s, name, gate, str(path), key)
-                if prog:
-                    prog.step(_label(name, gate))
-        else:
-            with ProcessPoolExecutor(max_workers=min(jobs, len(todo))) as pool:
-                futs = [pool.submit(_compute_and_save, s, n, g, str(p), k) for n, g, p, k in todo]
-                for fut in as_completed(futs):
-                    name, gate = fut.result()
-                    if prog:
-                        prog.step(_label(name, gate))
-        for name, gate, path, key in todo:
-            data = load_cell(path, key)
-            if data is None:
-                raise RuntimeError(f"cache file {path} could not be read back after it was written")
-            cells[(name, gate)] = data
+    counts = {"loaded": len(cells), "computed": 0, "reused": 0}
     timings = {}
-    if timing:
-        timings, tkey_todo = _from_cache(s, cache, "timing")
-        tprog = _Progress(len(tkey_todo), label=f"study[{s.profile}] timing") if (progress and tkey_todo) else None
-        for name, gate, path, key in tkey_todo:        # serial, in this process, nothing else running
-            data = {f"tc_{h}": np.array(time_config(s, name, gate, h)) for h in s.horizons}
-            save_cell(path, key, data)
-            timings[(name, gate)] = data
-            if tprog:
-                tprog.step(_label(name, gate))
-    return Results(settings=s, cells=cells, timings=timings, wall=time.perf_counter() - t_start)
+    say = engine.note if progress else (lambda message: None)
+    timing_phase = False
+    try:
+        if todo:
+            _check_writable(cache / s.profile)
+            todo.sort(key=lambda t: -filter_class(t[0]).cost)      # slowest first, for a balanced pool
+            tasks = [engine.Task(key=(n, g), label=_label(n, g), name=f"cell-{n}-{'if' if g else 'noif'}",
+                                 args=(s, n, g), lock=p.with_suffix(".lock"), load=partial(load_cell, p, k),
+                                 save=partial(_store_cell, p, k)) for n, g, p, k in todo]
+            with engine.load_lock(cache).acquire(shared=True, on_wait=lambda: say(
+                    f"study[{s.profile}]: waiting: another study on {cache} is timing Tc (it runs alone)")):
+                with engine.open_backend(executor, jobs, scheduler, tasks=len(tasks)) as backend:
+                    say(f"study[{s.profile}]: {len(tasks)} of {total} cells to compute; {backend.describe()}")
+                    stale = backend.differ(code_hash)
+                    if stale:
+                        raise engine.BadSetting("scheduler", f"the workers {', '.join(stale)} run other paperkit "
+                                                f"code than this process ({code_hash()}): install this version there")
+                    prog = engine.Progress(len(tasks), f"study[{s.profile}] cells") if progress else None
+                    out = engine.run_tasks(_compute_cell, tasks, backend, prog)
+            cells.update(out.results)
+            counts.update(computed=out.computed, reused=out.reused)
+            if out.failures:
+                raise engine.TasksFailed([(t.label, e) for t, e in out.failures], total) from out.failures[0][1]
+        if timing:
+            timing_phase = True
+            timings.update(run_timings(s, cache, progress, say))
+    except KeyboardInterrupt as exc:
+        if isinstance(exc, engine.Interrupted) and hasattr(exc, "outcome"):
+            cells.update(exc.outcome.results)
+        timed = f", {len(timings)} of {total} timings" if timing_phase else ""
+        raise engine.Interrupted(f"interrupted: {len(cells)} of {total} cells cached{timed}; "
+                                 "rerun to resume") from None
+    return Results(settings=s, cells=cells, timings=timings, wall=time.perf_counter() - t_start, counts=counts)
+
+
+def _timing_file(cache: Path, s: Settings) -> tuple[Path, str]:
+    key = cell_key(s, ",".join(f"{n}{'+' if g else '-'}" for n, g in s.configs()), False, "timing")
+    return cache / s.profile / f"timing-{key[:20]}.npz", key
+
+
+def run_timings(s: Settings, cache: Path, progress: bool = True, say=None) -> dict:
+    """The Tc of every configuration of ``s`` (:func:`time_configs`), measured together, in this
+    process, after the cells, and cached as one table: Tc/Tc_min compares timings taken under the
+    same conditions only. The measurement holds the cache's exclusive load lock, so no other study
+    on this cache computes meanwhile (it waits, and so does this one for theirs)."""
+    say = say or (lambda message: None)
+    path, key = _timing_file(cache, s)
+    data = load_cell(path, key)
+    configs = s.configs()
+    if data is None:
+        _check_writable(cache / s.profile)
+        with engine.load_lock(cache).acquire(shared=False, on_wait=lambda: say(
+                f"study[{s.profile}]: waiting for the other studies on {cache} to finish their cells (Tc is timed alone)")):
+            data = load_cell(path, key)                      # timed meanwhile by another study?
+            if data is None:
+                prog = engine.Progress(max(1, s.timing_repeats), f"study[{s.profile}] timing") if progress else None
+                try:
+                    table = time_configs(s, configs, progress=prog)
+                finally:
+                    if prog:
+                        prog.close()
+                data = {f"{n}|{int(g)}|{k}": v for (n, g), d in table.items() for k, v in d.items()}
+                save_cell(path, key, data)
+    timings = {c: {} for c in configs}
+    for k, v in data.items():
+        n, g, field_ = k.split("|")
+        timings[(n, bool(int(g)))][field_] = v
+    return timings
+
+
+# ---- sensitivity to what the paper leaves unstated (notebook 05) ------------------------------
+#: the cheap subset the sensitivity sweep reruns
+SENSITIVITY_FILTERS = ("ekf", "ukf", "dd2", "pf")
+SENSITIVITY_QUANTILES = (0.99, 0.999, 0.9999)
+SENSITIVITY_OUTLIER_PROBS = (0.002, 0.05)
+
+
+def sensitivity_variants() -> list[tuple]:
+    """(label, q_mode, outlier_prob, gate quantile) of each variant: the gate quantile under both
+    readings of Q, then the outlier rate; everything else at the study's defaults."""
+    noise, gate = NoiseParams(), StudyParams().if_probability
+    out = [(f"Q {q_mode}, gate {q}", q_mode, noise.outlier_prob, q)
+           for q_mode in ("rate_T2", "literal") for q in SENSITIVITY_QUANTILES]
+    return out + [(f"outliers {p}", noise.q_mode, p, gate) for p in SENSITIVITY_OUTLIER_PROBS]
+
+
+def sensitivity(profile: str, filters=SENSITIVITY_FILTERS, jobs: int | None = None, cache: Path | None = None) -> dict:
+    """Rerun ``filters`` through the cached runner under each of :func:`sensitivity_variants`, without
+    the timings: {label: Results}. A filter run only without the IF (``paper_gate`` False) ignores the
+    gate, so it is run at the study's gate quantile only (its other cells would repeat those)."""
+    gate = StudyParams().if_probability
+    out = {}
+    for label, q_mode, p_out, q in sensitivity_variants():
+        names = tuple(n for n in filters if q == gate or filter_class(n).paper_gate)
+        s = settings_for(profile, filters=names, noise=NoiseParams(q_mode=q_mode, outlier_prob=p_out))
+        s = dataclasses.replace(s, gate_probability=q)
+        out[label] = run_study(s, cache=cache, jobs=jobs, timing=False, progress=False)
+    return out
 
 
 # ---- results --------------------------------------------------------------------------------
@@ -346,6 +577,7 @@ class Results:
     cells: dict          # (name, gate) -> arrays
     timings: dict        # (name, gate) -> {"tc_h": seconds}
     wall: float = float("nan")
+    counts: dict = field(default_factory=dict)   # cells loaded from the cache, computed, reused from another study
 
     def rmse(self, name: str, gate: bool, horizon: int, what: str = "pos") -> np.ndarray:
         """Per-run RMSE (all trajectories × runs) of one configuration."""
@@ -360,16 +592,54 @@ class Results:
         m, ci = metrics.mean_ci(self.rmse(name, gate, horizon, what), confidence)
         return float(m), float(ci)
 
-    def tc_ratio(self, name: str, gate: bool, horizon: int) -> float:
-        """Tc / Tc_min within the column (all configs with the same gate flag), as the paper."""
+    def tc_samples(self, name: str, gate: bool, horizon: int) -> np.ndarray:
+        """The repeated Tc measurements (seconds) of one configuration."""
         if (name, gate) not in self.timings:
-            return float("nan")
-        col = [v[f"tc_{horizon}"] for (n, g), v in self.timings.items() if g == gate]
-        return float(self.timings[(name, gate)][f"tc_{horizon}"] / min(col))
+            return np.array([np.nan])
+        return np.atleast_1d(np.asarray(self.timings[(name, gate)][f"tc_{horizon}"], dtype=float))
 
     def tc_seconds(self, name: str, gate: bool, horizon: int) -> float:
-        return float(self.timings[(name, gate)][f"tc_{horizon}"]) if (name, gate) in self.timings else float("nan")
+        """Mean Tc over the repeats (seconds; NaN without timings)."""
+        return float(np.mean(self.tc_samples(name, gate, horizon)))
+
+    def tc_interval(self, name: str, gate: bool, horizon: int, confidence: float = 0.95) -> tuple:
+        """(mean, lower, upper) of Tc: a t-interval over the repeats (NaN bounds with one repeat)."""
+        t = self.tc_samples(name, gate, horizon)
+        m, ci = metrics.mean_ci(t, confidence)
+        return float(m), float(m - ci), float(m + ci)
+
+    def tc_ratio(self, name: str, gate: bool, horizon: int) -> float:
+        """Tc / Tc_min within the column (all configs with the same gate flag), as the paper."""
+        return self.tc_ratio_interval(name, gate, horizon)[0]
+
+    def tc_ratio_interval(self, name: str, gate: bool, horizon: int, confidence: float = 0.95) -> tuple:
+        """(ratio, lower, upper): Tc / Tc_min of the column with a 95% interval. Tc_min is the
+        column's fastest mean; the interval is the delta method on log(ratio) with both means'
+        standard errors (exactly 1 for the fastest itself; NaN bounds with one repeat)."""
+        if (name, gate) not in self.timings:
+            return (float("nan"),) * 3
+        col = [k for k in self.timings if k[1] == gate]
+        fastest = min(col, key=lambda k: self.tc_seconds(*k, horizon))
+        return tc_ratio_ci(self.tc_samples(name, gate, horizon), self.tc_samples(*fastest, horizon), confidence,
+                           same=(name, gate) == fastest)
 
     def batched_us_per_run_step(self, name: str, gate: bool) -> float:
         c = self.cells[(name, gate)]
         return float(1e6 * c["elapsed"] / (c["runs_total"] * (self.settings.steps - 1)))
+
+
+def tc_ratio_ci(a, b, confidence: float = 0.95, same: bool = False) -> tuple:
+    """(mean(a)/mean(b), lower, upper): the ratio of two mean times with a delta-method interval on
+    the log scale, se² = s_a²/(n_a ā²) + s_b²/(n_b b̄²), Student t with min(n_a, n_b) − 1 degrees of
+    freedom. ``same``: a and b are one measurement (ratio 1, no interval to speak of)."""
+    from scipy import stats
+    a, b = np.atleast_1d(np.asarray(a, float)), np.atleast_1d(np.asarray(b, float))
+    r = float(a.mean() / b.mean())
+    if same:
+        return 1.0, 1.0, 1.0
+    n = min(a.size, b.size)
+    if n < 2:
+        return r, float("nan"), float("nan")
+    se = math.sqrt(a.var(ddof=1) / (a.size * a.mean() ** 2) + b.var(ddof=1) / (b.size * b.mean() ** 2))
+    t = stats.t.ppf(0.5 + confidence / 2, n - 1)
+    return r, r * math.exp(-t * se), r * math.exp(t * se)

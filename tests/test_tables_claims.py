@@ -5,7 +5,8 @@ import re
 import numpy as np
 import pytest
 
-from paperkit import claims, paper, report_html, tables
+from paperkit import claims, paper
+from paperkit.presentation import report_html, tables
 from paperkit import study as st
 
 CONFIGS = st.CONFIGS
@@ -243,8 +244,24 @@ def test_markdown_has_headline_table_and_links(pages):
         assert "| " + " | ".join(row[c] for c in tables.display_columns()) + " |" in head
     ekf = next(r for r in tables.results_table(res, 4) if r[tables.display_columns()[0]] == "EKF")
     ours = ekf[tables.display_columns()[1]]
-    assert ours.startswith("0.0250 ± ") and ours.endswith("ᵇ") and "0.0000" not in ours   # CI keeps 2 digits
+    assert ours.startswith("0.0250 ± ") and ours.endswith("ᵇ") and float(ours[9:-1]) > 0   # the CI never prints as 0
     assert "| EKF | " + ours + " | 0.0234ᵇ |" in head
     assert "](../figures/demo.png)" in md
     assert "## Claims of §5 and §6" in md and "reproduced" in md
     assert "## Assumptions" in md and "## Errata" in md and "## Provenance" in md
+
+
+def test_if_overhead_inside_the_timing_noise_is_not_testable():
+    """With repeated Tc whose noise (±20%) swamps the paper's 5–9% IF overhead, the EKF overhead claim is
+    'not testable' at this resolution; with tight repeats (±0.1%) and an overhead of +6% it is reproduced."""
+    rng = np.random.default_rng(1)
+
+    def results(noise, extra):
+        def tc(n, g, h):
+            base = 1.0 + (extra if g else 0.0)
+            return base * (1 + noise * rng.standard_normal(10))
+        return fake_results(lambda n, g, h: 0.01, lambda n, g, h: 0.1, tc, filters=("ekf",))
+    noisy = claims.if_overhead_ekf(results(0.2, 0.06))
+    assert noisy["verdict"] == "not testable" and "resolution" in noisy["reason"]
+    tight = claims.if_overhead_ekf(results(0.001, 0.06))
+    assert tight["verdict"] == "reproduced", tight

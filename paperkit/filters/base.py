@@ -10,13 +10,15 @@ predictions (§5).
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import Any, ClassVar
 
 import numpy as np
 
 from ..model import StateSpaceModel
+from ..validation import is_bool
 from . import gating
+from .linalg import wrap_angle
 
 __all__ = ["Filter", "FilterResult", "Option"]
 
@@ -47,10 +49,18 @@ class FilterResult:
     resets: np.ndarray            # (R,) covariance resets
     elapsed: float                # seconds for the whole run (all R runs)
     options: dict = field(default_factory=dict)
+    reacquired: np.ndarray | None = None   # (R,) re-initializations after a lock-out (reacquire_after)
 
     @property
     def runs(self) -> int:
         return self.x.shape[0]
+
+    @property
+    def lockouts(self) -> np.ndarray:
+        """(R,) bool: runs whose gate rejected more than half of their measured frames (a gate
+        locked onto a wrong estimate rejects the measurements that would correct it)."""
+        measured = (~self.missing[:, 1:]).sum(axis=1)
+        return self.rejected[:, 1:].sum(axis=1) > 0.5 * np.maximum(measured, 1)
 
 
 def options_doc(cls) -> str:
@@ -150,6 +160,8 @@ class Filter:
         "gate_probability": "the χ²_p probability that sets τ, in (0, 1); default 0.999 (τ = 16.27 for p = 3)",
         "backend": "'auto' (compiled where a kernel exists for the model and options, else NumPy), "
                    "'numba' or 'numpy'; default 'auto'",
+        "reacquire_after": "None (the paper's IF) or n >= 1: after n consecutive rejected measurements, restart "
+                           "that run from the current measurement with P0 (counted in FilterResult.reacquired)",
     }
 
     def __init_subclass__(cls, **kwargs):
@@ -158,10 +170,11 @@ class Filter:
             cls.__doc__ = cls.__doc__.rstrip() + "\n\n" + options_doc(cls)
 
     def __init__(self, model: StateSpaceModel, gate: bool = False, gate_threshold: float | None = None,
-                 gate_probability: float | None = None, backend: str = "auto", **options):
+                 gate_probability: float | None = None, backend: str = "auto", reacquire_after: int | None = None,
+                 **options):
         if not isinstance(model, StateSpaceModel):
             raise TypeError(f"model: expected a paperkit StateSpaceModel, got {type(model).__name__}")
-        if not isinstance(gate, (bool, np.bool_)):
+        if not is_bool(gate):
             raise ValueError(f"gate={gate!r} is not allowed: expected True or False")
         unknown = sorted(set(options) - set(self.OPTIONS))
         if unknown:
@@ -182,9 +195,15 @@ class Filter:
         self.gate = bool(gate)
         self.threshold = gating.gate_threshold(model.p, gate_probability, gate_threshold) if (
             gate or gate_threshold is not None or gate_probability is not None) else None
+        if reacquire_after is not None and (isinstance(reacquire_after, (bool, np.bool_)) or not isinstance(
+                reacquire_after, (int, np.integer)) or reacquire_after < 1 or not gate):
+            raise ValueError(f"{self.name}: reacquire_after={reacquire_after!r} is not allowed: expected None or an "
+                             "integer >= 1, with gate=True (it undoes a lock-out of the gate)")
+        self.reacquire_after = None if reacquire_after is None else int(reacquire_after)
         self._configure()
         from . import compiled
-        self.backend = compiled.resolve_backend(self, backend, self.compiled_unavailable())
+        reason = self.compiled_unavailable() if self.reacquire_after is None else "reacquire_after runs on NumPy"
+        self.backend = compiled.resolve_backend(self, backend, reason)
 
     def compiled_unavailable(self) -> str | None:
         """Why this filter, with its model and options, cannot run compiled (None: it can, through
@@ -239,6 +258,15 @@ class Filter:
             out.append(self.mean(state))
         return out
 
+    def _f_iterated(self, x: np.ndarray, inputs: list[np.ndarray]):
+        """The means x pushed through the noise-free f with each input in turn: predict_mean_ahead
+        for a filter whose predicted mean is f of its mean (the EKF, DD1)."""
+        out = []
+        for u in inputs:
+            x = self.model.f(x, u)
+            out.append(x)
+        return out
+
     def innovation_distance(self, nu: np.ndarray, S: np.ndarray, aux) -> np.ndarray:
         """νᵀ S⁻¹ ν (R,) (the NIS and the IF's d_M); a filter that already holds S⁻¹ may override this."""
         return gating.mahalanobis_sq(nu, S)
@@ -279,14 +307,81 @@ class Filter:
             raise ValueError("y: the first measurement initializes the filter and must not be NaN")
         return y, u, horizons
 
-    def run(self, y, u, horizons=(1, 4, 8), rng=None, x0=None, store_covariance=True) -> FilterResult:
+    def advance(self, state, y, u, have=None):
+        """One frame of the loop: the time update with the input u (R, m), the gate and the measurement
+        update with y (R, p). ``have`` (R,) marks the runs that have a measurement (None: all; the
+        others only predict, and their rows of y are ignored). Returns ``(state, accept (R,),
+        d2 (R,) or None)``: which measurements were used, and νᵀS⁻¹ν (None when the filter needed no
+        moments); d2 of a run without a measurement is meaningless."""
+        state = self.predict(state, u)
+        gate_on, R = self.gate, y.shape[0]
+        if gate_on or self.wants_moments():
+            y_hat, S, aux = self.moments(state)
+            if have is not None:
+                y = np.where(have[:, None], y, y_hat)
+            nu = y - y_hat
+            for i in self.model.obs_angles:
+                c = nu[:, i]
+                if not (-np.pi < c.min() and c.max() <= np.pi):    # False with NaN too
+                    nu[:, i] = wrap_angle(c)
+            d2 = self.innovation_distance(nu, S, aux)
+            if have is None:
+                accept = d2 <= self.threshold if gate_on else _every(R)
+            else:
+                accept = have & (d2 <= self.threshold) if gate_on else have
+        else:
+            aux = nu = d2 = None
+            if have is None:
+                accept = _every(R)
+            else:
+                y = np.where(have[:, None], y, 0.0)
+                accept = have
+        return self.correct(state, y, nu, aux, accept), accept, d2
+
+    def reinitialize(self, state, runs: np.ndarray, y: np.ndarray, rng=None):
+        """The state with the runs ``runs`` (R,) bool restarted from their measurements y (R, p), as
+        ``initialize`` starts a run (x0 from y, P0), in place; their reset counts are kept. Works
+        for any state that is a dataclass whose per-run arrays lead with the runs axis."""
+        idx = np.flatnonzero(runs)
+        sub = rng.subset(idx) if (self.uses_rng and rng is not None) else None
+        fresh = self.initialize(self.model.x0(y[idx]), sub)
+        for f in fields(state):
+            a, b = getattr(state, f.name), getattr(fresh, f.name)
+            if f.name == "resets" or not (isinstance(a, np.ndarray) and isinstance(b, np.ndarray)):
+                continue
+            if a.ndim and a.shape[0] == runs.shape[0] and b.shape[0] == idx.size:
+                if not a.flags.writeable:
+                    a = a.copy()
+                    setattr(state, f.name, a)
+                a[idx] = b
+        return state
+
+    def _reacquire(self, state, y, have, accept, streak, reacquired, rng):
+        """reacquire_after: count consecutive rejections per run (a missing frame neither breaks nor
+        extends a streak) and restart the runs that reach n from this frame's measurement."""
+        measured = np.ones(streak.shape, bool) if have is None else have
+        streak[:] = np.where(measured & ~accept, streak + 1, np.where(measured, 0, streak))
+        hit = streak >= self.reacquire_after
+        if hit.any():
+            state = self.reinitialize(state, hit, y, rng)
+            streak[hit] = 0
+            reacquired += hit
+        return state
+
+    def run(self, y, u, horizons=(1, 4, 8), rng=None, x0=None, store_covariance=True,
+            ahead_inputs: str = "known") -> FilterResult:
         """Filter the measurements y (R, K, p) with inputs u (K, m) or (R, K, m).
 
         ``rng``: a :class:`paperkit.rng.BatchRNG` (or a seed) for filters that sample.
         ``x0``: initial estimates (R, n); by default the model's x0 from the first measurement.
         ``store_covariance``: record P (R, K, n, n) at every step (default); ``False`` skips it for
         callers that only need the estimates and predictions, and then ``FilterResult.P`` is None.
+        ``ahead_inputs``: the inputs of the h-frame predictions from frame k: ``"known"`` (default,
+        u_k … u_(k+h−1), as the paper's simulation knows them), ``"hold"`` (the last applied input
+        u_(k−1) held; zero at k = 0) or ``"zero"``.
         """
+        if ahead_inputs not in ("known", "hold", "zero"):
+            raise ValueError(f"ahead_inputs={ahead_inputs!r} is not allowed: expected 'known', 'hold' or 'zero'")
         y, u, horizons = self._check_inputs(y, u, horizons)
         R, K, p = y.shape
         n = self.model.n
@@ -294,7 +389,7 @@ class Filter:
             rng = _as_batch_rng(rng, R)
         t0 = time.perf_counter()
         x0 = self.model.x0(y[:, 0]) if x0 is None else np.broadcast_to(np.asarray(x0, float), (R, n))
-        if self.backend == "numba":
+        if self.backend == "numba" and ahead_inputs == "known":
             # writeable C arrays: numba types a read-only array (u broadcast for R = 1) or a strided one
             # apart, and compiles (and caches) the kernel once more for each
             y, u = (np.require(a, float, ("C", "W")) for a in (y, u))
@@ -302,7 +397,8 @@ class Filter:
                                                                     rng, store_covariance)
             return FilterResult(name=self.name, gate=self.gate, threshold=self.threshold, x=xs, P=Ps, pred=pred,
                                 rejected=rejected, missing=~np.isfinite(y).all(axis=-1), nis=nis,
-                                resets=resets, elapsed=time.perf_counter() - t0, options=dict(self.options))
+                                resets=resets, elapsed=time.perf_counter() - t0, options=dict(self.options),
+                                reacquired=np.zeros(R, int))
         state = self.initialize(np.array(x0, dtype=float), rng)
         H = max(horizons) if horizons else 0
         # predictions after the loop, vectorized over time, when the filtered state can be rebuilt
@@ -320,63 +416,39 @@ class Filter:
         nis = np.full((R, K), np.nan)
         gate_on = self.gate
         tau = self.threshold
-        angles = tuple(self.model.obs_angles)
-        need_moments = gate_on or self.wants_moments()
-        every = np.ones(R, bool)
-        every.flags.writeable = False
 
         def record(k, st):
             xs[:, k] = self.mean(st)
             if keep_P:
                 Ps[:, k] = self.covariance(st)
             if H and not later:
-                ahead = self.predict_mean_ahead(st, [u[:, j] for j in range(k, min(k + H, K - 1))])
+                ahead = self.predict_mean_ahead(st, [_ahead_u(u, k, j, ahead_inputs) for j in range(min(H, K - 1 - k))])
                 for h in horizons:
                     if h <= len(ahead):
                         pred[h][:, k] = ahead[h - 1]
 
+        streak, reacquired = np.zeros(R, int), np.zeros(R, int)
         record(0, state)
         for k in range(1, K):
-            state = self.predict(state, u[:, k - 1])
-            yk = y[:, k]
             have = None if complete[k] else have_all[:, k]      # None: all runs measured
-            if need_moments:
-                y_hat, S, aux = self.moments(state)
-                if have is not None:
-                    yk = np.where(have[:, None], yk, y_hat)
-                nu = yk - y_hat
-                for i in angles:
-                    c = nu[:, i]
-                    if not (-np.pi < c.min() and c.max() <= np.pi):    # False with NaN too
-                        nu[:, i] = _wrap(c)
-                d2 = self.innovation_distance(nu, S, aux)
-                if have is None:
-                    nis[:, k] = d2
-                    accept = d2 <= tau if gate_on else every
-                else:
-                    nis[:, k] = np.where(have, d2, np.nan)
-                    accept = have & (d2 <= tau) if gate_on else have
-            else:
-                aux = nu = None
-                if have is None:
-                    accept = every
-                else:
-                    yk = np.where(have[:, None], yk, 0.0)
-                    accept = have
+            state, accept, d2 = self.advance(state, y[:, k], u[:, k - 1], have)
+            if self.reacquire_after is not None:
+                state = self._reacquire(state, y[:, k], have, accept, streak, reacquired, rng)
+            if d2 is not None:
+                nis[:, k] = d2 if have is None else np.where(have, d2, np.nan)
             if gate_on:
                 rejected[:, k] = ~accept if have is None else have & ~accept
-            state = self.correct(state, yk, nu, aux, accept)
             record(k, state)
         if later:
-            self._predict_all_ahead(xs, Ps, u, horizons, pred)
+            self._predict_all_ahead(xs, Ps, u, horizons, pred, ahead_inputs)
         elapsed = time.perf_counter() - t0
         return FilterResult(name=self.name, gate=gate_on, threshold=tau, x=xs,
                             P=Ps if store_covariance else None, pred=pred,
                             rejected=rejected, missing=missing, nis=nis,
                             resets=np.asarray(getattr(state, "resets", np.zeros(R, int))).copy(),
-                            elapsed=elapsed, options=dict(self.options))
+                            elapsed=elapsed, options=dict(self.options), reacquired=reacquired)
 
-    def _predict_all_ahead(self, xs, Ps, u, horizons, pred):
+    def _predict_all_ahead(self, xs, Ps, u, horizons, pred, ahead_inputs="known"):
         """x̂_(k+h)|k for every k at once: predict_mean_ahead on the rebuilt states of a block of steps.
 
         Step k uses the inputs u_k … u_(k+h−1); past the data (k + j > K − 2) the last input is
@@ -389,25 +461,37 @@ class Filter:
             k1 = min(k0 + block, K - 1)
             steps = np.arange(k0, k1)
             st = self.ahead_state(xs[:, k0:k1], None if Ps is None else Ps[:, k0:k1])
-            ahead = self.predict_mean_ahead(st, [u[:, np.minimum(steps + j, K - 2)] for j in range(H)])
+            ahead = self.predict_mean_ahead(st, [_ahead_u(u, steps, j, ahead_inputs) for j in range(H)])
             for h in horizons:
                 m = min(k1, K - h) - k0
                 if m > 0:
                     pred[h][:, k0:k0 + m] = ahead[h - 1][:, :m]
 
 
+def _ahead_u(u, k, j, mode):
+    """The input of step j of the predictions from frame(s) k (an int or an array of frames): u_(k+j)
+    ('known'; past the data the last input repeats, for predictions that are not kept), u_(k−1)
+    ('hold'; zero at k = 0) or zero."""
+    K = u.shape[1]
+    if mode == "known":
+        return u[:, np.minimum(k + j, K - 2)] if isinstance(k, np.ndarray) else u[:, min(k + j, K - 2)]
+    if mode == "zero":
+        return np.zeros(u.shape[:1] + np.shape(k) + u.shape[2:])
+    prev = u[:, np.maximum(k - 1, 0)] if isinstance(k, np.ndarray) else u[:, max(k - 1, 0)]
+    return np.where(np.reshape(k, (1,) + np.shape(k) + (1,)) > 0, prev, 0.0)
+
+
+def _every(R: int) -> np.ndarray:
+    """A read-only all-True mask of R runs (cached: the loop asks for it every step)."""
+    m = _EVERY.get(R)
+    if m is None:
+        m = _EVERY[R] = np.ones(R, bool)
+        m.flags.writeable = False
+    return m
+
+
+_EVERY: dict = {}
 _AHEAD_BLOCK = 1024     # runs × steps per block of the vectorized predictions (cache-sized)
-
-
-def _wrap(a):
-    """linalg.wrap_angle for a float array (the same values) with fewer calls, for the hot loop."""
-    r = np.remainder(a + np.pi, _TWO_PI) - np.pi             # in [−π, π)
-    if not r.min() > -np.pi:                                 # (True with NaN too)
-        r = np.where(r <= -np.pi, r + _TWO_PI, r)             # −π ↦ π
-    return np.where(np.abs(a) < np.pi, a, r)                   # |a| = π gives ±π ↦ π, as wrap_angle
-
-
-_TWO_PI = 2.0 * np.pi
 
 
 def _as_batch_rng(rng, R):

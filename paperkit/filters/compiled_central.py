@@ -528,7 +528,8 @@ def run_cd(flt, y, u, horizons, x0, store_covariance):
     R, K, _ = y.shape
     out = _outputs(R, K, m.n, horizons, store_covariance)
     cd_run(np.ascontiguousarray(y), np.ascontiguousarray(u), np.ascontiguousarray(x0), np.ascontiguousarray(m.P0),
-           np.ascontiguousarray(flt._S0), np.ascontiguousarray(flt._hSvT), np.ascontiguousarray(flt._hSwT), float(flt._h),
+           np.ascontiguousarray(flt._S0), np.ascontiguousarray(flt._hSvT), np.ascontiguousarray(flt._hSwT),
+           float(flt._cd.h),
            tuple(compiled.model_params(m).tolist()), isinstance(flt, SRCDKF), flt.gate,
            np.inf if flt.threshold is None else float(flt.threshold), np.array(horizons, dtype=np.int64),
            out[0], out[1], store_covariance, out[2], out[3], out[4], out[5])
