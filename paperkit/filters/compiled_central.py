@@ -18,7 +18,7 @@ import math
 import numpy as np
 
 from ..generated import omni_robot_scalar as gen
-from .compiled import _jit, wrap
+from .compiled import _jit, mmT, wrap
 from .compiled_linalg import cholesky, tria_into
 from .compiled_random import jit_inline
 
@@ -41,19 +41,51 @@ def _finite(S):
 @jit_inline
 def _outer(S, P, sym):
     """P = S Sᵀ, symmetrized ((P + Pᵀ)/2) if sym."""
-    n = S.shape[0]
-    for i in range(n):
-        for j in range(n):
-            s = 0.0
-            for k in range(S.shape[1]):
-                s += S[i, k] * S[j, k]
-            P[i, j] = s
+    mmT(S, S, P)
     if sym:
+        n = S.shape[0]
         for i in range(n):
             for j in range(i + 1, n):
                 v = 0.5 * (P[i, j] + P[j, i])
                 P[i, j] = v
                 P[j, i] = v
+
+
+@jit_inline
+def _keep_factor(Sn, S, S0):
+    """S = Sn, or S0 if Sn is not finite (linalg.reset_nonfinite); returns the resets (0 or 1)."""
+    if _finite(Sn):
+        S[:, :] = Sn
+        return 0
+    S[:, :] = S0
+    return 1
+
+
+@jit_inline
+def _innovation(yk, yh, Sy, nu, t):
+    """(whether the frame has a measurement, d²): ν = y − ŷ (heading wrapped), d² = νᵀ(Sy Syᵀ)⁻¹ν."""
+    p = yk.shape[0]
+    for a in range(p):
+        if not math.isfinite(yk[a]):
+            return False, np.nan
+        nu[a] = yk[a] - yh[a]
+    nu[2] = wrap(nu[2])
+    d2 = 0.0
+    for a in range(p):                           # ‖Sy⁻¹ν‖²
+        s = nu[a]
+        for k in range(a):
+            s -= Sy[a, k] * t[k]
+        t[a] = s / Sy[a, a]
+        d2 += t[a] * t[a]
+    return True, d2
+
+
+@jit_inline
+def _record_ahead(pred, hs, r, k, j, xa):
+    """pred[i, r, k] = xa for the horizons hs[i] == j."""
+    for ih in range(hs.shape[0]):
+        if hs[ih] == j:
+            pred[ih, r, k] = xa
 
 
 @jit_inline
@@ -68,6 +100,48 @@ def _points_f(x, S, h, u, p, pt, F):
         for i in range(n):
             pt[i] = x[i] + -(h * S[i, j])
         f_into(pt, u, p, F[1 + n + j])
+
+
+@_jit
+def _tri(M, upper, L, So):
+    """So = the factor of M Mᵀ in the filter's convention: lower (tria), or upper as Kalmtool's triag
+    (divided_difference._triag_upper: tria of the rows reversed, both axes reversed), for which M
+    holds its rows in reverse order already; M is overwritten, L is scratch."""
+    n = So.shape[0]
+    if upper:
+        tria_into(M, L)
+        for i in range(n):
+            for j in range(n):
+                So[i, j] = L[n - 1 - i, n - 1 - j]
+    else:
+        tria_into(M, So)
+
+
+@_jit
+def _posterior(x, S, nu, G, Syx, rest, upper, M, L, xo, So):
+    """xo = x⁻ + Kν and So = tri([S⁻ − K Syx, K rest]) with Syx the first n columns of ``Syx``
+    (the measurement update of both families, before the guard: cdkf._measurement_update with
+    rest = [C_w, D], divided_difference.correct); M, L are scratch."""
+    n = x.shape[0]
+    p = nu.shape[0]
+    nr = rest.shape[1]
+    for i in range(n):
+        ri = n - 1 - i if upper else i
+        s = 0.0
+        for a in range(p):
+            s += G[i, a] * nu[a]
+        xo[i] = x[i] + s
+        for l in range(n):
+            s = 0.0
+            for a in range(p):
+                s += G[i, a] * Syx[a, l]
+            M[ri, l] = S[i, l] - s
+        for l in range(nr):
+            s = 0.0
+            for a in range(p):
+                s += G[i, a] * rest[a, l]
+            M[ri, n + l] = s
+    _tri(M, upper, L, So)
 
 
 @_jit
@@ -99,9 +173,10 @@ def _cd_time_update(x, S, u, p, h, w0, wi, c1, c2, hSvT, pt, F, M, xo, So):
 
 
 @_jit
-def _cd_moments(x, S, h, wi, c1, c2, hSwT, yh, C, D, CD, Sy):
-    """CDKF measurement moments (cdkf._measurement_moments) for h(x) = x[:p]: ŷ, the first- and
-    second-order columns C, D (p, n + p) and Sy = tria([C D]) (CD is scratch)."""
+def _cd_moments(x, S, h, wi, c1, c2, hSwT, yh, C, rest, CD, Sy):
+    """CDKF measurement moments (cdkf._measurement_moments) for h(x) = x[:p]: ŷ, the first-order
+    columns C (p, n + p), rest = [C_w, D] (the noise part of C and the second-order columns D,
+    which enter the posterior factor as K·rest) and Sy = tria([C D]) (CD is scratch)."""
     n = x.shape[0]
     p = yh.shape[0]
     Ly = n + p
@@ -121,9 +196,11 @@ def _cd_moments(x, S, h, wi, c1, c2, hSwT, yh, C, D, CD, Sy):
                 dp = (y0 + hSwT[l - n, a]) - y0
                 dm = (y0 - hSwT[l - n, a]) - y0
             C[a, l] = c1 * (dp - dm)
-            D[a, l] = c2 * (dp + dm)
             CD[a, l] = C[a, l]
-            CD[a, Ly + l] = D[a, l]
+            CD[a, Ly + l] = c2 * (dp + dm)
+            if l >= n:
+                rest[a, l - n] = C[a, l]
+            rest[a, p + l] = CD[a, Ly + l]
     tria_into(CD, Sy)
 
 
@@ -150,49 +227,6 @@ def _gain(S, C, Sy, G, t, b, z):
             z[a] = s / Sy[a, a]
         for a in range(p):
             G[i, a] = z[a]
-
-
-@jit_inline
-def _mahalanobis(Sy, nu, t):
-    """νᵀ (Sy Syᵀ)⁻¹ ν = ‖Sy⁻¹ν‖²."""
-    p = Sy.shape[0]
-    d2 = 0.0
-    for a in range(p):
-        s = nu[a]
-        for k in range(a):
-            s -= Sy[a, k] * t[k]
-        t[a] = s / Sy[a, a]
-        d2 += t[a] * t[a]
-    return d2
-
-
-@_jit
-def _cd_update(x, S, nu, G, C, D, M, xo, So):
-    """xo = x + Kν and So = tria([S − G Cx, G Cw, G D]) (cdkf._measurement_update); M is scratch."""
-    n = x.shape[0]
-    p = nu.shape[0]
-    Ly = n + p
-    for i in range(n):
-        s = 0.0
-        for a in range(p):
-            s += G[i, a] * nu[a]
-        xo[i] = x[i] + s
-        for l in range(n):
-            s = 0.0
-            for a in range(p):
-                s += G[i, a] * C[a, l]
-            M[i, l] = S[i, l] - s
-        for l in range(p):
-            s = 0.0
-            for a in range(p):
-                s += G[i, a] * C[a, n + l]
-            M[i, n + l] = s
-        for l in range(Ly):
-            s = 0.0
-            for a in range(p):
-                s += G[i, a] * D[a, l]
-            M[i, n + p + l] = s
-    tria_into(M, So)
 
 
 @_jit
@@ -225,7 +259,8 @@ def cd_run(y, u, x0, P0, S0, hSvT, hSwT, h, p, sqrt_form, gate, tau, hs, xs, Ps,
     Mu = np.empty((n, n + pm + Ly))
     yh = np.empty(pm)
     C = np.empty((pm, Ly))
-    D = np.empty((pm, Ly))
+    rest = np.empty((pm, pm + Ly))
+    L = np.empty((n, n))
     CD = np.empty((pm, 2 * Ly))
     Sy = np.empty((pm, pm))
     G = np.empty((n, pm))
@@ -252,36 +287,21 @@ def cd_run(y, u, x0, P0, S0, hSvT, hSwT, h, p, sqrt_form, gate, tau, hs, xs, Ps,
                         res += 1
                 _cd_time_update(x, S, u[r, k - 1], p, h, w0, wi, c1, c2, hSvT, pt, F, M, xn, Sn)
                 x[:] = xn
-                if _finite(Sn):
-                    S[:, :] = Sn
-                else:
-                    S[:, :] = S0
-                    res += 1
+                res += _keep_factor(Sn, S, S0)
                 if not sqrt_form:
                     _outer(S, P, True)
                 # measurement update
-                _cd_moments(x, S, h, wi, c1, c2, hSwT, yh, C, D, CD, Sy)
-                yk = y[r, k]
-                have = True
-                for a in range(pm):
-                    have = have and math.isfinite(yk[a])
+                _cd_moments(x, S, h, wi, c1, c2, hSwT, yh, C, rest, CD, Sy)
+                have, d2 = _innovation(y[r, k], yh, Sy, nu, t)
                 if have:
-                    for a in range(pm):
-                        nu[a] = yk[a] - yh[a]
-                    nu[2] = wrap(nu[2])
-                    d2 = _mahalanobis(Sy, nu, t)
                     nis[r, k] = d2
                     if gate and not d2 <= tau:
                         rejected[r, k] = True
                     else:
                         _gain(S, C, Sy, G, t, b, z)
-                        _cd_update(x, S, nu, G, C, D, Mu, xn, Sn)
+                        _posterior(x, S, nu, G, C, rest, False, Mu, L, xn, Sn)
                         x[:] = xn
-                        if _finite(Sn):
-                            S[:, :] = Sn
-                        else:
-                            S[:, :] = S0
-                            res += 1
+                        res += _keep_factor(Sn, S, S0)
                         if not sqrt_form:
                             _outer(S, P, True)
             # record
@@ -303,31 +323,11 @@ def cd_run(y, u, x0, P0, S0, hSvT, hSwT, h, p, sqrt_form, gate, tau, hs, xs, Ps,
                         Sa[:, :] = S0
                     _cd_time_update(xa, Sa, u[r, k + j - 1], p, h, w0, wi, c1, c2, hSvT, pt, F, M, xn, Sn)
                     xa[:] = xn
-                    if _finite(Sn):
-                        Sa[:, :] = Sn
-                    else:
-                        Sa[:, :] = S0
+                    _keep_factor(Sn, Sa, S0)
                     if not sqrt_form:
                         _outer(Sa, Pa, True)
-                    for ih in range(hs.shape[0]):
-                        if hs[ih] == j:
-                            pred[ih, r, k] = xa
+                    _record_ahead(pred, hs, r, k, j, xa)
         resets[r] = res
-
-
-@_jit
-def _tri(M, upper, L, So):
-    """So = the factor of M Mᵀ in the filter's convention: lower (tria), or upper as Kalmtool's triag
-    (divided_difference._triag_upper: tria of the rows reversed, both axes reversed), for which M
-    holds its rows in reverse order already; M is overwritten, L is scratch."""
-    n = So.shape[0]
-    if upper:
-        tria_into(M, L)
-        for i in range(n):
-            for j in range(n):
-                So[i, j] = L[n - 1 - i, n - 1 - j]
-    else:
-        tria_into(M, So)
 
 
 @_jit
@@ -381,31 +381,6 @@ def _dd_moments(x, S, h, h2, c1, c2, Sw, second, linear, yh, Syx, CD, Sy):
 
 
 @_jit
-def _dd_update(x, S, nu, G, Syx, rest, upper, M, L, xo, So):
-    """xo = x̄ + Kν, So = tri([S̄ − K Syx, K rest]) (divided_difference.correct, before the guard)."""
-    n = x.shape[0]
-    p = nu.shape[0]
-    nr = rest.shape[1]
-    for i in range(n):
-        ri = n - 1 - i if upper else i
-        s = 0.0
-        for a in range(p):
-            s += G[i, a] * nu[a]
-        xo[i] = x[i] + s
-        for l in range(n):
-            s = 0.0
-            for a in range(p):
-                s += G[i, a] * Syx[a, l]
-            M[ri, l] = S[i, l] - s
-        for l in range(nr):
-            s = 0.0
-            for a in range(p):
-                s += G[i, a] * rest[a, l]
-            M[ri, n + l] = s
-    _tri(M, upper, L, So)
-
-
-@_jit
 def dd_run(y, u, x0, S0, Sv, Sw, h, p, second, upper, linear, gate, tau, hs, xs, Ps, store_P, pred,
            rejected, nis, resets):
     """DD1 (second False) or DD2 on every run, Kalmtool's conventions (upper factors if ``upper``;
@@ -451,37 +426,22 @@ def dd_run(y, u, x0, S0, Sv, Sw, h, p, second, upper, linear, gate, tau, hs, xs,
             if k:
                 _dd_time_update(x, S, u[r, k - 1], p, h, h2, c1, c2, Sv, second, upper, pt, F, M, L, xn, Sn)
                 x[:] = xn
-                if _finite(Sn):
-                    S[:, :] = Sn
-                else:
-                    S[:, :] = S0
-                    res += 1
+                res += _keep_factor(Sn, S, S0)
                 _dd_moments(x, S, h, h2, c1, c2, Sw, second, linear, yh, Syx, CD, Sy)
                 for a in range(pm):
                     for l in range(nrest):
                         rest[a, l] = CD[a, n + l]
                 tria_into(CD, Sy)
-                yk = y[r, k]
-                have = True
-                for a in range(pm):
-                    have = have and math.isfinite(yk[a])
+                have, d2 = _innovation(y[r, k], yh, Sy, nu, t)
                 if have:
-                    for a in range(pm):
-                        nu[a] = yk[a] - yh[a]
-                    nu[2] = wrap(nu[2])
-                    d2 = _mahalanobis(Sy, nu, t)
                     nis[r, k] = d2
                     if gate and not d2 <= tau:
                         rejected[r, k] = True
                     else:
                         _gain(S, Syx, Sy, G, t, b, z)
-                        _dd_update(x, S, nu, G, Syx, rest, upper, Mu, L, xn, Sn)
+                        _posterior(x, S, nu, G, Syx, rest, upper, Mu, L, xn, Sn)
                         x[:] = xn
-                        if _finite(Sn):
-                            S[:, :] = Sn
-                        else:
-                            S[:, :] = S0
-                            res += 1
+                        res += _keep_factor(Sn, S, S0)
             # record
             xs[r, k] = x
             if store_P:
@@ -495,16 +455,11 @@ def dd_run(y, u, x0, S0, Sv, Sw, h, p, second, upper, linear, gate, tau, hs, xs,
                         _dd_time_update(xa, Sa, u[r, k + j - 1], p, h, h2, c1, c2, Sv, second, upper, pt, F, M,
                                         L, xn, Sn)
                         xa[:] = xn
-                        if _finite(Sn):
-                            Sa[:, :] = Sn
-                        else:
-                            Sa[:, :] = S0
+                        _keep_factor(Sn, Sa, S0)
                     else:                       # DD1: f iterated on the mean
                         f_into(xa, u[r, k + j - 1], p, tmp)
                         xa[:] = tmp
-                    for ih in range(hs.shape[0]):
-                        if hs[ih] == j:
-                            pred[ih, r, k] = xa
+                    _record_ahead(pred, hs, r, k, j, xa)
         resets[r] = res
 
 
