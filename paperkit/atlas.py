@@ -32,7 +32,8 @@ from .params import NoiseParams
 __all__ = ["Reading", "READINGS", "SLOW", "settings_of", "run_atlas", "distance", "Atlas", "replicate",
            "Replication", "fragility"]
 
-#: the particle filters run only under the readings marked ``slow=True`` (they cost most of a study)
+#: the particle filters run only under the readings marked ``slow=True`` (the default: they cost most of a
+#: study, and the paper profile's atlas must stay within minutes on a 2-core machine)
 SLOW = tuple(n for n in registered() if REGISTRY[n].cost >= 50)
 
 
@@ -73,9 +74,9 @@ READINGS = {r.name: r for r in (
     _r("Q x10", "the filters' Q scaled by 10", q_scale=10.0),
     _r("no CRN", "each filter on measurements of its own", crn=False),
     _r("near: Q x0.1, 5%, no CRN", "combination: small Q, frequent outliers, separate data",
-       q_scale=0.1, outlier_prob=0.05, crn=False, slow=True),
+       q_scale=0.1, outlier_prob=0.05, crn=False),
     _r("near: Q x0.1, 5%, any first frame, no CRN", "combination: as above, frame 0 may be an outlier",
-       q_scale=0.1, outlier_prob=0.05, first_frame_clean=False, crn=False, slow=True),
+       q_scale=0.1, outlier_prob=0.05, first_frame_clean=False, crn=False),
 )}
 
 
