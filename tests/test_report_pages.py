@@ -217,7 +217,8 @@ def test_study_sources_say_where_the_cells_came_from(tmp_path):
     executed.write_text(json.dumps({"metadata": {"papermill": {"start_time": iso(t_before), "end_time": iso(now + 1)}}}))
     src = report.study_sources(s, since=time.time() + 5, cache=tmp_path, computed_by={"05": (executed, "abc123")})
     assert src["code_hash"] == st.code_hash() and [c["configuration"] for c in src["cells"]] == ["ekf +IF", "ekf"]
-    assert all(c["exists"] and c["loaded"] and c["commit"] == "abc123" and c["commit_source"] == "written while 05 ran"
+    # the study records the computing commit in every cache file, which wins over the notebook's window
+    assert all(c["exists"] and c["loaded"] and c["commit"] and c["commit_source"] == "recorded in the cell"
                for c in src["cells"])
     assert src["timing"]["exists"] is False
     # a cell that records its commit (when the study stores one) is believed first
