@@ -224,12 +224,12 @@ def test_study_sources_say_where_the_cells_came_from(tmp_path):
     # a cell that records its commit (when the study stores one) is believed first
     path = tmp_path / "smoke" / src["cells"][0]["file"]
     with np.load(path) as z:
-        arrays = {k: z[k] for k in z.files}
+        arrays = {k: z[k] for k in z.files if k != "__commit__"}
     np.savez(path, __commit__=np.array("f00d"), **arrays)
     again = report.study_sources(s, since=t_before, cache=tmp_path, computed_by={"05": (executed, "abc123")})
     assert again["cells"][0]["commit"] == "f00d" and again["cells"][0]["commit_source"] == "recorded in the cell"
     assert not again["cells"][0]["loaded"]
     rows = report_html.study_rows({"study_sources": again})
-    assert rows[0]["commit"] == "f00d" and rows[1]["commit from"] == "written while 05 ran"
+    assert rows[0]["commit"] == "f00d" and rows[1]["commit from"] == "recorded in the cell"
     summary = {r["item"]: r["value"] for r in report_html.provenance_rows({"study_sources": again})}
     assert summary["study code hash"].startswith(f"`{st.code_hash()}`")
