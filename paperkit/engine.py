@@ -329,7 +329,7 @@ class _Dask:
             except (OSError, TimeoutError) as exc:
                 raise BadSetting("scheduler", f"no Dask scheduler answered at {scheduler} within "
                                  f"{CONNECT_TIMEOUT:g} s ({type(exc).__name__}: {exc})") from None
-        self._slots, self._asked = 1, 0.0
+        self._slots, self._asked, self._finished = 1, 0.0, threading.Event()
 
     def slots(self) -> int:
         now = time.monotonic()
@@ -340,15 +340,17 @@ class _Dask:
         return self._slots
 
     def submit(self, fn, args, name):
-        return self.client.submit(fn, *args, key=f"{name}-{uuid.uuid4().hex[:12]}", pure=False)
+        fut = self.client.submit(fn, *args, key=f"{name}-{uuid.uuid4().hex[:12]}", pure=False)
+        fut.add_done_callback(lambda _: self._finished.set())
+        return fut
 
     def wait(self, futs, timeout):
-        end = time.monotonic() + timeout
-        while True:
+        done = [f for f in futs if f.done()]
+        if not done:                     # woken by the done callback of submit(); checked again after
+            self._finished.wait(timeout)
+            self._finished.clear()
             done = [f for f in futs if f.done()]
-            if done or time.monotonic() >= end:
-                return done
-            time.sleep(0.02)
+        return done
 
     def lost(self, exc) -> bool:
         return False                    # the scheduler already retried a dead worker's task
@@ -485,9 +487,10 @@ def run_tasks(fn, tasks: list, backend, progress: Progress | None = None, retrie
     out = Outcome()
     pending, waiting, inflight = deque(tasks), [], {}     # inflight: future -> (task, lock)
 
-    def show(last=""):
+    def show(last="", starting=0):
         if progress is not None:
-            progress.show(len(out.results), len(inflight), len(out.failures), len(waiting), out.retried, last)
+            progress.show(len(out.results), len(inflight) + starting, len(out.failures), len(waiting), out.retried,
+                          last)
 
     def finish(task, lock, fut):
         try:
@@ -529,6 +532,8 @@ def run_tasks(fn, tasks: list, backend, progress: Progress | None = None, retrie
                     out.results[t.key], out.reused = stored, out.reused + 1
                     show(t.label)
                     continue
+                if backend.kind == "serial":
+                    show(starting=1)     # submit() computes it now
                 try:
                     inflight[backend.submit(fn, t.args, t.name)] = (t, lock)
                 except BaseException:
