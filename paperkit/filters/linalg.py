@@ -54,8 +54,11 @@ _GIVENS_MAX_K = 1
 
 
 # --------------------------------------------------------------------------- helpers
+_F64 = np.dtype(np.float64)
+
+
 def _as_float(name, a):
-    if type(a) is np.ndarray and a.dtype == np.float64:     # the common case, without the checks
+    if type(a) is np.ndarray and a.dtype is _F64:            # the common case, without the checks
         return a
     a = np.asarray(a)
     if not (np.issubdtype(a.dtype, np.floating) or np.issubdtype(a.dtype, np.integer)):
@@ -129,8 +132,9 @@ def wrap_components(v, idx):
 # --------------------------------------------------------------------------- factors
 def symmetrize(P):
     """Return (P + Pᵀ)/2 on the last two axes."""
-    P = _as_float("P", P)
-    _check_square("P", P)
+    if not (type(P) is np.ndarray and P.dtype is _F64 and P.ndim > 1 and P.shape[-1] == P.shape[-2]):
+        P = _as_float("P", P)          # the checks, for anything but float64 square matrices (hot path)
+        _check_square("P", P)
     return 0.5 * (P + P.mT)
 
 
