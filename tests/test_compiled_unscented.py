@@ -1,6 +1,7 @@
 """The unscented kernels (paperkit.filters.compiled_unscented) beyond the study's defaults, which
 tests/test_compiled.py covers: the other forms and weights (additive points, a negative centre
-weight), the failure branches step by step against the NumPy methods, and what stays on NumPy."""
+weight), the failure branches step by step against the
+NumPy methods, and what stays on NumPy."""
 
 from __future__ import annotations
 
@@ -83,8 +84,8 @@ def test_without_covariance_and_horizons(data):
 
 def test_what_stays_on_numpy():
     """literal=True and a model whose f was replaced run on NumPy; backend='numba' says why."""
-    assert pk.make_filter("ukf", MODEL).backend == "numba"
-    assert pk.make_filter("srukf", MODEL).backend == "numba"
+    for name in ("ukf", "srukf"):
+        assert pk.make_filter(name, MODEL).backend == "numba"
     assert pk.make_filter("ukf", MODEL, literal=True).backend == "numpy"
     with pytest.raises(ValueError, match="fast path"):
         pk.make_filter("ukf", MODEL, literal=True, backend="numba")
@@ -98,11 +99,6 @@ def test_what_stays_on_numpy():
 
 
 # ----------------------------------------------------------------------------- failure branches
-def _ukf_consts(flt):
-    return (compiled.model_params(flt.model), float(flt._gamma), np.array(flt._wm, float),
-            np.array(flt._wc, float))
-
-
 @pytest.mark.parametrize("aug", [True, False])
 def test_ukf_time_update_reset_branch(aug):
     """A non-PD P makes the kernel's time update use chol(P0) and report it, as UKF.predict does."""
@@ -111,87 +107,98 @@ def test_ukf_time_update_reset_branch(aug):
     n = 6
     x = np.array([0.1, -0.3, 0.4, 0.2, 0.1, -0.5])
     u = np.array([0.5, -1.0, 2.0])
-    p, gamma, wm, wc = _ukf_consts(flt)
+    p, gamma, wm, wc = (compiled.model_params(MODEL), float(flt._gamma), np.array(flt._wm, float),
+                        np.array(flt._wc, float))
     for P, fails in ((-np.eye(n), True), (np.full((n, n), np.nan), True), (MODEL.P0 * 3, False)):
         ref = flt.predict(UKFState(x=x[None], P=P[None], resets=np.zeros(1, int)), u[None])
         xm, Pm = np.empty(n), np.empty((n, n))
-        failed = cu._ukf_time(x, P, u, p, gamma, wm, wc, MODEL.Q, flt._S0, np.empty((n, n)), np.empty(n),
-                              np.empty((wm.size, n)), xm, Pm, False)
+        failed = cu._ukf_time(x[None].copy(), P.copy(), u, p, gamma, wm, wc, MODEL.Q, flt._S0, np.empty((1, n, n)),
+                              np.empty(n), np.empty(n), np.empty((1, wm.size, n)), xm, Pm, False)
         assert failed == fails == bool(ref.resets[0])
         _close(ref.x[0], xm, "x⁻")
         _close(ref.P[0], Pm, "P⁻")
 
 
 @pytest.mark.parametrize("aug", [True, False])
-def test_srukf_failure_branches(data, aug):
-    """The kernel's SR-UKF pieces equal SRUKF._time/_measurement/_update, including a failed S⁻
-    downdate (S⁻ = S0), a failed Sy downdate (the outer-point factor kept) and a failed posterior
-    downdate (S = S0), each reported."""
+def test_srukf_pieces_and_failure_branches(data, aug):
+    """The kernel's SR-UKF pieces (compact time and measurement updates, the literal measurement of
+    the augmented points, the posterior downdate) equal SRUKF._time/_measurement/_update, including
+    a failed S⁻ downdate (S⁻ = S0), a failed Sy downdate (the outer-point factor kept) and a failed
+    posterior downdate (S = S0), each reported."""
     from paperkit.filters import compiled_unscented as cu
     sim, y = data
     n = 6
     seen = set()
-    for alpha, beta in ((1.0, 2.0), (0.5, 2.0), (1.0, -40.0)):
+    for alpha, beta in ((1.0, 2.0), (0.5, 2.0), (1.0, -40.0), (1.0, 0.0)):
         flt = pk.make_filter("srukf", MODEL, augmented=aug, alpha=alpha, beta=beta)
-        sc, Wm, Wc, idx, Voff, Noff, Sq, Sr, S0 = cu.sr_constants(flt)
+        sc, wm, Wm, Wc, idx, Voff, Noff, Sq, Sr, S0 = cu.sr_constants(flt)
         p = compiled.model_params(MODEL)
-        P = Wm.size
+        Lw, Bw, Lc, Bc = cu._sr_scratch(sc, n, 3)
         x = MODEL.x0(sim.y[0, 0]) + np.array([0.0, 0.0, 0.0, 0.3, -0.2, 1.0])
         for S in (flt._S0, flt._S0 * 30.0, np.diag([1e-3, 1e-3, 2.0, 1e-3, 1e-3, 3.0])):
             u = sim.u[5]
             xm_r, Sm_r, X_r, dX_r, f1 = flt._time(x[None], S[None], u[None])
-            xm, Sm, X, dX, v = np.empty(n), np.empty((n, n)), np.empty((P, n)), np.empty((P, n)), np.empty(n)
-            ma = P - 1 if aug else P - 1 + n
-            failed = cu.sr_time(x, S, u, p, sc, Wm, Wc, idx, Voff, Sq, S0, np.empty(n), np.empty((2 * n + 1, n)),
-                                np.empty((n, ma)), X, dX, xm, Sm, v, False)
+            xm, Sm, Xs = np.empty((1, n)), np.empty((1, n, n)), np.empty((1, 2 * n + 1, n))
+            failed = cu.sr_time(x[None].copy(), S[None].copy(), 0, u, p, sc, wm, Sq, S0, np.empty(n), np.empty(n), Xs,
+                                Lw, Bw, np.empty(n), xm, Sm, 0, False)
             assert failed == bool(f1[0])
             seen.add(("time", failed))
-            _close(xm_r[0], xm, "x⁻")
-            _close(Sm_r[0], Sm, "S⁻")
-            _close(X_r[0], X, "X")
+            _close(xm_r[0], xm[0], "x⁻")
+            _close(Sm_r[0], Sm[0], "S⁻")
             ym_r, Sy_r, Pxy_r, f2 = flt._measurement(X_r, dX_r)
-            ym, Sy, Pxy = np.empty(3), np.empty((3, 3)), np.empty((n, 3))
-            mb = P - 1 if aug else P - 1 + 3
-            fsy = cu.sr_measurement(X, dX, sc, Wm, Wc, Noff, Sr, np.empty((3, mb)), ym, np.empty((P, 3)), Sy,
-                                    np.empty((3, 3)), np.empty(3), Pxy)
-            assert fsy == bool(f2[0])
-            _close(ym_r[0], ym, "ŷ")
-            _close(Sy_r[0], Sy, "Sy")
-            _close(Pxy_r[0], Pxy, "Pxy")
+            ym, Sy, Pxy = np.empty((1, 3)), np.empty((1, 3, 3)), np.empty((1, n, 3))
+            if failed and aug:        # S⁻ = S0 while the points stay: the literal points
+                fsy = cu.sr_moments_literal(Xs, 0, sc, Wm, Wc, idx, Voff, Noff, Sr, ym, Sy, Pxy, 0)
+                assert fsy == bool(f2[0])
+            else:
+                cu.sr_moments(xm, Sm, 0, Sr, Lc, Bc, ym, Sy, Pxy, 0)
+                assert not f2[0]
+            _close(ym_r[0], ym[0], "ŷ")
+            _close(Sy_r[0], Sy[0], "Sy")
+            _close(Pxy_r[0], Pxy[0], "Pxy")
             nu = flt._nu(sim.y[0, 6], ym_r)
             for shrink in (1.0, 1e-3):
                 xp_r, Sp_r, f3 = flt._update(xm_r, Sm_r * shrink, Pxy_r, Sy_r, nu)
-                xp, Sp = np.empty(n), np.empty((n, n))
-                fup = cu.sr_update(xm, Sm * shrink, Pxy, Sy, nu[0], S0, np.empty(3), np.empty((n, 3)),
-                                   np.empty((n, 3)), np.empty(n), xp, Sp)
+                xp, Sp = np.empty((1, n)), np.empty((1, n, n))
+                fup = cu.sr_update(xm, Sm * shrink, Pxy, Sy, 0, nu[0], S0, np.empty(3), np.empty((n, 3)),
+                                   np.empty((n, 3)), np.empty(n), np.empty((n, n)), xp, Sp, 0)
                 assert fup == bool(f3[0])
                 seen.add(("update", fup))
-                _close(xp_r[0], xp, "x")
-                _close(Sp_r[0], Sp, "S")
-        # the Sy downdate only fails by rounding on the robot's points: far-off centre points force it
-        rng = np.random.default_rng(1)
-        X = 0.01 * rng.normal(size=(P, n))
-        X[0] += 5.0
-        dX = X - Wm @ X
-        ym_r, Sy_r, Pxy_r, f2 = flt._measurement(X[None], dX[None])
-        ym, Sy, Pxy = np.empty(3), np.empty((3, 3)), np.empty((n, 3))
-        fsy = cu.sr_measurement(X, dX, sc, Wm, Wc, Noff, Sr, np.empty((3, mb)), ym, np.empty((P, 3)), Sy,
-                                np.empty((3, 3)), np.empty(3), Pxy)
-        assert fsy == bool(f2[0])
-        seen.add(("Sy", fsy))
-        _close(Sy_r[0], Sy, "Sy (outer-point factor)")
-        _close(Pxy_r[0], Pxy, "Pxy")
-    assert seen == {(what, flag) for what in ("time", "Sy", "update") for flag in (True, False)}
+                _close(xp_r[0], xp[0], "x")
+                _close(Sp_r[0], Sp[0], "S")
+        if aug:
+            # the literal Sy downdate only fails by rounding on the robot's points: far-off centre
+            # points force it
+            rng = np.random.default_rng(1)
+            Xs = 0.01 * rng.normal(size=(1, 2 * n + 1, n))
+            Xs[0, 0] += 5.0
+            X = Xs[0][idx] + Voff
+            dX = X - Wm @ X
+            ym_r, Sy_r, Pxy_r, f2 = flt._measurement(X[None], dX[None])
+            ym, Sy, Pxy = np.empty((1, 3)), np.empty((1, 3, 3)), np.empty((1, n, 3))
+            fsy = cu.sr_moments_literal(Xs, 0, sc, Wm, Wc, idx, Voff, Noff, Sr, ym, Sy, Pxy, 0)
+            assert fsy == bool(f2[0])
+            seen.add(("Sy", fsy))
+            _close(Sy_r[0], Sy[0], "Sy (outer-point factor)")
+            _close(Pxy_r[0], Pxy[0], "Pxy")
+    whats = ("time", "update", "Sy") if aug else ("time", "update")
+    assert seen == {(what, flag) for what in whats for flag in (True, False)}
 
 
-def test_tria_rows_equals_linalg_tria():
-    """The Householder LQ equals linalg.tria (a QR), zero rows and columns included."""
+def test_tria_equals_linalg_tria():
+    """The Householder LQ (and its form for [L B] with a lower-triangular L) equals linalg.tria
+    (a QR), zero rows and columns included."""
     from paperkit.filters import compiled_unscented as cu
     from paperkit.filters import linalg
     rng = np.random.default_rng(5)
-    for n, m in ((3, 3), (3, 30), (6, 30), (6, 18)):
+    for n, m in ((3, 3), (3, 30), (6, 30), (6, 19)):
         for M in (rng.normal(size=(n, m)), np.vstack([np.zeros((1, m)), rng.normal(size=(n - 1, m))]),
                   np.hstack([np.zeros((n, 1)), rng.normal(size=(n, m - 1))])):
             S = np.empty((n, n))
             cu.tria_rows(M.copy(), S)
             np.testing.assert_allclose(S, linalg.tria(M), rtol=1e-12, atol=1e-14)
+            if m > n:
+                L = np.tril(M[:, :n])
+                full = np.hstack([L, M[:, n:]])
+                cu.tria_lb(L, M[:, n:].copy())
+                np.testing.assert_allclose(L, linalg.tria(full), rtol=1e-12, atol=1e-14)

@@ -1,4 +1,4 @@
-r"""Compiled kernels (numba) of the unscented family: UKF, SR-UKF, and the SPPF (a bank of SR-UKFs).
+r"""Compiled kernels (numba) of the unscented family: UKF and SR-UKF.
 
 The design is that of :mod:`paperkit.filters.compiled`: each kernel is the filter's step for ONE
 run, written as plain loops on small arrays, inside the loops over runs (outer) and time (inner);
@@ -9,24 +9,23 @@ the NumPy classes stay the tested reference and a compiled run equals them to ro
   distinct state points x, x ± γ S[:, i] (S = chol(P), a failed factorization resets to P0 and is
   counted) through f with the aggregated weights, P⁻ = Σ Wc dX dXᵀ + Q; the exact linear
   measurement update (ŷ = H x⁻, P_xy = P⁻Hᵀ, P_yy = H P⁻Hᵀ + R).
-* **SR-UKF** (:class:`~paperkit.filters.ukf.SRUKF`): the literal points (31 augmented, or 13 plus
-  Q), S⁻ = tria(√Wi dX₁…) then a rank-one update (Wc0 > 0) or downdate (Wc0 < 0) with √|Wc0| dX₀,
-  S_y likewise, K = (P_xy / S_yᵀ) / S_y and the posterior factor S⁻ downdated by the columns of
-  K S_y; a failed S⁻ or posterior downdate resets S to chol(P0), a failed S_y downdate keeps the
-  outer-point factor; both are counted as in the NumPy filter.
-* **SPPF** (:class:`~paperkit.filters.sppf.SPPF`): one SR-UKF per particle, the proposal sample,
-  the three log densities with ReBEL's floors, residual resampling (stratified remainder), the
-  bank-moment gate. Its random numbers are drawn in Python, per block of steps, by the very calls
-  the NumPy filter makes on the same :class:`~paperkit.rng.BatchRNG` (same shapes, same order), and
-  handed to the kernel, so both backends consume the same stream.
+* **SR-UKF** (:class:`~paperkit.filters.ukf.SRUKF`): S⁻ by QR of the square-root columns of the
+  points and a rank-one update or downdate with the centre column (Wc0 of either sign), S_y by QR,
+  K = (P_xy / S_yᵀ) / S_y and the posterior factor S⁻ downdated by the columns of K S_y; a failed
+  S⁻ or posterior downdate resets S to chol(P0), a failed S_y downdate keeps the outer-point
+  factor; both are counted as in the NumPy filter. The columns of ReBEL's 31 augmented points are
+  merged where they repeat (the compact form, see the SR-UKF section below).
 
 The h-frame predictions are those of the NumPy ``run()``: from each posterior, the filter's own
-time update iterated h times (the UKF's and SR-UKF's full predict, the SPPF's bank of SR-UKF time
-updates or the noise-free f), and the weighted mean; the first of these time updates is the next
-step's prediction, which the kernels reuse.
+time update iterated h times (the UKF's and SR-UKF's full predict); the first of these time updates
+is the next step's prediction, which the kernels reuse.
 
 The triangularization ``tria`` is a Householder LQ on the rows of M (no Q is formed, nothing is
 allocated): the same factor as linalg.tria's QR to rounding.
+
+Performance notes. The helpers take whole arrays and an index (``xb, i`` for ``xb[i]``) and copy
+through small scratch arrays instead of passing array views: in numba each view costs an atomic
+reference-count increment and decrement.
 """
 
 from __future__ import annotations
@@ -35,11 +34,10 @@ import math
 
 import numpy as np
 
-from .compiled import _jit, f_into, wrap
+from .compiled import _jit, f_into, inv3, wrap
 from .compiled_linalg import cholesky, cholupdate
 
-__all__ = ["ukf_run", "srukf_run", "sppf_block", "run_ukf", "run_srukf", "run_sppf",
-           "ukf_unavailable", "srukf_unavailable", "sppf_unavailable"]
+__all__ = ["ukf_run", "srukf_run", "run_ukf", "run_srukf", "ukf_unavailable", "srukf_unavailable"]
 
 _LOG2PI = math.log(2.0 * math.pi)
 _TWO_PI = 2.0 * math.pi
@@ -84,6 +82,40 @@ def tria_rows(A, S):
 
 
 @_jit
+def tria_lb(L, B):
+    """In place: L = lower factor (non-negative diagonal) of L Lᵀ + B Bᵀ for a lower-triangular
+    L (n, n) and B (n, q), i.e. tria([L B]), by the reflections of tria_rows, which in row i touch
+    column i of L and the columns of B only (the rest of row i is zero). B is overwritten."""
+    n, q = B.shape
+    for i in range(n):
+        s = 0.0
+        for c in range(q):
+            s += B[i, c] * B[i, c]
+        a0 = L[i, i]
+        if s > 0.0:
+            nrm = math.sqrt(a0 * a0 + s)
+            beta = -nrm if a0 >= 0.0 else nrm
+            tau = (beta - a0) / beta
+            sc = 1.0 / (a0 - beta)
+            for c in range(q):
+                B[i, c] *= sc
+            for j in range(i + 1, n):
+                t = 0.0
+                for c in range(q):
+                    t += B[j, c] * B[i, c]
+                t = (t + L[j, i]) * tau
+                L[j, i] -= t
+                for c in range(q):
+                    B[j, c] -= t * B[i, c]
+            L[i, i] = beta
+        if L[i, i] < 0.0:
+            for j in range(i, n):
+                L[j, i] = -L[j, i]
+        for j in range(i + 1, n):
+            L[i, j] = 0.0
+
+
+@_jit
 def _finite2(A):
     for i in range(A.shape[0]):
         for j in range(A.shape[1]):
@@ -110,27 +142,60 @@ def _update1(S, v, sign):
 
 
 @_jit
-def _state_points_f(x, S, u, p, gamma, pt, Xs):
-    """Xs[j] = f(point j, u) for the 2n+1 points x, x + γ S[:, i], x − γ S[:, i] (ReBEL order)."""
-    n = x.shape[0]
-    f_into(x, u, p, Xs[0])
-    for i in range(n):
+def _points_f(xb, i, Sb, si, uu, p, gamma, pt, fo, Xs, o):
+    """Xs[o, j] = f(point j, uu) for the 2n+1 points x, x ± γ S[:, l] (ReBEL order) of x = xb[i],
+    S = Sb[si]."""
+    n = xb.shape[1]
+    for a in range(n):
+        pt[a] = xb[i, a]
+    f_into(pt, uu, p, fo)
+    for a in range(n):
+        Xs[o, 0, a] = fo[a]
+    for l in range(n):
         for a in range(n):
-            pt[a] = x[a] + gamma * S[a, i]
-        f_into(pt, u, p, Xs[1 + i])
+            pt[a] = xb[i, a] + gamma * Sb[si, a, l]
+        f_into(pt, uu, p, fo)
         for a in range(n):
-            pt[a] = x[a] + (-gamma) * S[a, i]
-        f_into(pt, u, p, Xs[1 + n + i])
+            Xs[o, 1 + l, a] = fo[a]
+        for a in range(n):
+            pt[a] = xb[i, a] + (-gamma) * Sb[si, a, l]
+        f_into(pt, uu, p, fo)
+        for a in range(n):
+            Xs[o, 1 + n + l, a] = fo[a]
 
 
 @_jit
-def _sym_lower_to_full(P):
-    n = P.shape[0]
-    for i in range(n):
-        for j in range(i + 1, n):
-            s = 0.5 * (P[i, j] + P[j, i])
-            P[i, j] = s
-            P[j, i] = s
+def _load(src, r, k, dst):
+    """dst = src[r, k] (a 3-D array's row, without a view)."""
+    for a in range(dst.shape[0]):
+        dst[a] = src[r, k, a]
+
+
+@_jit
+def _cp1(src, i, dst, o):
+    """dst[o] = src[i] for banks of vectors."""
+    for a in range(src.shape[1]):
+        dst[o, a] = src[i, a]
+
+
+@_jit
+def _cp2(src, i, dst, o):
+    """dst[o] = src[i] for banks of matrices."""
+    for a in range(src.shape[1]):
+        for b in range(src.shape[2]):
+            dst[o, a, b] = src[i, a, b]
+
+
+@_jit
+def _log_floor(x):
+    """np.logaddexp(x, log 1e-99), skipping log1p(e) where it cannot change x (e < half an ulp)."""
+    t = x - _LOG_FLOOR
+    if t > 0.0:
+        e = math.exp(-t)
+        if e < 5e-17 * abs(x):
+            return x
+        return x + math.log1p(e)
+    return _logaddexp(x, _LOG_FLOOR)
 
 
 @_jit
@@ -146,37 +211,63 @@ def _logaddexp(x, y):
     return t
 
 
+@_jit
+def _inv3_quad(S, nu):
+    """νᵀ S⁻¹ ν for a 3×3 S by its adjugate (the EKF kernel's inverse)."""
+    a00, a01, a02 = S[0, 0], S[0, 1], S[0, 2]
+    a10, a11, a12 = S[1, 0], S[1, 1], S[1, 2]
+    a20, a21, a22 = S[2, 0], S[2, 1], S[2, 2]
+    c00 = a11 * a22 - a12 * a21
+    c01 = a12 * a20 - a10 * a22
+    c02 = a10 * a21 - a11 * a20
+    det = a00 * c00 + a01 * c01 + a02 * c02
+    i00 = c00 / det
+    i10 = c01 / det
+    i20 = c02 / det
+    i01 = (a02 * a21 - a01 * a22) / det
+    i11 = (a00 * a22 - a02 * a20) / det
+    i21 = (a01 * a20 - a00 * a21) / det
+    i02 = (a01 * a12 - a02 * a11) / det
+    i12 = (a02 * a10 - a00 * a12) / det
+    i22 = (a00 * a11 - a01 * a10) / det
+    n0, n1, n2 = nu[0], nu[1], nu[2]
+    return (n0 * (i00 * n0 + i01 * n1 + i02 * n2) + n1 * (i10 * n0 + i11 * n1 + i12 * n2)
+            + n2 * (i20 * n0 + i21 * n1 + i22 * n2))
+
+
 # --------------------------------------------------------------------------------------- UKF
 @_jit
-def _ukf_time(x, P, u, p, gamma, wm, wc, Q, S0, S, pt, Xs, xm, Pm, mean_only):
-    """The UKF fast-path time update from (x, P): xm, Pm (unless mean_only); returns True when
-    chol(P) failed and S = chol(P0) was used."""
-    n = x.shape[0]
+def _ukf_time(xv, P, uu, p, gamma, wm, wc, Q, S0, Sv, pt, fo, Xs, xo, Po, mean_only):
+    """The UKF fast-path time update of x = xv[0] (xv a (1, n) view) and P: xo, Po (unless
+    mean_only); returns True when chol(P) failed and S = chol(P0) was used. Sv (1, n, n) and
+    Xs (1, 2n+1, n) are scratch."""
+    n = xv.shape[1]
+    S = Sv[0]
     failed = not cholesky(P, S)
     if not failed:
         failed = not _finite2(S)
     if failed:
         S[:, :] = S0
-    _state_points_f(x, S, u, p, gamma, pt, Xs)
-    np_ = Xs.shape[0]
+    _points_f(xv, 0, Sv, 0, uu, p, gamma, pt, fo, Xs, 0)
+    npts = wm.shape[0]
     for a in range(n):
         s = 0.0
-        for j in range(np_):
-            s += wm[j] * Xs[j, a]
-        xm[a] = s
+        for j in range(npts):
+            s += wm[j] * Xs[0, j, a]
+        xo[a] = s
     if mean_only:
         return failed
-    for j in range(np_):
+    for j in range(npts):
         for a in range(n):
-            Xs[j, a] -= xm[a]
+            Xs[0, j, a] -= xo[a]
     for a in range(n):
         for b in range(a + 1):
             s = 0.0
-            for j in range(np_):
-                s += wc[j] * Xs[j, a] * Xs[j, b]
+            for j in range(npts):
+                s += wc[j] * Xs[0, j, a] * Xs[0, j, b]
             s += Q[a, b]
-            Pm[a, b] = s
-            Pm[b, a] = s
+            Po[a, b] = s
+            Po[b, a] = s
     return failed
 
 
@@ -192,22 +283,28 @@ def ukf_run(y, u, x0, P0, S0, Q, Rm, p, gamma, wm, wc, gate, tau, hs, xs, Ps, pr
         H = max(H, hs[i])
     npts = wm.shape[0]
     x = np.empty(n)
+    xv = x.reshape((1, n))
     P = np.empty((n, n))
     xm = np.empty(n)
     Pm = np.empty((n, n))
-    S = np.empty((n, n))
+    Sv = np.empty((1, n, n))
     pt = np.empty(n)
-    Xs = np.empty((npts, n))
+    fo = np.empty(n)
+    uu = np.empty(u.shape[2])
+    Xs = np.empty((1, npts, n))
     xa = np.empty(n)
+    xav = xa.reshape((1, n))
     Pa = np.empty((n, n))
     xb = np.empty(n)
+    xbv = xb.reshape((1, n))
     Pb = np.empty((n, n))
-    Si = np.empty((3, 3))
     Sy = np.empty((3, 3))
+    Si = np.empty((3, 3))
     G = np.empty((n, 3))
     nu = np.empty(3)
     for r in range(R):
-        x[:] = x0[r]
+        for a in range(n):
+            x[a] = x0[r, a]
         P[:, :] = P0
         nres = 0
         failed = False
@@ -218,156 +315,180 @@ def ukf_run(y, u, x0, P0, S0, Q, Rm, p, gamma, wm, wc, gate, tau, hs, xs, Ps, pr
                 P[:, :] = Pm
                 if failed:
                     nres += 1
-                yk = y[r, k]
-                if math.isfinite(yk[0]) and math.isfinite(yk[1]) and math.isfinite(yk[2]):
-                    for i in range(3):
-                        nu[i] = yk[i] - x[i]
-                        for j in range(3):
-                            Sy[i, j] = P[i, j] + Rm[i, j]
-                    nu[2] = wrap(nu[2])
-                    det = 0.0
-                    a00, a01, a02 = Sy[0, 0], Sy[0, 1], Sy[0, 2]
-                    a10, a11, a12 = Sy[1, 0], Sy[1, 1], Sy[1, 2]
-                    a20, a21, a22 = Sy[2, 0], Sy[2, 1], Sy[2, 2]
-                    c00 = a11 * a22 - a12 * a21
-                    c01 = a12 * a20 - a10 * a22
-                    c02 = a10 * a21 - a11 * a20
-                    det = a00 * c00 + a01 * c01 + a02 * c02
-                    Si[0, 0] = c00 / det
-                    Si[1, 0] = c01 / det
-                    Si[2, 0] = c02 / det
-                    Si[0, 1] = (a02 * a21 - a01 * a22) / det
-                    Si[1, 1] = (a00 * a22 - a02 * a20) / det
-                    Si[2, 1] = (a01 * a20 - a00 * a21) / det
-                    Si[0, 2] = (a01 * a12 - a02 * a11) / det
-                    Si[1, 2] = (a02 * a10 - a00 * a12) / det
-                    Si[2, 2] = (a00 * a11 - a01 * a10) / det
+                y0, y1, y2 = y[r, k, 0], y[r, k, 1], y[r, k, 2]
+                if math.isfinite(y0) and math.isfinite(y1) and math.isfinite(y2):
+                    nu[0] = y0 - x[0]
+                    nu[1] = y1 - x[1]
+                    nu[2] = wrap(y2 - x[2])
+                    for a in range(3):
+                        for b in range(3):
+                            Sy[a, b] = P[a, b] + Rm[a, b]
+                    inv3(Sy, Si)
                     d2 = 0.0
-                    for i in range(3):
-                        for j in range(3):
-                            d2 += nu[i] * Si[i, j] * nu[j]
+                    for a in range(3):
+                        for b in range(3):
+                            d2 += nu[a] * Si[a, b] * nu[b]
                     nis[r, k] = d2
                     if gate and not d2 <= tau:
                         rejected[r, k] = True
                     else:
                         # K = P Hᵀ S⁻¹, x += K ν, P −= K H P, symmetrized
-                        for i in range(n):
-                            for j in range(3):
-                                G[i, j] = P[i, 0] * Si[0, j] + P[i, 1] * Si[1, j] + P[i, 2] * Si[2, j]
-                        for i in range(n):
-                            x[i] += G[i, 0] * nu[0] + G[i, 1] * nu[1] + G[i, 2] * nu[2]
-                        for i in range(n):
-                            for j in range(n):
-                                Pm[i, j] = P[i, j] - (G[i, 0] * P[0, j] + G[i, 1] * P[1, j] + G[i, 2] * P[2, j])
-                        _sym_lower_to_full(Pm)
-                        P[:, :] = Pm
-            xs[r, k] = x
+                        for a in range(n):
+                            for b in range(3):
+                                G[a, b] = P[a, 0] * Si[0, b] + P[a, 1] * Si[1, b] + P[a, 2] * Si[2, b]
+                        for a in range(n):
+                            x[a] += G[a, 0] * nu[0] + G[a, 1] * nu[1] + G[a, 2] * nu[2]
+                        for a in range(n):
+                            for b in range(n):
+                                Pm[a, b] = P[a, b] - (G[a, 0] * P[0, b] + G[a, 1] * P[1, b] + G[a, 2] * P[2, b])
+                        for a in range(n):
+                            for b in range(a, n):
+                                s = 0.5 * (Pm[a, b] + Pm[b, a])
+                                P[a, b] = s
+                                P[b, a] = s
+            for a in range(n):
+                xs[r, k, a] = x[a]
             if store_P:
-                Ps[r, k] = P
+                for a in range(n):
+                    for b in range(n):
+                        Ps[r, k, a, b] = P[a, b]
             if k == K - 1:
                 break
             # the time update to step k + 1: the next prior and the first h-frame prediction
-            failed = _ukf_time(x, P, u[r, k], p, gamma, wm, wc, Q, S0, S, pt, Xs, xm, Pm, False)
+            _load(u, r, k, uu)
+            failed = _ukf_time(xv, P, uu, p, gamma, wm, wc, Q, S0, Sv, pt, fo, Xs, xm, Pm, False)
             if H:
                 for i in range(hs.shape[0]):
                     if hs[i] == 1:
-                        pred[i, r, k, :] = xm
+                        for a in range(n):
+                            pred[i, r, k, a] = xm[a]
                 if H > 1 and k + 2 <= K - 1:
                     xa[:] = xm
                     Pa[:, :] = Pm
                     for j in range(2, H + 1):
                         if k + j > K - 1:
                             break
-                        _ukf_time(xa, Pa, u[r, k + j - 1], p, gamma, wm, wc, Q, S0, S, pt, Xs, xb, Pb, j == H)
+                        _load(u, r, k + j - 1, uu)
+                        _ukf_time(xav, Pa, uu, p, gamma, wm, wc, Q, S0, Sv, pt, fo, Xs, xb, Pb, j == H)
                         xa[:] = xb
                         Pa[:, :] = Pb
                         for i in range(hs.shape[0]):
                             if hs[i] == j:
-                                pred[i, r, k, :] = xa
+                                for a in range(n):
+                                    pred[i, r, k, a] = xa[a]
         resets[r] = nres
 
 
 # --------------------------------------------------------------------------------------- SR-UKF
+# The constants of an SR-UKF (sr_constants): sc = (γ, √Wi, Wc0, √|Wc0|, sign0, augmented, c₀,
+# c_q, √|c₀|), wm the weights aggregated on the 2n+1 state points (as UKF._wm), and for the
+# augmented form's literal points (its fallback after a reset) Wm, Wc, idx, Voff, Noff.
+#
+# Compact time update. With additive noise the 2L+1 points share the 2n+1 state points Xs_j, so
+# with d_j = Xs_j − x⁻ the columns of ReBEL's M = √Wi dX₁… come in groups whose M Mᵀ adds up
+# exactly: the state points (√Wi d_j, j ≥ 1), the ± process-noise pairs (2 Wi γ² Sq Sqᵀ =
+# c_q² Sq Sqᵀ) and the centre (Wi (2n + 2p) d₀d₀ᵀ, measurement-noise points included), and the
+# rank-one term Wc0 d₀d₀ᵀ joins the centre: S⁻ = tria([c_q Sq, √Wi d₁…d₂ₙ, √c₀ d₀]) with
+# c₀ = Wc0 + (2n + 2p) Wi (the aggregated centre weight) when c₀ > 0, else tria of the other
+# columns downdated by √|c₀| d₀ (a failure resets, as the NumPy downdate does). The additive form
+# is the same with c_q = 1 and c₀ = Wc0. The same factor as SRUKF._time to rounding, from a QR of
+# 6 × 19 (whose lower-triangular block c_q Sq it does not fill) instead of 6 × 30.
+#
+# Compact measurement update. h is linear (the first three states), so the points' moments are
+# exact: ŷ = x⁻[:3], P_yy = S⁻[:3] S⁻[:3]ᵀ + R, so Sy = tria([Sr, S⁻[:3]]), and
+# P_xy = S⁻ S⁻[:3]ᵀ. This needs S⁻ to be the factor of the points' covariance, which fails only
+# after an augmented-form reset (S⁻ = S0 while the points stay); then the literal points are used
+# (the additive form redraws its points from S0, so it stays exact).
+
+
 @_jit
-def sr_time(x, S, u, p, sc, Wm, Wc, idx, Voff, Sq, S0, pt, Xs, A, X, dX, xm, Sm, v, mean_only):
-    """The SR-UKF time update (ukf.SRUKF._time) of one mean x and lower factor S: xm, Sm and the
-    measurement points X, dX (P, n); Xs[0] = f(x, u). Returns True when the S⁻ update failed
-    (Sm = S0 then). With mean_only, only Xs, X and xm are computed.
-    sc = (γ, √Wi, Wc0, √|Wc0|, sign0, augmented)."""
-    n = x.shape[0]
-    gamma, sqrtWi, Wc0, sqrtWc0, sign0, aug = sc[0], sc[1], sc[2], sc[3], sc[4], sc[5] != 0.0
-    _state_points_f(x, S, u, p, gamma, pt, Xs)
-    P = Wm.shape[0]
-    if aug:
-        for j in range(P):
-            for a in range(n):
-                X[j, a] = Xs[idx[j], a] + Voff[j, a]
-    else:
-        for j in range(P):
-            for a in range(n):
-                X[j, a] = Xs[j, a]
+def sr_time(xb, Sb, i, uu, p, sc, wm, Sq, S0, pt, fo, Xs, Lw, Bw, v, xm, Sm, o, mean_only):
+    """The SR-UKF time update of (xb[i], Sb[i]) (compact form, see above): xm[o], Sm[o] and the
+    propagated state points Xs[o] (2n+1, n), Xs[o, 0] = f(x, u). Returns True when S⁻ failed
+    (Sm[o] = S0 then). Lw (n, n), Bw (n, 2n + [c₀ > 0]) scratch. mean_only: Xs and xm only."""
+    n = xb.shape[1]
+    gamma, sqrtWi, Wc0, c0, cq, sqrtc0 = sc[0], sc[1], sc[2], sc[6], sc[7], sc[8]
+    _points_f(xb, i, Sb, i, uu, p, gamma, pt, fo, Xs, o)
+    npts = 2 * n + 1
     for a in range(n):
         s = 0.0
-        for j in range(P):
-            s += Wm[j] * X[j, a]
-        xm[a] = s
+        for j in range(npts):
+            s += wm[j] * Xs[o, j, a]
+        xm[o, a] = s
     if mean_only:
         return False
-    for j in range(P):
-        for a in range(n):
-            dX[j, a] = X[j, a] - xm[a]
     for a in range(n):
-        for j in range(1, P):
-            A[a, j - 1] = sqrtWi * dX[j, a]
-        if not aug:
-            for c in range(n):
-                A[a, P - 1 + c] = Sq[a, c]
-    tria_rows(A, Sm)
+        xa = xm[o, a]
+        for j in range(1, npts):
+            Bw[a, j - 1] = sqrtWi * (Xs[o, j, a] - xa)
+        if c0 > 0.0:
+            Bw[a, 2 * n] = sqrtc0 * (Xs[o, 0, a] - xa)
+        for b in range(n):
+            Lw[a, b] = cq * Sq[a, b]
+    tria_lb(Lw, Bw)
     failed = False
-    if Wc0 != 0.0:
+    if c0 < 0.0:
         for a in range(n):
-            v[a] = sqrtWc0 * dX[0, a]
-        if not _update1(Sm, v, sign0):
-            failed = True
-            Sm[:, :] = S0
-    if not aug:                               # additive form: new points from (x⁻, S⁻)
+            v[a] = sqrtc0 * (Xs[o, 0, a] - xm[o, a])
+        failed = not _update1(Lw, v, -1)
+    elif Wc0 != 0.0:
+        failed = not _finite2(Lw)          # the NumPy rank-one update refuses non-finite factors
+    if failed:
         for a in range(n):
-            X[0, a] = xm[a]
-        for i in range(n):
-            for a in range(n):
-                X[1 + i, a] = xm[a] + gamma * Sm[a, i]
-                X[1 + n + i, a] = xm[a] + (-gamma) * Sm[a, i]
-        for j in range(P):
-            for a in range(n):
-                dX[j, a] = X[j, a] - xm[a]
+            for b in range(n):
+                Sm[o, a, b] = S0[a, b]
+    else:
+        for a in range(n):
+            for b in range(n):
+                Sm[o, a, b] = Lw[a, b]
     return failed
 
 
 @_jit
+def sr_moments(xm, Sm, i, Sr, Lc, Bc, ym, Sy, Pxy, o):
+    """ŷ, Sy, Pxy of the prior (xm[i], Sm[i]) in the compact form (see above) into ym[o], Sy[o],
+    Pxy[o]. Lc (p, p), Bc (p, n) scratch."""
+    n = xm.shape[1]
+    p = ym.shape[1]
+    for b in range(p):
+        ym[o, b] = xm[i, b]
+        for k in range(n):
+            Bc[b, k] = Sm[i, b, k]
+        for k in range(p):
+            Lc[b, k] = Sr[b, k]
+    tria_lb(Lc, Bc)
+    for a in range(p):
+        for b in range(p):
+            Sy[o, a, b] = Lc[a, b]
+    for a in range(n):
+        for b in range(p):
+            s = 0.0
+            for k in range(min(a, b) + 1):
+                s += Sm[i, a, k] * Sm[i, b, k]
+            Pxy[o, a, b] = s
+
+
+@_jit
 def sr_measurement(X, dX, sc, Wm, Wc, Noff, Sr, B, ym, dY, Sy, Sy_keep, v, Pxy):
-    """ŷ, Sy, Pxy of the points X, dX (ukf.SRUKF._measurement, h = the first 3 states); returns True
-    when the Sy update failed (Sy = the outer-point factor then)."""
+    """ŷ, Sy, Pxy of the literal points X, dX (SRUKF._measurement, h = the first 3 states); returns
+    True when the Sy update failed (Sy = the outer-point factor then)."""
     P, n = X.shape
     p = ym.shape[0]
     sqrtWi, Wc0, sqrtWc0, sign0, aug = sc[1], sc[2], sc[3], sc[4], sc[5] != 0.0
     for b in range(p):
         s = 0.0
-        if aug:
-            for j in range(P):
-                s += Wm[j] * (X[j, b] + Noff[j, b])
-        else:
-            for j in range(P):
-                s += Wm[j] * X[j, b]
+        for j in range(P):
+            s += Wm[j] * (X[j, b] + Noff[j, b])
         ym[b] = s
     for j in range(P):
         for b in range(p):
-            dY[j, b] = (X[j, b] + Noff[j, b] if aug else X[j, b]) - ym[b]
+            dY[j, b] = (X[j, b] + Noff[j, b]) - ym[b]
     for b in range(p):
         for j in range(1, P):
             B[b, j - 1] = sqrtWi * dY[j, b]
         if not aug:
-            for c in range(p):
-                B[b, P - 1 + c] = Sr[b, c]
+            for k in range(p):
+                B[b, P - 1 + k] = Sr[b, k]
     tria_rows(B, Sy)
     failed = False
     if Wc0 != 0.0:
@@ -387,65 +508,106 @@ def sr_measurement(X, dX, sc, Wm, Wc, Noff, Sr, B, ym, dY, Sy, Sy_keep, v, Pxy):
 
 
 @_jit
-def sr_update(x, Sm, Pxy, Sy, nu, S0, T, Kg, U, v, xp, Sp):
-    """Posterior (xp, Sp) from x⁻, S⁻ (ukf.SRUKF._update); returns True when the downdate failed
-    (Sp = S0 then; xp is the updated mean regardless)."""
-    n = x.shape[0]
+def sr_moments_literal(Xs, i, sc, Wm, Wc, idx, Voff, Noff, Sr, ym, Sy, Pxy, o):
+    """The augmented form's literal measurement moments (after a reset of S⁻): the points
+    X_j = Xs[i, idx_j] + Voff_j (SRUKF._propagate) through SRUKF._measurement. Rare: allocates."""
+    P = Wm.shape[0]
+    n = Xs.shape[2]
+    p = ym.shape[1]
+    X = np.empty((P, n))
+    dX = np.empty((P, n))
+    for j in range(P):
+        for a in range(n):
+            X[j, a] = Xs[i, idx[j], a] + Voff[j, a]
+    for a in range(n):
+        s = 0.0
+        for j in range(P):
+            s += Wm[j] * X[j, a]
+        for j in range(P):
+            dX[j, a] = X[j, a] - s
+    y1 = np.empty(p)
+    S1 = np.empty((p, p))
+    C1 = np.empty((n, p))
+    failed = sr_measurement(X, dX, sc, Wm, Wc, Noff, Sr, np.empty((p, P - 1)), y1, np.empty((P, p)), S1,
+                            np.empty((p, p)), np.empty(p), C1)
+    ym[o] = y1
+    Sy[o] = S1
+    Pxy[o] = C1
+    return failed
+
+
+@_jit
+def sr_update(xm, Sm, Pxy, Sy, i, nu, S0, T, Kg, U, v, Lw, xp, Sp, o):
+    """Posterior (xp[o], Sp[o]) from the prior xm[i], Sm[i] with Pxy[i], Sy[i] and the innovation nu
+    (ukf.SRUKF._update); returns True when the downdate failed (Sp[o] = S0 then; xp[o] is the
+    updated mean regardless)."""
+    n = xm.shape[1]
     p = nu.shape[0]
     # K = Pxy (Sy Syᵀ)⁻¹: per row a of Pxy, solve Sy t = Pxy[a], then Syᵀ k = t
     for a in range(n):
-        for i in range(p):
-            s = Pxy[a, i]
-            for c in range(i):
-                s -= Sy[i, c] * T[c]
-            T[i] = s / Sy[i, i]
-        for i in range(p - 1, -1, -1):
-            s = T[i]
-            for c in range(i + 1, p):
-                s -= Sy[c, i] * Kg[a, c]
-            Kg[a, i] = s / Sy[i, i]
+        for l in range(p):
+            s = Pxy[i, a, l]
+            for k in range(l):
+                s -= Sy[i, l, k] * T[k]
+            T[l] = s / Sy[i, l, l]
+        for l in range(p - 1, -1, -1):
+            s = T[l]
+            for k in range(l + 1, p):
+                s -= Sy[i, k, l] * Kg[a, k]
+            Kg[a, l] = s / Sy[i, l, l]
     for a in range(n):
         s = 0.0
-        for i in range(p):
-            s += Kg[a, i] * nu[i]
-        xp[a] = x[a] + s
+        for l in range(p):
+            s += Kg[a, l] * nu[l]
+        xp[o, a] = xm[i, a] + s
     # U = K Sy, and S⁻ downdated by each column of U in turn
     for a in range(n):
-        for c in range(p):
+        for k in range(p):
             s = 0.0
-            for i in range(c, p):
-                s += Kg[a, i] * Sy[i, c]
-            U[a, c] = s
-    Sp[:, :] = Sm
-    ok = _finite2(Sp) and _finite2(U)
+            for l in range(k, p):
+                s += Kg[a, l] * Sy[i, l, k]
+            U[a, k] = s
+    for a in range(n):
+        for b in range(n):
+            Lw[a, b] = Sm[i, a, b]
+    ok = _finite2(Lw) and _finite2(U)
     if ok:
-        for c in range(p):
+        for k in range(p):
             for a in range(n):
-                v[a] = U[a, c]
-            if not cholupdate(Sp, v, -1):
+                v[a] = U[a, k]
+            if not cholupdate(Lw, v, -1):
                 ok = False
                 break
-    if not ok:
-        Sp[:, :] = S0
+    src = Lw if ok else S0
+    for a in range(n):
+        for b in range(n):
+            Sp[o, a, b] = src[a, b]
     return not ok
 
 
 @_jit
-def _maha_lower(Sy, nu, z):
-    """νᵀ (Sy Syᵀ)⁻¹ ν by forward substitution."""
+def _maha_lower(Sy, i, nu, z):
+    """νᵀ (Sy[i] Sy[i]ᵀ)⁻¹ ν by forward substitution."""
     p = nu.shape[0]
     d2 = 0.0
-    for i in range(p):
-        s = nu[i]
-        for c in range(i):
-            s -= Sy[i, c] * z[c]
-        z[i] = s / Sy[i, i]
-        d2 += z[i] * z[i]
+    for l in range(p):
+        s = nu[l]
+        for k in range(l):
+            s -= Sy[i, l, k] * z[k]
+        z[l] = s / Sy[i, l, l]
+        d2 += z[l] * z[l]
     return d2
 
 
 @_jit
-def srukf_run(y, u, x0, S0, p, sc, Wm, Wc, idx, Voff, Noff, Sq, Sr, gate, tau, hs, xs, Ps, pred,
+def _sr_scratch(sc, n, p):
+    """Scratch of sr_time (Lw, Bw) and sr_moments (Lc, Bc)."""
+    return (np.empty((n, n)), np.empty((n, 2 * n + (1 if sc[6] > 0.0 else 0))), np.empty((p, p)),
+            np.empty((p, n)))
+
+
+@_jit
+def srukf_run(y, u, x0, p, sc, wm, Wm, Wc, idx, Voff, Noff, Sq, Sr, S0, gate, tau, hs, xs, Ps, pred,
               rejected, nis, resets, store_P):
     """The SR-UKF on every run (shapes as ukf_run)."""
     R, K, _ = y.shape
@@ -453,94 +615,95 @@ def srukf_run(y, u, x0, S0, p, sc, Wm, Wc, idx, Voff, Noff, Sq, Sr, gate, tau, h
     H = 0
     for i in range(hs.shape[0]):
         H = max(H, hs[i])
-    P = Wm.shape[0]
     aug = sc[5] != 0.0
-    ma = P - 1 if aug else P - 1 + n
-    mb = P - 1 if aug else P - 1 + 3
-    x = np.empty(n)
-    S = np.empty((n, n))
-    xm = np.empty(n)
-    Sm = np.empty((n, n))
+    Lw, Bw, Lc, Bc = _sr_scratch(sc, n, 3)
+    X1 = np.empty((1, n))          # the state (x, S), the prior, the posterior: banks of one
+    S1 = np.empty((1, n, n))
+    xm = np.empty((1, n))
+    Sm = np.empty((1, n, n))
+    Xs = np.empty((1, 2 * n + 1, n))
+    xp = np.empty((1, n))
+    Sp = np.empty((1, n, n))
+    XA = np.empty((1, n))          # the h-frame predictions: input and output, never the same array
+    SA = np.empty((1, n, n))       # (passing one array as both made LLVM crash at interpreter exit)
+    XB = np.empty((1, n))
+    SB = np.empty((1, n, n))
+    XsA = np.empty((1, 2 * n + 1, n))
     pt = np.empty(n)
-    Xs = np.empty((2 * n + 1, n))
-    A = np.empty((n, ma))
-    B = np.empty((3, mb))
-    X = np.empty((P, n))
-    dX = np.empty((P, n))
-    dY = np.empty((P, 3))
+    fo = np.empty(n)
+    uu = np.empty(u.shape[2])
     v = np.empty(n)
-    ym = np.empty(3)
-    Sy = np.empty((3, 3))
-    Sy_keep = np.empty((3, 3))
-    Pxy = np.empty((n, 3))
+    ym = np.empty((1, 3))
+    Sy = np.empty((1, 3, 3))
+    Pxy = np.empty((1, n, 3))
     T = np.empty(3)
     Kg = np.empty((n, 3))
     U = np.empty((n, 3))
     nu = np.empty(3)
-    xp = np.empty(n)
-    Sp = np.empty((n, n))
-    xa = np.empty(n)
-    Sa = np.empty((n, n))
-    xb = np.empty(n)
-    Sb = np.empty((n, n))
-    Xa = np.empty((P, n))
-    dXa = np.empty((P, n))
     for r in range(R):
-        x[:] = x0[r]
-        S[:, :] = S0
+        for a in range(n):
+            X1[0, a] = x0[r, a]
+        S1[0] = S0
         nres = 0
         failed = False
         for k in range(K):
             if k > 0:
-                x[:] = xm
-                S[:, :] = Sm
+                _cp1(xm, 0, X1, 0)
+                _cp2(Sm, 0, S1, 0)
                 if failed:
                     nres += 1
-                yk = y[r, k]
-                if math.isfinite(yk[0]) and math.isfinite(yk[1]) and math.isfinite(yk[2]):
-                    fsy = sr_measurement(X, dX, sc, Wm, Wc, Noff, Sr, B, ym, dY, Sy, Sy_keep, v, Pxy)
-                    for i in range(3):
-                        nu[i] = yk[i] - ym[i]
-                    nu[2] = wrap(nu[2])
-                    d2 = _maha_lower(Sy, nu, T)
+                y0, y1, y2 = y[r, k, 0], y[r, k, 1], y[r, k, 2]
+                if math.isfinite(y0) and math.isfinite(y1) and math.isfinite(y2):
+                    fsy = False
+                    if failed and aug:
+                        fsy = sr_moments_literal(Xs, 0, sc, Wm, Wc, idx, Voff, Noff, Sr, ym, Sy, Pxy, 0)
+                    else:
+                        sr_moments(xm, Sm, 0, Sr, Lc, Bc, ym, Sy, Pxy, 0)
+                    nu[0] = y0 - ym[0, 0]
+                    nu[1] = y1 - ym[0, 1]
+                    nu[2] = wrap(y2 - ym[0, 2])
+                    d2 = _maha_lower(Sy, 0, nu, T)
                     nis[r, k] = d2
                     if gate and not d2 <= tau:
                         rejected[r, k] = True
                     else:
-                        fup = sr_update(x, S, Pxy, Sy, nu, S0, T, Kg, U, v, xp, Sp)
+                        fup = sr_update(xm, Sm, Pxy, Sy, 0, nu, S0, T, Kg, U, v, Lw, xp, Sp, 0)
                         if fup or fsy:
                             nres += 1
-                        x[:] = xp
-                        S[:, :] = Sp
-            xs[r, k] = x
+                        _cp1(xp, 0, X1, 0)
+                        _cp2(Sp, 0, S1, 0)
+            for a in range(n):
+                xs[r, k, a] = X1[0, a]
             if store_P:
                 for a in range(n):
                     for b in range(n):
                         s = 0.0
                         for c in range(min(a, b) + 1):
-                            s += S[a, c] * S[b, c]
+                            s += S1[0, a, c] * S1[0, b, c]
                         Ps[r, k, a, b] = s
             if k == K - 1:
                 break
-            failed = sr_time(x, S, u[r, k], p, sc, Wm, Wc, idx, Voff, Sq, S0, pt, Xs, A, X, dX, xm, Sm, v,
-                             False)
+            _load(u, r, k, uu)
+            failed = sr_time(X1, S1, 0, uu, p, sc, wm, Sq, S0, pt, fo, Xs, Lw, Bw, v, xm, Sm, 0, False)
             if H:
                 for i in range(hs.shape[0]):
                     if hs[i] == 1:
-                        pred[i, r, k, :] = xm
+                        for a in range(n):
+                            pred[i, r, k, a] = xm[0, a]
                 if H > 1 and k + 2 <= K - 1:
-                    xa[:] = xm
-                    Sa[:, :] = Sm
+                    _cp1(xm, 0, XA, 0)
+                    _cp2(Sm, 0, SA, 0)
                     for j in range(2, H + 1):
                         if k + j > K - 1:
                             break
-                        sr_time(xa, Sa, u[r, k + j - 1], p, sc, Wm, Wc, idx, Voff, Sq, S0, pt, Xs, A, Xa, dXa,
-                                xb, Sb, v, j == H)
-                        xa[:] = xb
-                        Sa[:, :] = Sb
+                        _load(u, r, k + j - 1, uu)
+                        sr_time(XA, SA, 0, uu, p, sc, wm, Sq, S0, pt, fo, XsA, Lw, Bw, v, XB, SB, 0, j == H)
+                        _cp1(XB, 0, XA, 0)
+                        _cp2(SB, 0, SA, 0)
                         for i in range(hs.shape[0]):
                             if hs[i] == j:
-                                pred[i, r, k, :] = xa
+                                for a in range(n):
+                                    pred[i, r, k, a] = XA[0, a]
         resets[r] = nres
 
 
@@ -587,25 +750,27 @@ def run_ukf(flt, y, u, horizons, x0, store_covariance):
 
 
 def sr_constants(flt):
-    """(sc, Wm, Wc, idx, Voff, Noff, Sq, Sr, S0) of an SR-UKF instance, as the kernels take them."""
+    """(sc, wm, Wm, Wc, idx, Voff, Noff, Sq, Sr, S0) of an SR-UKF instance (see the SR-UKF section)."""
     m = flt.model
     n, p = m.n, m.p
     P = 2 * flt._L + 1
     if flt._aug:
         idx, Voff, Noff = flt._idx.astype(np.int64), flt._Voff, flt._Noff
+        c0 = float(np.bincount(flt._idx, weights=flt._Wc)[0])
+        cq = math.sqrt(2.0 * flt._Wi) * flt._gamma
     else:
         idx, Voff, Noff = np.arange(P, dtype=np.int64), np.zeros((P, n)), np.zeros((P, p))
-    sc = np.array([flt._gamma, flt._sqrtWi, flt._Wc0, flt._sqrtWc0, float(flt._sign0), 1.0 if flt._aug else 0.0])
-    return (sc, np.array(flt._Wm, dtype=float), np.array(flt._Wc, dtype=float), idx,
-            np.ascontiguousarray(Voff, dtype=float), np.ascontiguousarray(Noff, dtype=float),
-            np.ascontiguousarray(flt._Sq), np.ascontiguousarray(flt._Sr), np.ascontiguousarray(flt._S0))
+        c0, cq = flt._Wc0, 1.0
+    wm = np.bincount(idx, weights=flt._Wm, minlength=2 * n + 1)[:2 * n + 1] if flt._aug else np.array(flt._Wm)
+    sc = np.array([flt._gamma, flt._sqrtWi, flt._Wc0, flt._sqrtWc0, float(flt._sign0), 1.0 if flt._aug else 0.0,
+                   c0, cq, math.sqrt(abs(c0))])
+    f = lambda a: np.array(a, dtype=float, order="C")       # noqa: E731 (writeable C copies: one signature)
+    return (sc, f(wm), f(flt._Wm), f(flt._Wc), idx, f(Voff), f(Noff), f(flt._Sq), f(flt._Sr), f(flt._S0))
 
 
 def run_srukf(flt, y, u, horizons, x0, store_covariance):
     from . import compiled
-    m = flt.model
     hs, xs, Ps, pred, rejected, nis, resets, tau = _common(flt, y, horizons, store_covariance)
-    sc, Wm, Wc, idx, Voff, Noff, Sq, Sr, S0 = sr_constants(flt)
-    srukf_run(y, np.ascontiguousarray(u), x0, S0, compiled.model_params(m), sc, Wm, Wc, idx, Voff, Noff, Sq, Sr,
-              flt.gate, tau, hs, xs, Ps, pred, rejected, nis, resets, store_covariance)
+    srukf_run(y, np.ascontiguousarray(u), x0, compiled.model_params(flt.model), *sr_constants(flt), flt.gate, tau,
+              hs, xs, Ps, pred, rejected, nis, resets, store_covariance)
     return _result(horizons, xs, Ps, pred, rejected, nis, resets, store_covariance)
