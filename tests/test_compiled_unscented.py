@@ -1,6 +1,6 @@
 """The unscented kernels (paperkit.filters.compiled_unscented) beyond the study's defaults, which
 tests/test_compiled.py covers: the other forms and weights (additive points, a negative centre
-weight), the failure branches step by step against the
+weight), the SPPF's options and its blocks of draws, the failure branches step by step against the
 NumPy methods, and what stays on NumPy."""
 
 from __future__ import annotations
@@ -14,6 +14,7 @@ import paperkit as pk
 from paperkit.filters import compiled
 from paperkit.filters.ukf import UKFState
 from paperkit.params import NoiseParams
+from paperkit.rng import BatchRNG, spawn_streams
 
 pytestmark = pytest.mark.skipif(not compiled.AVAILABLE, reason="numba is not installed")
 
@@ -72,6 +73,39 @@ def test_other_forms_equal_numpy(data, name, opts, gate):
     _equal(a, b)
 
 
+SPPF_OPTIONS = [dict(particles=1), dict(particles=7, carry="mean"), dict(particles=5, predict_noise=False),
+                dict(particles=5, floor=False), dict(particles=10, resample_threshold=0.5), dict(particles=5, alpha=0.5)]
+
+
+@pytest.mark.parametrize("gate", [False, True])
+@pytest.mark.parametrize("opts", SPPF_OPTIONS, ids=lambda o: ",".join(f"{k}={v}" for k, v in o.items()))
+def test_sppf_options_equal_numpy(data, opts, gate):
+    """The SPPF kernel with other particle counts, carry='mean', noise-free horizons, no floors, a
+    resampling threshold below 1 and a negative centre weight equals the NumPy filter on the same
+    draws."""
+    sim, y = data
+    rng = lambda: BatchRNG([spawn_streams(9, r) for r in range(sim.runs)])   # noqa: E731
+    a, b = _both("sppf", MODEL, y, sim.u, horizons=(1, 2, 5), rng=rng, gate=gate, **opts)
+    _equal(a, b)
+
+
+def test_sppf_draw_blocks_do_not_change_numbers(data, monkeypatch):
+    """The draws handed to the kernel per block of steps: blocks of 1, 7 and all steps give the same
+    numbers bit for bit (the kernel carries the bank from block to block)."""
+    from paperkit.filters import compiled_unscented as cu
+    sim, y = data
+    runs = []
+    for steps in (None, 7, 1):
+        if steps:
+            monkeypatch.setattr(cu, "_DRAW_BLOCK", sim.runs * 4 * 7 * steps)
+        flt = pk.make_filter("sppf", MODEL, particles=4, gate=True, backend="numba")
+        runs.append(flt.run(y, sim.u, horizons=(1, 3), rng=BatchRNG([spawn_streams(2, r) for r in range(sim.runs)])))
+    for r in runs[1:]:
+        np.testing.assert_array_equal(r.x, runs[0].x)
+        np.testing.assert_array_equal(r.P, runs[0].P)
+        np.testing.assert_array_equal(r.pred[3], runs[0].pred[3])
+
+
 def test_without_covariance_and_horizons(data):
     """store_covariance=False gives P None and the same x; no horizons gives no predictions."""
     sim, y = data
@@ -83,14 +117,18 @@ def test_without_covariance_and_horizons(data):
 
 
 def test_what_stays_on_numpy():
-    """literal=True and a model whose f was replaced run on NumPy; backend='numba' says why."""
-    for name in ("ukf", "srukf"):
+    """literal=True, another resampling scheme than the SPPF's default and a model whose f was
+    replaced run on NumPy; backend='numba' says why."""
+    for name in ("ukf", "srukf", "sppf"):
         assert pk.make_filter(name, MODEL).backend == "numba"
+    assert pk.make_filter("sppf", MODEL, resampling="systematic").backend == "numpy"
+    with pytest.raises(ValueError, match="resamples with 'residual'"):
+        pk.make_filter("sppf", MODEL, resampling="systematic", backend="numba")
     assert pk.make_filter("ukf", MODEL, literal=True).backend == "numpy"
     with pytest.raises(ValueError, match="fast path"):
         pk.make_filter("ukf", MODEL, literal=True, backend="numba")
     wild = dataclasses.replace(MODEL, f=lambda x, u: MODEL.f(x, u) + 0.05 * np.sin(40 * x))
-    for name in ("ekf", "ukf", "srukf"):
+    for name in ("ekf", "ukf", "srukf", "sppf"):
         assert pk.make_filter(name, wild).backend == "numpy"
         with pytest.raises(ValueError, match="not the generated robot code"):
             pk.make_filter(name, wild, backend="numba")

@@ -1,4 +1,4 @@
-r"""Compiled kernels (numba) of the unscented family: UKF and SR-UKF.
+r"""Compiled kernels (numba) of the unscented family: UKF, SR-UKF, and the SPPF (a bank of SR-UKFs).
 
 The design is that of :mod:`paperkit.filters.compiled`: each kernel is the filter's step for ONE
 run, written as plain loops on small arrays, inside the loops over runs (outer) and time (inner);
@@ -15,17 +15,23 @@ the NumPy classes stay the tested reference and a compiled run equals them to ro
   S⁻ or posterior downdate resets S to chol(P0), a failed S_y downdate keeps the outer-point
   factor; both are counted as in the NumPy filter. The columns of ReBEL's 31 augmented points are
   merged where they repeat (the compact form, see the SR-UKF section below).
+* **SPPF** (:class:`~paperkit.filters.sppf.SPPF`): one SR-UKF per particle, the proposal sample,
+  the three log densities with ReBEL's floors, residual resampling (stratified remainder), the
+  bank-moment gate. Its random numbers are drawn in Python, per block of steps, by the very calls
+  the NumPy filter makes on the same :class:`~paperkit.rng.BatchRNG` (same shapes, same order), and
+  handed to the kernel, so both backends consume the same stream.
 
 The h-frame predictions are those of the NumPy ``run()``: from each posterior, the filter's own
-time update iterated h times (the UKF's and SR-UKF's full predict); the first of these time updates
-is the next step's prediction, which the kernels reuse.
+time update iterated h times (the UKF's and SR-UKF's full predict, the SPPF's bank of SR-UKF time
+updates or the noise-free f, and the weighted mean); the first of these time updates is the next
+step's prediction, which the kernels reuse.
 
 The triangularization ``tria`` is a Householder LQ on the rows of M (no Q is formed, nothing is
 allocated): the same factor as linalg.tria's QR to rounding.
 
 Performance notes. The helpers take whole arrays and an index (``xb, i`` for ``xb[i]``) and copy
 through small scratch arrays instead of passing array views: in numba each view costs an atomic
-reference-count increment and decrement.
+reference-count increment and decrement, which took a fifth of the SPPF's time.
 """
 
 from __future__ import annotations
@@ -37,7 +43,8 @@ import numpy as np
 from .compiled import _jit, f_into, inv3, wrap
 from .compiled_linalg import cholesky, cholupdate
 
-__all__ = ["ukf_run", "srukf_run", "run_ukf", "run_srukf", "ukf_unavailable", "srukf_unavailable"]
+__all__ = ["ukf_run", "srukf_run", "sppf_block", "run_ukf", "run_srukf", "run_sppf",
+           "ukf_unavailable", "srukf_unavailable", "sppf_unavailable"]
 
 _LOG2PI = math.log(2.0 * math.pi)
 _TWO_PI = 2.0 * math.pi
@@ -707,6 +714,343 @@ def srukf_run(y, u, x0, p, sc, wm, Wm, Wc, idx, Voff, Noff, Sq, Sr, S0, gate, ta
         resets[r] = nres
 
 
+# --------------------------------------------------------------------------------------- SPPF
+@_jit
+def _residual_ancestors(w, U, Nw, c, counts, anc):
+    """resampling.resample(w, ·, 'residual') of one run with its N uniforms U: ⌊N w_i⌋ copies, the
+    remainder stratified over the residual weights; anc (N,) sorted ancestors."""
+    N = w.shape[0]
+    t = 0.0
+    for i in range(N):
+        t += w[i]
+    t2 = 0.0
+    for i in range(N):
+        Nw[i] = w[i] / t                       # _check_weights
+        t2 += Nw[i]
+    n_res = N
+    for i in range(N):
+        wi = Nw[i] / t2                        # ancestors_flat renormalizes
+        a = N * wi
+        b = math.floor(a)
+        counts[i] = int(b)
+        n_res -= counts[i]
+        Nw[i] = a - b                          # the residual
+    if n_res > 0:
+        s = 0.0
+        for i in range(N):
+            s += Nw[i]
+            c[i] = s
+        last = c[N - 1]
+        if not last > 0.0:
+            last = 1.0
+        Fprev = 0
+        for i in range(N):
+            a = n_res * (c[i] / last)
+            kk = int(a)
+            F = kk
+            if kk < n_res and U[kk] < a - kk:
+                F += 1
+            counts[i] += F - Fprev
+            Fprev = F
+    j = 0
+    for i in range(N):
+        for _ in range(counts[i]):
+            anc[j] = i
+            j += 1
+
+
+@_jit
+def sppf_block(k0, k1, y, u, p, sc, wm, Wm, Wc, idx, Voff, Noff, Sq, Sr, S0, P0, LinvT, lconst, LqinvT, qconst,
+               floor, carry_mean, thr, predict_noise, gate, tau, hs, eps, U, Xb, Sb, logw, w, resets, xs, Ps,
+               pred, rejected, nis, store_P):
+    """Steps k0 … k1−1 of the SPPF on every run; the bank (Xb (R, N, n), Sb (R, N, n, n), logw, w,
+    resets) carries the state from one block to the next. eps (R, B, N, n) and U (R, B, N) are the
+    normals and uniforms of step k at k − k0 (drawn in Python, as SPPF.correct draws them)."""
+    R, K, _ = y.shape
+    N, n = Xb.shape[1], Xb.shape[2]
+    p_ = 3
+    H = 0
+    for i in range(hs.shape[0]):
+        H = max(H, hs[i])
+    aug = sc[5] != 0.0
+    Lw, Bw, Lc, Bc = _sr_scratch(sc, n, p_)
+    logN = math.log(N)
+    # the bank's prior (the SR-UKF time update of every particle); XsP[i, 0] = f(x_i, u)
+    xm = np.empty((N, n))
+    Sm = np.empty((N, n, n))
+    XsP = np.empty((N, 2 * n + 1, n))
+    tfail = np.zeros(N, np.bool_)
+    # measurement moments, the proposal, the samples
+    ym = np.empty((N, p_))
+    Sy = np.empty((N, p_, p_))
+    Pxy = np.empty((N, n, p_))
+    fsy = np.zeros(N, np.bool_)
+    mp = np.empty((N, n))
+    Spr = np.empty((N, n, n))
+    xsm = np.empty((N, n))
+    lw = np.empty(N)
+    wn = np.empty(N)
+    # h-frame predictions of one particle: input and output (never the same array, see srukf_run)
+    XA = np.empty((1, n))
+    SA = np.empty((1, n, n))
+    XB = np.empty((1, n))
+    SB = np.empty((1, n, n))
+    XsA = np.empty((1, 2 * n + 1, n))
+    acc = np.empty((H + 1, n))
+    # scratch
+    pt = np.empty(n)
+    fo = np.empty(n)
+    uu = np.empty(u.shape[2])
+    v = np.empty(n)
+    T = np.empty(p_)
+    Kg = np.empty((n, p_))
+    U3 = np.empty((n, p_))
+    nu = np.empty(p_)
+    yh = np.empty(p_)
+    Smix = np.empty((p_, p_))
+    d = np.empty(n)
+    est = np.empty(n)
+    Pe = np.empty((n, n))
+    Nw = np.empty(N)
+    cdf = np.empty(N)
+    counts = np.empty(N, np.int64)
+    anc = np.empty(N, np.int64)
+    for r in range(R):
+        X = Xb[r]
+        S = Sb[r]
+        lwr = logw[r]
+        wr = w[r]
+        nres = resets[r]
+        ready = False
+        for k in range(k0, k1):
+            jb = k - k0
+            if k == 0:
+                for a in range(n):
+                    est[a] = X[0, a]
+                Pe[:, :] = P0
+            else:
+                if not ready:
+                    _load(u, r, k - 1, uu)
+                    for i in range(N):
+                        tfail[i] = sr_time(X, S, i, uu, p, sc, wm, Sq, S0, pt, fo, XsP, Lw, Bw, v, xm, Sm, i, False)
+                for i in range(N):
+                    if tfail[i]:
+                        nres += 1
+                y0, y1, y2 = y[r, k, 0], y[r, k, 1], y[r, k, 2]
+                accept = False
+                if math.isfinite(y0) and math.isfinite(y1) and math.isfinite(y2):
+                    # every particle's predicted measurement; the moment-matched mixture gates
+                    for i in range(N):
+                        fsy[i] = False
+                        if tfail[i] and aug:
+                            fsy[i] = sr_moments_literal(XsP, i, sc, Wm, Wc, idx, Voff, Noff, Sr, ym, Sy, Pxy, i)
+                        else:
+                            sr_moments(xm, Sm, i, Sr, Lc, Bc, ym, Sy, Pxy, i)
+                    for b in range(p_):
+                        s = 0.0
+                        for i in range(N):
+                            s += wr[i] * ym[i, b]
+                        yh[b] = s
+                    for a in range(p_):
+                        for b in range(a + 1):
+                            s = 0.0
+                            t = 0.0
+                            for i in range(N):
+                                s += wr[i] * (ym[i, a] - yh[a]) * (ym[i, b] - yh[b])
+                                q = 0.0
+                                for c in range(b + 1):
+                                    q += Sy[i, a, c] * Sy[i, b, c]
+                                t += wr[i] * q
+                            Smix[a, b] = s + t
+                            Smix[b, a] = s + t
+                    nu[0] = y0 - yh[0]
+                    nu[1] = y1 - yh[1]
+                    nu[2] = wrap(y2 - yh[2])
+                    d2 = _inv3_quad(Smix, nu)
+                    nis[r, k] = d2
+                    if gate and not d2 <= tau:
+                        rejected[r, k] = True
+                    else:
+                        accept = True
+                if accept:
+                    # each particle's SR-UKF measurement update: the proposal N(m_i, S_i S_iᵀ)
+                    for i in range(N):
+                        nu[0] = y0 - ym[i, 0]
+                        nu[1] = y1 - ym[i, 1]
+                        nu[2] = wrap(y2 - ym[i, 2])
+                        fup = sr_update(xm, Sm, Pxy, Sy, i, nu, S0, T, Kg, U3, v, Lw, mp, Spr, i)
+                        if fup or fsy[i]:
+                            nres += 1
+                    # sample, weigh (likelihood × transition prior / proposal, floored), normalize
+                    mx = -np.inf
+                    has_nan = False
+                    for i in range(N):
+                        for a in range(n):
+                            s = 0.0
+                            for c in range(a + 1):
+                                s += Spr[i, a, c] * eps[r, jb, i, c]
+                            xsm[i, a] = mp[i, a] + s
+                        d[0] = y0 - xsm[i, 0]
+                        d[1] = y1 - xsm[i, 1]
+                        d[2] = y2 - xsm[i, 2]
+                        d[2] -= _TWO_PI * np.rint(d[2] * _INV_TWO_PI)
+                        q = 0.0
+                        for c in range(p_):
+                            s = 0.0
+                            for b in range(p_):
+                                s += d[b] * LinvT[b, c]
+                            q += s * s
+                        loglik = lconst - 0.5 * q
+                        for a in range(n):
+                            d[a] = xsm[i, a] - XsP[i, 0, a]
+                        q = 0.0
+                        for c in range(n):
+                            s = 0.0
+                            for a in range(n):
+                                s += d[a] * LqinvT[a, c]
+                            q += s * s
+                        logprior = qconst - 0.5 * q
+                        q = 0.0
+                        pd = 1.0
+                        for a in range(n):
+                            e = eps[r, jb, i, a]
+                            q += e * e
+                            pd *= abs(Spr[i, a, a])
+                        if 0.0 < pd < np.inf:
+                            ld = math.log(pd)
+                        else:                                # under- or overflow: the sum of logs
+                            ld = 0.0
+                            for a in range(n):
+                                ld += math.log(abs(Spr[i, a, a]))
+                        logq = -0.5 * q - ld - 0.5 * n * _LOG2PI
+                        if floor:
+                            loglik = _log_floor(loglik)
+                            logprior = _log_floor(logprior)
+                            logq = _log_floor(logq)
+                        lw[i] = lwr[i] + loglik + logprior - logq
+                        if math.isnan(lw[i]):
+                            has_nan = True
+                        elif lw[i] > mx:
+                            mx = lw[i]
+                    if has_nan:
+                        mx = np.nan
+                    dead = not math.isfinite(mx)
+                    if dead:
+                        mx = 0.0
+                    s = 0.0
+                    for i in range(N):
+                        wn[i] = 1.0 if dead else math.exp(lw[i] - mx)
+                        s += wn[i]
+                    dlog = -np.inf if dead else mx + math.log(s)
+                    ok = math.isfinite(dlog)
+                    for i in range(N):
+                        wr[i] = wn[i] / s
+                        lwr[i] = lw[i] - dlog if ok else -logN
+                    # the estimate: the weighted samples, before resampling
+                    for a in range(n):
+                        s = 0.0
+                        for i in range(N):
+                            s += wr[i] * xsm[i, a]
+                        est[a] = s
+                    if store_P:
+                        for a in range(n):
+                            for b in range(a + 1):
+                                s = 0.0
+                                for i in range(N):
+                                    s += wr[i] * (xsm[i, a] - est[a]) * (xsm[i, b] - est[b])
+                                Pe[a, b] = s
+                                Pe[b, a] = s
+                    # carry (x, S) on, resampled where N_eff < threshold·N
+                    Xc = mp if carry_mean else xsm
+                    q = 0.0
+                    for i in range(N):
+                        q += wr[i] * wr[i]
+                    if 1.0 / q < thr * N * (1.0 - 1e-9):
+                        _residual_ancestors(wr, U[r, jb], Nw, cdf, counts, anc)
+                        for i in range(N):
+                            _cp1(Xc, anc[i], X, i)
+                            _cp2(Spr, anc[i], S, i)
+                            lwr[i] = -logN
+                            wr[i] = 1.0 / N
+                    else:
+                        for i in range(N):
+                            _cp1(Xc, i, X, i)
+                            _cp2(Spr, i, S, i)
+                else:
+                    # predict only: the time-updated bank, its weights, the mixture's moments
+                    for i in range(N):
+                        _cp1(xm, i, X, i)
+                        _cp2(Sm, i, S, i)
+                    for a in range(n):
+                        s = 0.0
+                        for i in range(N):
+                            s += wr[i] * xm[i, a]
+                        est[a] = s
+                    if store_P:
+                        for a in range(n):
+                            for b in range(a + 1):
+                                s = 0.0
+                                t = 0.0
+                                for i in range(N):
+                                    s += wr[i] * (xm[i, a] - est[a]) * (xm[i, b] - est[b])
+                                    q = 0.0
+                                    for c in range(b + 1):
+                                        q += Sm[i, a, c] * Sm[i, b, c]
+                                    t += wr[i] * q
+                                Pe[a, b] = s + t
+                                Pe[b, a] = s + t
+            for a in range(n):
+                xs[r, k, a] = est[a]
+            if store_P:
+                for a in range(n):
+                    for b in range(n):
+                        Ps[r, k, a, b] = Pe[a, b]
+            ready = False
+            if k == K - 1 or (k + 1 >= k1 and not (H and predict_noise)):
+                continue
+            # the next prior (the bank's time update with u_k): the next step's predict and the
+            # first step of the h-frame predictions
+            _load(u, r, k, uu)
+            for i in range(N):
+                tfail[i] = sr_time(X, S, i, uu, p, sc, wm, Sq, S0, pt, fo, XsP, Lw, Bw, v, xm, Sm, i, False)
+            ready = k + 1 < k1
+            if not H:
+                continue
+            acc[:, :] = 0.0
+            for i in range(N):
+                wi = wr[i]
+                if predict_noise:
+                    for a in range(n):
+                        acc[1, a] += wi * xm[i, a]
+                    _cp1(xm, i, XA, 0)
+                    _cp2(Sm, i, SA, 0)
+                else:
+                    for a in range(n):
+                        acc[1, a] += wi * XsP[i, 0, a]
+                        XA[0, a] = XsP[i, 0, a]
+                for j in range(2, H + 1):
+                    if k + j > K - 1:
+                        break
+                    _load(u, r, k + j - 1, uu)
+                    if predict_noise:
+                        sr_time(XA, SA, 0, uu, p, sc, wm, Sq, S0, pt, fo, XsA, Lw, Bw, v, XB, SB, 0, j == H)
+                        _cp1(XB, 0, XA, 0)
+                        _cp2(SB, 0, SA, 0)
+                    else:
+                        for a in range(n):
+                            pt[a] = XA[0, a]
+                        f_into(pt, uu, p, fo)
+                        for a in range(n):
+                            XA[0, a] = fo[a]
+                    for a in range(n):
+                        acc[j, a] += wi * XA[0, a]
+            for i in range(hs.shape[0]):
+                if k + hs[i] <= K - 1:
+                    for a in range(n):
+                        pred[i, r, k, a] = acc[hs[i], a]
+        resets[r] = nres
+
+
 # --------------------------------------------------------------------------------------- Python side
 def _common(flt, y, horizons, store_covariance):
     m = flt.model
@@ -773,4 +1117,48 @@ def run_srukf(flt, y, u, horizons, x0, store_covariance):
     hs, xs, Ps, pred, rejected, nis, resets, tau = _common(flt, y, horizons, store_covariance)
     srukf_run(y, np.ascontiguousarray(u), x0, compiled.model_params(flt.model), *sr_constants(flt), flt.gate, tau,
               hs, xs, Ps, pred, rejected, nis, resets, store_covariance)
+    return _result(horizons, xs, Ps, pred, rejected, nis, resets, store_covariance)
+
+
+# --------------------------------------------------------------------------------------- SPPF (Python)
+def sppf_unavailable(flt):
+    from . import compiled
+    if flt.options["resampling"] != "residual":
+        return f"the kernel resamples with 'residual' (the default), not {flt.options['resampling']!r}"
+    return compiled.supports_model(flt.model)
+
+
+#: numbers per block of pre-drawn normals (R × steps × N × n): bounds the memory of the draws
+_DRAW_BLOCK = 1 << 20
+
+
+def run_sppf(flt, y, u, horizons, x0, rng, store_covariance):
+    from . import compiled
+    m = flt.model
+    R, K, _ = y.shape
+    N, n = flt.N, m.n
+    hs, xs, Ps, pred, rejected, nis, resets, tau = _common(flt, y, horizons, store_covariance)
+    c = sr_constants(flt.ukf)
+    S0 = c[-1]
+    X = np.broadcast_to(x0[:, None, :], (R, N, n)).copy()
+    S = np.broadcast_to(S0, (R, N, n, n)).copy()
+    logw = np.full((R, N), -np.log(N))
+    w = np.full((R, N), 1.0 / N)
+    u = np.ascontiguousarray(u)
+    lik = flt._lik
+    opts = flt.options
+    B = int(max(1, min(K, _DRAW_BLOCK // (R * N * (n + 1)))))
+    eps = np.empty((R, B, N, n))
+    U = np.empty((R, B, N))
+    p = compiled.model_params(m)
+    for k0 in range(0, K, B):
+        k1 = min(K, k0 + B)
+        for k in range(max(k0, 1), k1):           # SPPF.correct: ε (N, n), then the resampler's N uniforms
+            eps[:, k - k0] = rng.standard_normal((N, n))
+            U[:, k - k0] = rng.random((N,))
+        sppf_block(k0, k1, y, u, p, *c, m.P0,
+                   np.ascontiguousarray(lik.Linv_T), float(lik.const), np.ascontiguousarray(flt._LqinvT),
+                   float(flt._qconst), bool(opts["floor"]), opts["carry"] == "mean",
+                   float(opts["resample_threshold"]), bool(opts["predict_noise"]), flt.gate, tau, hs, eps, U,
+                   X, S, logw, w, resets, xs, Ps, pred, rejected, nis, store_covariance)
     return _result(horizons, xs, Ps, pred, rejected, nis, resets, store_covariance)

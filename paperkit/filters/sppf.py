@@ -230,6 +230,14 @@ class SPPF(Filter):
     def predict_mean_ahead(self, st, inputs):
         return bank_mean_ahead(self, st, st.x, st.w, inputs)
 
+    def compiled_unavailable(self):
+        from . import compiled_unscented
+        return compiled_unscented.sppf_unavailable(self)
+
+    def _run_compiled(self, y, u, horizons, x0, rng, store_covariance):
+        from . import compiled_unscented
+        return compiled_unscented.run_sppf(self, y, u, horizons, x0, rng, store_covariance)
+
 
 def bank_mean_ahead(flt, st, points, weights, inputs):
     """h-step predicted means of a weighted bank of SR-UKF means (SPPF particles, GMSPPF components).
