@@ -240,3 +240,68 @@ def test_tria_equals_linalg_tria():
                 full = np.hstack([L, M[:, n:]])
                 cu.tria_lb(L, M[:, n:].copy())
                 np.testing.assert_allclose(L, linalg.tria(full), rtol=1e-12, atol=1e-14)
+
+
+# ----------------------------------------------------------------------------- GMSPPF (not chosen)
+def _gmm_points(seed=0, N=120):
+    rng = np.random.default_rng(seed)
+    X = rng.normal(size=(1, N, 6)) * [0.002, 0.002, 0.006, 0.06, 0.06, 0.06] + [1.0, 2.0, 0.3, 0.0, 0.0, 0.0]
+    X[:, : N // 3] += [0.004, -0.003, 0.01, 0.1, 0.0, -0.1]
+    return X
+
+
+@pytest.mark.parametrize("floor", [1e-99, None])
+def test_gmm_fit1_equals_gmm_fit(floor):
+    """The kernel's EM of one run equals gmm.gmm_fit: from the k-means start, warm-started, with
+    particle weights, with and without ReBEL's floors, and the mixture log density."""
+    from paperkit.filters import compiled_unscented as cu
+    from paperkit.filters import gmm
+    X = _gmm_points()
+    N, n, G = X.shape[1], 6, 3
+    XT = np.ascontiguousarray(X[0].T)
+    fl = floor or 0.0
+    a, m, S = gmm.gmm_fit(X, G=G, tol=1e-3, max_iter=10, check_cov=True, floor=floor)
+    out = np.empty(G), np.empty((G, n)), np.empty((G, n, n))
+    cu.gmm_fit1(XT, np.empty(N), False, G, np.empty(G), np.empty((G, n)), np.empty((G, n, n)), False, 1e-3, 10, True,
+                fl, *out)
+    for ref, got in zip((a, m, S), out):
+        _close(ref[0], got, "k-means + EM", tol=1e-12)
+    w = np.random.default_rng(1).random((1, N))
+    for weights in (None, w):
+        ref = gmm.gmm_fit(X, G=G, weights=weights, init=(a, m, S), tol=1e-6, max_iter=10, check_cov=True, floor=floor)
+        cu.gmm_fit1(XT, w[0].copy(), weights is not None, G, a[0].copy(), m[0].copy(), S[0].copy(), True, 1e-6, 10,
+                    True, fl, *out)
+        for r_, got in zip(ref, out):
+            _close(r_[0], got, "warm-started EM", tol=1e-12)
+    lp = np.empty(N)
+    cu._gmm_logpdf(XT, a[0].copy(), m[0].copy(), S[0].copy(), fl, np.empty((n, n)), np.empty((G, N)), np.empty((G, N)),
+                   np.empty(N), np.empty(N), np.empty(N), lp)
+    _close(gmm.gmm_logpdf(X, a, m, S, floor=floor)[0], lp, "log density", tol=1e-13)
+
+
+def test_gmsppf_kernel_is_not_chosen():
+    """The GMSPPF kernel is kept but not chosen (GMSPPF_NOT_COMPARABLE): 'auto' runs NumPy and
+    backend='numba' says why."""
+    from paperkit.filters import compiled_unscented as cu
+    assert pk.make_filter("gmsppf", MODEL).backend == "numpy"
+    with pytest.raises(ValueError, match="does not equal the NumPy filter"):
+        pk.make_filter("gmsppf", MODEL, backend="numba")
+    assert cu.gmsppf_unavailable(pk.make_filter("gmsppf", MODEL, resampling="systematic")).startswith("the kernel resamples")
+
+
+@pytest.mark.parametrize("opts", [dict(particles=600), dict(particles=100, components=1),
+                                  dict(particles=600, em="weighted", floor=False)],
+                         ids=lambda o: ",".join(f"{k}={v}" for k, v in o.items()))
+def test_gmsppf_kernel_equals_numpy_without_singular_refits(data, opts):
+    """Gated (no outlier is accepted, so the resampled particles do not collapse onto a few copies)
+    and with the paper's 600 particles (or one component) the GMSPPF kernel equals the NumPy filter
+    on the same draws, horizons and NaN frames included. (With 150 particles a refit meets a
+    singular component within 40 steps on this data, and the runs part.)"""
+    sim, y = data
+    res = {}
+    for backend in ("numpy", "numba"):
+        flt = pk.make_filter("gmsppf", MODEL, gate=True, **opts)
+        flt.backend = backend
+        res[backend] = flt.run(y[:2, :80], sim.u[:80], horizons=(1, 3),
+                               rng=BatchRNG([spawn_streams(6, r) for r in range(2)]))
+    _equal(res["numpy"], res["numba"])

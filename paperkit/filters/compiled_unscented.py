@@ -1,4 +1,4 @@
-r"""Compiled kernels (numba) of the unscented family: UKF, SR-UKF, and the SPPF (a bank of SR-UKFs).
+r"""Compiled kernels (numba) of the unscented family: UKF, SR-UKF, SPPF and GMSPPF (banks of SR-UKFs).
 
 The design is that of :mod:`paperkit.filters.compiled`: each kernel is the filter's step for ONE
 run, written as plain loops on small arrays, inside the loops over runs (outer) and time (inner);
@@ -20,6 +20,11 @@ the NumPy classes stay the tested reference and a compiled run equals them to ro
   bank-moment gate. Its random numbers are drawn in Python, per block of steps, by the very calls
   the NumPy filter makes on the same :class:`~paperkit.rng.BatchRNG` (same shapes, same order), and
   handed to the kernel, so both backends consume the same stream.
+* **GMSPPF** (:class:`~paperkit.filters.gmsppf.GMSPPF`): a bank of SR-UKFs for the mixture's
+  components, importance sampling from the posterior mixture, and the EM refit of gmm.py (k-means
+  start, floors, collapse resets) for one run at a time, with the same draws. Kept but not chosen
+  by ``backend='auto'``: it equals the NumPy filter only until a refit meets a singular component
+  (see :data:`GMSPPF_NOT_COMPARABLE`).
 
 The h-frame predictions are those of the NumPy ``run()``: from each posterior, the filter's own
 time update iterated h times (the UKF's and SR-UKF's full predict, the SPPF's bank of SR-UKF time
@@ -43,8 +48,8 @@ import numpy as np
 from .compiled import _jit, f_into, inv3, wrap
 from .compiled_linalg import cholesky, cholupdate
 
-__all__ = ["ukf_run", "srukf_run", "sppf_block", "run_ukf", "run_srukf", "run_sppf",
-           "ukf_unavailable", "srukf_unavailable", "sppf_unavailable"]
+__all__ = ["ukf_run", "srukf_run", "sppf_block", "gmsppf_block", "gmm_fit1", "run_ukf", "run_srukf", "run_sppf",
+           "run_gmsppf", "ukf_unavailable", "srukf_unavailable", "sppf_unavailable", "gmsppf_unavailable"]
 
 _LOG2PI = math.log(2.0 * math.pi)
 _TWO_PI = 2.0 * math.pi
@@ -714,6 +719,164 @@ def srukf_run(y, u, x0, p, sc, wm, Wm, Wc, idx, Voff, Noff, Sq, Sr, S0, gate, ta
         resets[r] = nres
 
 
+# --------------------------------------------------------------------------------------- banks
+# A bank of M SR-UKFs with weights (the SPPF's particles, the GMSPPF's mixture components): their
+# time update, the moment-matched predictive measurement density that gates, their measurement
+# updates, the weighted moments and the h-frame predictions (sppf.bank_moments, bank_mean_ahead).
+@_jit
+def _bank_prior(X, S, uu, p, sc, wm, Sq, S0, pt, fo, XsP, Lw, Bw, v, xm, Sm, tfail):
+    """Every member's SR-UKF time update; returns how many failed (resets)."""
+    nf = 0
+    for i in range(X.shape[0]):
+        tfail[i] = sr_time(X, S, i, uu, p, sc, wm, Sq, S0, pt, fo, XsP, Lw, Bw, v, xm, Sm, i, False)
+        if tfail[i]:
+            nf += 1
+    return nf
+
+
+@_jit
+def _bank_gate(wts, xm, Sm, XsP, tfail, sc, Wm, Wc, idx, Voff, Noff, Sr, Lc, Bc, ym, Sy, Pxy, fsy, y0, y1, y2,
+               nu, yh, Smix):
+    """Every member's ŷ, Sy, Pxy, and d² = νᵀ S⁻¹ ν of the mixture Σ_i w_i N(ŷ_i, Sy_i Sy_iᵀ) moment-
+    matched (sppf.bank_moments), ν = y − ŷ wrapped."""
+    M = xm.shape[0]
+    p = ym.shape[1]
+    aug = sc[5] != 0.0
+    for i in range(M):
+        fsy[i] = False
+        if tfail[i] and aug:
+            fsy[i] = sr_moments_literal(XsP, i, sc, Wm, Wc, idx, Voff, Noff, Sr, ym, Sy, Pxy, i)
+        else:
+            sr_moments(xm, Sm, i, Sr, Lc, Bc, ym, Sy, Pxy, i)
+    for b in range(p):
+        s = 0.0
+        for i in range(M):
+            s += wts[i] * ym[i, b]
+        yh[b] = s
+    for a in range(p):
+        for b in range(a + 1):
+            s = 0.0
+            t = 0.0
+            for i in range(M):
+                s += wts[i] * (ym[i, a] - yh[a]) * (ym[i, b] - yh[b])
+                q = 0.0
+                for c in range(b + 1):
+                    q += Sy[i, a, c] * Sy[i, b, c]
+                t += wts[i] * q
+            Smix[a, b] = s + t
+            Smix[b, a] = s + t
+    nu[0] = y0 - yh[0]
+    nu[1] = y1 - yh[1]
+    nu[2] = wrap(y2 - yh[2])
+    return _inv3_quad(Smix, nu)
+
+
+@_jit
+def _bank_update(xm, Sm, Pxy, Sy, ym, fsy, y0, y1, y2, S0, nu, T, Kg, U3, v, Lw, mp, Spr):
+    """Every member's SR-UKF measurement update into (mp, Spr); returns the resets (a failed
+    posterior or Sy downdate)."""
+    nr = 0
+    for i in range(xm.shape[0]):
+        nu[0] = y0 - ym[i, 0]
+        nu[1] = y1 - ym[i, 1]
+        nu[2] = wrap(y2 - ym[i, 2])
+        fup = sr_update(xm, Sm, Pxy, Sy, i, nu, S0, T, Kg, U3, v, Lw, mp, Spr, i)
+        if fup or fsy[i]:
+            nr += 1
+    return nr
+
+
+@_jit
+def _mixture_moments(wts, xm, Sm, est, Pe, store_P):
+    """Mean and covariance of Σ_i w_i N(xm_i, Sm_i Sm_iᵀ) (sppf.mixture_moments)."""
+    M, n = xm.shape
+    for a in range(n):
+        s = 0.0
+        for i in range(M):
+            s += wts[i] * xm[i, a]
+        est[a] = s
+    if store_P:
+        for a in range(n):
+            for b in range(a + 1):
+                s = 0.0
+                t = 0.0
+                for i in range(M):
+                    s += wts[i] * (xm[i, a] - est[a]) * (xm[i, b] - est[b])
+                    q = 0.0
+                    for c in range(b + 1):
+                        q += Sm[i, a, c] * Sm[i, b, c]
+                    t += wts[i] * q
+                Pe[a, b] = s + t
+                Pe[b, a] = s + t
+
+
+@_jit
+def _bank_ahead(r, k, K, H, hs, wts, xm, Sm, XsP, u, uu, p, sc, wm, Sq, S0, pt, fo, XsA, Lw, Bw, v, XA, SA, XB, SB,
+                acc, predict_noise, pred):
+    """pred[·, r, k] = the weighted mean of the members after h time updates (sppf.bank_mean_ahead):
+    from the next prior (xm, Sm; XsP[:, 0] = f(x_i, u_k)), each member's SR-UKF time update
+    iterated, or (predict_noise False) its point through the noise-free f."""
+    n = xm.shape[1]
+    acc[:, :] = 0.0
+    for i in range(xm.shape[0]):
+        wi = wts[i]
+        if predict_noise:
+            for a in range(n):
+                acc[1, a] += wi * xm[i, a]
+            _cp1(xm, i, XA, 0)
+            _cp2(Sm, i, SA, 0)
+        else:
+            for a in range(n):
+                acc[1, a] += wi * XsP[i, 0, a]
+                XA[0, a] = XsP[i, 0, a]
+        for j in range(2, H + 1):
+            if k + j > K - 1:
+                break
+            _load(u, r, k + j - 1, uu)
+            if predict_noise:
+                sr_time(XA, SA, 0, uu, p, sc, wm, Sq, S0, pt, fo, XsA, Lw, Bw, v, XB, SB, 0, j == H)
+                _cp1(XB, 0, XA, 0)
+                _cp2(SB, 0, SA, 0)
+            else:
+                for a in range(n):
+                    pt[a] = XA[0, a]
+                f_into(pt, uu, p, fo)
+                for a in range(n):
+                    XA[0, a] = fo[a]
+            for a in range(n):
+                acc[j, a] += wi * XA[0, a]
+    for i in range(hs.shape[0]):
+        if k + hs[i] <= K - 1:
+            for a in range(n):
+                pred[i, r, k, a] = acc[hs[i], a]
+
+
+@_jit
+def _normalize_logw(lw, wn):
+    """resampling.normalize_log_weights of one row: wn = the weights; returns dlog (−inf when every
+    entry is −inf or one is NaN: then wn is uniform)."""
+    N = lw.shape[0]
+    mx = -np.inf
+    has_nan = False
+    for i in range(N):
+        if math.isnan(lw[i]):
+            has_nan = True
+        elif lw[i] > mx:
+            mx = lw[i]
+    dead = has_nan or not math.isfinite(mx)
+    if dead:
+        mx = 0.0
+    s = 0.0
+    for i in range(N):
+        wn[i] = 1.0 if dead else math.exp(lw[i] - mx)
+        s += wn[i]
+    for i in range(N):
+        wn[i] = wn[i] / s
+    return -np.inf if dead else mx + math.log(s)
+
+
+
+
 # --------------------------------------------------------------------------------------- SPPF
 @_jit
 def _residual_ancestors(w, U, Nw, c, counts, anc):
@@ -772,7 +935,6 @@ def sppf_block(k0, k1, y, u, p, sc, wm, Wm, Wc, idx, Voff, Noff, Sq, Sr, S0, P0,
     H = 0
     for i in range(hs.shape[0]):
         H = max(H, hs[i])
-    aug = sc[5] != 0.0
     Lw, Bw, Lc, Bc = _sr_scratch(sc, n, p_)
     logN = math.log(N)
     # the bank's prior (the SR-UKF time update of every particle); XsP[i, 0] = f(x_i, u)
@@ -789,7 +951,6 @@ def sppf_block(k0, k1, y, u, p, sc, wm, Wm, Wc, idx, Voff, Noff, Sq, Sr, S0, P0,
     Spr = np.empty((N, n, n))
     xsm = np.empty((N, n))
     lw = np.empty(N)
-    wn = np.empty(N)
     # h-frame predictions of one particle: input and output (never the same array, see srukf_run)
     XA = np.empty((1, n))
     SA = np.empty((1, n, n))
@@ -831,42 +992,15 @@ def sppf_block(k0, k1, y, u, p, sc, wm, Wm, Wc, idx, Voff, Noff, Sq, Sr, S0, P0,
             else:
                 if not ready:
                     _load(u, r, k - 1, uu)
-                    for i in range(N):
-                        tfail[i] = sr_time(X, S, i, uu, p, sc, wm, Sq, S0, pt, fo, XsP, Lw, Bw, v, xm, Sm, i, False)
+                    _bank_prior(X, S, uu, p, sc, wm, Sq, S0, pt, fo, XsP, Lw, Bw, v, xm, Sm, tfail)
                 for i in range(N):
                     if tfail[i]:
                         nres += 1
                 y0, y1, y2 = y[r, k, 0], y[r, k, 1], y[r, k, 2]
                 accept = False
                 if math.isfinite(y0) and math.isfinite(y1) and math.isfinite(y2):
-                    # every particle's predicted measurement; the moment-matched mixture gates
-                    for i in range(N):
-                        fsy[i] = False
-                        if tfail[i] and aug:
-                            fsy[i] = sr_moments_literal(XsP, i, sc, Wm, Wc, idx, Voff, Noff, Sr, ym, Sy, Pxy, i)
-                        else:
-                            sr_moments(xm, Sm, i, Sr, Lc, Bc, ym, Sy, Pxy, i)
-                    for b in range(p_):
-                        s = 0.0
-                        for i in range(N):
-                            s += wr[i] * ym[i, b]
-                        yh[b] = s
-                    for a in range(p_):
-                        for b in range(a + 1):
-                            s = 0.0
-                            t = 0.0
-                            for i in range(N):
-                                s += wr[i] * (ym[i, a] - yh[a]) * (ym[i, b] - yh[b])
-                                q = 0.0
-                                for c in range(b + 1):
-                                    q += Sy[i, a, c] * Sy[i, b, c]
-                                t += wr[i] * q
-                            Smix[a, b] = s + t
-                            Smix[b, a] = s + t
-                    nu[0] = y0 - yh[0]
-                    nu[1] = y1 - yh[1]
-                    nu[2] = wrap(y2 - yh[2])
-                    d2 = _inv3_quad(Smix, nu)
+                    d2 = _bank_gate(wr, xm, Sm, XsP, tfail, sc, Wm, Wc, idx, Voff, Noff, Sr, Lc, Bc, ym, Sy, Pxy,
+                                    fsy, y0, y1, y2, nu, yh, Smix)
                     nis[r, k] = d2
                     if gate and not d2 <= tau:
                         rejected[r, k] = True
@@ -874,33 +1008,15 @@ def sppf_block(k0, k1, y, u, p, sc, wm, Wm, Wc, idx, Voff, Noff, Sq, Sr, S0, P0,
                         accept = True
                 if accept:
                     # each particle's SR-UKF measurement update: the proposal N(m_i, S_i S_iᵀ)
-                    for i in range(N):
-                        nu[0] = y0 - ym[i, 0]
-                        nu[1] = y1 - ym[i, 1]
-                        nu[2] = wrap(y2 - ym[i, 2])
-                        fup = sr_update(xm, Sm, Pxy, Sy, i, nu, S0, T, Kg, U3, v, Lw, mp, Spr, i)
-                        if fup or fsy[i]:
-                            nres += 1
+                    nres += _bank_update(xm, Sm, Pxy, Sy, ym, fsy, y0, y1, y2, S0, nu, T, Kg, U3, v, Lw, mp, Spr)
                     # sample, weigh (likelihood × transition prior / proposal, floored), normalize
-                    mx = -np.inf
-                    has_nan = False
                     for i in range(N):
                         for a in range(n):
                             s = 0.0
                             for c in range(a + 1):
                                 s += Spr[i, a, c] * eps[r, jb, i, c]
                             xsm[i, a] = mp[i, a] + s
-                        d[0] = y0 - xsm[i, 0]
-                        d[1] = y1 - xsm[i, 1]
-                        d[2] = y2 - xsm[i, 2]
-                        d[2] -= _TWO_PI * np.rint(d[2] * _INV_TWO_PI)
-                        q = 0.0
-                        for c in range(p_):
-                            s = 0.0
-                            for b in range(p_):
-                                s += d[b] * LinvT[b, c]
-                            q += s * s
-                        loglik = lconst - 0.5 * q
+                        loglik = _loglik(y0 - xsm[i, 0], y1 - xsm[i, 1], y2 - xsm[i, 2], LinvT, lconst)
                         for a in range(n):
                             d[a] = xsm[i, a] - XsP[i, 0, a]
                         q = 0.0
@@ -928,38 +1044,12 @@ def sppf_block(k0, k1, y, u, p, sc, wm, Wm, Wc, idx, Voff, Noff, Sq, Sr, S0, P0,
                             logprior = _log_floor(logprior)
                             logq = _log_floor(logq)
                         lw[i] = lwr[i] + loglik + logprior - logq
-                        if math.isnan(lw[i]):
-                            has_nan = True
-                        elif lw[i] > mx:
-                            mx = lw[i]
-                    if has_nan:
-                        mx = np.nan
-                    dead = not math.isfinite(mx)
-                    if dead:
-                        mx = 0.0
-                    s = 0.0
-                    for i in range(N):
-                        wn[i] = 1.0 if dead else math.exp(lw[i] - mx)
-                        s += wn[i]
-                    dlog = -np.inf if dead else mx + math.log(s)
+                    dlog = _normalize_logw(lw, wr)
                     ok = math.isfinite(dlog)
                     for i in range(N):
-                        wr[i] = wn[i] / s
                         lwr[i] = lw[i] - dlog if ok else -logN
                     # the estimate: the weighted samples, before resampling
-                    for a in range(n):
-                        s = 0.0
-                        for i in range(N):
-                            s += wr[i] * xsm[i, a]
-                        est[a] = s
-                    if store_P:
-                        for a in range(n):
-                            for b in range(a + 1):
-                                s = 0.0
-                                for i in range(N):
-                                    s += wr[i] * (xsm[i, a] - est[a]) * (xsm[i, b] - est[b])
-                                Pe[a, b] = s
-                                Pe[b, a] = s
+                    _weighted_points(wr, xsm, est, Pe, store_P)
                     # carry (x, S) on, resampled where N_eff < threshold·N
                     Xc = mp if carry_mean else xsm
                     q = 0.0
@@ -981,24 +1071,7 @@ def sppf_block(k0, k1, y, u, p, sc, wm, Wm, Wc, idx, Voff, Noff, Sq, Sr, S0, P0,
                     for i in range(N):
                         _cp1(xm, i, X, i)
                         _cp2(Sm, i, S, i)
-                    for a in range(n):
-                        s = 0.0
-                        for i in range(N):
-                            s += wr[i] * xm[i, a]
-                        est[a] = s
-                    if store_P:
-                        for a in range(n):
-                            for b in range(a + 1):
-                                s = 0.0
-                                t = 0.0
-                                for i in range(N):
-                                    s += wr[i] * (xm[i, a] - est[a]) * (xm[i, b] - est[b])
-                                    q = 0.0
-                                    for c in range(b + 1):
-                                        q += Sm[i, a, c] * Sm[i, b, c]
-                                    t += wr[i] * q
-                                Pe[a, b] = s + t
-                                Pe[b, a] = s + t
+                    _mixture_moments(wr, xm, Sm, est, Pe, store_P)
             for a in range(n):
                 xs[r, k, a] = est[a]
             if store_P:
@@ -1011,44 +1084,638 @@ def sppf_block(k0, k1, y, u, p, sc, wm, Wm, Wc, idx, Voff, Noff, Sq, Sr, S0, P0,
             # the next prior (the bank's time update with u_k): the next step's predict and the
             # first step of the h-frame predictions
             _load(u, r, k, uu)
-            for i in range(N):
-                tfail[i] = sr_time(X, S, i, uu, p, sc, wm, Sq, S0, pt, fo, XsP, Lw, Bw, v, xm, Sm, i, False)
+            _bank_prior(X, S, uu, p, sc, wm, Sq, S0, pt, fo, XsP, Lw, Bw, v, xm, Sm, tfail)
             ready = k + 1 < k1
-            if not H:
-                continue
-            acc[:, :] = 0.0
-            for i in range(N):
-                wi = wr[i]
-                if predict_noise:
-                    for a in range(n):
-                        acc[1, a] += wi * xm[i, a]
-                    _cp1(xm, i, XA, 0)
-                    _cp2(Sm, i, SA, 0)
-                else:
-                    for a in range(n):
-                        acc[1, a] += wi * XsP[i, 0, a]
-                        XA[0, a] = XsP[i, 0, a]
-                for j in range(2, H + 1):
-                    if k + j > K - 1:
-                        break
-                    _load(u, r, k + j - 1, uu)
-                    if predict_noise:
-                        sr_time(XA, SA, 0, uu, p, sc, wm, Sq, S0, pt, fo, XsA, Lw, Bw, v, XB, SB, 0, j == H)
-                        _cp1(XB, 0, XA, 0)
-                        _cp2(SB, 0, SA, 0)
-                    else:
-                        for a in range(n):
-                            pt[a] = XA[0, a]
-                        f_into(pt, uu, p, fo)
-                        for a in range(n):
-                            XA[0, a] = fo[a]
-                    for a in range(n):
-                        acc[j, a] += wi * XA[0, a]
-            for i in range(hs.shape[0]):
-                if k + hs[i] <= K - 1:
-                    for a in range(n):
-                        pred[i, r, k, a] = acc[hs[i], a]
+            if H:
+                _bank_ahead(r, k, K, H, hs, wr, xm, Sm, XsP, u, uu, p, sc, wm, Sq, S0, pt, fo, XsA, Lw, Bw, v, XA,
+                            SA, XB, SB, acc, predict_noise, pred)
         resets[r] = nres
+
+
+@_jit
+def _loglik(d0, d1, d2, LinvT, lconst):
+    """GaussianLikelihood: log N(wrap(d); 0, R) of the residual d = y − h(x), R's inverse factor
+    LinvT (the heading wrapped to [−π, π] as there)."""
+    d2 = d2 - _TWO_PI * np.rint(d2 * _INV_TWO_PI)
+    q = 0.0
+    for c in range(3):
+        s = d0 * LinvT[0, c] + d1 * LinvT[1, c] + d2 * LinvT[2, c]
+        q += s * s
+    return lconst - 0.5 * q
+
+
+@_jit
+def _weighted_points(wts, X, est, Pe, store_P):
+    """est = Σ_i w_i X_i and (store_P) Pe = Σ_i w_i (X_i − est)(X_i − est)ᵀ (particle.weighted_cov)."""
+    N, n = X.shape
+    for a in range(n):
+        s = 0.0
+        for i in range(N):
+            s += wts[i] * X[i, a]
+        est[a] = s
+    if store_P:
+        for a in range(n):
+            for b in range(a + 1):
+                s = 0.0
+                for i in range(N):
+                    s += wts[i] * (X[i, a] - est[a]) * (X[i, b] - est[b])
+                Pe[a, b] = s
+                Pe[b, a] = s
+
+
+# --------------------------------------------------------------------------------------- GMSPPF
+# Gaussian mixtures (paperkit.filters.gmm) for ONE run: points XT (n, N) component-major, weights
+# (N,), mixtures alpha (G,), mu (G, n), lower factors S (G, n, n). The arithmetic of gmm.py: the
+# same column-by-column Cholesky (_chol), the explicit inverse of the factors (_tril_inv), the
+# shifted mixture terms with ReBEL's floors, EM warm-started or after the deterministic weighted
+# k-means, the collapse tests and resets, the per-run stopping rule.
+_SQRT_EPS = math.sqrt(np.finfo(np.float64).eps)
+_DEAD_MASS = 1e-10
+_KMEANS_ITERS = 5
+
+
+@_jit
+def _chol_gmm(P, L, g):
+    """gmm._chol of P (n, n) into L[g]: a non-positive or non-finite pivot fails (returns False)
+    and is replaced by 1 with a zero column below, as the NumPy code continues."""
+    n = P.shape[0]
+    ok = True
+    for j in range(n):
+        s = 0.0
+        for k in range(j):
+            s += L[g, j, k] * L[g, j, k]
+        d2 = P[j, j] - s
+        good = math.isfinite(d2) and d2 > 0.0
+        ok = ok and good
+        d = math.sqrt(d2) if good else 1.0
+        L[g, j, j] = d
+        for i in range(j + 1, n):
+            t = 0.0
+            for k in range(j):
+                t += L[g, i, k] * L[g, j, k]
+            L[g, i, j] = (P[i, j] - t) / d if good else 0.0
+        for i in range(j):
+            L[g, i, j] = 0.0
+    return ok
+
+
+@_jit
+def _tril_inv_g(S, g, inv):
+    """inv = S[g]⁻¹ for a lower-triangular S[g] (gmm._tril_inv: row by row)."""
+    n = inv.shape[0]
+    for j in range(n):
+        for c in range(n):
+            s = 0.0
+            for k in range(j):
+                s += S[g, j, k] * inv[k, c]
+            row = -s
+            if c == j:
+                row += 1.0
+            inv[j, c] = row / S[g, j, j]
+
+
+@_jit
+def _logdet_g(S, g):
+    n = S.shape[1]
+    s = 0.0
+    for a in range(n):
+        s += math.log(abs(S[g, a, a]))
+    return s
+
+
+@_jit
+def _comp_logpdf(XT, mu, S, g, Sinv, out):
+    """out[i] = log N(x_i; mu[g], S[g] S[g]ᵀ) for the points XT (n, N) (gmm._logpdf_from_dev)."""
+    n, N = XT.shape
+    _tril_inv_g(S, g, Sinv)
+    c = _logdet_g(S, g) + 0.5 * n * _LOG2PI
+    for i in range(N):
+        q = 0.0
+        for a in range(n):
+            z = 0.0
+            for b in range(a + 1):
+                z += Sinv[a, b] * (XT[b, i] - mu[g, b])
+            q += z * z
+        out[i] = -0.5 * q - c
+
+
+@_jit
+def _mixture(XT, alpha, mu, S, floor, Sinv, lc, e, m, s, f):
+    """gmm._mixture_terms of the points: e (G, N), m, s, f (N,); floor ≤ 0: none."""
+    G = alpha.shape[0]
+    N = XT.shape[1]
+    for g in range(G):
+        _comp_logpdf(XT, mu, S, g, Sinv, lc[g])
+        la = math.log(alpha[g]) if alpha[g] > 0.0 else -np.inf
+        for i in range(N):
+            lc[g, i] += la                          # joint = log α_g + log N_g
+    logF = math.log(floor) if floor > 0.0 else 0.0
+    for i in range(N):
+        mx = -np.inf
+        nan = False
+        for g in range(G):
+            v = lc[g, i]
+            if math.isnan(v):
+                nan = True
+            elif v > mx:
+                mx = v
+        if nan:
+            mx = np.nan
+        if floor > 0.0 and not mx >= logF:         # np.maximum(m, log floor) (NaN stays NaN)
+            if not math.isnan(mx):
+                mx = logF
+        if not math.isfinite(mx):
+            mx = 0.0
+        m[i] = mx
+        fi = math.exp(logF - mx) if floor > 0.0 else 0.0
+        f[i] = fi
+        t = 0.0
+        for g in range(G):
+            ev = math.exp(lc[g, i] - mx)
+            if floor > 0.0:
+                ev = ev + alpha[g] * fi
+            e[g, i] = ev
+            t += ev
+        s[i] = t
+
+
+@_jit
+def _gmm_logpdf(XT, alpha, mu, S, floor, Sinv, lc, e, m, s, f, out):
+    """gmm.gmm_logpdf: out[i] = log Σ_g α_g (N_g(x_i) + floor)."""
+    _mixture(XT, alpha, mu, S, floor, Sinv, lc, e, m, s, f)
+    for i in range(XT.shape[1]):
+        out[i] = m[i] + math.log(s[i])
+
+
+@_jit
+def _wmoments(XT, wr, g, mu, P):
+    """gmm._weighted_moments of component g with the weights wr[g] (N,): mass; mu[g], P (n, n)."""
+    n, N = XT.shape
+    mass = 0.0
+    for i in range(N):
+        mass += wr[g, i]
+    safe = mass if mass > 0.0 else 1.0
+    for a in range(n):
+        t = 0.0
+        for i in range(N):
+            t += wr[g, i] * XT[a, i]
+        mu[g, a] = t / safe
+    _wcov(XT, wr, g, mu, safe, P)
+    return mass
+
+
+@_jit
+def _wcov(XT, wr, g, mu, safe, P):
+    """P = Σ_i wr[g, i] (x_i − mu[g])(x_i − mu[g])ᵀ / safe, symmetrized."""
+    n, N = XT.shape
+    for a in range(n):
+        for b in range(a + 1):
+            t = 0.0
+            for i in range(N):
+                t += (XT[a, i] - mu[g, a]) * wr[g, i] * (XT[b, i] - mu[g, b])
+            P[a, b] = t / safe
+            P[b, a] = t / safe
+
+
+@_jit
+def _collapsed(S, g, ok, mass, scale, check_cov):
+    """gmm._collapsed for component g."""
+    n = S.shape[1]
+    if not ok or mass < _DEAD_MASS:
+        return True
+    dmin = np.inf
+    rmin = np.inf
+    for a in range(n):
+        for b in range(n):
+            if not math.isfinite(S[g, a, b]):
+                return True
+        d = abs(S[g, a, a])
+        dmin = min(dmin, d)
+        rmin = min(rmin, d / scale[a])
+    if dmin == 0.0:
+        return True
+    return check_cov and rmin < _SQRT_EPS
+
+
+@_jit
+def _dist2(ZT, C, g, i):
+    s = 0.0
+    for a in range(ZT.shape[0]):
+        t = ZT[a, i] - C[g, a]
+        s += t * t
+    return s
+
+
+@_jit
+def gmm_fit1(XT, wts, weighted, G, a0, m0, S0, has_init, tol, max_iter, check_cov, floor, alpha, mu, S):
+    """gmm.gmm_fit of ONE run's points XT (n, N): weights wts (N,) if weighted (else uniform), warm
+    start (a0, m0, S0) if has_init (else the weighted k-means); writes alpha (G,), mu (G, n),
+    S (G, n, n). Allocates its scratch."""
+    n, N = XT.shape
+    w = np.empty(N)
+    if weighted:
+        t = 0.0
+        for i in range(N):
+            t += wts[i]
+        for i in range(N):
+            w[i] = wts[i] / t
+    else:
+        for i in range(N):
+            w[i] = 1.0 / N
+    # the pooled moments, factor and per-dimension scale (gmm._pooled)
+    w1 = w.reshape((1, N))
+    mp = np.empty((1, n))
+    P = np.empty((n, n))
+    _wmoments(XT, w1, 0, mp, P)
+    scale = np.empty(n)
+    top = 0.0
+    for a in range(n):
+        scale[a] = math.sqrt(max(P[a, a], 0.0))
+        top = max(top, scale[a])
+    ref = top
+    if not top > 0.0:
+        ref = 1.0
+        for a in range(n):
+            ref = max(ref, abs(mp[0, a]))
+    for a in range(n):
+        scale[a] = max(scale[a], 1e-6 * ref)
+    Lp = np.empty((1, n, n))
+    okp = _chol_gmm(P, Lp, 0)
+    bad = not okp
+    for a in range(n):
+        if abs(Lp[0, a, a]) / scale[a] < _SQRT_EPS:
+            bad = True
+    if bad:
+        for a in range(n):
+            P[a, a] += (1e-6 * scale[a]) ** 2
+        _chol_gmm(P, Lp, 0)
+    S_res = np.empty((G, n, n))
+    a_ = np.empty(G)
+    m_ = np.empty((G, n))
+    S_ = np.empty((G, n, n))
+    if has_init:
+        t = 0.0
+        for g in range(G):
+            t += a0[g]
+        for g in range(G):
+            a_[g] = a0[g] / t
+            for a in range(n):
+                m_[g, a] = m0[g, a]
+            dmin = np.inf
+            for b in range(n):
+                sg = -1.0 if S0[g, b, b] < 0.0 else 1.0
+                for a in range(n):
+                    S_res[g, a, b] = S0[g, a, b] * sg
+                dmin = min(dmin, abs(S0[g, b, b]))
+            if dmin == 0.0:                         # a singular incoming factor: the pooled one
+                S_res[g] = Lp[0]
+            S_[g] = S_res[g]
+    else:
+        _kmeans_init(XT, w, G, Lp, mp, scale, check_cov, a_, m_, S_)
+        for g in range(G):
+            S_res[g] = Lp[0]
+    # EM; a run stops when its log evidence changed by less than tol (relative)
+    lc = np.empty((G, N))
+    e = np.empty((G, N))
+    mm = np.empty(N)
+    s = np.empty(N)
+    f = np.empty(N)
+    Sinv = np.empty((n, n))
+    wr = np.empty((G, N))
+    mass = np.empty(G)
+    mu_new = np.empty((G, n))
+    Snew = np.empty((G, n, n))
+    ll_old = -np.inf
+    for it in range(max_iter):
+        _mixture(XT, a_, m_, S_, floor, Sinv, lc, e, mm, s, f)
+        ll = 0.0
+        for i in range(N):
+            s[i] += f[i]                            # the evidence (+ floor)
+            ll += w[i] * (mm[i] + math.log(s[i]))
+        ll *= N
+        if it > 0 and abs(ll - ll_old) < tol * abs(ll_old):
+            break
+        ll_old = ll
+        # responsibilities (+ floor, renormalized) and the M-step
+        for i in range(N):
+            if floor > 0.0:
+                t = 0.0
+                for g in range(G):
+                    rr = e[g, i] / s[i] + floor
+                    wr[g, i] = rr
+                    t += rr
+                for g in range(G):
+                    wr[g, i] = wr[g, i] / t * w[i]
+            else:
+                for g in range(G):
+                    wr[g, i] = e[g, i] / s[i] * w[i]
+        tm = 0.0
+        for g in range(G):
+            ms = 0.0
+            for i in range(N):
+                ms += wr[g, i]
+            mass[g] = ms
+            tm += ms
+            safe = ms if ms > 0.0 else 1.0
+            for a in range(n):
+                t = 0.0
+                for i in range(N):
+                    t += wr[g, i] * XT[a, i]
+                mu_new[g, a] = t / safe
+            if ms < _DEAD_MASS:                     # keeps its mean; its factor is reset below
+                for a in range(n):
+                    mu_new[g, a] = m_[g, a]
+            _wcov(XT, wr, g, mu_new, safe, P)
+            ok = _chol_gmm(P, Snew, g)
+            if _collapsed(Snew, g, ok, ms, scale, check_cov):
+                Snew[g] = S_res[g]
+        for g in range(G):
+            a_[g] = mass[g] / tm
+            m_[g] = mu_new[g]
+            S_[g] = Snew[g]
+    for g in range(G):
+        alpha[g] = a_[g]
+        mu[g] = m_[g]
+        S[g] = S_[g]
+
+
+@_jit
+def _kmeans_init(XT, w, G, Lp, mp, scale, check_cov, alpha, mu, S):
+    """gmm._kmeans_init: farthest-point seeding from the particle nearest the weighted mean, then
+    weighted Lloyd iterations (Euclidean, raw units); collapsed clusters get the pooled factor."""
+    n, N = XT.shape
+    ZT = np.empty((n, N))
+    for a in range(n):
+        for i in range(N):
+            ZT[a, i] = XT[a, i] - mp[0, a]
+    C = np.empty((G, n))
+    best = np.inf
+    first = 0
+    for i in range(N):
+        if w[i] > 0.0:
+            t = 0.0
+            for a in range(n):
+                t += ZT[a, i] * ZT[a, i]
+            if t < best:
+                best = t
+                first = i
+    for a in range(n):
+        C[0, a] = ZT[a, first]
+    dmin = np.empty(N)
+    for i in range(N):
+        dmin[i] = _dist2(ZT, C, 0, i)
+    for g in range(1, G):
+        pick = 0
+        top = -np.inf
+        for i in range(N):
+            v = dmin[i] if w[i] > 0.0 else -1.0
+            if v > top:
+                top = v
+                pick = i
+        for a in range(n):
+            C[g, a] = ZT[a, pick]
+        for i in range(N):
+            dmin[i] = min(dmin[i], _dist2(ZT, C, g, i))
+    lab = np.empty(N, np.int64)
+    oh = np.zeros((G, N))
+    for it in range(_KMEANS_ITERS + 1):
+        for i in range(N):
+            bg = 0
+            bd = np.inf
+            for g in range(G):
+                dd = _dist2(ZT, C, g, i)
+                if dd < bd:
+                    bd = dd
+                    bg = g
+            lab[i] = bg
+        for g in range(G):
+            for i in range(N):
+                oh[g, i] = w[i] if lab[i] == g else 0.0
+        if it == _KMEANS_ITERS:
+            break
+        for g in range(G):
+            ms = 0.0
+            for i in range(N):
+                ms += oh[g, i]
+            if ms > 0.0:
+                for a in range(n):
+                    t = 0.0
+                    for i in range(N):
+                        t += oh[g, i] * ZT[a, i]
+                    C[g, a] = t / ms
+    P = np.empty((n, n))
+    tm = 0.0
+    mass = np.empty(G)
+    for g in range(G):
+        ms = _wmoments(XT, oh, g, mu, P)
+        mass[g] = ms
+        tm += ms
+        if not ms > 0.0:
+            for a in range(n):
+                mu[g, a] = C[g, a] + mp[0, a]
+        ok = _chol_gmm(P, S, g)
+        if _collapsed(S, g, ok, ms, scale, check_cov):
+            S[g] = Lp[0]
+    for g in range(G):
+        alpha[g] = mass[g] / tm
+
+
+@_jit
+def gmsppf_block(k0, k1, y, u, p, sc, wm, Wm, Wc, idx, Voff, Noff, Sq, Sr, S0, x0, L0, LinvT, lconst, floor,
+                 weighted, tol, max_iter, predict_noise, gate, tau, hs, eps0, Ub, eps, U2, Ab, Mb, Sb, resets, xs,
+                 Ps, pred, rejected, nis, store_P):
+    """Steps k0 … k1−1 of the GMSPPF on every run; the mixture (Ab (R, G), Mb (R, G, n),
+    Sb (R, G, n, n), resets) carries the state from block to block. Draws (Python, as the NumPy
+    filter makes them): eps0 (R, N, n) the initial particles (block k0 = 0), and per step k at
+    k − k0: Ub (R, B, N) and eps (R, B, N, n) of gmm_sample, U2 (R, B, N) of the resampler
+    (em='resample'). floor ≤ 0: no floors."""
+    R, K, _ = y.shape
+    G, n = Mb.shape[1], Mb.shape[2]
+    N = eps.shape[2]
+    p_ = 3
+    H = 0
+    for i in range(hs.shape[0]):
+        H = max(H, hs[i])
+    Lw, Bw, Lc, Bc = _sr_scratch(sc, n, p_)
+    # the components' prior, moments and posteriors
+    xm = np.empty((G, n))
+    Sm = np.empty((G, n, n))
+    XsP = np.empty((G, 2 * n + 1, n))
+    tfail = np.zeros(G, np.bool_)
+    ym = np.empty((G, p_))
+    Sy = np.empty((G, p_, p_))
+    Pxy = np.empty((G, n, p_))
+    fsy = np.zeros(G, np.bool_)
+    mp = np.empty((G, n))
+    Spr = np.empty((G, n, n))
+    apost = np.empty(G)
+    lg = np.empty(G)
+    cdf = np.empty(G)
+    # the particles (component-major) and their weights
+    XT = np.empty((n, N))
+    XrT = np.empty((n, N))
+    lw = np.empty(N)
+    wn = np.empty(N)
+    lpq = np.empty(N)
+    lc = np.empty((G, N))
+    e = np.empty((G, N))
+    mm = np.empty(N)
+    s_ = np.empty(N)
+    f_ = np.empty(N)
+    Sinv = np.empty((n, n))
+    Nw = np.empty(N)
+    cdfN = np.empty(N)
+    counts = np.empty(N, np.int64)
+    anc = np.empty(N, np.int64)
+    # h-frame predictions of one component
+    XA = np.empty((1, n))
+    SA = np.empty((1, n, n))
+    XB = np.empty((1, n))
+    SB = np.empty((1, n, n))
+    XsA = np.empty((1, 2 * n + 1, n))
+    acc = np.empty((H + 1, n))
+    pt = np.empty(n)
+    fo = np.empty(n)
+    uu = np.empty(u.shape[2])
+    v = np.empty(n)
+    T = np.empty(p_)
+    Kg = np.empty((n, p_))
+    U3 = np.empty((n, p_))
+    nu = np.empty(p_)
+    yh = np.empty(p_)
+    Smix = np.empty((p_, p_))
+    est = np.empty(n)
+    Pe = np.empty((n, n))
+    logN3 = 0.5 * p_ * _LOG2PI
+    for r in range(R):
+        alpha = Ab[r]
+        mu = Mb[r]
+        S = Sb[r]
+        nres = resets[r]
+        ready = False
+        for k in range(k0, k1):
+            jb = k - k0
+            if k == 0:
+                # N particles from N(x0, P0) and a G-component EM fit from the k-means start
+                for i in range(N):
+                    for a in range(n):
+                        s = 0.0
+                        for c in range(a + 1):
+                            s += eps0[r, i, c] * L0[a, c]
+                        XT[a, i] = x0[r, a] + s
+                gmm_fit1(XT, wn, False, G, apost, mp, Spr, False, tol, max_iter, True, floor, alpha, mu, S)
+                _mixture_moments(alpha, mu, S, est, Pe, store_P)
+            else:
+                if not ready:
+                    _load(u, r, k - 1, uu)
+                    _bank_prior(mu, S, uu, p, sc, wm, Sq, S0, pt, fo, XsP, Lw, Bw, v, xm, Sm, tfail)
+                for g in range(G):
+                    if tfail[g]:
+                        nres += 1
+                y0, y1, y2 = y[r, k, 0], y[r, k, 1], y[r, k, 2]
+                accept = False
+                if math.isfinite(y0) and math.isfinite(y1) and math.isfinite(y2):
+                    d2 = _bank_gate(alpha, xm, Sm, XsP, tfail, sc, Wm, Wc, idx, Voff, Noff, Sr, Lc, Bc, ym, Sy, Pxy,
+                                    fsy, y0, y1, y2, nu, yh, Smix)
+                    nis[r, k] = d2
+                    if gate and not d2 <= tau:
+                        rejected[r, k] = True
+                    else:
+                        accept = True
+                if accept:
+                    # 1. every component's SR-UKF update; α_g ∝ α_g⁻ (N(ν_g; 0, Sy Syᵀ) + floor)
+                    nres += _bank_update(xm, Sm, Pxy, Sy, ym, fsy, y0, y1, y2, S0, nu, T, Kg, U3, v, Lw, mp, Spr)
+                    for g in range(G):
+                        nu[0] = y0 - ym[g, 0]
+                        nu[1] = y1 - ym[g, 1]
+                        nu[2] = wrap(y2 - ym[g, 2])
+                        lev = -0.5 * _maha_lower(Sy, g, nu, T) - _logdet_g(Sy, g) - logN3
+                        if floor > 0.0:
+                            lev = _log_floor(lev)
+                        lg[g] = (math.log(alpha[g]) if alpha[g] > 0.0 else -np.inf) + lev
+                    _normalize_logw(lg, apost)
+                    # 2. N particles from the posterior mixture (gmm_sample), weighed by
+                    #    likelihood × predicted mixture / posterior mixture
+                    t = 0.0
+                    for g in range(G):
+                        t += apost[g]
+                        cdf[g] = t
+                    for g in range(G):
+                        cdf[g] = cdf[g] / t
+                    for i in range(N):
+                        ui = Ub[r, jb, i]
+                        lab = 0
+                        for g in range(G):
+                            if ui >= cdf[g]:
+                                lab += 1
+                        lab = min(lab, G - 1)
+                        for a in range(n):
+                            s = 0.0
+                            for c in range(a + 1):
+                                s += eps[r, jb, i, c] * Spr[lab, a, c]
+                            XT[a, i] = s + mp[lab, a]
+                    for i in range(N):
+                        ll = _loglik(y0 - XT[0, i], y1 - XT[1, i], y2 - XT[2, i], LinvT, lconst)
+                        lw[i] = _log_floor(ll) if floor > 0.0 else ll
+                    _gmm_logpdf(XT, alpha, xm, Sm, floor, Sinv, lc, e, mm, s_, f_, lpq)
+                    for i in range(N):
+                        lw[i] += lpq[i]
+                    _gmm_logpdf(XT, apost, mp, Spr, floor, Sinv, lc, e, mm, s_, f_, lpq)
+                    for i in range(N):
+                        lw[i] -= lpq[i]
+                    _normalize_logw(lw, wn)
+                    # the estimate: the weighted particles
+                    _weighted_points_T(wn, XT, est, Pe, store_P)
+                    # 3. refit the mixture, warm-started at the posterior mixture
+                    if weighted:
+                        gmm_fit1(XT, wn, True, G, apost, mp, Spr, True, tol, max_iter, True, floor, alpha, mu, S)
+                    else:
+                        _residual_ancestors(wn, U2[r, jb], Nw, cdfN, counts, anc)
+                        for i in range(N):
+                            for a in range(n):
+                                XrT[a, i] = XT[a, anc[i]]
+                        gmm_fit1(XrT, wn, False, G, apost, mp, Spr, True, tol, max_iter, True, floor, alpha, mu, S)
+                else:
+                    # predict only: the time-updated components and their weights
+                    for g in range(G):
+                        _cp1(xm, g, mu, g)
+                        _cp2(Sm, g, S, g)
+                    _mixture_moments(alpha, xm, Sm, est, Pe, store_P)
+            for a in range(n):
+                xs[r, k, a] = est[a]
+            if store_P:
+                for a in range(n):
+                    for b in range(n):
+                        Ps[r, k, a, b] = Pe[a, b]
+            ready = False
+            if k == K - 1 or (k + 1 >= k1 and not (H and predict_noise)):
+                continue
+            _load(u, r, k, uu)
+            _bank_prior(mu, S, uu, p, sc, wm, Sq, S0, pt, fo, XsP, Lw, Bw, v, xm, Sm, tfail)
+            ready = k + 1 < k1
+            if H:
+                _bank_ahead(r, k, K, H, hs, alpha, xm, Sm, XsP, u, uu, p, sc, wm, Sq, S0, pt, fo, XsA, Lw, Bw, v,
+                            XA, SA, XB, SB, acc, predict_noise, pred)
+        resets[r] = nres
+
+
+@_jit
+def _weighted_points_T(wts, XT, est, Pe, store_P):
+    """_weighted_points for component-major points XT (n, N)."""
+    n, N = XT.shape
+    for a in range(n):
+        s = 0.0
+        for i in range(N):
+            s += wts[i] * XT[a, i]
+        est[a] = s
+    if store_P:
+        for a in range(n):
+            for b in range(a + 1):
+                s = 0.0
+                for i in range(N):
+                    s += wts[i] * (XT[a, i] - est[a]) * (XT[b, i] - est[b])
+                Pe[a, b] = s
+                Pe[b, a] = s
 
 
 # --------------------------------------------------------------------------------------- Python side
@@ -1161,4 +1828,57 @@ def run_sppf(flt, y, u, horizons, x0, rng, store_covariance):
                    float(flt._qconst), bool(opts["floor"]), opts["carry"] == "mean",
                    float(opts["resample_threshold"]), bool(opts["predict_noise"]), flt.gate, tau, hs, eps, U,
                    X, S, logw, w, resets, xs, Ps, pred, rejected, nis, store_covariance)
+    return _result(horizons, xs, Ps, pred, rejected, nis, resets, store_covariance)
+
+
+# --------------------------------------------------------------------------------------- GMSPPF (Python)
+#: Why the GMSPPF kernel is not chosen: it equals the NumPy filter to rounding only until an EM
+#: refit meets a (nearly) singular component covariance, e.g. after an accepted outlier, when the
+#: resampled particles are copies of a few: gmm's collapse test (a pivot, or min |S_jj|/s_j against
+#: √ε) then compares rounding noise, and the two implementations' noise decides differently. Its
+#: runs are as valid, but not comparable to 1e-10, the test every kernel meets
+#: (tests/test_compiled.py); tests/test_compiled_unscented.py checks its pieces and runs without
+#: such an event. ``flt.backend = "numba"`` after construction runs it anyway (benchmarks).
+GMSPPF_NOT_COMPARABLE = ("the GMSPPF kernel does not equal the NumPy filter to 1e-10: its EM refits decide "
+                         "collapsed components at rounding level (compiled_unscented.GMSPPF_NOT_COMPARABLE)")
+
+
+def gmsppf_unavailable(flt):
+    from . import compiled
+    if flt.options["em"] == "resample" and flt.options["resampling"] != "residual":
+        return f"the kernel resamples with 'residual' (the default), not {flt.options['resampling']!r}"
+    return compiled.supports_model(flt.model) or GMSPPF_NOT_COMPARABLE
+
+
+def run_gmsppf(flt, y, u, horizons, x0, rng, store_covariance):
+    from . import compiled
+    m = flt.model
+    R, K, _ = y.shape
+    N, G, n = flt.N, flt.G, m.n
+    hs, xs, Ps, pred, rejected, nis, resets, tau = _common(flt, y, horizons, store_covariance)
+    c = sr_constants(flt.ukf)
+    A = np.empty((R, G))
+    M = np.empty((R, G, n))
+    S = np.empty((R, G, n, n))
+    u = np.ascontiguousarray(u)
+    lik = flt._lik
+    opts = flt.options
+    resample = opts["em"] == "resample"
+    B = int(max(1, min(K, _DRAW_BLOCK // (R * N * (n + 2)))))
+    eps0 = np.ascontiguousarray(rng.standard_normal((N, n)))       # GMSPPF.initialize
+    Ub = np.empty((R, B, N))
+    eps = np.empty((R, B, N, n))
+    U2 = np.empty((R, B, N) if resample else (R, 1, 1))
+    p = compiled.model_params(m)
+    for k0 in range(0, K, B):
+        k1 = min(K, k0 + B)
+        for k in range(max(k0, 1), k1):           # GMSPPF.correct: gmm_sample's N uniforms and N×n
+            Ub[:, k - k0] = rng.random((N,))       # normals, then the resampler's N uniforms
+            eps[:, k - k0] = rng.standard_normal((N, n))
+            if resample:
+                U2[:, k - k0] = rng.random((N,))
+        gmsppf_block(k0, k1, y, u, p, *c, x0, np.ascontiguousarray(flt._L0T.T), np.ascontiguousarray(lik.Linv_T),
+                     float(lik.const), 1e-99 if opts["floor"] else 0.0, not resample, float(opts["em_tol"]),
+                     int(opts["em_iterations"]), bool(opts["predict_noise"]), flt.gate, tau, hs, eps0, Ub, eps, U2,
+                     A, M, S, resets, xs, Ps, pred, rejected, nis, store_covariance)
     return _result(horizons, xs, Ps, pred, rejected, nis, resets, store_covariance)

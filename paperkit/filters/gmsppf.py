@@ -207,3 +207,11 @@ class GMSPPF(Filter):
 
     def predict_mean_ahead(self, st, inputs):
         return bank_mean_ahead(self, st, st.mu, st.alpha, inputs)
+
+    def compiled_unavailable(self):
+        from . import compiled_unscented
+        return compiled_unscented.gmsppf_unavailable(self)
+
+    def _run_compiled(self, y, u, horizons, x0, rng, store_covariance):
+        from . import compiled_unscented
+        return compiled_unscented.run_gmsppf(self, y, u, horizons, x0, rng, store_covariance)
