@@ -1189,6 +1189,9 @@ def _comp_logpdf(XT, mu, S, g, Sinv, out):
     n, N = XT.shape
     _tril_inv_g(S, g, Sinv)
     c = _logdet_g(S, g) + 0.5 * n * _LOG2PI
+    if n == 6:
+        _comp_logpdf6(XT, mu, g, Sinv, c, out)
+        return
     for i in range(N):
         q = 0.0
         for a in range(n):
@@ -1197,6 +1200,35 @@ def _comp_logpdf(XT, mu, S, g, Sinv, out):
                 z += Sinv[a, b] * (XT[b, i] - mu[g, b])
             q += z * z
         out[i] = -0.5 * q - c
+
+
+@_jit
+def _comp_logpdf6(XT, mu, g, Sinv, c, out):
+    """_comp_logpdf for n = 6 with every sum written out: no inner loops, so the loop over the
+    points runs in SIMD lanes (the robot's case)."""
+    N = XT.shape[1]
+    s00 = Sinv[0, 0]
+    s10, s11 = Sinv[1, 0], Sinv[1, 1]
+    s20, s21, s22 = Sinv[2, 0], Sinv[2, 1], Sinv[2, 2]
+    s30, s31, s32, s33 = Sinv[3, 0], Sinv[3, 1], Sinv[3, 2], Sinv[3, 3]
+    s40, s41, s42, s43, s44 = Sinv[4, 0], Sinv[4, 1], Sinv[4, 2], Sinv[4, 3], Sinv[4, 4]
+    s50, s51, s52, s53, s54, s55 = Sinv[5, 0], Sinv[5, 1], Sinv[5, 2], Sinv[5, 3], Sinv[5, 4], Sinv[5, 5]
+    m0, m1, m2, m3, m4, m5 = mu[g, 0], mu[g, 1], mu[g, 2], mu[g, 3], mu[g, 4], mu[g, 5]
+    x0, x1, x2, x3, x4, x5 = XT[0], XT[1], XT[2], XT[3], XT[4], XT[5]
+    for i in range(N):
+        d0 = x0[i] - m0
+        d1 = x1[i] - m1
+        d2 = x2[i] - m2
+        d3 = x3[i] - m3
+        d4 = x4[i] - m4
+        d5 = x5[i] - m5
+        z0 = s00 * d0
+        z1 = s10 * d0 + s11 * d1
+        z2 = s20 * d0 + s21 * d1 + s22 * d2
+        z3 = s30 * d0 + s31 * d1 + s32 * d2 + s33 * d3
+        z4 = s40 * d0 + s41 * d1 + s42 * d2 + s43 * d3 + s44 * d4
+        z5 = s50 * d0 + s51 * d1 + s52 * d2 + s53 * d3 + s54 * d4 + s55 * d5
+        out[i] = -0.5 * (z0 * z0 + z1 * z1 + z2 * z2 + z3 * z3 + z4 * z4 + z5 * z5) - c
 
 
 @_jit
@@ -1231,7 +1263,8 @@ def _mixture(XT, alpha, mu, S, floor, Sinv, lc, e, m, s, f):
         f[i] = fi
         t = 0.0
         for g in range(G):
-            ev = math.exp(lc[g, i] - mx)
+            dv = lc[g, i] - mx
+            ev = 1.0 if dv == 0.0 else math.exp(dv)       # exp(0) = 1 exactly: the largest term
             if floor > 0.0:
                 ev = ev + alpha[g] * fi
             e[g, i] = ev
@@ -1248,18 +1281,43 @@ def _gmm_logpdf(XT, alpha, mu, S, floor, Sinv, lc, e, m, s, f, out):
 
 
 @_jit
-def _wmoments(XT, wr, g, mu, P):
-    """gmm._weighted_moments of component g with the weights wr[g] (N,): mass; mu[g], P (n, n)."""
+def _wsums(XT, wr, g, out):
+    """Σ_i wr[g, i] (returned) and out[g] = Σ_i wr[g, i] x_i, in one pass for n = 6."""
     n, N = XT.shape
-    mass = 0.0
+    if n == 6:
+        x0, x1, x2, x3, x4, x5 = XT[0], XT[1], XT[2], XT[3], XT[4], XT[5]
+        w = wr[g]
+        ms = t0 = t1 = t2 = t3 = t4 = t5 = 0.0
+        for i in range(N):
+            wi = w[i]
+            ms += wi
+            t0 += wi * x0[i]
+            t1 += wi * x1[i]
+            t2 += wi * x2[i]
+            t3 += wi * x3[i]
+            t4 += wi * x4[i]
+            t5 += wi * x5[i]
+        out[g, 0], out[g, 1], out[g, 2], out[g, 3], out[g, 4], out[g, 5] = t0, t1, t2, t3, t4, t5
+        return ms
+    ms = 0.0
     for i in range(N):
-        mass += wr[g, i]
-    safe = mass if mass > 0.0 else 1.0
+        ms += wr[g, i]
     for a in range(n):
         t = 0.0
         for i in range(N):
             t += wr[g, i] * XT[a, i]
-        mu[g, a] = t / safe
+        out[g, a] = t
+    return ms
+
+
+@_jit
+def _wmoments(XT, wr, g, mu, P):
+    """gmm._weighted_moments of component g with the weights wr[g] (N,): mass; mu[g], P (n, n)."""
+    n = XT.shape[0]
+    mass = _wsums(XT, wr, g, mu)
+    safe = mass if mass > 0.0 else 1.0
+    for a in range(n):
+        mu[g, a] = mu[g, a] / safe
     _wcov(XT, wr, g, mu, safe, P)
     return mass
 
@@ -1268,6 +1326,9 @@ def _wmoments(XT, wr, g, mu, P):
 def _wcov(XT, wr, g, mu, safe, P):
     """P = Σ_i wr[g, i] (x_i − mu[g])(x_i − mu[g])ᵀ / safe, symmetrized."""
     n, N = XT.shape
+    if n == 6:
+        _wcov6(XT, wr[g], mu[g, 0], mu[g, 1], mu[g, 2], mu[g, 3], mu[g, 4], mu[g, 5], safe, P)
+        return
     for a in range(n):
         for b in range(a + 1):
             t = 0.0
@@ -1275,6 +1336,60 @@ def _wcov(XT, wr, g, mu, safe, P):
                 t += (XT[a, i] - mu[g, a]) * wr[g, i] * (XT[b, i] - mu[g, b])
             P[a, b] = t / safe
             P[b, a] = t / safe
+
+
+@_jit
+def _wcov6(XT, w, m0, m1, m2, m3, m4, m5, safe, P):
+    """_wcov for n = 6: the 21 sums in one pass over the points (independent accumulators instead
+    of 21 passes, each a chain of dependent additions)."""
+    N = XT.shape[1]
+    x0, x1, x2, x3, x4, x5 = XT[0], XT[1], XT[2], XT[3], XT[4], XT[5]
+    p00 = p10 = p11 = p20 = p21 = p22 = 0.0
+    p30 = p31 = p32 = p33 = p40 = p41 = p42 = p43 = p44 = 0.0
+    p50 = p51 = p52 = p53 = p54 = p55 = 0.0
+    for i in range(N):
+        d0 = x0[i] - m0
+        d1 = x1[i] - m1
+        d2 = x2[i] - m2
+        d3 = x3[i] - m3
+        d4 = x4[i] - m4
+        d5 = x5[i] - m5
+        wi = w[i]
+        e0 = d0 * wi
+        e1 = d1 * wi
+        e2 = d2 * wi
+        e3 = d3 * wi
+        e4 = d4 * wi
+        e5 = d5 * wi
+        p00 += e0 * d0
+        p10 += e1 * d0
+        p11 += e1 * d1
+        p20 += e2 * d0
+        p21 += e2 * d1
+        p22 += e2 * d2
+        p30 += e3 * d0
+        p31 += e3 * d1
+        p32 += e3 * d2
+        p33 += e3 * d3
+        p40 += e4 * d0
+        p41 += e4 * d1
+        p42 += e4 * d2
+        p43 += e4 * d3
+        p44 += e4 * d4
+        p50 += e5 * d0
+        p51 += e5 * d1
+        p52 += e5 * d2
+        p53 += e5 * d3
+        p54 += e5 * d4
+        p55 += e5 * d5
+    vals = (p00, p10, p11, p20, p21, p22, p30, p31, p32, p33, p40, p41, p42, p43, p44,
+            p50, p51, p52, p53, p54, p55)
+    k = 0
+    for a in range(6):
+        for b in range(a + 1):
+            P[a, b] = vals[k] / safe
+            P[b, a] = P[a, b]
+            k += 1
 
 
 @_jit
@@ -1411,17 +1526,12 @@ def gmm_fit1(XT, wts, weighted, G, a0, m0, S0, has_init, tol, max_iter, check_co
                     wr[g, i] = e[g, i] / s[i] * w[i]
         tm = 0.0
         for g in range(G):
-            ms = 0.0
-            for i in range(N):
-                ms += wr[g, i]
+            ms = _wsums(XT, wr, g, mu_new)
             mass[g] = ms
             tm += ms
             safe = ms if ms > 0.0 else 1.0
             for a in range(n):
-                t = 0.0
-                for i in range(N):
-                    t += wr[g, i] * XT[a, i]
-                mu_new[g, a] = t / safe
+                mu_new[g, a] = mu_new[g, a] / safe
             if ms < _DEAD_MASS:                     # keeps its mean; its factor is reset below
                 for a in range(n):
                     mu_new[g, a] = m_[g, a]
@@ -1702,20 +1812,12 @@ def gmsppf_block(k0, k1, y, u, p, sc, wm, Wm, Wc, idx, Voff, Noff, Sq, Sr, S0, x
 @_jit
 def _weighted_points_T(wts, XT, est, Pe, store_P):
     """_weighted_points for component-major points XT (n, N)."""
-    n, N = XT.shape
-    for a in range(n):
-        s = 0.0
-        for i in range(N):
-            s += wts[i] * XT[a, i]
-        est[a] = s
+    n = XT.shape[0]
+    w1 = wts.reshape((1, wts.shape[0]))
+    e1 = est.reshape((1, n))
+    _wsums(XT, w1, 0, e1)
     if store_P:
-        for a in range(n):
-            for b in range(a + 1):
-                s = 0.0
-                for i in range(N):
-                    s += wts[i] * (XT[a, i] - est[a]) * (XT[b, i] - est[b])
-                Pe[a, b] = s
-                Pe[b, a] = s
+        _wcov(XT, w1, 0, e1, 1.0, Pe)
 
 
 # --------------------------------------------------------------------------------------- Python side
