@@ -1821,6 +1821,13 @@ def _weighted_points_T(wts, XT, est, Pe, store_P):
 
 
 # --------------------------------------------------------------------------------------- Python side
+def _arg(a):
+    """A C-contiguous writeable float array (a copy only if needed): numba compiles one
+    specialization per layout and writeability, so a read-only broadcast u (a single run) would
+    compile (or load) a second kernel."""
+    return np.require(a, dtype=float, requirements=["C", "W"])
+
+
 def _common(flt, y, horizons, store_covariance):
     m = flt.model
     R, K, _ = y.shape
@@ -1856,7 +1863,7 @@ def run_ukf(flt, y, u, horizons, x0, store_covariance):
     from . import compiled
     m = flt.model
     hs, xs, Ps, pred, rejected, nis, resets, tau = _common(flt, y, horizons, store_covariance)
-    ukf_run(y, np.ascontiguousarray(u), x0, m.P0, flt._S0, m.Q, m.R, compiled.model_params(m),
+    ukf_run(_arg(y), _arg(u), _arg(x0), m.P0, flt._S0, m.Q, m.R, compiled.model_params(m),
             float(flt._gamma), np.ascontiguousarray(flt._wm, dtype=float), np.ascontiguousarray(flt._wc, dtype=float),
             flt.gate, tau, hs, xs, Ps, pred, rejected, nis, resets, store_covariance)
     return _result(horizons, xs, Ps, pred, rejected, nis, resets, store_covariance)
@@ -1884,7 +1891,7 @@ def sr_constants(flt):
 def run_srukf(flt, y, u, horizons, x0, store_covariance):
     from . import compiled
     hs, xs, Ps, pred, rejected, nis, resets, tau = _common(flt, y, horizons, store_covariance)
-    srukf_run(y, np.ascontiguousarray(u), x0, compiled.model_params(flt.model), *sr_constants(flt), flt.gate, tau,
+    srukf_run(_arg(y), _arg(u), _arg(x0), compiled.model_params(flt.model), *sr_constants(flt), flt.gate, tau,
               hs, xs, Ps, pred, rejected, nis, resets, store_covariance)
     return _result(horizons, xs, Ps, pred, rejected, nis, resets, store_covariance)
 
@@ -1913,7 +1920,7 @@ def run_sppf(flt, y, u, horizons, x0, rng, store_covariance):
     S = np.broadcast_to(S0, (R, N, n, n)).copy()
     logw = np.full((R, N), -np.log(N))
     w = np.full((R, N), 1.0 / N)
-    u = np.ascontiguousarray(u)
+    y, u, x0 = _arg(y), _arg(u), _arg(x0)
     lik = flt._lik
     opts = flt.options
     B = int(max(1, min(K, _DRAW_BLOCK // (R * N * (n + 1)))))
@@ -1962,7 +1969,7 @@ def run_gmsppf(flt, y, u, horizons, x0, rng, store_covariance):
     A = np.empty((R, G))
     M = np.empty((R, G, n))
     S = np.empty((R, G, n, n))
-    u = np.ascontiguousarray(u)
+    y, u, x0 = _arg(y), _arg(u), _arg(x0)
     lik = flt._lik
     opts = flt.options
     resample = opts["em"] == "resample"
