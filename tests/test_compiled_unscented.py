@@ -1,6 +1,7 @@
 """The unscented kernels (paperkit.filters.compiled_unscented) beyond the study's defaults, which
 tests/test_compiled.py covers: the other forms and weights (additive points, a negative centre
-weight), the failure branches step by step against the NumPy methods, and what stays on NumPy."""
+weight), the SPPF's options and its blocks of draws, the failure branches step by step against the
+NumPy methods, and what stays on NumPy."""
 
 from __future__ import annotations
 
@@ -13,6 +14,7 @@ import paperkit as pk
 from paperkit.filters import compiled
 from paperkit.filters.ukf import UKFState
 from paperkit.params import NoiseParams
+from paperkit.rng import BatchRNG, spawn_streams
 
 pytestmark = pytest.mark.skipif(not compiled.AVAILABLE, reason="numba is not installed")
 
@@ -71,6 +73,39 @@ def test_other_forms_equal_numpy(data, name, opts, gate):
     _equal(a, b)
 
 
+SPPF_OPTIONS = [dict(particles=1), dict(particles=7, carry="mean"), dict(particles=5, predict_noise=False),
+                dict(particles=5, floor=False), dict(particles=10, resample_threshold=0.5), dict(particles=5, alpha=0.5)]
+
+
+@pytest.mark.parametrize("gate", [False, True])
+@pytest.mark.parametrize("opts", SPPF_OPTIONS, ids=lambda o: ",".join(f"{k}={v}" for k, v in o.items()))
+def test_sppf_options_equal_numpy(data, opts, gate):
+    """The SPPF kernel with other particle counts, carry='mean', noise-free horizons, no floors, a
+    resampling threshold below 1 and a negative centre weight equals the NumPy filter on the same
+    draws."""
+    sim, y = data
+    rng = lambda: BatchRNG([spawn_streams(9, r) for r in range(sim.runs)])   # noqa: E731
+    a, b = _both("sppf", MODEL, y, sim.u, horizons=(1, 2, 5), rng=rng, gate=gate, **opts)
+    _equal(a, b)
+
+
+def test_sppf_draw_blocks_do_not_change_numbers(data, monkeypatch):
+    """The draws handed to the kernel per block of steps: blocks of 1, 7 and all steps give the same
+    numbers bit for bit (the kernel carries the bank from block to block)."""
+    from paperkit.filters import compiled_unscented as cu
+    sim, y = data
+    runs = []
+    for steps in (None, 7, 1):
+        if steps:
+            monkeypatch.setattr(cu, "_DRAW_BLOCK", sim.runs * 4 * 7 * steps)
+        flt = pk.make_filter("sppf", MODEL, particles=4, gate=True, backend="numba")
+        runs.append(flt.run(y, sim.u, horizons=(1, 3), rng=BatchRNG([spawn_streams(2, r) for r in range(sim.runs)])))
+    for r in runs[1:]:
+        np.testing.assert_array_equal(r.x, runs[0].x)
+        np.testing.assert_array_equal(r.P, runs[0].P)
+        np.testing.assert_array_equal(r.pred[3], runs[0].pred[3])
+
+
 def test_without_covariance_and_horizons(data):
     """store_covariance=False gives P None and the same x; no horizons gives no predictions."""
     sim, y = data
@@ -82,14 +117,18 @@ def test_without_covariance_and_horizons(data):
 
 
 def test_what_stays_on_numpy():
-    """literal=True and a model whose f was replaced run on NumPy; backend='numba' says why."""
-    assert pk.make_filter("ukf", MODEL).backend == "numba"
-    assert pk.make_filter("srukf", MODEL).backend == "numba"
+    """literal=True, another resampling scheme than the SPPF's default and a model whose f was
+    replaced run on NumPy; backend='numba' says why."""
+    for name in ("ukf", "srukf", "sppf"):
+        assert pk.make_filter(name, MODEL).backend == "numba"
+    assert pk.make_filter("sppf", MODEL, resampling="systematic").backend == "numpy"
+    with pytest.raises(ValueError, match="resamples with 'residual'"):
+        pk.make_filter("sppf", MODEL, resampling="systematic", backend="numba")
     assert pk.make_filter("ukf", MODEL, literal=True).backend == "numpy"
     with pytest.raises(ValueError, match="fast path"):
         pk.make_filter("ukf", MODEL, literal=True, backend="numba")
     wild = dataclasses.replace(MODEL, f=lambda x, u: MODEL.f(x, u) + 0.05 * np.sin(40 * x))
-    for name in ("ekf", "ukf", "srukf"):
+    for name in ("ekf", "ukf", "srukf", "sppf"):
         assert pk.make_filter(name, wild).backend == "numpy"
         with pytest.raises(ValueError, match="not the generated robot code"):
             pk.make_filter(name, wild, backend="numba")
@@ -111,87 +150,163 @@ def test_ukf_time_update_reset_branch(aug):
     n = 6
     x = np.array([0.1, -0.3, 0.4, 0.2, 0.1, -0.5])
     u = np.array([0.5, -1.0, 2.0])
-    p, gamma, wm, wc = _ukf_consts(flt)
+    p, gamma, wm, wc = (compiled.model_params(MODEL), float(flt.points.gamma), np.array(flt.points.wm, float),
+                        np.array(flt.points.wc, float))
     for P, fails in ((-np.eye(n), True), (np.full((n, n), np.nan), True), (MODEL.P0 * 3, False)):
         ref = flt.predict(UKFState(x=x[None], P=P[None], resets=np.zeros(1, int)), u[None])
         xm, Pm = np.empty(n), np.empty((n, n))
-        failed = cu._ukf_time(x, P, u, p, gamma, wm, wc, MODEL.Q, flt._S0, np.empty((n, n)), np.empty(n),
-                              np.empty((wm.size, n)), xm, Pm, False)
+        failed = cu._ukf_time(x[None].copy(), P.copy(), u, p, gamma, wm, wc, MODEL.Q, flt._S0, np.empty((1, n, n)),
+                              np.empty(n), np.empty(n), np.empty((1, wm.size, n)), xm, Pm, False)
         assert failed == fails == bool(ref.resets[0])
         _close(ref.x[0], xm, "x⁻")
         _close(ref.P[0], Pm, "P⁻")
 
 
 @pytest.mark.parametrize("aug", [True, False])
-def test_srukf_failure_branches(data, aug):
-    """The kernel's SR-UKF pieces equal SRUKF._time/_measurement/_update, including a failed S⁻
-    downdate (S⁻ = S0), a failed Sy downdate (the outer-point factor kept) and a failed posterior
-    downdate (S = S0), each reported."""
+def test_srukf_pieces_and_failure_branches(data, aug):
+    """The kernel's SR-UKF pieces (compact time and measurement updates, the literal measurement of
+    the augmented points, the posterior downdate) equal SRUKF._time/_measurement/_update, including
+    a failed S⁻ downdate (S⁻ = S0), a failed Sy downdate (the outer-point factor kept) and a failed
+    posterior downdate (S = S0), each reported."""
     from paperkit.filters import compiled_unscented as cu
     sim, y = data
     n = 6
     seen = set()
-    for alpha, beta in ((1.0, 2.0), (0.5, 2.0), (1.0, -40.0)):
+    for alpha, beta in ((1.0, 2.0), (0.5, 2.0), (1.0, -40.0), (1.0, 0.0)):
         flt = pk.make_filter("srukf", MODEL, augmented=aug, alpha=alpha, beta=beta)
-        sc, Wm, Wc, idx, Voff, Noff, Sq, Sr, S0 = cu.sr_constants(flt)
+        sc, wm, Wm, Wc, idx, Voff, Noff, Sq, Sr, S0 = cu.sr_constants(flt)
         p = compiled.model_params(MODEL)
-        P = Wm.size
+        Lw, Bw, Lc, Bc = cu._sr_scratch(sc, n, 3)
         x = MODEL.x0(sim.y[0, 0]) + np.array([0.0, 0.0, 0.0, 0.3, -0.2, 1.0])
         for S in (flt._S0, flt._S0 * 30.0, np.diag([1e-3, 1e-3, 2.0, 1e-3, 1e-3, 3.0])):
             u = sim.u[5]
             xm_r, Sm_r, X_r, dX_r, f1 = flt._time(x[None], S[None], u[None])
-            xm, Sm, X, dX, v = np.empty(n), np.empty((n, n)), np.empty((P, n)), np.empty((P, n)), np.empty(n)
-            ma = P - 1 if aug else P - 1 + n
-            failed = cu.sr_time(x, S, u, p, sc, Wm, Wc, idx, Voff, Sq, S0, np.empty(n), np.empty((2 * n + 1, n)),
-                                np.empty((n, ma)), X, dX, xm, Sm, v, False)
+            xm, Sm, Xs = np.empty((1, n)), np.empty((1, n, n)), np.empty((1, 2 * n + 1, n))
+            failed = cu.sr_time(x[None].copy(), S[None].copy(), 0, u, p, sc, wm, Sq, S0, np.empty(n), np.empty(n), Xs,
+                                Lw, Bw, np.empty(n), xm, Sm, 0, False)
             assert failed == bool(f1[0])
             seen.add(("time", failed))
-            _close(xm_r[0], xm, "x⁻")
-            _close(Sm_r[0], Sm, "S⁻")
-            _close(X_r[0], X, "X")
+            _close(xm_r[0], xm[0], "x⁻")
+            _close(Sm_r[0], Sm[0], "S⁻")
             ym_r, Sy_r, Pxy_r, f2 = flt._measurement(X_r, dX_r)
-            ym, Sy, Pxy = np.empty(3), np.empty((3, 3)), np.empty((n, 3))
-            mb = P - 1 if aug else P - 1 + 3
-            fsy = cu.sr_measurement(X, dX, sc, Wm, Wc, Noff, Sr, np.empty((3, mb)), ym, np.empty((P, 3)), Sy,
-                                    np.empty((3, 3)), np.empty(3), Pxy)
-            assert fsy == bool(f2[0])
-            _close(ym_r[0], ym, "ŷ")
-            _close(Sy_r[0], Sy, "Sy")
-            _close(Pxy_r[0], Pxy, "Pxy")
+            ym, Sy, Pxy = np.empty((1, 3)), np.empty((1, 3, 3)), np.empty((1, n, 3))
+            if failed and aug:        # S⁻ = S0 while the points stay: the literal points
+                fsy = cu.sr_moments_literal(Xs, 0, sc, Wm, Wc, idx, Voff, Noff, Sr, ym, Sy, Pxy, 0)
+                assert fsy == bool(f2[0])
+            else:
+                cu.sr_moments(xm, Sm, 0, Sr, Lc, Bc, ym, Sy, Pxy, 0)
+                assert not f2[0]
+            _close(ym_r[0], ym[0], "ŷ")
+            _close(Sy_r[0], Sy[0], "Sy")
+            _close(Pxy_r[0], Pxy[0], "Pxy")
             nu = flt._nu(sim.y[0, 6], ym_r)
             for shrink in (1.0, 1e-3):
                 xp_r, Sp_r, f3 = flt._update(xm_r, Sm_r * shrink, Pxy_r, Sy_r, nu)
-                xp, Sp = np.empty(n), np.empty((n, n))
-                fup = cu.sr_update(xm, Sm * shrink, Pxy, Sy, nu[0], S0, np.empty(3), np.empty((n, 3)),
-                                   np.empty((n, 3)), np.empty(n), xp, Sp)
+                xp, Sp = np.empty((1, n)), np.empty((1, n, n))
+                fup = cu.sr_update(xm, Sm * shrink, Pxy, Sy, 0, nu[0], S0, np.empty(3), np.empty((n, 3)),
+                                   np.empty((n, 3)), np.empty(n), np.empty((n, n)), xp, Sp, 0)
                 assert fup == bool(f3[0])
                 seen.add(("update", fup))
-                _close(xp_r[0], xp, "x")
-                _close(Sp_r[0], Sp, "S")
-        # the Sy downdate only fails by rounding on the robot's points: far-off centre points force it
-        rng = np.random.default_rng(1)
-        X = 0.01 * rng.normal(size=(P, n))
-        X[0] += 5.0
-        dX = X - Wm @ X
-        ym_r, Sy_r, Pxy_r, f2 = flt._measurement(X[None], dX[None])
-        ym, Sy, Pxy = np.empty(3), np.empty((3, 3)), np.empty((n, 3))
-        fsy = cu.sr_measurement(X, dX, sc, Wm, Wc, Noff, Sr, np.empty((3, mb)), ym, np.empty((P, 3)), Sy,
-                                np.empty((3, 3)), np.empty(3), Pxy)
-        assert fsy == bool(f2[0])
-        seen.add(("Sy", fsy))
-        _close(Sy_r[0], Sy, "Sy (outer-point factor)")
-        _close(Pxy_r[0], Pxy, "Pxy")
-    assert seen == {(what, flag) for what in ("time", "Sy", "update") for flag in (True, False)}
+                _close(xp_r[0], xp[0], "x")
+                _close(Sp_r[0], Sp[0], "S")
+        if aug:
+            # the literal Sy downdate only fails by rounding on the robot's points: far-off centre
+            # points force it
+            rng = np.random.default_rng(1)
+            Xs = 0.01 * rng.normal(size=(1, 2 * n + 1, n))
+            Xs[0, 0] += 5.0
+            X = Xs[0][idx] + Voff
+            dX = X - Wm @ X
+            ym_r, Sy_r, Pxy_r, f2 = flt._measurement(X[None], dX[None])
+            ym, Sy, Pxy = np.empty((1, 3)), np.empty((1, 3, 3)), np.empty((1, n, 3))
+            fsy = cu.sr_moments_literal(Xs, 0, sc, Wm, Wc, idx, Voff, Noff, Sr, ym, Sy, Pxy, 0)
+            assert fsy == bool(f2[0])
+            seen.add(("Sy", fsy))
+            _close(Sy_r[0], Sy[0], "Sy (outer-point factor)")
+            _close(Pxy_r[0], Pxy[0], "Pxy")
+    whats = ("time", "update", "Sy") if aug else ("time", "update")
+    assert seen == {(what, flag) for what in whats for flag in (True, False)}
 
 
-def test_tria_rows_equals_linalg_tria():
-    """The Householder LQ equals linalg.tria (a QR), zero rows and columns included."""
+def test_tria_equals_linalg_tria():
+    """The Householder LQ (and its form for [L B] with a lower-triangular L) equals linalg.tria
+    (a QR), zero rows and columns included."""
     from paperkit.filters import compiled_unscented as cu
     from paperkit.filters import linalg
     rng = np.random.default_rng(5)
-    for n, m in ((3, 3), (3, 30), (6, 30), (6, 18)):
+    for n, m in ((3, 3), (3, 30), (6, 30), (6, 19)):
         for M in (rng.normal(size=(n, m)), np.vstack([np.zeros((1, m)), rng.normal(size=(n - 1, m))]),
                   np.hstack([np.zeros((n, 1)), rng.normal(size=(n, m - 1))])):
             S = np.empty((n, n))
             cu.tria_rows(M.copy(), S)
             np.testing.assert_allclose(S, linalg.tria(M), rtol=1e-12, atol=1e-14)
+            if m > n:
+                L = np.tril(M[:, :n])
+                full = np.hstack([L, M[:, n:]])
+                cu.tria_lb(L, M[:, n:].copy())
+                np.testing.assert_allclose(L, linalg.tria(full), rtol=1e-12, atol=1e-14)
+
+
+# ----------------------------------------------------------------------------- GMSPPF (not chosen)
+def _gmm_points(seed=0, N=120):
+    rng = np.random.default_rng(seed)
+    X = rng.normal(size=(1, N, 6)) * [0.002, 0.002, 0.006, 0.06, 0.06, 0.06] + [1.0, 2.0, 0.3, 0.0, 0.0, 0.0]
+    X[:, : N // 3] += [0.004, -0.003, 0.01, 0.1, 0.0, -0.1]
+    return X
+
+
+@pytest.mark.parametrize("floor", [1e-99, None])
+def test_gmm_fit1_equals_gmm_fit(floor):
+    """The kernel's EM of one run equals gmm.gmm_fit: from the k-means start, warm-started, with
+    particle weights, with and without ReBEL's floors, and the mixture log density."""
+    from paperkit.filters import compiled_unscented as cu
+    from paperkit.filters import gmm
+    X = _gmm_points()
+    N, n, G = X.shape[1], 6, 3
+    XT = np.ascontiguousarray(X[0].T)
+    fl = floor or 0.0
+    a, m, S = gmm.gmm_fit(X, G=G, tol=1e-3, max_iter=10, check_cov=True, floor=floor)
+    out = np.empty(G), np.empty((G, n)), np.empty((G, n, n))
+    cu.gmm_fit1(XT, np.empty(N), False, G, np.empty(G), np.empty((G, n)), np.empty((G, n, n)), False, 1e-3, 10, True,
+                fl, *out)
+    for ref, got in zip((a, m, S), out):
+        _close(ref[0], got, "k-means + EM", tol=1e-12)
+    w = np.random.default_rng(1).random((1, N))
+    for weights in (None, w):
+        ref = gmm.gmm_fit(X, G=G, weights=weights, init=(a, m, S), tol=1e-6, max_iter=10, check_cov=True, floor=floor)
+        cu.gmm_fit1(XT, w[0].copy(), weights is not None, G, a[0].copy(), m[0].copy(), S[0].copy(), True, 1e-6, 10,
+                    True, fl, *out)
+        for r_, got in zip(ref, out):
+            _close(r_[0], got, "warm-started EM", tol=1e-12)
+    lp = np.empty(N)
+    cu._gmm_logpdf(XT, a[0].copy(), m[0].copy(), S[0].copy(), fl, np.empty((n, n)), np.empty((G, N)), np.empty((G, N)),
+                   np.empty(N), np.empty(N), np.empty(N), lp)
+    _close(gmm.gmm_logpdf(X, a, m, S, floor=floor)[0], lp, "log density", tol=1e-13)
+
+
+def test_gmsppf_kernel_is_not_chosen():
+    """The GMSPPF kernel is kept but not chosen (GMSPPF_NOT_COMPARABLE): 'auto' runs NumPy and
+    backend='numba' says why."""
+    from paperkit.filters import compiled_unscented as cu
+    assert pk.make_filter("gmsppf", MODEL).backend == "numpy"
+    with pytest.raises(ValueError, match="does not equal the NumPy filter"):
+        pk.make_filter("gmsppf", MODEL, backend="numba")
+    assert cu.gmsppf_unavailable(pk.make_filter("gmsppf", MODEL, resampling="systematic")).startswith("the kernel resamples")
+
+
+@pytest.mark.parametrize("opts", [dict(particles=600), dict(particles=100, components=1),
+                                  dict(particles=600, em="weighted", floor=False)],
+                         ids=lambda o: ",".join(f"{k}={v}" for k, v in o.items()))
+def test_gmsppf_kernel_equals_numpy_without_singular_refits(data, opts):
+    """Gated (no outlier is accepted, so the resampled particles do not collapse onto a few copies)
+    and with the paper's 600 particles (or one component) the GMSPPF kernel equals the NumPy filter
+    on the same draws, horizons and NaN frames included. (With 150 particles a refit meets a
+    singular component within 40 steps on this data, and the runs part.)"""
+    sim, y = data
+    res = {}
+    for backend in ("numpy", "numba"):
+        flt = pk.make_filter("gmsppf", MODEL, gate=True, **opts)
+        flt.backend = backend
+        res[backend] = flt.run(y[:2, :80], sim.u[:80], horizons=(1, 3),
+                               rng=BatchRNG([spawn_streams(6, r) for r in range(2)]))
+    _equal(res["numpy"], res["numba"])

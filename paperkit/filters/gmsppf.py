@@ -158,3 +158,10 @@ class GMSPPF(SRUKFBank):
                        S=np.where(a1[..., None, None], S, st.S), est=np.where(a1, est_s, est_m),
                        P=np.where(a1[..., None], P_s, P_m), resets=resets, inner=None, w=w)
 
+    def compiled_unavailable(self):
+        from . import compiled_unscented
+        return compiled_unscented.gmsppf_unavailable(self)
+
+    def _run_compiled(self, y, u, horizons, x0, rng, store_covariance):
+        from . import compiled_unscented
+        return compiled_unscented.run_gmsppf(self, y, u, horizons, x0, rng, store_covariance)

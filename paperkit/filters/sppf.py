@@ -153,3 +153,10 @@ class SPPF(SRUKFBank):
         return replace(st, x=x_new, S=S_new, logw=logw, w=w, est=est, P=P, resets=resets,
                        inner=None, x_prev=None, u=None, m=m)
 
+    def compiled_unavailable(self):
+        from . import compiled_unscented
+        return compiled_unscented.sppf_unavailable(self)
+
+    def _run_compiled(self, y, u, horizons, x0, rng, store_covariance):
+        from . import compiled_unscented
+        return compiled_unscented.run_sppf(self, y, u, horizons, x0, rng, store_covariance)
