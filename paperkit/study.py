@@ -279,14 +279,30 @@ def time_config(s: Settings, name: str, gate: bool, horizon: int, repeats: int |
     return time_configs(s, [(name, gate)], repeats)[(name, gate)][f"tc_{horizon}"]
 
 
+def _timing_kernel(flt):
+    """The filter to time: on its kernel also where that kernel is only kept out of the results
+    because it cannot be compared with the NumPy filter to 1e-10 (the GMSPPF, whose EM refits decide
+    collapsed components at rounding level): it computes the same algorithm, so its time is the
+    algorithm's cost, while its numbers never enter a table."""
+    from .filters import compiled, compiled_unscented
+    if (flt.backend == "numpy" and compiled.AVAILABLE and os.environ.get("PAPERKIT_BACKEND", "auto") != "numpy"
+            and flt.compiled_unavailable() == compiled_unscented.GMSPPF_NOT_COMPARABLE):
+        flt.backend = "numba"
+    return flt
+
+
 def time_configs(s: Settings, configs, repeats: int | None = None, progress=None) -> dict:
     """Tc of every configuration and horizon: ``{(name, gate): {"tc_h": seconds (repeats,)}}``.
 
     One run over the study's first trajectory, as the paper defines Tc, on one backend for every
-    configuration: compiled when every filter has a kernel, else NumPy (a ratio of a compiled to a
-    NumPy run would measure the interpreter, not the algorithms). Each (configuration, horizon) runs once untimed
+    configuration: compiled when every filter has a kernel (the GMSPPF's included, see
+    :func:`_timing_kernel`), else NumPy (a ratio of a compiled to a NumPy run would measure the
+    interpreter, not the algorithms). Each (configuration, horizon) runs once untimed
     (compilation, caches), then the repeats are interleaved — every configuration once per round —
-    so that a change of the machine's load during the measurement falls on all of them alike.
+    so that a change of the machine's load during the measurement falls on all of them alike. The
+    time is the process's CPU time (the runs are single-threaded): on an idle machine it equals the
+    wall time, and on a shared one it leaves out the time the process waited for a core, which
+    otherwise adds a scheduler quantum (about 10 ms, 25× an EKF run) to some repeats.
     """
     repeats = max(1, int(s.timing_repeats if repeats is None else repeats))
     model, y, u, _, _ = stacked_data(dataclasses.replace(s, runs=1, trajectories=(s.trajectories[0],)))
@@ -295,15 +311,15 @@ def time_configs(s: Settings, configs, repeats: int | None = None, progress=None
         return make_filter(c[0], model, gate=c[1], gate_probability=s.gate_probability if c[1] else None,
                            backend=backend, **filter_options(c[0], s))
 
-    flts = {c: build(c) for c in configs}
+    flts = {c: _timing_kernel(build(c)) for c in configs}
     if len({f.backend for f in flts.values()}) > 1:      # Tc/Tc_min compares like with like
         flts = {c: build(c, "numpy") for c in configs}
 
     def once(c, h, rep):
         rng = BatchRNG([spawn_streams(s.seed, FILTER_STREAM, filter_class(c[0]).stream, 99, rep)])
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         flts[c].run(y, u, horizons=(h,), rng=rng, store_covariance=False)
-        return time.perf_counter() - t0
+        return time.process_time() - t0
 
     out = {c: {f"tc_{h}": np.empty(repeats) for h in s.horizons} for c in configs}
     for c in configs:
