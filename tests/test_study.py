@@ -8,6 +8,7 @@ import pytest
 
 import paperkit as pk
 from paperkit import study as st
+from paperkit.filters import compiled
 
 FAST = ("ekf", "dd1")
 _REAL_RUN_CELL = st.run_cell
@@ -192,3 +193,19 @@ def test_code_hash_leaves_out_the_presentation():
     assert not [f for f in files if f.startswith("presentation/") or f in ("claims.py", "paper.py")]
     from paperkit.presentation import tables
     assert tables.__file__.endswith("paperkit/presentation/tables.py")
+
+
+@pytest.mark.skipif(not compiled.AVAILABLE, reason="numba is not installed")
+def test_tc_times_every_configuration_on_one_backend_the_gmsppf_kernel_included(monkeypatch):
+    """Tc/Tc_min compares like with like: with numba every configuration, the GMSPPF included (its kernel is
+    kept out of the results but is the same algorithm), is timed compiled; with PAPERKIT_BACKEND=numpy all on
+    NumPy. Would catch the GMSPPF falling back to NumPy alone (a ratio measuring the interpreter) or the timing
+    mixing backends."""
+    s = st.settings_for("smoke", filters=("ekf", "gmsppf"))
+    cf = [("ekf", True), ("gmsppf", False)]
+    out = st.time_configs(s, cf, repeats=1)
+    assert {str(out[c]["backend"]) for c in cf} == {"numba"}
+    assert all(np.all(out[c][f"tc_{h}"] > 0) for c in cf for h in s.horizons)
+    monkeypatch.setenv("PAPERKIT_BACKEND", "numpy")
+    out = st.time_configs(s, cf, repeats=1)
+    assert {str(out[c]["backend"]) for c in cf} == {"numpy"}
