@@ -24,7 +24,7 @@ from typing import Any, Iterable, Sequence
 from .texmath import MATH_RE
 
 __all__ = ["root", "figures_dir", "tables_dir", "profile", "provenance", "params_hash", "notebook_durations",
-           "notebook_names", "study_sources", "style", "save_figure", "write_table", "markdown_table", "cell_text",
+           "notebook_names", "study_sources", "study_fingerprint", "fingerprint_slice", "style", "save_figure", "write_table", "markdown_table", "cell_text",
            "table_columns", "column_formatter", "table_cells", "INLINE_DPI"]
 
 PROFILES = ("smoke", "paper")
@@ -197,6 +197,42 @@ def study_sources(settings, since: float | None = None, cache: Path | None = Non
     except ValueError:
         shown = str(cache)
     return {"code_hash": st.code_hash(), "cache": f"{shown}/{settings.profile}", "cells": cells, "timing": timing}
+
+
+def study_fingerprint(results, run: int = 0) -> list[dict]:
+    """One row per configuration of ``results``: the study's own per-run RMSEs (position and heading,
+    every horizon) of run ``run`` of its first trajectory, read from the cells. A slice that
+    :func:`fingerprint_slice` recomputes alone in well under a second per configuration, so a test can
+    check every committed cell against the code without rerunning the study."""
+    s = results.settings
+    trajectory = s.trajectories[0]
+    if not 0 <= run < s.runs:
+        raise ValueError(f"run={run!r}: expected 0 <= run < {s.runs} (the study's runs per trajectory)")
+    rows = []
+    for name, gate in s.configs():
+        if (name, gate) not in results.cells:
+            continue
+        row = {"configuration": f"{name}{' +IF' if gate else ''}", "filter": name, "gate": gate,
+               "trajectory": trajectory, "run": run}
+        for h in s.horizons:
+            for what in ("pos", "head"):
+                row[f"{what}_{h}"] = float(results.rmse_by_trajectory(name, gate, h, what)[0, run])
+        rows.append(row)
+    return rows
+
+
+def fingerprint_slice(settings, name: str, gate: bool, trajectory: int, run: int = 0) -> dict:
+    """Recompute one row of :func:`study_fingerprint`: configuration (``name``, ``gate``) on
+    ``trajectory`` alone with runs 0..``run``, as the study computes it (every run has its own
+    measurement and filter streams, so the run's numbers do not depend on the rest of the batch).
+    Returns ``{"pos_h": …, "head_h": …}`` for every horizon of ``settings``."""
+    import dataclasses
+
+    from .. import study as st
+    if trajectory not in settings.trajectories:
+        raise ValueError(f"trajectory={trajectory!r}: expected one of the study's {list(settings.trajectories)}")
+    cell = st.run_cell(dataclasses.replace(settings, trajectories=(trajectory,), runs=run + 1), name, gate)
+    return {f"{what}_{h}": float(cell[f"{what}_{h}"][run]) for h in settings.horizons for what in ("pos", "head")}
 
 
 def style() -> None:
