@@ -251,3 +251,37 @@ def test_paper_values_in_committed_tables_are_the_papers():
                 assert _float(row[f"{key}_paper"]) == pytest.approx(
                     math.nan if pc.value is None else pc.value, nan_ok=True), (h, n, key, RERUN)
                 assert row[f"{key}_paper_rank"] == (pc.rank or ""), (h, n, key, RERUN)
+
+
+def _printed_mean(text):
+    """The mean of a committed 'mean ± half-width' cell and half a unit of its last printed decimal."""
+    mean = text.split(" ± ")[0].strip()
+    return float(mean), 0.5 * 10.0 ** -len(mean.split(".")[1])
+
+
+@pytest.mark.parametrize("horizon", [1, 4, 8])
+def test_trajectory_tables_average_to_the_committed_means(horizon):
+    """Every run of every trajectory counts once in a table mean, so the mean of a configuration's six
+    per-trajectory means (trajectories_pos_h.csv) is its committed table value, to the printing's rounding."""
+    values = _committed(horizon)
+    label = {f"{paper.LABELS[n]}{' + IF' if g else ''}": (n, g) for n, g in study.CONFIGS}
+    for row in _rows(f"trajectories_pos_{horizon}"):
+        name, gate = label[row["configuration"]]
+        cells = [_printed_mean(v) for k, v in row.items() if k.startswith("trajectory ")]
+        ours = float(np.mean([m for m, _ in cells]))
+        theirs = float(values[name][f"pos{'_if' if gate else ''}_mean"])
+        assert abs(ours - theirs) <= max(r for _, r in cells) + 1e-12, (
+            f"{row['configuration']}, {horizon} frames: the per-trajectory means average to {ours:.5f}, the table "
+            f"says {theirs:.5f}: {RERUN}")
+
+
+def test_timing_table_ratios_are_the_tables():
+    """study_timing.csv's Tc/Tcmin (2 decimals) is tables 1–3's Tc/Tcmin (full precision), rounded."""
+    label = {f"{paper.LABELS[n]}{' +IF' if g else ''}": (n, g) for n, g in study.CONFIGS}
+    for row in _rows("study_timing"):
+        name, gate = label[row["configuration"]]
+        for h in (1, 4, 8):
+            shown = float(row[f"Tc/Tcmin h={h}"].split(" [")[0])
+            theirs = float(_committed(h)[name][f"tc{'_if' if gate else ''}_mean"])
+            assert abs(shown - theirs) <= 0.005 + 1e-9, (
+                f"{row['configuration']} Tc/Tcmin {h} frames: study_timing.csv {shown}, table {theirs:.4f}: {RERUN}")
