@@ -7,7 +7,8 @@ Nothing here computes a number of the study (the study's cache key leaves this f
 * :mod:`.tables` — tables 1–3 beside the paper's, and the other tables of the study;
 * :mod:`.tables_filters` — the tables of the filter notebooks (02–04);
 * :mod:`.plots`, :mod:`.plots_filters` — figures (each function returns a matplotlib figure);
-* :mod:`.report_html` — the report pages (self-contained HTML and Markdown).
+* :mod:`.report_html` — the report pages (self-contained HTML and Markdown);
+* :mod:`.findings` — the numbers the notebooks' computed sentences state (and assert).
 """
 
-__all__ = ["plots", "plots_filters", "report", "report_html", "tables", "tables_filters"]
+__all__ = ["findings", "plots", "plots_filters", "report", "report_html", "tables", "tables_filters"]

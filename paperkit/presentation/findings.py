@@ -12,7 +12,7 @@ import numpy as np
 
 from .. import metrics
 
-__all__ = ["rmse_agreement", "decoy_distances", "decoy_rejection"]
+__all__ = ["rmse_agreement", "decoy_distances", "decoy_rejection", "outlier_rate_effect"]
 
 
 def rmse_agreement(sim, results: dict, labels, horizons=(1, 4, 8)) -> dict:
@@ -55,3 +55,14 @@ def decoy_rejection(runs: dict, near: float = 0.5, horizon: int = 4) -> dict:
         share = float(res.rejected[sel].mean()) if sel.any() else float("nan")
         out[q_mode] = (share, float(metrics.rmse(res.pred[horizon], sim.x_true, horizon)[0].mean()))
     return out
+
+
+def outlier_rate_effect(sweep: dict, horizon: int, name: str = "ekf") -> list[tuple]:
+    """The variants of :func:`paperkit.study.sensitivity` that change only the outlier rate (the study's
+    reading of Q and gate quantile), sorted by the rate: ``(outlier_prob, mean position RMSE of ``name``
+    without the IF, with the IF)`` ``horizon`` frames ahead."""
+    from ..params import NoiseParams, StudyParams
+    q_mode, gate = NoiseParams().q_mode, StudyParams().if_probability
+    out = [(r.settings.noise.outlier_prob, r.summary(name, False, horizon)[0], r.summary(name, True, horizon)[0])
+           for r in sweep.values() if r.settings.noise.q_mode == q_mode and r.settings.gate_probability == gate]
+    return sorted(out)
