@@ -30,7 +30,7 @@ from .filters import REGISTRY, registered
 from .params import NoiseParams
 
 __all__ = ["Reading", "READINGS", "SLOW", "settings_of", "run_atlas", "distance", "Atlas", "replicate",
-           "Replication", "fragility"]
+           "Replication", "fragility", "study_spread", "paper_spread"]
 
 #: the particle filters run only under the readings marked ``slow=True`` (the default: they cost most of a
 #: study, and the paper profile's atlas must stay within minutes on a 2-core machine)
@@ -216,6 +216,16 @@ def paper_spread(filters) -> dict:
                 v = paper.TABLES[h][n][key].value
                 if v is not None:
                     means[(n, gate, h)] = v
+    return _spread(means, filters)
+
+
+def study_spread(results, filters=None) -> dict:
+    """:func:`_spread` of a study's own mean position RMSEs over ``filters`` (default: the Gaussian ones),
+    the statistics :func:`paper_spread` gives for the paper's tables."""
+    filters = tuple(registered("gaussian") if filters is None else filters)
+    s = results.settings
+    means = {(n, g, h): results.summary(n, g, h)[0] for n, g in s.configs()
+             if n in filters and (n, g) in results.cells for h in s.horizons}
     return _spread(means, filters)
 
 
