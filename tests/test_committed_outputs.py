@@ -144,7 +144,9 @@ def test_fingerprint_covers_every_configuration():
     fp = _fingerprint()
     assert sorted(fp) == sorted(study.CONFIGS), (
         f"study_fingerprint.csv has configurations {sorted(fp)}, the study {sorted(study.CONFIGS)}: {RERUN}")
-    assert {(r["trajectory"], r["run"]) for r in fp.values()} == {(str(study.settings_for("paper").trajectories[0]), "0")}
+    where = {(r["trajectory"], r["run"]) for r in fp.values()}
+    first = str(study.settings_for("paper").trajectories[0])
+    assert where == {(first, "0")}, f"study_fingerprint.csv's rows come from (trajectory, run) {where}, not ({first}, 0): {RERUN}"
 
 
 @pytest.mark.parametrize("name,gate", study.CONFIGS, ids=[f"{n}{'+IF' if g else ''}" for n, g in study.CONFIGS])
@@ -187,7 +189,9 @@ def test_rank_agreement_follows_from_committed_values(committed):
     """rank_agreement.csv (Kendall τ, p, best filters) is what the committed means give beside the paper's."""
     for ours, theirs in zip(tables.rank_agreement(committed), _rows("rank_agreement"), strict=True):
         assert (ours["filters"], ours["our best"], ours["paper best"]) == (
-            int(theirs["filters"]), theirs["our best"], theirs["paper best"]), (ours, theirs, RERUN)
+            int(theirs["filters"]), theirs["our best"], theirs["paper best"]), (
+            f"rank agreement {theirs['horizon']} {theirs['column']}: committed {theirs}, the committed means give "
+            f"{ours}: {RERUN}")
         for k in ("tau", "p"):
             assert _float(theirs[k]) == pytest.approx(ours[k], rel=1e-9, nan_ok=True), (
                 f"rank agreement {theirs['horizon']} {theirs['column']} {k}: committed {theirs[k]}, the committed "
@@ -227,9 +231,11 @@ def test_table_claims_follow_from_committed_values(committed, check):
     for k in ("verdict", "we find", "reason"):
         assert ours[k] == theirs[k], f"claim {check.__name__} {k}: committed {theirs[k]!r}, from the tables {ours[k]!r}: {RERUN}"
     nums = json.loads(theirs["numbers"])
-    assert nums.keys() == ours["numbers"].keys()
+    assert nums.keys() == ours["numbers"].keys(), (
+        f"claim {check.__name__}: committed numbers {sorted(nums)}, from the tables {sorted(ours['numbers'])}: {RERUN}")
     for k, v in ours["numbers"].items():
-        assert nums[k] == (pytest.approx(v, rel=1e-12) if isinstance(v, float) else v), (check.__name__, k, RERUN)
+        assert nums[k] == (pytest.approx(v, rel=1e-12) if isinstance(v, float) else v), (
+            f"claim {check.__name__} number {k}: committed {nums[k]!r}, from the tables {v!r}: {RERUN}")
 
 
 def test_claims_cover_the_paper_and_use_known_verdicts():
@@ -249,8 +255,12 @@ def test_paper_values_in_committed_tables_are_the_papers():
             for key, _, _ in tables.COLUMNS:
                 pc = paper.TABLES[h][n][key]
                 assert _float(row[f"{key}_paper"]) == pytest.approx(
-                    math.nan if pc.value is None else pc.value, nan_ok=True), (h, n, key, RERUN)
-                assert row[f"{key}_paper_rank"] == (pc.rank or ""), (h, n, key, RERUN)
+                    math.nan if pc.value is None else pc.value, nan_ok=True), (
+                    f"table {NUM[h]} {n} {key}: committed paper value {row[f'{key}_paper']}, paperkit.paper has "
+                    f"{pc.value}: {RERUN}")
+                assert row[f"{key}_paper_rank"] == (pc.rank or ""), (
+                    f"table {NUM[h]} {n} {key}: committed paper rank {row[f'{key}_paper_rank']!r}, paperkit.paper "
+                    f"has {pc.rank!r}: {RERUN}")
 
 
 def _printed_mean(text):
