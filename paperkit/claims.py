@@ -9,9 +9,19 @@ Each claim of :data:`paperkit.paper.TEXT_CLAIMS` has a check here that reads a
 * ``not testable`` — a filter, a horizon, the timings or the predictions it needs are missing.
 
 The thresholds are stated in each check's docstring and in the reason it returns. Comparisons of
-RMSE use our means over all trajectories × runs (the paper's statistic); where a difference is
-smaller than the 95% intervals, the reason says so. "Best of all configurations" means of the
-configurations present in the study; the reason says how many that is when fewer than 19.
+RMSE use our means over all trajectories × runs (the paper's statistic) with their 95% intervals:
+
+* **ties are ties** — two configurations differ only when their 95% intervals do not overlap
+  (:func:`differs`); the lowest configuration and every one whose interval overlaps it are *tied*
+  for best (:func:`best_group`), and then no single one is named best;
+* **effects must be of the paper's size** — "A is worse than B" holds for a pair only when the
+  difference is significant *and* our ratio A/B reaches at least :data:`EFFECT_SHARE` of the
+  paper's ratio on the log scale (our ratio ≥ paper ratio ** EFFECT_SHARE) and at least
+  :data:`MIN_EFFECT_RATIO` (:func:`effect_holds`);
+* timing differences inside the Tc intervals are *not testable at this resolution*.
+
+"Best of all configurations" means of the configurations present in the study; the reason says how
+many that is when fewer than 19.
 """
 
 from __future__ import annotations
@@ -27,7 +37,8 @@ from .filters import REGISTRY
 from .metrics import mean_ci
 
 __all__ = ["VERDICTS", "CHECKS", "evaluate", "roughness", "smoothness_predictions", "GAUSSIAN_FILTERS",
-           "REAL_TIME_MS"]
+           "REAL_TIME_MS", "EFFECT_SHARE", "MIN_EFFECT_RATIO", "ROUGH_REPRODUCED", "ROUGH_PARTLY", "differs",
+           "best_group", "effect_holds", "PF_RATIO_REPRODUCED", "PF_RATIO_PARTLY"]
 
 VERDICTS = ("reproduced", "partly", "not reproduced", "not testable")
 GAUSSIAN_FILTERS = tuple(n for n in paper.FILTER_ORDER if REGISTRY[n].family == "gaussian")
@@ -35,6 +46,51 @@ REAL_TIME_MS = 1000.0 / 30.0          # the frame period, 33.3 ms
 ALL_CONFIGS = sum(1 + REGISTRY[n].paper_gate for n in paper.FILTER_ORDER)   # 19
 L = paper.LABELS
 _V, _T = paper.value, paper.text_value        # the published numbers: tables, text (paper.py)
+
+#: an effect counts when our ratio reaches the paper's ratio to this power (on the log scale, this share
+#: of the paper's effect): with the paper's 4× gap, ours must be at least 2×
+EFFECT_SHARE = 0.5
+#: and in any case at least this ratio (a 10% difference), however small the paper's effect
+MIN_EFFECT_RATIO = 1.1
+#: the PF's predictions are "not smooth" when their roughness is this many times the comparison's
+ROUGH_REPRODUCED, ROUGH_PARTLY = 2.0, 1.2
+#: our Tc(PF)/Tc(EKF + IF) agrees with the paper's within this factor (reproduced), or this (partly)
+PF_RATIO_REPRODUCED, PF_RATIO_PARTLY = 2.0, 4.0
+
+
+def differs(a: tuple, b: tuple) -> bool:
+    """Two (mean, 95% CI half-width) differ when their intervals do not overlap (a NaN width counts as 0)."""
+    (ma, ca), (mb, cb) = a, b
+    ca, cb = (c if np.isfinite(c) else 0.0 for c in (ca, cb))
+    return ma + ca < mb - cb or mb + cb < ma - ca
+
+
+def best_group(summaries: dict) -> tuple:
+    """(the key of the lowest finite mean, the keys tied with it): every key whose interval overlaps the
+    lowest's, the lowest first, then by mean. ``summaries``: {key: (mean, CI half-width)}."""
+    fin = {k: v for k, v in summaries.items() if np.isfinite(v[0])}
+    k0 = min(fin, key=lambda k: fin[k][0])
+    tied = sorted((k for k in fin if not differs(fin[k], fin[k0])), key=lambda k: (k != k0, fin[k][0]))
+    return k0, tied
+
+
+def effect_holds(ours_hi: tuple, ours_lo: tuple, paper_ratio: float) -> tuple[bool, bool, float]:
+    """Is the first (mean, CI) significantly above the second, with an effect of the paper's order?
+    Returns (significant, large enough, our ratio); large enough: ratio ≥ max(MIN_EFFECT_RATIO,
+    paper_ratio ** EFFECT_SHARE)."""
+    r = ours_hi[0] / ours_lo[0]
+    need = max(MIN_EFFECT_RATIO, paper_ratio ** EFFECT_SHARE if paper_ratio > 1 else MIN_EFFECT_RATIO)
+    sig = differs(ours_hi, ours_lo) and ours_hi[0] > ours_lo[0]
+    return sig, r >= need, r
+
+
+def _group_text(results, tied, h, what="pos", unit="m") -> str:
+    """'best UKF + IF 0.0068 m' or 'tied for best: 7 configurations (EKF + IF, …) at 0.0068 m'."""
+    m = results.summary(*tied[0], h, what)[0]
+    if len(tied) == 1:
+        return f"best {_cfg(*tied[0])} {m:.4f} {unit}"
+    names = ", ".join(_cfg(*k) for k in tied[:4]) + (", …" if len(tied) > 4 else "")
+    return f"tied for best: {len(tied)} configurations ({names}) within their 95% intervals of {m:.4f} {unit}"
 
 
 def _printed(v: float, places: int) -> str:
@@ -99,48 +155,60 @@ def _tc(results, name, gate, h) -> float:
 
 # ---- the checks -------------------------------------------------------------------------------
 def pf_best_1_4(results, predictions=None) -> dict:
-    """Reproduced if our PF has the lowest mean position RMSE of all configurations at 1 and at 4
-    frames, partly if at one of them, else not reproduced."""
+    """At 1 and at 4 frames: is our PF the lowest position RMSE of all configurations, significantly
+    (its 95% interval below every other's)? A horizon where the PF is tied with the lowest (the
+    intervals overlap) counts as half. Reproduced if the PF is significantly lowest at both, partly if
+    it is lowest or tied at one at least, else not reproduced."""
     says = f"PF lowest position RMSE: {_V(1, 'pf', 'pos'):.4f} m (1 frame), {_V(4, 'pf', 'pos'):.4f} m (4 frames)"
     why = _need(results, [("pf", False)], (1, 4))
     if why:
         return _untestable(why, says)
-    nums, wins, parts = {}, [], []
+    nums, wins, ties, parts = {}, 0, 0, []
     for h in (1, 4):
-        k, means = _best(results, h)
+        _, means = _best(results, h)
+        k0, tied = best_group({k: _pos(results, *k, h) for k in means})
         pf = means.get(("pf", False), math.nan)
         second = min((v for kk, v in means.items() if kk != ("pf", False)), default=math.nan)
-        nums[f"pf_{h}"], nums[f"best_other_{h}"] = pf, second
-        wins.append(k == ("pf", False))
-        parts.append(f"{h} frame{'s' if h > 1 else ''}: PF {pf:.4f} m, best {_cfg(*k)} {means[k]:.4f} m")
-    n = sum(wins)
-    verdict = "reproduced" if n == 2 else "partly" if n == 1 else "not reproduced"
+        nums[f"pf_{h}"], nums[f"best_other_{h}"], nums[f"tied_{h}"] = pf, second, len(tied)
+        win = tied == [("pf", False)]
+        tie = not win and ("pf", False) in tied
+        wins, ties = wins + win, ties + tie
+        state = "significantly lowest" if win else "tied for best" if tie else "not lowest"
+        parts.append(f"{h} frame{'s' if h > 1 else ''}: PF {pf:.4f} m ({state}); {_group_text(results, tied, h)}")
+    verdict = "reproduced" if wins == 2 else "partly" if wins + ties else "not reproduced"
     return _out(verdict, "; ".join(parts),
-                f"the PF is the lowest at {n} of the 2 horizons{_subset_note(results)}.", nums, says)
+                f"the PF is significantly the lowest at {wins} of the 2 horizons and tied for best at {ties} "
+                f"(ties: 95% intervals overlap){_subset_note(results)}.", nums, says)
 
 
 def sppf_if_best_8(results, predictions=None) -> dict:
-    """Reproduced if SPPF + IF has the lowest mean position RMSE of all configurations at 8 frames;
-    partly if it beats the PF but another configuration is lower; else not reproduced."""
+    """Reproduced if SPPF + IF has significantly the lowest mean position RMSE of all configurations at
+    8 frames; partly if it is tied for best or significantly below the PF; else not reproduced."""
     says = f"8 frames: SPPF + IF {_V(8, 'sppf', 'pos_if'):.4f} m < PF {_V(8, 'pf', 'pos'):.4f} m"
     why = _need(results, [("sppf", True), ("pf", False)], (8,))
     if why:
         return _untestable(why, says)
-    k, means = _best(results, 8)
-    s, p = means.get(("sppf", True), math.nan), means.get(("pf", False), math.nan)
-    nums = {"sppf_if_8": s, "pf_8": p, "best": _cfg(*k), "best_8": means[k]}
-    find = f"SPPF + IF {s:.4f} m, PF {p:.4f} m, best {_cfg(*k)} {means[k]:.4f} m"
-    if k == ("sppf", True):
-        return _out("reproduced", find, f"SPPF + IF is the lowest at 8 frames{_subset_note(results)}.", nums, says)
-    if s < p:
-        return _out("partly", find, f"SPPF + IF beats the PF, but {_cfg(*k)} is lower still.", nums, says)
-    return _out("not reproduced", find, "SPPF + IF is not better than the PF at 8 frames.", nums, says)
+    _, means = _best(results, 8)
+    k, tied = best_group({kk: _pos(results, *kk, 8) for kk in means})
+    s_, p_ = _pos(results, "sppf", True, 8), _pos(results, "pf", False, 8)
+    s, p = s_[0], p_[0]
+    nums = {"sppf_if_8": s, "pf_8": p, "best": _cfg(*k), "best_8": means[k], "tied": [_cfg(*t) for t in tied]}
+    find = f"SPPF + IF {s:.4f} m, PF {p:.4f} m; {_group_text(results, tied, 8)}"
+    if tied == [("sppf", True)]:
+        return _out("reproduced", find, f"SPPF + IF is significantly the lowest at 8 frames{_subset_note(results)}.",
+                    nums, says)
+    if ("sppf", True) in tied:
+        return _out("partly", find, "SPPF + IF is tied for best (95% intervals overlap).", nums, says)
+    if differs(s_, p_) and s < p:
+        return _out("partly", find, "SPPF + IF is significantly below the PF, but not the lowest.", nums, says)
+    return _out("not reproduced", find, "SPPF + IF is not significantly better than the PF at 8 frames.", nums, says)
 
 
 def ekf_if_tradeoff(results, predictions=None) -> dict:
     """Per horizon two conditions: EKF + IF within the three lowest position RMSE of the w/IF column
-    (paper: 2nd/2nd/3rd) and the fastest of the w/IF column (Tc). Reproduced if all hold, partly if
-    some, else not reproduced."""
+    (paper: 2nd/2nd/3rd; ranks with ties by the 95% intervals, :func:`paperkit.presentation.tables.ranks`)
+    and the fastest of the w/IF column (no configuration's Tc interval wholly below its own). Reproduced
+    if all hold, partly if some, else not reproduced."""
     rk = "/".join(paper.TABLES[h]["ekf"]["pos_if"].rank for h in (1, 4, 8))
     says = f"EKF + IF position rank {rk} at 1/4/8 frames, Tc/Tcmin = {_V(1, 'ekf', 'tc_if'):g} (fastest)"
     hs = [h for h in (1, 4, 8) if h in results.settings.horizons]
@@ -151,16 +219,24 @@ def ekf_if_tradeoff(results, predictions=None) -> dict:
     nums, parts, ok = {}, [], 0
     gated = [k for k in results.cells if k[1]]
     for h in hs:
-        rk = ranks({k: _pos(results, *k, h)[0] for k in gated}, 4)[("ekf", True)] or ">c"
-        fastest = min((k for k in gated if k in results.timings), key=lambda k: _tc(results, *k, h))
+        summ = {k: _pos(results, *k, h) for k in gated}
+        rk = ranks({k: v[0] for k, v in summ.items()}, 4, cis={k: v[1] for k, v in summ.items()})[("ekf", True)] or ">c"
+        tied_at = sum(1 for k in gated if k != ("ekf", True) and not differs(summ[k], summ[("ekf", True)]))
+        timed = {k: results.tc_interval(*k, h) for k in gated if k in results.timings}
+        tcs = {k: (m, (hi - lo) / 2) for k, (m, lo, hi) in timed.items()}
+        fastest, fast_tied = best_group(tcs)
+        is_fast = ("ekf", True) in fast_tied
         nums[f"pos_rank_{h}"], nums[f"fastest_{h}"] = rk, _cfg(*fastest)
-        ok += (rk in "abc") + (fastest == ("ekf", True))
-        parts.append(f"{h}: rank {rk}, fastest {_cfg(*fastest)}")
+        nums[f"pos_tied_{h}"], nums[f"fastest_tied_{h}"] = tied_at, [_cfg(*k) for k in fast_tied]
+        ok += (rk in "abc") + is_fast
+        parts.append(f"{h}: rank {rk}" + (f" (tied with {tied_at} others)" if tied_at else "")
+                     + (f", fastest {_cfg(*fastest)}" if len(fast_tied) == 1
+                        else f", fastest tied: {', '.join(_cfg(*k) for k in fast_tied)}"))
     total = 2 * len(hs)
     verdict = "reproduced" if ok == total else "partly" if ok else "not reproduced"
     return _out(verdict, "; ".join(parts),
-                f"{ok} of {total} conditions hold (top-3 position RMSE among the w/IF configurations, "
-                f"fastest w/IF){_subset_note(results)}.", nums, says)
+                f"{ok} of {total} conditions hold (top-3 position RMSE among the w/IF configurations, ties by the "
+                f"95% intervals; fastest w/IF, ties by the Tc intervals){_subset_note(results)}.", nums, says)
 
 
 def _paired(results, name, h):
@@ -202,21 +278,51 @@ def if_improves_gaussian(results, predictions=None) -> dict:
 
 
 def pf_5x_ekf_if(results, predictions=None) -> dict:
-    """Our Tc(PF) / Tc(EKF + IF) at 1 frame against the paper's (table 1's Tc/Tcmin of the PF):
-    reproduced within a factor 2, partly within a factor 4, else not reproduced."""
-    ref = _V(1, "pf", "tc")
-    says = (f"Tc(PF)/Tc(EKF + IF) ≈ {_T('pf_over_ekf_if_per_period'):g} (table 1: {ref:.3f}; tables 2, 3: "
-            f"{_V(4, 'pf', 'tc'):.1f}, {_V(8, 'pf', 'tc'):.1f})")
+    """Tc(PF) / Tc(EKF + IF) at 1 frame, single run (the paper's Tc: one run over a whole trajectory,
+    the study's timings) with its 95% interval, against the text's "about 5 times"
+    (``pf_over_ekf_if_per_period``): reproduced within a factor PF_RATIO_REPRODUCED, partly within
+    PF_RATIO_PARTLY, else not reproduced; not testable at this resolution when the interval spans both
+    sides of a boundary. Beside it: the batched ratio (µs per run-step of the study's cells, R runs at
+    once), which the paper's claim is not about, and the columns the paper's tables mix: table 1's
+    4.901 is the PF against the EKF *without* the IF (the wo/IF column's Tc_min)."""
+    from .study import tc_ratio_ci
+    text = _T("pf_over_ekf_if_per_period")
+    table = _V(1, "pf", "tc")
+    says = (f"Tc(PF)/Tc(EKF + IF) ≈ {text:g} (text, §6); table 1's {table:.3f} is Tc(PF)/Tc(EKF) without the IF "
+            f"(tables 2, 3: {_V(4, 'pf', 'tc'):.1f}, {_V(8, 'pf', 'tc'):.1f})")
     why = _need(results, [("pf", False), ("ekf", True)], (1,), timing=True)
     if why:
         return _untestable(why, says)
-    nums = {f"ratio_{h}": _tc(results, "pf", False, h) / _tc(results, "ekf", True, h) for h in results.settings.horizons}
-    r = nums["ratio_1"]
-    f = max(r / ref, ref / r)
-    verdict = "reproduced" if f <= 2 else "partly" if f <= 4 else "not reproduced"
-    return _out(verdict, ", ".join(f"{k.split('_')[1]} frame(s): {v:.1f}×" for k, v in nums.items()),
-                f"at 1 frame our ratio is {r:.1f}, a factor {f:.1f} from the paper's {ref:.1f} "
-                "(reproduced within 2, partly within 4).", nums, says)
+    nums = {}
+    for h in results.settings.horizons:
+        r, lo, hi = tc_ratio_ci(results.tc_samples("pf", False, h), results.tc_samples("ekf", True, h))
+        nums[f"ratio_{h}"], nums[f"ratio_ci_{h}"] = r, (lo, hi)
+    if ("ekf", False) in results.timings:
+        nums["ratio_noif_1"] = _tc(results, "pf", False, 1) / _tc(results, "ekf", False, 1)
+    cells = results.cells
+    if all("elapsed" in cells[k] and "runs_total" in cells[k] for k in (("pf", False), ("ekf", True))):
+        nums["batched_ratio"] = (results.batched_us_per_run_step("pf", False)
+                                 / results.batched_us_per_run_step("ekf", True))
+    r, (lo, hi) = nums["ratio_1"], nums["ratio_ci_1"]
+    f = max(r / text, text / r)
+
+    def band(x):
+        g = max(x / text, text / x)
+        return 0 if g <= PF_RATIO_REPRODUCED else 1 if g <= PF_RATIO_PARTLY else 2
+    find = ("single run (the paper's Tc): " + ", ".join(
+        f"{h} frame(s) {nums[f'ratio_{h}']:.1f}×" for h in results.settings.horizons)
+        + (f" [1 frame: {lo:.1f}, {hi:.1f}]" if np.isfinite(lo) else "")
+        + (f"; against the EKF without the IF (table 1's columns) {nums['ratio_noif_1']:.1f}×" if "ratio_noif_1" in nums else "")
+        + (f"; batched (µs per run-step, the study's cells) {nums['batched_ratio']:.1f}×" if "batched_ratio" in nums else ""))
+    if np.isfinite(lo) and np.isfinite(hi) and band(lo) != band(hi):
+        return _out("not testable", find, f"not testable at this resolution: the 95% interval [{lo:.1f}, {hi:.1f}] of "
+                    f"the single-run ratio spans the boundary of a verdict (factor {PF_RATIO_REPRODUCED:g}/"
+                    f"{PF_RATIO_PARTLY:g} from {text:g}).", nums, says)
+    verdict = ("reproduced", "partly", "not reproduced")[band(r)]
+    return _out(verdict, find,
+                f"the claim is about the single-run Tc; at 1 frame our ratio is {r:.1f}, a factor {f:.1f} from the "
+                f"text's {text:g} (reproduced within {PF_RATIO_REPRODUCED:g}, partly within {PF_RATIO_PARTLY:g}).",
+                nums, says)
 
 
 def sppf_gmsppf_costliest(results, predictions=None) -> dict:
@@ -301,15 +407,16 @@ def roughness(pred: np.ndarray) -> float:
 
 
 def smoothness_predictions(settings, trajectory: int = 2, runs: int | None = None, horizon: int = 4) -> dict:
-    """4-frame predictions of the PF and the EKF + IF on one trajectory (the paper's figure PF_4fr),
-    with the study's measurements, particle counts and filter streams: {(name, gate): pred, 'truth': x}."""
+    """4-frame predictions of the PF and the EKF with and without the IF on one trajectory (the paper's
+    figures PF_4fr, EKF_wIF, EKF_woIF), with the study's measurements, particle counts and filter
+    streams: {(name, gate): pred, 'truth': x}."""
     import dataclasses
     from . import study
     from .filters import make_filter
     s = dataclasses.replace(settings, trajectories=(trajectory,), runs=runs or min(settings.runs, 5))
     model, y, u, x_true, _ = study.stacked_data(s)
     out = {"truth": x_true}
-    for name, gate in (("pf", False), ("ekf", True)):
+    for name, gate in (("pf", False), ("ekf", True), ("ekf", False)):
         flt = make_filter(name, model, gate=gate, gate_probability=s.gate_probability if gate else None,
                           **study.filter_options(name, s))
         out[(name, gate)] = flt.run(y, u, horizons=(horizon,), rng=study.filter_rng(s, name)).pred[horizon]
@@ -317,28 +424,47 @@ def smoothness_predictions(settings, trajectory: int = 2, runs: int | None = Non
 
 
 def pf_not_smooth(results, predictions=None) -> dict:
-    """Roughness (:func:`roughness`) of the PF's 4-frame predictions over that of the EKF + IF:
-    reproduced if ≥ 2, partly if ≥ 1.2 (clearly rougher), else not reproduced. Needs ``predictions``
-    (:func:`smoothness_predictions`)."""
-    says = "the PF's 4-frame prediction is not smooth, unlike the EKF + IF's (figures PF_4fr, EKF_wIF)"
+    """Roughness (:func:`roughness`) of the PF's 4-frame predictions over that of the EKF + IF (figure
+    EKF_wIF) and, where given, of the EKF without the IF (figure EKF_woIF, the paper's text compares
+    PF_4fr with it); the true trajectory's roughness is reported beside them. Reproduced if the PF is
+    at least ROUGH_REPRODUCED times as rough as every comparison given, partly if at least ROUGH_PARTLY
+    times as rough as one of them, else not reproduced. Needs ``predictions`` (:func:`smoothness_predictions`)."""
+    says = ("the PF's 4-frame prediction is not smooth (figure PF_4fr against EKF_woIF in the text; EKF_wIF "
+            "is the smooth one)")
     if predictions is None or ("pf", False) not in predictions or ("ekf", True) not in predictions:
         return _untestable("needs the PF's and the EKF + IF's predicted trajectories "
                            "(claims.smoothness_predictions), not given here", says)
-    rp, re = roughness(predictions[("pf", False)]), roughness(predictions[("ekf", True)])
-    nums = {"roughness_pf": rp, "roughness_ekf_if": re, "ratio": rp / re}
+    rp = roughness(predictions[("pf", False)])
+    nums = {"roughness_pf": rp, "roughness_ekf_if": roughness(predictions[("ekf", True)])}
+    if ("ekf", False) in predictions:
+        nums["roughness_ekf_noif"] = roughness(predictions[("ekf", False)])
     if "truth" in predictions:
         nums["roughness_truth"] = roughness(predictions["truth"])
-    ratio = rp / re
-    verdict = "reproduced" if ratio >= 2 else "partly" if ratio >= 1.2 else "not reproduced"
-    return _out(verdict, f"mean squared second difference: PF {rp:.3g} m², EKF + IF {re:.3g} m²"
-                + (f", reference {nums['roughness_truth']:.3g} m²" if "truth" in nums else ""),
-                f"the PF's predictions are {ratio:.2f}× as rough as the EKF + IF's (reproduced from 2×, partly from 1.2×).", nums, says)
+    ratios = {"EKF + IF": rp / nums["roughness_ekf_if"]}
+    if "roughness_ekf_noif" in nums:
+        ratios["EKF"] = rp / nums["roughness_ekf_noif"]
+    nums["ratio"] = ratios["EKF + IF"]
+    if "EKF" in ratios:
+        nums["ratio_noif"] = ratios["EKF"]
+    verdict = ("reproduced" if min(ratios.values()) >= ROUGH_REPRODUCED
+               else "partly" if max(ratios.values()) >= ROUGH_PARTLY else "not reproduced")
+    find = (f"mean squared second difference of the 4-frame predictions: PF {rp:.3g} m², EKF + IF "
+            f"{nums['roughness_ekf_if']:.3g} m²" + (f", EKF {nums['roughness_ekf_noif']:.3g} m²" if "roughness_ekf_noif" in nums else "")
+            + (f"; the true trajectory {nums['roughness_truth']:.3g} m²" if "roughness_truth" in nums else ""))
+    reason = ("the PF's predictions are " + ", ".join(f"{v:.2f}× as rough as the {k}'s" for k, v in ratios.items())
+              + (f"; every prediction is {min(nums['roughness_ekf_if'], rp) / nums['roughness_truth']:.0f}× or more "
+                 "as rough as the truth (the measurement noise passes into all of them)" if nums.get("roughness_truth") else "")
+              + f" (reproduced from {ROUGH_REPRODUCED:g}× against every comparison, partly from {ROUGH_PARTLY:g}× "
+              "against one).")
+    return _out(verdict, find, reason, nums, says)
 
 
 def sppf_gmsppf_heading(results, predictions=None) -> dict:
     """At 4 and 8 frames, with the IF, each of GMSPPF and SPPF against each of CDKF, SR-UKF, SR-CDKF
-    (12 pairs): reproduced if the heading RMSE is higher in every pair, partly if in at least half,
-    else not reproduced. The same count without the IF is reported beside it."""
+    (12 pairs). A pair holds when our heading RMSE of the particle filter is significantly higher
+    (95% intervals apart) *and* by an effect of the paper's order (:func:`effect_holds`: our ratio ≥
+    max(MIN_EFFECT_RATIO, the paper's ratio ** EFFECT_SHARE)). Reproduced if every pair holds, partly if
+    at least half, else not reproduced. The same count without the IF is reported beside it."""
     a, b = ("gmsppf", "sppf"), ("cdkf", "srukf", "srcdkf")
     ref = [_V(h, n, "head_if") for n in b for h in (4, 8)]
     says = ("4, 8 frames w/IF: " + ", ".join(
@@ -347,23 +473,38 @@ def sppf_gmsppf_heading(results, predictions=None) -> dict:
     hs = [h for h in (4, 8) if h in results.settings.horizons]
     if not hs:
         return _untestable("horizons 4 and 8 not in this study", says)
-    counts = {}
+    counts, ratios, small = {}, {}, {}
     for gate in (True, False):
+        col = "head_if" if gate else "head"
         pa = [n for n in a if (n, gate) in results.cells]
         pb = [n for n in b if (n, gate) in results.cells]
         pairs = [(x, y, h) for x in pa for y in pb for h in hs]
-        worse = sum(_pos(results, x, gate, h, "head")[0] > _pos(results, y, gate, h, "head")[0] for x, y, h in pairs)
-        counts[gate] = (worse, len(pairs))
+        held, sig_small = 0, 0
+        for x, y, h in pairs:
+            sig, big, r = effect_holds(_pos(results, x, gate, h, "head"), _pos(results, y, gate, h, "head"),
+                                       _V(h, x, col) / _V(h, y, col))
+            held += sig and big
+            sig_small += sig and not big
+            ratios.setdefault(gate, []).append(r)
+        counts[gate], small[gate] = (held, len(pairs)), sig_small
     w, n = counts[True]
     if n == 0:
         return _untestable("needs GMSPPF or SPPF and CDKF, SR-UKF or SR-CDKF with the IF; " +
                            _need(results, [(x, True) for x in a + b]), says)
+    pr = [_V(h, x, "head_if") / _V(h, y, "head_if") for x in a for y in b for h in hs]
     verdict = "reproduced" if w == n else "partly" if w >= n / 2 else "not reproduced"
     full = n == 2 * 3 * len(hs)
-    return _out(verdict, f"heading worse in {w} of {n} pairs w/IF, {counts[False][0]} of {counts[False][1]} wo/IF",
+    rr = ratios[True]
+    return _out(verdict, f"heading worse by an effect of the paper's order in {w} of {n} pairs w/IF "
+                f"({small[True]} more significant but small), {counts[False][0]} of {counts[False][1]} wo/IF; "
+                f"our ratios {min(rr):.3f}–{max(rr):.3f}× against the paper's {min(pr):.1f}–{max(pr):.1f}×",
                 f"counted (particle filter, Gaussian filter, horizon) pairs with the IF"
-                + ("" if full else " among the filters present") + ".",
-                {"worse_if": w, "pairs_if": n, "worse_noif": counts[False][0], "pairs_noif": counts[False][1]}, says)
+                + ("" if full else " among the filters present")
+                + f"; a pair holds when the intervals are apart and our ratio reaches max({MIN_EFFECT_RATIO:g}, the "
+                f"paper's ratio^{EFFECT_SHARE:g}).",
+                {"worse_if": w, "pairs_if": n, "worse_noif": counts[False][0], "pairs_noif": counts[False][1],
+                 "significant_small_if": small[True], "ratio_min_if": min(rr), "ratio_max_if": max(rr),
+                 "paper_ratio_min": min(pr), "paper_ratio_max": max(pr)}, says)
 
 
 def ekf_realtime(results, predictions=None) -> dict:

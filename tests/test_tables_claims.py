@@ -45,7 +45,7 @@ def good_pos(n, g, h):
     if n == "ekf":
         return (0.025 if h < 8 else 0.035) if g else 0.1
     if n == "gmsppf":
-        return 0.03 if g else 0.2
+        return 0.033 if g else 0.2          # apart from SPPF + IF's 0.03 at 8 frames: no tie for best
     return (0.04 + 0.001 * GAUSS.index(n)) if g else 0.1 + 0.001 * GAUSS.index(n)
 
 
@@ -265,3 +265,85 @@ def test_if_overhead_inside_the_timing_noise_is_not_testable():
     assert noisy["verdict"] == "not testable" and "resolution" in noisy["reason"]
     tight = claims.if_overhead_ekf(results(0.001, 0.06))
     assert tight["verdict"] == "reproduced", tight
+
+
+# ---- the statistical rules: ties, effect sizes, timings, smoothness ------------------------------
+def tied_results(pf_gap=0.0):
+    """Every Gaussian filter + IF at 0.44 m with run-to-run noise of 0.025 m (intervals overlap by far),
+    the PF ``pf_gap`` above them; everything else as in good_pos."""
+    def pos(n, g, h):
+        if n == "pf":
+            return 0.44 + pf_gap
+        if g and n in GAUSS:
+            return 0.44 + 1e-4 * GAUSS.index(n)      # 0.4400–0.4406: far inside the ±0.02 intervals
+        return good_pos(n, g, h) + 1.0
+    return fake_results(pos, good_head, good_tc, jitter=0.025, runs=10)
+
+
+def test_ties_share_a_rank_and_no_filter_is_named_best():
+    """Filters that agree within their 95% intervals share rank a (no letter separates them), and the claims
+    say 'tied' instead of naming one best; the PF inside the tie is 'partly', far above it 'not reproduced'."""
+    res = tied_results()
+    rows = {r["name"]: r for r in tables.results_values(res, 4)}
+    assert all(rows[n]["pos_if_rank"] == "a" for n in GAUSS), {n: rows[n]["pos_if_rank"] for n in GAUSS}
+    assert tables.ranks({"x": 1.0, "y": 1.1}, cis={"x": 0.2, "y": 0.2}) == {"x": "a", "y": "a"}
+    assert tables.ranks({"x": 1.0, "y": 1.5}, cis={"x": 0.2, "y": 0.2}) == {"x": "a", "y": "b"}
+    out = {r["id"]: r for r in claims.evaluate(res)}
+    pf = out["pf_best_1_4"]
+    assert "tied for best" in pf["we find"] and pf["verdict"] == "partly", pf
+    assert "best EKF" not in pf["we find"] and "best UKF" not in pf["we find"]
+    far = {r["id"]: r for r in claims.evaluate(tied_results(pf_gap=0.2))}["pf_best_1_4"]
+    assert far["verdict"] == "not reproduced" and "not lowest" in far["we find"]
+
+
+def test_best_group_and_differs():
+    """differs: intervals apart; best_group: the lowest first, then every key overlapping it."""
+    assert claims.differs((1.0, 0.1), (1.3, 0.1)) and not claims.differs((1.0, 0.2), (1.3, 0.2))
+    assert claims.differs((1.0, float("nan")), (1.1, 0.0))
+    k0, tied = claims.best_group({"a": (1.0, 0.1), "b": (1.15, 0.1), "c": (2.0, 0.1)})
+    assert k0 == "a" and tied == ["a", "b"]
+
+
+def test_small_heading_gap_is_not_reproduced():
+    """A significant 0.6% heading gap (0.01488 against 0.01479 rad, tiny noise) is far below the paper's
+    ~4× and so not reproduced; the effect rule's constants are in the reason; a 6× gap is reproduced."""
+    def head(gap):
+        return lambda n, g, h: 0.01479 * (gap if n in ("gmsppf", "sppf") else 1.0)
+    small = {r["id"]: r for r in claims.evaluate(fake_results(good_pos, head(1.006), good_tc, jitter=1e-7))}
+    c = small["sppf_gmsppf_heading"]
+    assert c["verdict"] == "not reproduced", c
+    assert c["numbers"]["significant_small_if"] == c["numbers"]["pairs_if"] == 12
+    assert f"paper's ratio^{claims.EFFECT_SHARE:g}" in c["reason"]
+    big = {r["id"]: r for r in claims.evaluate(fake_results(good_pos, head(6.0), good_tc, jitter=1e-7))}
+    assert big["sppf_gmsppf_heading"]["verdict"] == "reproduced"
+    sig, large, r = claims.effect_holds((0.01488, 1e-6), (0.01479, 1e-6), 4.0)
+    assert sig and not large and r == pytest.approx(1.006, abs=1e-3)
+
+
+def test_pf_5x_names_its_columns_and_shows_the_batched_ratio():
+    """The PF-cost check says that table 1's 4.901 is against the EKF without the IF, compares the single-run
+    ratio with the text's 5, and shows the batched ratio of the study's cells beside it."""
+    res = fake_results(good_pos, good_head, good_tc)
+    for (n, g), c in res.cells.items():
+        c["elapsed"], c["runs_total"] = np.array({"pf": 9.0, "ekf": 1.0}.get(n, 2.0)), np.array(10)
+    c = {r["id"]: r for r in claims.evaluate(res)}["pf_5x_ekf_if"]
+    assert "without the IF" in c["paper says"] and "4.901" in c["paper says"]
+    assert c["numbers"]["batched_ratio"] == pytest.approx(9.0 / 1.0)
+    assert "batched" in c["we find"] and "single run" in c["we find"]
+    assert c["numbers"]["ratio_1"] == pytest.approx(5.0 / 1.07)
+    assert c["verdict"] == "reproduced"
+
+
+def test_smoothness_reports_the_truth_and_the_ekf_without_the_if():
+    """The truth's roughness (stored as roughness_truth) reaches the text, and the PF is compared with the EKF
+    without the IF (the paper's text) as well as with the EKF + IF; rough against only one is 'partly'."""
+    pred = smooth_and_rough(pf_rough=True)
+    k = np.arange(121.0)
+    truth = np.zeros((2, 121, 3))
+    truth[..., 0] = 0.01 * k + 1e-4 * np.sin(k)
+    pred["truth"] = truth
+    pred[("ekf", False)] = pred[("pf", False)] * 1.0        # as rough as the PF
+    c = {r["id"]: r for r in claims.evaluate(fake_results(good_pos, good_head, good_tc), pred)}["pf_not_smooth"]
+    assert "the true trajectory" in c["we find"] and f"{c['numbers']['roughness_truth']:.3g}" in c["we find"]
+    assert "EKF " in c["we find"] and c["numbers"]["ratio_noif"] == pytest.approx(1.0)
+    assert c["verdict"] == "partly"

@@ -8,7 +8,8 @@ Layout (tables tab:result1–3): one row per filter in the paper's order, six co
 heading RMSE with the IF, the same without, and Tc/Tc_min with and without. Each of our cells is
 "mean ± half-width of the 95% Student-t interval" over all trajectories × runs, marked ᵃ/ᵇ/ᶜ when it
 is the best, second or third *of our means* in its column (lower is better; compared as printed, to
-4 decimals for RMSE and 3 for Tc, so ties share a rank); the
+4 decimals for RMSE and 3 for Tc, and one cell is below another only when its 95% interval lies wholly
+below the other's, so cells that agree within their intervals share a rank); the
 paper's value and its printed rank sit beside it. The PF has no IF, so its w/IF cells are "---".
 
 Rank agreement: Kendall's τ between our means and the paper's values over the filters present in
@@ -63,11 +64,14 @@ def our_value(results, name: str, column: str, horizon: int) -> tuple[float, flo
     return m, ci
 
 
-def ranks(values: dict, decimals: int | None = None) -> dict:
+def ranks(values: dict, decimals: int | None = None, cis: dict | None = None) -> dict:
     """'a', 'b', 'c' for the smallest, second and third finite values, else ''.
 
-    Competition ranking (1 + the number of strictly smaller values), so ties share a rank; with
-    ``decimals`` the values are compared as printed (rounded), as the paper does.
+    Competition ranking (1 + the number of values below), so ties share a rank. With ``decimals``
+    the values are compared as printed (rounded), as the paper does. With ``cis`` ({key: 95% CI
+    half-width}, our cells) a value counts as below only when its interval lies wholly below the other's
+    (:func:`paperkit.claims.differs`): configurations that agree within their intervals share a rank,
+    so no letter separates a tie.
     """
     def key(v):
         if v is None or not np.isfinite(v):
@@ -75,10 +79,14 @@ def ranks(values: dict, decimals: int | None = None) -> dict:
         return round(float(v), decimals) if decimals is not None else float(v)
 
     k = {n: key(v) for n, v in values.items()}
-    finite = [v for v in k.values() if v is not None]
+    if cis is not None:
+        half = {n: (float(cis.get(n)) if cis.get(n) is not None and np.isfinite(cis.get(n)) else 0.0) for n in k}
+        below = lambda w, v, m, n: w + half[m] < v - half[n]        # noqa: E731 — m's interval under n's
+    else:
+        below = lambda w, v, m, n: w < v                            # noqa: E731
     out = {}
     for n, v in k.items():
-        r = None if v is None else sum(1 for w in finite if w < v)
+        r = None if v is None else sum(1 for m, w in k.items() if w is not None and below(w, v, m, n))
         out[n] = "abc"[r] if r is not None and r < 3 else ""
     return out
 
@@ -92,7 +100,8 @@ def results_values(results, horizon: int) -> list[dict]:
     cols = {}
     for key, _, _ in COLUMNS:
         means = {n: our_value(results, n, key, horizon) for n in paper.FILTER_ORDER}
-        rk = ranks({n: m for n, (m, _) in means.items()}, DECIMALS[_QUANTITY[key]])
+        rk = ranks({n: m for n, (m, _) in means.items()}, DECIMALS[_QUANTITY[key]],
+                   cis={n: ci for n, (_, ci) in means.items()})
         cols[key] = (means, rk)
     rows = []
     for n in paper.FILTER_ORDER:
