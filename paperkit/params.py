@@ -68,9 +68,10 @@ ASSUMPTIONS: dict[str, Assumption] = {a.name: a for a in [
        "is 1.25 m/s and its peak acceleration from rest 1.5 m/s², the limits the paper states (§4)."),
     _A("court", (4.9, 3.4), "m", "2006-era RoboCup SSL field; outliers relocate the robot uniformly on it."),
     _A("outlier_prob", 0.01, "–", "Bernoulli probability of an 'instantaneous relocation' per frame; "
-       "the paper gives none. 0.01 gives about six visible jumps per 20 s run, as in its figure Ntrj, and an "
-       "EKF-without-IF error of the order of the paper's; 0.05 (the value we first assumed) makes every Gaussian "
-       "filter without the IF an order of magnitude worse than the paper reports. Notebook 05 sweeps 0.002–0.05."),
+       "the paper gives none. 0.01 × 601 frames gives about six jumps per 20 s run, as many as its figure Ntrj "
+       "shows. Measured: with it the Gaussian filters without the IF err several times more than the paper "
+       "reports (tables 1–3 give the ratio); 0.05 makes them worse still. Notebook 05 sweeps 0.002 and 0.05, the "
+       "atlas runs both as readings."),
     _A("first_frame_clean", True, "–", "The first frame initializes every filter (x0 = measured pose, §4.2), "
        "so it is taken free of outliers: a tracker starts on a confirmed detection."),
     _A("q_mode", "rate_T2", "–", "§4.2 gives Q's entries as rates (m/s, m/s²): 0.067 m/s is 'the largest "

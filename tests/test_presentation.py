@@ -291,3 +291,95 @@ def test_notebook_durations(tmp_path):
     (tmp_path / "02_b.ipynb").write_text('{"metadata": {}}')
     (tmp_path / "03_c.ipynb").write_text("not json")
     assert report.notebook_durations(tmp_path) == {"01_a": 12.5}
+
+
+# ---- the bottom line and the report's sections (notebook 07) ------------------------------------
+from paperkit import claims  # noqa: E402
+from paperkit.presentation import summary  # noqa: E402
+
+
+def _claim(cid, verdict, numbers=None, we_find="x", reason="r"):
+    return {"id": cid, "claim": paper.TEXT_CLAIMS[cid], "paper says": "p", "we find": we_find, "verdict": verdict,
+            "reason": reason, "numbers": numbers or {}}
+
+
+def test_bottom_line_follows_the_verdicts():
+    """The bottom line is built from the verdicts: a reproduced claim's phrase sits under 'What reproduces',
+    a failed one under 'What does not reproduce'; flipping a verdict moves it; the counts, the closest
+    reading with its d and factor, and the replication verdict are in it; nothing is typed."""
+    res = study_results()
+    rows = [_claim("if_improves_gaussian", "reproduced", reason="21 of 21 (filter, horizon) pairs are lower, 21 significantly."),
+            _claim("sppf_if_best_8", "not reproduced", {"sppf_if_8": 0.0452, "pf_8": 0.0185}),
+            _claim("if_overhead_ekf", "not testable")]
+    atlas_rows = [{"reading": "default", "d": 1.153}, {"reading": "first frame any", "d": 0.589}]
+    text = summary.bottom_line(res, rows, atlas_rows, "first frame any", "not consistent: the paper spreads more")
+    paras = {p.split(":**")[0].strip("*"): p for p in text.split("\n\n")}
+    assert text.startswith("**Bottom line.** Of the 3 statements of §5–§6 checked here, 1 reproduce, 0 partly, "
+                           "1 do not and 1 cannot be tested with these data.")
+    assert "the IF's effect (21 of 21" in paras["What reproduces"]
+    ekf = res.summary("ekf", True, 4)[0]
+    assert f"{ekf:.4f} m" in paras["What reproduces"]
+    assert "SPPF + IF at 8 frames (ours 0.0452 m against the PF's 0.0185 m)" in paras["What does not reproduce"]
+    assert "**first frame any** (d = 0.59: a typical cell a factor 1.8" in paras["Why"]
+    assert "d = 1.15 (a factor 3.2)" in paras["Why"] and "not consistent" in paras["Why"]
+    flipped = summary.bottom_line(res, [dict(rows[0], verdict="not reproduced")] + rows[1:])
+    assert "What reproduces" not in flipped and "the IF's effect" in flipped.split("What does not reproduce")[1]
+
+
+def test_bottom_line_calls_a_tie_a_tie():
+    """When every Gaussian filter with the IF is inside the others' intervals, the bottom line says the
+    differences between filters do not reproduce, with our range and the paper's."""
+    from test_tables_claims import tied_results
+    res = tied_results()
+    text = summary.bottom_line(res, claims.evaluate(res))
+    bad = text.split("**What does not reproduce:**")[1]
+    assert "the differences between the filters: all 7 Gaussian filters with the IF are tied" in bad
+    assert "the paper's 5.1×" in bad      # table 2's max/min over the Gaussian filters + IF, 0.1187/0.0234
+
+
+def test_optional_sections_render_only_with_their_tables(tmp_path):
+    """'The SPPF result' and 'Beyond the paper' appear when their tables exist and are skipped otherwise."""
+    assert summary.optional_sections() == [] and summary.optional_sections({}, {}) == []
+    assert summary.load_tables(tmp_path, summary.SPPF_PREFIX) == {}
+    (tmp_path / "sppf_particles.csv").write_text("particles,rmse\n20,0.03\n")
+    (tmp_path / "sppf_particles.md").write_text("SPPF against its particle count\n\n| particles | rmse |\n")
+    tabs = summary.load_tables(tmp_path, summary.SPPF_PREFIX)
+    assert tabs == {"sppf_particles": ([{"particles": "20", "rmse": "0.03"}], "SPPF against its particle count")}
+    secs = summary.optional_sections(tabs, None)
+    assert [s.title for s in secs] == ["The SPPF result"] and secs[0].items[1].rows[0]["rmse"] == "0.03"
+
+
+def test_consistency_table_and_trajectories():
+    """NIS against its expected 3, the gate's rejections and lock-outs per configuration; six trajectories."""
+    res = study_results()
+    for c in res.cells.values():
+        c["lockouts"] = np.array([1.0, 0.0, 1.0])
+    rows = summary.consistency_table(res)
+    assert len(rows) == len(res.cells) and rows[0]["mean NIS (accepted)"] == 2.5 and rows[0]["expected"] == 3
+    assert rows[0]["NIS / expected"] == pytest.approx(2.5 / 3, abs=1e-3) and rows[0]["lock-outs (runs)"] == 2
+    sec = summary.consistency_section(res)
+    assert "2.50 to 2.50" in sec.items[0].text
+    traj = summary.trajectories_table()
+    assert [t["trajectory"] for t in traj] == [1, 2, 3, 4, 5, 6] and all(t["description"] for t in traj)
+
+
+def test_durations_come_from_the_provenance():
+    """The README's durations sentence sums the notebooks' recorded durations and names the longest."""
+    prov = {"notebook_durations_s": {"04_pf": 224.2, "05_study": 1059.4, "07_report": 3.3}, "machine": {"cpus": 2},
+            "date": "2026-12-15T17:08:10+00:00", "profile": "paper"}
+    text = summary.durations_markdown(prov)
+    assert "21.4 minutes" in text and "05_study (17.7 minutes)" in text and "04_pf (3.7 minutes)" in text
+    assert "07_report (3 s)" in text and "2 CPUs" in text
+    assert "no notebook durations" in summary.durations_markdown({})
+
+
+def test_smoothness_figure_zooms_and_checks_its_window():
+    """The zoomed x(t) figure draws the truth and each prediction; a window outside the run is a ValueError."""
+    k = np.arange(120.0)
+    truth = np.zeros((1, 120, 3))
+    truth[..., 0] = 0.01 * k
+    pred = {"truth": truth, ("pf", False): truth + 0.001, ("ekf", True): truth, ("ekf", False): truth}
+    fig = plots.smoothness_figure(pred, start=30, width=20)
+    assert len(fig.axes[0].lines) == 4 and "frames 30–49" in fig.axes[0].get_title()
+    with pytest.raises(ValueError, match="start=500"):
+        plots.smoothness_figure(pred, start=500)

@@ -233,3 +233,77 @@ def test_study_sources_say_where_the_cells_came_from(tmp_path):
     assert rows[0]["commit"] == "f00d" and rows[1]["commit from"] == "recorded in the cell"
     summary = {r["item"]: r["value"] for r in report_html.provenance_rows({"study_sources": again})}
     assert summary["study code hash"].startswith(f"`{st.code_hash()}`")
+
+
+# ---- the bottom line, the new sections, links, the README's durations (issue 12) ----------------------
+def _summary_pages(tmp_path, links=None):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from paperkit import claims
+    from paperkit.presentation import summary
+    from test_tables_claims import fake_results, good_head, good_pos, good_tc
+    for name in ("atlas_ours_vs_paper", "atlas_distance"):
+        fig, ax = plt.subplots(figsize=(1, 1))
+        ax.plot([0, 1])
+        fig.savefig(tmp_path / f"{name}.png")
+        plt.close(fig)
+    res = fake_results(good_pos, good_head, good_tc)
+    rows = claims.evaluate(res)
+    figs = report_html.figures_from(tmp_path)
+    atlas_rows = [{"reading": "default", "d": 1.1}, {"reading": "Q x10", "d": 0.9}]
+    extra = summary.atlas_sections(atlas_rows, None, None, None, {f.name: f for f in figs})
+    bottom = summary.bottom_line(res, rows, atlas_rows)
+    secs = report_html.report_sections(res, rows, figs, summary=bottom, links=links, sections=extra)
+    return secs, bottom
+
+
+def test_summary_comes_first_with_the_bottom_line_and_its_figure(tmp_path):
+    """The first section holds the computed bottom line and the ours-against-the-paper figure; the atlas
+    section follows the claims; a figure shown in a section is not repeated under 'Other figures'."""
+    secs, bottom = _summary_pages(tmp_path)
+    titles = [s.title for s in secs]
+    assert titles[0] == "Summary" and secs[0].items[0].text == bottom and bottom.startswith("**Bottom line.**")
+    assert secs[0].items[1].name == "atlas_ours_vs_paper"
+    assert titles.index("The atlas: every reading of what the paper leaves unstated") > titles.index("Claims of §5 and §6")
+    assert "Other figures" not in titles          # both figures are shown in their sections
+    md = report_html.render_markdown(secs, "t")
+    assert md.index("Bottom line") < md.index("## Table 2") and "**Q x10** (d = 0.90" in md
+    assert "## Assumptions" in md and "zigzag" in md      # the reference trajectories as assumptions
+
+
+def test_links_render_as_anchors_to_the_repository_files(tmp_path):
+    """[text](address) marks become <a href> links in the HTML (relative, no resource is loaded) and stay
+    Markdown links; the links name the notebooks, the CSV tables and paperkit/claims.py."""
+    from paperkit.presentation import summary
+    links = summary.links_text(["05_simulation_study"], ["claims", "table2"])
+    secs, _ = _summary_pages(tmp_path, links)
+    page = report_html.render_html(secs, "t")
+    assert '<a href="notebooks/05_simulation_study.ipynb">05_simulation_study</a>' in page
+    assert '<a href="tables/claims.csv">claims</a>' in page and '<a href="../paperkit/claims.py">' in page
+    assert "[claims](tables/claims.csv)" in report_html.render_markdown(secs, "t")
+    assert (ROOT / "paperkit" / "claims.py").exists() and (ROOT / "notebooks" / "05_simulation_study.ipynb").exists()
+
+
+def test_readme_durations_block_is_the_provenance_s():
+    """The README's durations sentence (between its markers) is the one the committed provenance gives:
+    no typed duration. (After a code change the lead's `make report` rewrites both together.)"""
+    from paperkit.presentation import summary
+    text = (ROOT / "README.md").read_text()
+    assert summary.DURATIONS_START in text and summary.DURATIONS_END in text
+    block = text.split(summary.DURATIONS_START, 1)[1].split(summary.DURATIONS_END, 1)[0].strip()
+    prov = json.loads((ROOT / "report" / "provenance.json").read_text())
+    assert block == summary.durations_markdown(prov)
+    outside = text.replace(block, "")
+    assert not re.search(r"about \d+(?:½)? minutes", outside), "a typed duration outside the marked block"
+
+
+def test_no_output_cites_a_file_missing_from_the_repository():
+    """Assumption rationales and claims' texts name no file that is not in the repository (e.g. design notes
+    a reader does not have)."""
+    from paperkit.presentation import tables
+    from paperkit import paper
+    texts = [r["rationale"] for r in tables.assumptions_table()] + list(paper.TEXT_CLAIMS.values())
+    for t in texts:
+        for name in re.findall(r"\b[\w/.-]+\.(?:md|py|ipynb|tex)\b", t):
+            assert list(ROOT.rglob(Path(name).name)), (name, t[:80])

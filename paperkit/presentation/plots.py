@@ -299,3 +299,40 @@ def replication_figure(rep):
     np.atleast_1d(axes)[0].set_ylabel(f"replications (of {len(rep.stats)})")
     fig.tight_layout()
     return fig
+
+
+def smoothness_figure(predictions: dict, horizon: int = 4, run: int = 0, T: float = 1 / 30,
+                      start: int | None = None, width: int = 45):
+    """The roughness behind the smoothness claim (figure PF_4fr): left, x^w(t) of the true trajectory and
+    of the ``horizon``-frame predictions (each drawn at the frame it predicts) over a window of ``width``
+    frames from ``start`` (default: a third of the way in), zoomed so that the jitter shows; right, the
+    norm of the second difference ‖p_(k+1) − 2p_k + p_(k−1)‖ over the whole run, log scale
+    (``predictions``: :func:`paperkit.claims.smoothness_predictions`)."""
+    import matplotlib.pyplot as plt
+    from .. import paper
+    truth = np.asarray(predictions["truth"])[run]
+    K = truth.shape[0]
+    start = K // 3 if start is None else int(start)
+    if not 0 <= start < K - horizon - 2:
+        raise ValueError(f"start={start!r}: expected a frame in [0, {K - horizon - 3}]")
+    sl = slice(start, min(K, start + width))
+    t = np.arange(K) * T
+    fig, axes = plt.subplots(1, 2, figsize=(9.0, 3.4))
+    axes[0].plot(t[sl], truth[sl, 0], color="k", lw=1.2, label="true trajectory")
+    axes[1].semilogy(t[1:-1], np.maximum(np.linalg.norm(truth[2:, :2] - 2 * truth[1:-1, :2] + truth[:-2, :2], axis=-1),
+                                         1e-9), color="k", lw=0.8, label="true trajectory")
+    for i, key in enumerate(k for k in (("pf", False), ("ekf", True), ("ekf", False)) if k in predictions):
+        label = paper.LABELS[key[0]] + (" + IF" if key[1] else "")
+        p = np.full_like(truth, np.nan)
+        p[horizon:] = np.asarray(predictions[key])[run, : K - horizon]      # the prediction made at k, drawn at k + h
+        axes[0].plot(t[sl], p[sl, 0], ".-", ms=3, lw=0.8, color=f"C{i}", label=f"{label}, {horizon} frames")
+        d2 = np.linalg.norm(p[2:, :2] - 2 * p[1:-1, :2] + p[:-2, :2], axis=-1)
+        axes[1].semilogy(t[1:-1], np.maximum(d2, 1e-9), lw=0.6, color=f"C{i}", alpha=0.8, label=label)
+    axes[0].set_xlabel("t [s]")
+    axes[0].set_ylabel("$x^w$ [m]")
+    axes[0].set_title(f"zoom: frames {sl.start}–{sl.stop - 1}", fontsize=9)
+    axes[0].legend(fontsize=7)
+    axes[1].set_xlabel("t [s]")
+    axes[1].set_ylabel(r"$\|p_{k+1} - 2p_k + p_{k-1}\|$ [m]")
+    axes[1].legend(fontsize=7)
+    return fig

@@ -7,8 +7,8 @@ opens anywhere, offline, with nothing beside it (no external script, style sheet
 :func:`render_markdown` links the figures instead (``../figures/NAME.png`` from ``report/README.md``)
 so that a repository host shows them, and leaves the math to it (``$`…`$``).
 
-Text items, captions and table cells understand three inline marks: ```code```, ``**bold**`` and
-``$math$``. Numbers never wrap: table cells that hold numbers do not break, and ``±`` binds to
+Text items, captions and table cells understand four inline marks: ```code```, ``**bold**``,
+``$math$`` and links ``[text](address)``. Numbers never wrap: table cells that hold numbers do not break, and ``±`` binds to
 its neighbours.
 """
 
@@ -123,6 +123,7 @@ def order_figures(figures: Sequence[Figure]) -> tuple[list[Figure], list[Figure]
 _NUMERIC = re.compile(r"^[\s\d.,:;+\-−–±×%()\[\]<>=/~eE^ᵃᵇᶜ*—µ]*\d[\s\d.,:;+\-−–±×%()\[\]<>=/~eE^ᵃᵇᶜ*—µ]*$|^(?:n/a|---|—)$")
 
 
+_LINK = re.compile(r"\[([^\]\n]+)\]\(([^)\s]+)\)")
 _DATE = re.compile(r"\d{4}-\d\d-\d\d(?:T[\d:.]+(?:[+\-]\d\d:\d\d|Z)?)?")     # ISO dates never break
 
 
@@ -133,6 +134,16 @@ class _Html:
         self.math = MathRenderer()
 
     def inline(self, s: str) -> str:
+        parts = _LINK.split(str(s))
+        if len(parts) > 1:                  # [text](address): text, then (text, address) pairs
+            out = [self._inline(parts[0])]
+            for i in range(1, len(parts), 3):
+                out.append(f'<a href="{html.escape(parts[i + 1], quote=True)}">{self._inline(parts[i])}</a>')
+                out.append(self._inline(parts[i + 2]))
+            return "".join(out)
+        return self._inline(s)
+
+    def _inline(self, s: str) -> str:
         out = []
         for code_part, piece in _split_code(str(s)):
             if code_part:
@@ -321,29 +332,43 @@ def study_rows(prov: dict) -> list[dict]:
 
 
 def report_sections(results, claim_rows: Sequence[dict], figures: Sequence[Figure] = (),
-                    prov: dict | None = None, headline: int = 4, trajectories: bool = True) -> list[Section]:
-    """The report's sections: headline table, claims, the other tables, figures, assumptions,
-    errata, provenance."""
+                    prov: dict | None = None, headline: int = 4, trajectories: bool = True,
+                    summary: str | None = None, summary_figures: Sequence[str] = ("atlas_ours_vs_paper",),
+                    links: str | None = None, sections: Sequence[Section] = ()) -> list[Section]:
+    """The report's sections: the summary (the bottom line ``summary``, :func:`paperkit.presentation.summary.
+    bottom_line`, with the figures named in ``summary_figures``), headline table, claims, the other
+    tables, ``sections`` (the atlas, the replication, sensitivity, consistency, the optional ones),
+    figures, assumptions (with the reference trajectories), errata, provenance and ``links``."""
     from . import tables
+    from .summary import trajectories_table
     s = results.settings
     counts = {v: sum(r["verdict"] == v for r in claim_rows) for v in VERDICT_CLASS}
     hs = [h for h in s.horizons if h in (1, 4, 8)]
     head = headline if headline in hs else (hs[0] if hs else None)
     num = {1: 1, 4: 2, 8: 3}
-    secs = [Section("Summary", [Text(
+    by_name = {f.name: f for f in figures}
+    used = {f.name for sec in sections for f in sec.items if isinstance(f, Figure)}
+    top = [Text(summary)] if summary else []
+    top += [by_name[n] for n in summary_figures if n in by_name and summary]
+    used |= {n for n in summary_figures if n in by_name and summary}
+    secs = [Section("Summary", top + [Text(
         f"Profile `{s.profile}`: {len(results.cells)} configurations "
         f"({', '.join(tables.paper.LABELS[n] for n in tables.paper.FILTER_ORDER if n in s.filters)}), "
         f"{len(s.trajectories)} trajectories × {s.runs} runs of {s.steps} steps, horizons {list(s.horizons)}, "
         f"seed {s.seed}. Our cells: mean ± 95% CI over all runs; ᵃ/ᵇ/ᶜ = best, second, third in the column "
-        "(lower is better). The paper's value and printed rank sit beside each of ours.\n\n"
-        "Claims of §5–§6: " + ", ".join(f"{n} {v}" for v, n in counts.items()) + ".")])]
+        "(lower is better; cells whose 95% intervals overlap share a rank). The paper's value and printed rank "
+        "sit beside each of ours.\n\n"
+        "Claims of §5–§6: " + ", ".join(f"{n} {v}" for v, n in counts.items()) + ".")]
+        + ([Text(links)] if links else []))]
     if head is not None:
         secs.append(Section(f"Table {num[head]} ({head} frames) beside the paper", [
             Table(tables.results_table(results, head), tables.display_columns(),
                   f"Table {num[head]}: {head}-frame prediction. 'n/a': filter not run; '---': the PF has no IF.")]))
     secs.append(Section("Claims of §5 and §6", [
         Table(claim_rows, ["claim", "paper says", "we find", "verdict", "reason"]),
-        Text("Verdict thresholds are stated in `paperkit.claims` (each check's docstring).")]))
+        Text("Verdict thresholds are stated in `paperkit.claims` (each check's docstring and its named constants): "
+             "differences inside the 95% intervals are ties, an effect must reach the paper's order, timing "
+             "differences inside the Tc intervals are not testable at this resolution.")]))
     others = [h for h in hs if h != head]
     if others:
         secs.append(Section("Tables " + " and ".join(str(num[h]) for h in others), [
@@ -354,12 +379,14 @@ def report_sections(results, claim_rows: Sequence[dict], figures: Sequence[Figur
               "Kendall τ-b between our means and the paper's values over the filters in both."),
         Text("The paper's printed ranks against its own printed values (cells where they disagree):"),
         Table(tables.paper_rank_check())]))
+    secs += list(sections)
     if trajectories:
         secs.append(Section("Per trajectory", [
             Table(tables.trajectory_table(results, h, "pos"), caption=f"Position RMSE [m], {h} frames, mean ± 95% CI over runs.")
             for h in s.horizons]))
     if figures:
         paper_figs, other_figs = order_figures(figures)
+        other_figs = [f for f in other_figs if f.name not in used]
         missing = [f"{p.number} ({p.label})" for p in _captions.REPRODUCED if p not in [f.paper for f in paper_figs]]
         intro = ("The paper's figures in its order, each with the paper's caption beside ours and the trajectory and "
                  "run it shows. Figures 1–4 of the paper are drawings of the robot and a diagram of the team's system, "
@@ -370,7 +397,11 @@ def report_sections(results, claim_rows: Sequence[dict], figures: Sequence[Figur
         if other_figs:
             secs.append(Section("Other figures", [Text("Figures the paper does not have, by notebook."), *other_figs]))
     secs.append(Section("Assumptions", [Text("Every value the paper does not give, as used here."),
-                                        Table(tables.assumptions_table(), ["name", "value", "unit", "rationale"])]))
+                                        Table(tables.assumptions_table(), ["name", "value", "unit", "rationale"]),
+                                        Text("The six reference trajectories: the paper shows them only as plots "
+                                             "(figure diff_traj) and names the kinds of motion they cover; these are "
+                                             "ours."),
+                                        Table(trajectories_table())]))
     secs.append(Section("Errata", [Text("The paper's printed equations against the derivation (notebook 00)."),
                                    Table(tables.errata_table(), ["label", "quantity", "verdict", "consequence"])]))
     if prov is not None:
@@ -387,8 +418,9 @@ HEADLINE_START = "<!-- headline:start (written by notebooks/07_report.ipynb; do 
 HEADLINE_END = "<!-- headline:end -->"
 
 
-def headline_markdown(results, claim_rows: Sequence[dict], horizon: int = 4) -> str:
-    """The repository README's headline: table 2 (4 frames) in brief, beside the paper, and the verdicts."""
+def headline_markdown(results, claim_rows: Sequence[dict], horizon: int = 4, summary: str | None = None) -> str:
+    """The repository README's headline: the bottom line ``summary`` (when given), table 2 (4 frames) in
+    brief, beside the paper, and the verdicts."""
     from . import tables
     from ..paper import LABELS
     rows = []
@@ -407,7 +439,7 @@ def headline_markdown(results, claim_rows: Sequence[dict], horizon: int = 4) -> 
     for c in claim_rows:
         counts[c["verdict"]] = counts.get(c["verdict"], 0) + 1
     s = results.settings
-    lines = [f"**{horizon}-frame prediction** ({len(s.trajectories)} trajectories × {s.runs} runs, profile "
+    lines = ([_md_text(summary, "github"), ""] if summary else []) + [f"**{horizon}-frame prediction** ({len(s.trajectories)} trajectories × {s.runs} runs, profile "
              f"`{s.profile}`; ours: mean ± 95% CI over runs; the paper's value beside it):", "",
              markdown_table(rows).rstrip("\n"), "",
              "Claims of §5–§6: " + ", ".join(f"{v} {k}" for k, v in sorted(counts.items())) +
@@ -416,13 +448,14 @@ def headline_markdown(results, claim_rows: Sequence[dict], horizon: int = 4) -> 
     return "\n".join(lines)
 
 
-def update_readme(path: Path, block: str) -> bool:
-    """Replace the text between the headline markers of ``path``; False when the markers are absent."""
+def update_readme(path: Path, block: str, start: str = HEADLINE_START, end: str = HEADLINE_END) -> bool:
+    """Replace the text between the markers ``start`` and ``end`` (the headline's by default) of ``path``;
+    False when the markers are absent."""
     path = Path(path)
     text = path.read_text() if path.exists() else ""
-    if HEADLINE_START not in text or HEADLINE_END not in text:
+    if start not in text or end not in text:
         return False
-    head, rest = text.split(HEADLINE_START, 1)
-    _, tail = rest.split(HEADLINE_END, 1)
-    path.write_text(head + HEADLINE_START + "\n" + block.strip() + "\n" + HEADLINE_END + tail)
+    head, rest = text.split(start, 1)
+    _, tail = rest.split(end, 1)
+    path.write_text(head + start + "\n" + block.strip() + "\n" + end + tail)
     return True
