@@ -288,6 +288,8 @@ def test_ties_share_a_rank_and_no_filter_is_named_best():
     assert all(rows[n]["pos_if_rank"] == "a" for n in GAUSS), {n: rows[n]["pos_if_rank"] for n in GAUSS}
     assert tables.ranks({"x": 1.0, "y": 1.1}, cis={"x": 0.2, "y": 0.2}) == {"x": "a", "y": "a"}
     assert tables.ranks({"x": 1.0, "y": 1.5}, cis={"x": 0.2, "y": 0.2}) == {"x": "a", "y": "b"}
+    agree = next(r for r in tables.rank_agreement(res) if r["horizon"] == 4 and r["key"] == "pos_if")
+    assert agree["our best"].startswith(f"{len(GAUSS)} tied: ")     # every Gaussian filter, none named best
     out = {r["id"]: r for r in claims.evaluate(res)}
     pf = out["pf_best_1_4"]
     assert "tied for best" in pf["we find"] and pf["verdict"] == "partly", pf

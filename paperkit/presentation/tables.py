@@ -214,18 +214,29 @@ def results_table(results, horizon: int) -> list[dict]:
     return format_ci_columns(rows)
 
 
+def _best_text(summaries: dict) -> str:
+    """Our best filter of a column, or the filters tied for best (95% intervals overlapping the lowest's)."""
+    from ..claims import best_group
+    _, tied = best_group(summaries)
+    if len(tied) == 1:
+        return paper.LABELS[tied[0]]
+    return f"{len(tied)} tied: " + ", ".join(paper.LABELS[n] for n in tied)
+
+
 def rank_agreement(results, horizons: Sequence[int] | None = None) -> list[dict]:
-    """Kendall τ (and p-value) between our means and the paper's values, per horizon and column."""
+    """Kendall τ (and p-value) between our means and the paper's values, per horizon and column, with our
+    best filter (or the filters tied for best within their 95% intervals) and the paper's."""
     horizons = [h for h in (horizons or results.settings.horizons) if h in paper.TABLES]
     out = []
     for h in horizons:
         for v_key, _, _ in COLUMNS:
-            pairs = []
+            pairs, summ = [], {}
             for n in paper.FILTER_ORDER:
-                m, _ = our_value(results, n, v_key, h)
+                m, ci = our_value(results, n, v_key, h)
                 p = paper.TABLES[h][n][v_key].value
                 if p is not None and np.isfinite(m):
                     pairs.append((n, m, p))
+                    summ[n] = (m, ci)
             if len(pairs) >= 2:
                 res = stats.kendalltau([a for _, a, _ in pairs], [b for _, _, b in pairs])
                 tau, pval = float(res.statistic), float(res.pvalue)
@@ -233,7 +244,7 @@ def rank_agreement(results, horizons: Sequence[int] | None = None) -> list[dict]
                 tau = pval = math.nan
             out.append({"horizon": h, "column": COLUMN_TITLES[v_key], "key": v_key, "filters": len(pairs),
                         "tau": tau, "p": pval,
-                        "our best": paper.LABELS[min(pairs, key=lambda t: t[1])[0]] if pairs else "",
+                        "our best": _best_text(summ) if pairs else "",
                         "paper best": paper.LABELS[min(pairs, key=lambda t: t[2])[0]] if pairs else ""})
     return out
 
