@@ -268,12 +268,14 @@ def if_improves_gaussian(results, predictions=None) -> dict:
                 worse.append(f"{L[n]} at {h}")
     total = len(present) * len(results.settings.horizons)
     verdict = "reproduced" if signif == total else "partly" if better >= total / 2 else "not reproduced"
+    shown = list(nums.items())
+    nums.update(pairs=total, pairs_lower=better, pairs_significant=signif)
     missing = [L[n] for n in GAUSSIAN_FILTERS if n not in present]
     reason = (f"{better} of {total} (filter, horizon) pairs are lower with the IF, {signif} significantly"
               + (f"; not lower: {', '.join(worse)}" if worse else "")
               + (f"; not run: {', '.join(missing)}" if missing else "") + ".")
     return _out(verdict, f"mean change of position RMSE with the IF: "
-                + ", ".join(f"{k} {v:+.4f}" for k, v in list(nums.items())[:6]) + (" …" if len(nums) > 6 else ""),
+                + ", ".join(f"{k} {v:+.4f}" for k, v in shown[:6]) + (" …" if len(shown) > 6 else ""),
                 reason, nums, says)
 
 
@@ -314,7 +316,7 @@ def pf_5x_ekf_if(results, predictions=None) -> dict:
         + (f" [1 frame: {lo:.1f}, {hi:.1f}]" if np.isfinite(lo) else "")
         + (f"; against the EKF without the IF (table 1's columns) {nums['ratio_noif_1']:.1f}×" if "ratio_noif_1" in nums else "")
         + (f"; batched (µs per run-step, the study's cells) {nums['batched_ratio']:.1f}×" if "batched_ratio" in nums else ""))
-    if np.isfinite(lo) and np.isfinite(hi) and band(lo) != band(hi):
+    if np.isfinite(lo) and np.isfinite(hi) and not band(lo) == band(r) == band(hi):
         return _out("not testable", find, f"not testable at this resolution: the 95% interval [{lo:.1f}, {hi:.1f}] of "
                     f"the single-run ratio spans the boundary of a verdict (factor {PF_RATIO_REPRODUCED:g}/"
                     f"{PF_RATIO_PARTLY:g} from {text:g}).", nums, says)
@@ -451,7 +453,7 @@ def pf_not_smooth(results, predictions=None) -> dict:
     find = (f"mean squared second difference of the 4-frame predictions: PF {rp:.3g} m², EKF + IF "
             f"{nums['roughness_ekf_if']:.3g} m²" + (f", EKF {nums['roughness_ekf_noif']:.3g} m²" if "roughness_ekf_noif" in nums else "")
             + (f"; the true trajectory {nums['roughness_truth']:.3g} m²" if "roughness_truth" in nums else ""))
-    reason = ("the PF's predictions are " + ", ".join(f"{v:.2f}× as rough as the {k}'s" for k, v in ratios.items())
+    reason = ("the PF's predictions are " + ", ".join(f"{v:.3g}× as rough as the {k}'s" for k, v in ratios.items())
               + (f"; every prediction is {min(nums['roughness_ekf_if'], rp) / nums['roughness_truth']:.0f}× or more "
                  "as rough as the truth (the measurement noise passes into all of them)" if nums.get("roughness_truth") else "")
               + f" (reproduced from {ROUGH_REPRODUCED:g}× against every comparison, partly from {ROUGH_PARTLY:g}× "

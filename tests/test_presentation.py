@@ -308,7 +308,7 @@ def test_bottom_line_follows_the_verdicts():
     a failed one under 'What does not reproduce'; flipping a verdict moves it; the counts, the closest
     reading with its d and factor, and the replication verdict are in it; nothing is typed."""
     res = study_results()
-    rows = [_claim("if_improves_gaussian", "reproduced", reason="21 of 21 (filter, horizon) pairs are lower, 21 significantly."),
+    rows = [_claim("if_improves_gaussian", "reproduced", {"pairs": 21, "pairs_lower": 21, "pairs_significant": 21}),
             _claim("sppf_if_best_8", "not reproduced", {"sppf_if_8": 0.0452, "pf_8": 0.0185}),
             _claim("if_overhead_ekf", "not testable")]
     atlas_rows = [{"reading": "default", "d": 1.153}, {"reading": "first frame any", "d": 0.589}]
@@ -316,12 +316,15 @@ def test_bottom_line_follows_the_verdicts():
     paras = {p.split(":**")[0].strip("*"): p for p in text.split("\n\n")}
     assert text.startswith("**Bottom line.** Of the 3 statements of §5–§6 checked here, 1 reproduce, 0 partly, "
                            "1 do not and 1 cannot be tested with these data.")
-    assert "the IF's effect (21 of 21" in paras["What reproduces"]
+    assert "the IF's effect (21 of 21 (filter, horizon) pairs lower with it, 21 significantly" in paras["What reproduces"]
     ekf = res.summary("ekf", True, 4)[0]
     assert f"{ekf:.4f} m" in paras["What reproduces"]
     assert "SPPF + IF at 8 frames (ours 0.0452 m against the PF's 0.0185 m)" in paras["What does not reproduce"]
     assert "**first frame any** (d = 0.59: a typical cell a factor 1.8" in paras["Why"]
     assert "d = 1.15 (a factor 3.2)" in paras["Why"] and "not consistent" in paras["Why"]
+    assert "no reading brings the tables within a factor 1.5" in paras["Why"]
+    near = summary.bottom_line(res, rows, [{"reading": "default", "d": 0.2}], "default")
+    assert "the default itself" in near and "no reading brings" not in near
     flipped = summary.bottom_line(res, [dict(rows[0], verdict="not reproduced")] + rows[1:])
     assert "What reproduces" not in flipped and "the IF's effect" in flipped.split("What does not reproduce")[1]
 
@@ -358,7 +361,9 @@ def test_consistency_table_and_trajectories():
     assert len(rows) == len(res.cells) and rows[0]["mean NIS (accepted)"] == 2.5 and rows[0]["expected"] == 3
     assert rows[0]["NIS / expected"] == pytest.approx(2.5 / 3, abs=1e-3) and rows[0]["lock-outs (runs)"] == 2
     sec = summary.consistency_section(res)
-    assert "2.50 to 2.50" in sec.items[0].text
+    gated = sum("+IF" in r["configuration"] for r in rows)
+    assert f"With the IF the mean NIS ranges from 2.50 to 2.50 (the gate locked {2 * gated} runs out in all)" in sec.items[0].text
+    assert "Without it the mean NIS ranges from 2.50 to 2.50" in sec.items[0].text
     traj = summary.trajectories_table()
     assert [t["trajectory"] for t in traj] == [1, 2, 3, 4, 5, 6] and all(t["description"] for t in traj)
 

@@ -29,6 +29,10 @@ __all__ = ["bottom_line", "tied_filters", "claim_phrase", "atlas_sections", "sen
 
 L = paper.LABELS
 SPPF_PREFIX, BEYOND_PREFIX = "sppf_", "beyond_"
+#: a reading is "near the paper" when its typical cell is within this factor of the paper's (d < ln 1.5)
+FACTOR_NEAR = 1.5
+#: the measurement is the pose (x^w, y^w, θ): a consistent filter's NIS has this mean (χ² with 3 degrees of freedom)
+MEASUREMENT_DIM = 3
 
 
 def _by_id(claim_rows: Sequence[dict]) -> dict:
@@ -59,7 +63,9 @@ def claim_phrase(c: dict, results) -> str:
         if i == "if_improves_gaussian":
             m1 = results.summary("ekf", False, h4)[0]
             m2 = results.summary("ekf", True, h4)[0]
-            return (f"the IF's effect ({c['reason'].split(',')[0]}; at {h4} frames the EKF's position RMSE falls "
+            n = c["numbers"]
+            return (f"the IF's effect ({n['pairs_lower']} of {n['pairs']} (filter, horizon) pairs lower with it, "
+                    f"{n['pairs_significant']} significantly; at {h4} frames the EKF's position RMSE falls "
                     f"from {m1:.4f} m to {m2:.4f} m with it)")
         if i == "ekf_if_tradeoff":
             ranks = "/".join(str(_num(c, f"pos_rank_{h}")) for h in (1, 4, 8) if f"pos_rank_{h}" in c["numbers"])
@@ -106,7 +112,7 @@ def _spread_sentence(results) -> str | None:
             return None
         tied = [n for n in tied_filters(results, h) if n in GAUSSIAN_FILTERS]
         tied_all &= len(tied) == len(ours)
-        parts.append(f"{h} frames: ours {max(ours) / min(ours):.3f}×, the paper's {max(theirs) / min(theirs):.1f}×")
+        parts.append(f"{h} frame{'s' if h > 1 else ''}: ours {max(ours) / min(ours):.3f}×, the paper's {max(theirs) / min(theirs):.1f}×")
     if not parts:
         return None
     n = sum((g, True) in results.cells for g in GAUSSIAN_FILTERS)
@@ -144,12 +150,14 @@ def bottom_line(results, claim_rows: Sequence[dict], atlas_rows: Sequence[dict] 
     if atlas_rows:
         d = {r["reading"]: r["d"] for r in atlas_rows}
         best = closest or min(d, key=d.get)
-        why.append(f"over {len(d)} readings of what the paper leaves unstated, the closest is **{best}** "
-                   f"(d = {d[best]:.2f}: a typical cell a factor {math.exp(d[best]):.1f} from the paper's), against "
-                   f"d = {d.get('default', math.nan):.2f} (a factor {math.exp(d.get('default', math.nan)):.1f}) for "
-                   "the default reading; no reading brings the tables within a factor 1.5"
-                   if min(d.values()) > math.log(1.5) else
-                   f"over {len(d)} readings, the closest is **{best}** (d = {d[best]:.2f})")
+        d0 = d.get("default", math.nan)
+        w = (f"over {len(d)} readings of what the paper leaves unstated, the closest is **{best}** "
+             f"(d = {d[best]:.2f}: a typical cell a factor {math.exp(d[best]):.1f} from the paper's)")
+        w += (", the default itself" if best == "default" else
+              f", against d = {d0:.2f} (a factor {math.exp(d0):.1f}) for the default reading")
+        if min(d.values()) > math.log(FACTOR_NEAR):
+            w += f"; no reading brings the tables within a factor {FACTOR_NEAR:g}"
+        why.append(w)
     if replication_verdict:
         why.append(f"the replication experiment is {replication_verdict}")
     if why:
@@ -179,8 +187,9 @@ def atlas_sections(atlas_rows: Sequence[dict], atlas_claims: Sequence[dict] | No
         best = closest or min(d, key=d.get)
         items = [Text("Each reading is one choice for everything the paper leaves unstated; $d$ is the median over the "
                       "RMSE cells of tables 1–3 of $|\\ln(\\mathrm{ours}/\\mathrm{paper})|$ (0: identical; "
-                      f"{math.log(2):.2f}: a factor 2). The closest reading is **{best}** (d = {d[best]:.2f}); the default "
-                      f"has d = {d.get('default', math.nan):.2f}."),
+                      f"{math.log(2):.2f}: a factor 2). The closest reading is **{best}** (d = {d[best]:.2f})"
+                      + (", the default itself." if best == "default" else
+                         f"; the default has d = {d.get('default', math.nan):.2f}.")),
                  Table(atlas_rows, caption="Readings × distance to the paper (notebook 06).")]
         items += [figures[n] for n in ("atlas_distance", "atlas_ours_vs_paper") if n in figures]
         if atlas_claims:
@@ -219,7 +228,7 @@ def consistency_table(results) -> list[dict]:
     dimension, 3), the share of outliers and of good frames the gate rejected, the covariance resets and
     the gate lock-outs (runs in which the gate rejected every frame from some step on)."""
     from .tables import config_label
-    m = 3
+    m = MEASUREMENT_DIM
     rows = []
     for n, gate in results.settings.configs():
         if (n, gate) not in results.cells:
@@ -239,14 +248,15 @@ def consistency_section(results, nees_rows: Sequence[dict] | None = None) -> Sec
     """Consistency: the NIS per configuration against χ²₃'s mean, the gate's rejections and lock-outs, and,
     when given, NEES rows."""
     rows = consistency_table(results)
-    gated = [r for r in rows if "+IF" in r["configuration"]]
-    ratio = [r["NIS / expected"] for r in rows if np.isfinite(r["NIS / expected"])]
-    text = ("A consistent filter's normalized innovation squared (NIS) of the frames it accepts averages the "
-            "measurement dimension, 3.")
-    if ratio:
-        text += (f" Ours ranges from {min(ratio) * 3:.2f} to {max(ratio) * 3:.2f} over the configurations"
-                 + (f"; the gate locked {sum(r['lock-outs (runs)'] for r in gated)} runs out in all" if gated else "")
-                 + ".")
+    text = (f"A consistent filter's normalized innovation squared (NIS) of the frames it accepts averages the "
+            f"measurement dimension, {MEASUREMENT_DIM}.")
+    for tag, label in (("+IF", "With the IF"), ("", "Without it")):
+        nis = [r["mean NIS (accepted)"] for r in rows if ("+IF" in r["configuration"]) == bool(tag)
+               and np.isfinite(r["mean NIS (accepted)"])]
+        if nis:
+            text += f" {label} the mean NIS ranges from {min(nis):.2f} to {max(nis):.2f}"
+            text += (f" (the gate locked {sum(r['lock-outs (runs)'] for r in rows if '+IF' in r['configuration'])} "
+                     "runs out in all)." if tag else " (every outlier enters the innovations).")
     items = [Text(text), Table(rows, caption="NIS, gate rejections and lock-outs per configuration (the study's cells).")]
     if nees_rows:
         items.append(Table(nees_rows, caption="NEES per filter."))
