@@ -38,7 +38,7 @@ from .metrics import mean_ci
 
 __all__ = ["VERDICTS", "CHECKS", "evaluate", "roughness", "smoothness_predictions", "GAUSSIAN_FILTERS",
            "REAL_TIME_MS", "EFFECT_SHARE", "MIN_EFFECT_RATIO", "ROUGH_REPRODUCED", "ROUGH_PARTLY", "differs",
-           "best_group", "effect_holds", "PF_RATIO_REPRODUCED", "PF_RATIO_PARTLY"]
+           "best_group", "effect_holds", "PF_RATIO_REPRODUCED", "PF_RATIO_PARTLY", "consistency_runs"]
 
 VERDICTS = ("reproduced", "partly", "not reproduced", "not testable")
 GAUSSIAN_FILTERS = tuple(n for n in paper.FILTER_ORDER if REGISTRY[n].family == "gaussian")
@@ -425,6 +425,31 @@ def smoothness_predictions(settings, trajectory: int = 2, runs: int | None = Non
     return out
 
 
+def consistency_runs(settings, trajectory: int = 2, runs: int | None = None, configs=None) -> list[dict]:
+    """NEES of the pose (x^w, y^w, θ; 3 degrees of freedom) and NIS of every configuration on one
+    trajectory, with the study's measurements, options and filter streams and the covariances the
+    study's cells do not store: per configuration the mean NEES, the 95% bounds of a run-average of
+    χ²₃ and the share of steps whose run-average lies inside them, and the mean NIS of the accepted
+    frames (:func:`paperkit.metrics.consistency`, :func:`paperkit.metrics.accepted_nis`)."""
+    import dataclasses
+    from . import metrics, study
+    from .filters import make_filter
+    s = dataclasses.replace(settings, trajectories=(trajectory,), runs=runs or min(settings.runs, 5))
+    rows = []
+    for name, gate in (configs or s.configs()):
+        model, y, u, x_true, _ = study.stacked_data(s, name)
+        flt = make_filter(name, model, gate=gate, gate_probability=s.gate_probability if gate else None,
+                          **study.filter_options(name, s))
+        res = flt.run(y, u, horizons=(), rng=study.filter_rng(s, name), store_covariance=True)
+        e = metrics.nees(res.x, res.P, x_true, components=(0, 1, 2))
+        c = metrics.consistency(e, 3)
+        rows.append({"configuration": _cfg(name, gate), "mean NEES (pose)": round(c["mean"], 3), "expected": 3,
+                     "95% bounds (run-average)": f"{c['lower']:.2f}–{c['upper']:.2f}",
+                     "steps inside %": round(100 * c["inside"], 1),
+                     "mean NIS (accepted)": round(float(metrics.accepted_nis(res)), 3)})
+    return rows
+
+
 def pf_not_smooth(results, predictions=None) -> dict:
     """Roughness (:func:`roughness`) of the PF's 4-frame predictions over that of the EKF + IF (figure
     EKF_wIF) and, where given, of the EKF without the IF (figure EKF_woIF, the paper's text compares
@@ -502,8 +527,8 @@ def sppf_gmsppf_heading(results, predictions=None) -> dict:
                 f"our ratios {min(rr):.3f}–{max(rr):.3f}× against the paper's {min(pr):.1f}–{max(pr):.1f}×",
                 f"counted (particle filter, Gaussian filter, horizon) pairs with the IF"
                 + ("" if full else " among the filters present")
-                + f"; a pair holds when the intervals are apart and our ratio reaches max({MIN_EFFECT_RATIO:g}, the "
-                f"paper's ratio^{EFFECT_SHARE:g}).",
+                + f"; a pair holds when the intervals are apart and our ratio reaches {MIN_EFFECT_RATIO:g} and the "
+                f"paper's ratio to the power {EFFECT_SHARE:g}.",
                 {"worse_if": w, "pairs_if": n, "worse_noif": counts[False][0], "pairs_noif": counts[False][1],
                  "significant_small_if": small[True], "ratio_min_if": min(rr), "ratio_max_if": max(rr),
                  "paper_ratio_min": min(pr), "paper_ratio_max": max(pr)}, says)

@@ -388,3 +388,15 @@ def test_smoothness_figure_zooms_and_checks_its_window():
     assert len(fig.axes[0].lines) == 4 and "frames 30–49" in fig.axes[0].get_title()
     with pytest.raises(ValueError, match="start=500"):
         plots.smoothness_figure(pred, start=500)
+
+
+def test_consistency_runs_give_nees_near_its_dof_for_a_gated_ekf():
+    """NEES of the pose for the EKF + IF on the smoke profile's data: near 3 with most steps inside the χ²
+    bounds, and far above it without the IF (the outliers it accepts); the section says how many are inside."""
+    s = st.settings_for("smoke")
+    rows = claims.consistency_runs(s, trajectory=s.trajectories[0], runs=2, configs=[("ekf", True), ("ekf", False)])
+    gated, plain = rows
+    assert gated["configuration"] == "EKF + IF" and 1 < gated["mean NEES (pose)"] < 6 and gated["steps inside %"] > 80
+    assert plain["mean NEES (pose)"] > 10 * gated["mean NEES (pose)"]
+    sec = summary.consistency_section(study_results(), rows)
+    assert "1 of the 2 configurations keep" in sec.items[2].text and sec.items[3].rows == rows

@@ -315,7 +315,7 @@ def test_small_heading_gap_is_not_reproduced():
     c = small["sppf_gmsppf_heading"]
     assert c["verdict"] == "not reproduced", c
     assert c["numbers"]["significant_small_if"] == c["numbers"]["pairs_if"] == 12
-    assert f"paper's ratio^{claims.EFFECT_SHARE:g}" in c["reason"]
+    assert f"paper's ratio to the power {claims.EFFECT_SHARE:g}" in c["reason"]
     big = {r["id"]: r for r in claims.evaluate(fake_results(good_pos, head(6.0), good_tc, jitter=1e-7))}
     assert big["sppf_gmsppf_heading"]["verdict"] == "reproduced"
     sig, large, r = claims.effect_holds((0.01488, 1e-6), (0.01479, 1e-6), 4.0)

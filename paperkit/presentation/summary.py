@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import csv
 import math
+import re
 from pathlib import Path
 from typing import Sequence
 
@@ -259,7 +260,11 @@ def consistency_section(results, nees_rows: Sequence[dict] | None = None) -> Sec
                      "runs out in all)." if tag else " (every outlier enters the innovations).")
     items = [Text(text), Table(rows, caption="NIS, gate rejections and lock-outs per configuration (the study's cells).")]
     if nees_rows:
-        items.append(Table(nees_rows, caption="NEES per filter."))
+        inside = [r for r in nees_rows if r["steps inside %"] >= 90]
+        items.append(Text(f"The NEES of the pose, $e^T P^{{-1}} e$ with 3 degrees of freedom, needs the covariances: one "
+                          f"trajectory rerun with the study's measurements. {len(inside)} of the {len(nees_rows)} "
+                          "configurations keep the run-averaged NEES inside its 95% bounds at 90% of the steps or more."))
+        items.append(Table(nees_rows, caption="NEES (pose) and NIS per configuration, one trajectory."))
     return Section("Consistency: NIS, the gate's rejections and lock-outs", items)
 
 
@@ -267,7 +272,7 @@ def trajectories_table() -> list[dict]:
     """The six reference trajectories as assumptions: the paper shows them only as plots."""
     from ..trajectories import TRAJECTORIES
     return [{"trajectory": t.number, "name": t.name, "start (x, y, θ)": ", ".join(f"{v:.2f}" for v in t.start),
-             "description": t.description} for t in TRAJECTORIES.values()]
+             "description": re.sub(r"\b([xy])\^w\b", r"$\1^w$", t.description)} for t in TRAJECTORIES.values()]
 
 
 # ---- sections other notebooks produce ----------------------------------------------------------------
