@@ -243,7 +243,7 @@ def _summary_pages(tmp_path, links=None):
     from paperkit import claims
     from paperkit.presentation import summary
     from test_tables_claims import fake_results, good_head, good_pos, good_tc
-    for name in ("atlas_ours_vs_paper", "atlas_distance"):
+    for name in ("atlas_ours_vs_paper", "atlas_distance", "smoothness_zoom"):
         fig, ax = plt.subplots(figsize=(1, 1))
         ax.plot([0, 1])
         fig.savefig(tmp_path / f"{name}.png")
@@ -266,7 +266,9 @@ def test_summary_comes_first_with_the_bottom_line_and_its_figure(tmp_path):
     assert titles[0] == "Summary" and secs[0].items[0].text == bottom and bottom.startswith("**Bottom line.**")
     assert secs[0].items[1].name == "atlas_ours_vs_paper"
     assert titles.index("The atlas: every reading of what the paper leaves unstated") > titles.index("Claims of §5 and §6")
-    assert "Other figures" not in titles          # both figures are shown in their sections
+    assert "Other figures" not in titles          # every figure is shown in its section
+    claims_sec = secs[titles.index("Claims of §5 and §6")]
+    assert [f.name for f in claims_sec.items if isinstance(f, report_html.Figure)] == ["smoothness_zoom"]
     md = report_html.render_markdown(secs, "t")
     assert md.index("Bottom line") < md.index("## Table 2") and "**Q x10** (d = 0.90" in md
     assert "## Assumptions" in md and "zigzag" in md      # the reference trajectories as assumptions

@@ -334,10 +334,12 @@ def study_rows(prov: dict) -> list[dict]:
 def report_sections(results, claim_rows: Sequence[dict], figures: Sequence[Figure] = (),
                     prov: dict | None = None, headline: int = 4, trajectories: bool = True,
                     summary: str | None = None, summary_figures: Sequence[str] = ("atlas_ours_vs_paper",),
-                    links: str | None = None, sections: Sequence[Section] = ()) -> list[Section]:
+                    links: str | None = None, sections: Sequence[Section] = (),
+                    claim_figures: Sequence[str] = ("smoothness_zoom",)) -> list[Section]:
     """The report's sections: the summary (the bottom line ``summary``, :func:`paperkit.presentation.summary.
     bottom_line`, with the figures named in ``summary_figures``), headline table, claims, the other
-    tables, ``sections`` (the atlas, the replication, sensitivity, consistency, the optional ones),
+    tables, ``sections`` (the atlas, the replication, sensitivity, consistency, the optional ones), the
+    figures named in ``claim_figures`` beside the claims,
     figures, assumptions (with the reference trajectories), errata, provenance and ``links``."""
     from . import tables
     from .summary import trajectories_table
@@ -351,6 +353,8 @@ def report_sections(results, claim_rows: Sequence[dict], figures: Sequence[Figur
     top = [Text(summary)] if summary else []
     top += [by_name[n] for n in summary_figures if n in by_name and summary]
     used |= {n for n in summary_figures if n in by_name and summary}
+    beside_claims = [by_name[n] for n in claim_figures if n in by_name]
+    used |= {f.name for f in beside_claims}
     secs = [Section("Summary", top + [Text(
         f"Profile `{s.profile}`: {len(results.cells)} configurations "
         f"({', '.join(tables.paper.LABELS[n] for n in tables.paper.FILTER_ORDER if n in s.filters)}), "
@@ -368,7 +372,7 @@ def report_sections(results, claim_rows: Sequence[dict], figures: Sequence[Figur
         Table(claim_rows, ["claim", "paper says", "we find", "verdict", "reason"]),
         Text("Verdict thresholds are stated in `paperkit.claims` (each check's docstring and its named constants): "
              "differences inside the 95% intervals are ties, an effect must reach the paper's order, timing "
-             "differences inside the Tc intervals are not testable at this resolution.")]))
+             "differences inside the Tc intervals are not testable at this resolution."), *beside_claims]))
     others = [h for h in hs if h != head]
     if others:
         secs.append(Section("Tables " + " and ".join(str(num[h]) for h in others), [
