@@ -325,9 +325,11 @@ def smoothness_figure(predictions: dict, horizon: int = 4, run: int = 0, T: floa
         label = paper.LABELS[key[0]] + (" + IF" if key[1] else "")
         p = np.full_like(truth, np.nan)
         p[horizon:] = np.asarray(predictions[key])[run, : K - horizon]      # the prediction made at k, drawn at k + h
-        axes[0].plot(t[sl], p[sl, 0], ".-", ms=3, lw=0.8, color=f"C{i}", label=f"{label}, {horizon} frames")
+        ls = "--" if not key[1] and key[0] != "pf" else "-"      # the EKF without the IF dashed: where no outlier
+        axes[0].plot(t[sl], p[sl, 0], ".", ls=ls, ms=3, lw=0.8, color=f"C{i}",      # came, it lies on the EKF + IF
+                     label=f"{label}, {horizon} frames")
         d2 = np.linalg.norm(p[2:, :2] - 2 * p[1:-1, :2] + p[:-2, :2], axis=-1)
-        axes[1].semilogy(t[1:-1], np.maximum(d2, 1e-9), lw=0.6, color=f"C{i}", alpha=0.8, label=label)
+        axes[1].semilogy(t[1:-1], np.maximum(d2, 1e-9), lw=0.6, ls=ls, color=f"C{i}", alpha=0.8, label=label)
     axes[0].set_xlabel("t [s]")
     axes[0].set_ylabel("$x^w$ [m]")
     axes[0].set_title(f"zoom: frames {sl.start}–{sl.stop - 1}", fontsize=9)
