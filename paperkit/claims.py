@@ -281,12 +281,12 @@ def if_improves_gaussian(results, predictions=None) -> dict:
 
 def pf_5x_ekf_if(results, predictions=None) -> dict:
     """Tc(PF) / Tc(EKF + IF) at 1 frame, single run (the paper's Tc: one run over a whole trajectory,
-    the study's timings) with its 95% interval, against the text's "about 5 times"
+    the study's timings) with its 95% interval, against the text's "about N times"
     (``pf_over_ekf_if_per_period``): reproduced within a factor PF_RATIO_REPRODUCED, partly within
     PF_RATIO_PARTLY, else not reproduced; not testable at this resolution when the interval spans both
     sides of a boundary. Beside it: the batched ratio (µs per run-step of the study's cells, R runs at
     once), which the paper's claim is not about, and the columns the paper's tables mix: table 1's
-    4.901 is the PF against the EKF *without* the IF (the wo/IF column's Tc_min)."""
+    Tc/Tcmin of the PF is against the EKF *without* the IF (the wo/IF column's Tc_min)."""
     from .study import tc_ratio_ci
     text = _T("pf_over_ekf_if_per_period")
     table = _V(1, "pf", "tc")
