@@ -329,8 +329,11 @@ def pf_5x_ekf_if(results, predictions=None) -> dict:
 
 def sppf_gmsppf_costliest(results, predictions=None) -> dict:
     """In each Tc column (w/IF, wo/IF) at each horizon, are the GMSPPF and SPPF the two costliest
-    filters? Reproduced if in every column, partly if in some or if one of them is the costliest in
-    every column, else not reproduced."""
+    filters, with both Tc intervals (95%, over the timing repeats) wholly above the third's? A column
+    whose order the intervals do not resolve (the two costliest not apart from the third) is not
+    testable at this resolution and left out; not testable when no column is resolved. Reproduced if
+    in every resolved column, partly if in some or if one of them is the costliest in every column,
+    else not reproduced."""
     costly = [_V(h, n, c) for h in (1, 4, 8) for n in ("gmsppf", "sppf") for c in ("tc_if", "tc")]
     others = [v for h in (1, 4, 8) for n in paper.FILTER_ORDER if n not in ("gmsppf", "sppf")
               for c in ("tc_if", "tc") if (v := _V(h, n, c)) is not None]
@@ -339,18 +342,29 @@ def sppf_gmsppf_costliest(results, predictions=None) -> dict:
     why = _need(results, [("sppf", True), ("sppf", False), ("gmsppf", True), ("gmsppf", False)], timing=True)
     if why:
         return _untestable(why, says)
-    cols, top2, top1, nums = 0, 0, 0, {}
+    cols, top2, top1, resolved, nums = 0, 0, 0, 0, {}
     for h in results.settings.horizons:
         for gate in (True, False):
             keys = [k for k in results.timings if k[1] == gate]
             order = sorted(keys, key=lambda k: -_tc(results, *k, h))
+            iv = {k: results.tc_interval(*k, h) for k in order[:3]}
+            ok = len(order) < 3 or all(not np.isfinite(iv[k][1]) or iv[k][1] > iv[order[2]][2] for k in order[:2])
             cols += 1
-            top2 += {k[0] for k in order[:2]} == {"sppf", "gmsppf"}
+            is_top2 = {k[0] for k in order[:2]} == {"sppf", "gmsppf"}
             top1 += order[0][0] in ("sppf", "gmsppf")
             nums[f"costliest_{h}_{'if' if gate else 'noif'}"] = [_cfg(*k) for k in order[:3]]
-    verdict = "reproduced" if top2 == cols else "partly" if (top2 or top1 == cols) else "not reproduced"
-    return _out(verdict, f"the two costliest are GMSPPF and SPPF in {top2} of {cols} columns; one of them is "
-                f"the costliest in {top1}", f"checked every Tc column and horizon{_subset_note(results)}.", nums, says)
+            if is_top2 and not ok:
+                continue                      # the right order, but inside the noise
+            resolved += 1
+            top2 += is_top2
+    if not resolved:
+        return _out("not testable", f"one of them is the costliest in {top1} of {cols} columns",
+                    "not testable at this resolution: in every column the Tc intervals of the two costliest "
+                    "overlap the third's.", nums, says)
+    verdict = "reproduced" if top2 == resolved else "partly" if (top2 or top1 == cols) else "not reproduced"
+    return _out(verdict, f"the two costliest are GMSPPF and SPPF, apart from the third, in {top2} of {resolved} "
+                f"resolved columns ({cols - resolved} inside the noise); one of them is the costliest in {top1} of {cols}",
+                f"checked every Tc column and horizon with the Tc intervals{_subset_note(results)}.", nums, says)
 
 
 def _overhead(results, name, paper_pct: dict, says: str) -> dict:

@@ -349,3 +349,24 @@ def test_smoothness_reports_the_truth_and_the_ekf_without_the_if():
     assert "the true trajectory" in c["we find"] and f"{c['numbers']['roughness_truth']:.3g}" in c["we find"]
     assert "EKF " in c["we find"] and c["numbers"]["ratio_noif"] == pytest.approx(1.0)
     assert c["verdict"] == "partly"
+
+
+def test_cost_ordering_inside_the_timing_noise_is_not_testable():
+    """GMSPPF and SPPF on top of every Tc column but with repeats so noisy that their intervals overlap the
+    third's: the cost-ordering claim is not testable at this resolution; with tight repeats reproduced."""
+    rng = np.random.default_rng(2)
+
+    def res(noise):
+        r = fake_results(good_pos, good_head, good_tc)
+        for k, t in r.timings.items():
+            for key in t:
+                t[key] = float(t[key]) * (1 + noise * rng.standard_normal(5))
+        return r
+    tight = {c["id"]: c for c in claims.evaluate(res(1e-4))}["sppf_gmsppf_costliest"]
+    assert tight["verdict"] == "reproduced" and "in 6 of 6 resolved columns" in tight["we find"]
+    samples = {"gmsppf": [28.0, 30.0, 32.0], "sppf": [40.0, 40.0, 40.0], "cdkf": [10.0, 20.0, 30.0]}
+
+    def tc(n, g, h):      # CDKF third at 20 ± 25 (3 repeats): its interval reaches GMSPPF's 30 ± 5
+        return samples.get(n, [1.0, 1.0, 1.0] if n == "ekf" else [3.0, 3.0, 3.0])
+    out = {c["id"]: c for c in claims.evaluate(fake_results(good_pos, good_head, tc))}["sppf_gmsppf_costliest"]
+    assert out["verdict"] == "not testable" and "at this resolution" in out["reason"], out
