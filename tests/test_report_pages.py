@@ -309,3 +309,21 @@ def test_no_output_cites_a_file_missing_from_the_repository():
     for t in texts:
         for name in re.findall(r"\b[\w/.-]+\.(?:md|py|ipynb|tex)\b", t):
             assert list(ROOT.rglob(Path(name).name)), (name, t[:80])
+
+
+def test_readme_headline_starts_with_the_bottom_line(tmp_path):
+    """The README's headline block is the bottom line, then table 2 in brief; update_readme rewrites only the
+    text between the given markers."""
+    from paperkit import claims
+    from paperkit.presentation import summary
+    from test_tables_claims import fake_results, good_head, good_pos, good_tc
+    res = fake_results(good_pos, good_head, good_tc)
+    rows = claims.evaluate(res)
+    bottom = summary.bottom_line(res, rows)
+    head = report_html.headline_markdown(res, rows, summary=bottom)
+    assert head.startswith("**Bottom line.**") and head.index("**4-frame prediction**") > len(bottom)
+    readme = tmp_path / "README.md"
+    readme.write_text(f"a\n{summary.DURATIONS_START}\nold\n{summary.DURATIONS_END}\nb\n")
+    assert report_html.update_readme(readme, "new", summary.DURATIONS_START, summary.DURATIONS_END)
+    assert readme.read_text() == f"a\n{summary.DURATIONS_START}\nnew\n{summary.DURATIONS_END}\nb\n"
+    assert not report_html.update_readme(readme, "x")          # no headline markers: untouched
