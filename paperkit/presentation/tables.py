@@ -330,7 +330,7 @@ def write_all(results) -> dict:
         put(results_table(results, h), f"table{num}",
             f"{table_title(h)}: {h}-frame prediction, ours (mean ± 95% CI over {len(s.trajectories)} "
             f"trajectories × {s.runs} runs, profile {s.profile}) beside the paper's. ᵃ/ᵇ/ᶜ: best, second, "
-            f"third in the column.", display_columns())
+            f"third in the column (cells whose 95% intervals overlap share a rank).", display_columns())
         put(results_values(results, h), f"table{num}_values",
             f"{table_title(h)} as numbers (ours and the paper's).")
     put(rank_agreement(results), "rank_agreement",
