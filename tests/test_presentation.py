@@ -400,3 +400,14 @@ def test_consistency_runs_give_nees_near_its_dof_for_a_gated_ekf():
     assert plain["mean NEES (pose)"] > 10 * gated["mean NEES (pose)"]
     sec = summary.consistency_section(study_results(), rows)
     assert "1 of the 2 configurations keep" in sec.items[2].text and sec.items[3].rows == rows
+
+
+def test_ours_vs_paper_dots_draws_every_configuration_and_horizon():
+    """One row per configuration the paper tabulates (19), one panel per horizon, log x; a bad quantity is
+    a ValueError naming it."""
+    res = study_results()
+    fig = plots.ours_vs_paper_dots({"default": res, "closest": res})
+    assert len(fig.axes) == 3 and all(ax.get_xscale() == "log" for ax in fig.axes)
+    assert len(fig.axes[0].get_yticklabels()) == 19 and fig.axes[0].get_title() == "1 frame"
+    with pytest.raises(ValueError, match="what='tc'"):
+        plots.ours_vs_paper_dots({"d": res}, what="tc")

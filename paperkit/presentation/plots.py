@@ -338,3 +338,36 @@ def smoothness_figure(predictions: dict, horizon: int = 4, run: int = 0, T: floa
     axes[1].set_ylabel(r"$\|p_{k+1} - 2p_k + p_{k-1}\|$ [m]")
     axes[1].legend(fontsize=7)
     return fig
+
+
+def ours_vs_paper_dots(results_by_label: dict, what: str = "pos", horizons=(1, 4, 8)):
+    """Ours against the paper's RMSE (``what``: 'pos' or 'head') for every configuration (rows, the paper's
+    order) and horizon (panels), log scale: the paper's value as a black bar, each labelled study's
+    ({label: Results}) mean as a marker with its 95% interval (an interval reaching below 0 runs to the
+    panel's edge)."""
+    import matplotlib.pyplot as plt
+    from .. import paper
+    if what not in ("pos", "head"):
+        raise ValueError(f"what={what!r}: expected 'pos' or 'head'")
+    rows = [(n, g) for n in paper.FILTER_ORDER for g in (True, False) if paper.TABLES[1][n][f"{what}_if" if g else what].value is not None]
+    fig, axes = plt.subplots(1, len(horizons), figsize=(3.0 * len(horizons) + 1.2, 0.24 * len(rows) + 1.3), sharey=True)
+    axes = np.atleast_1d(axes)
+    y = np.arange(len(rows))
+    for ax, h in zip(axes, horizons):
+        pv = [paper.TABLES[h][n][f"{what}_if" if g else what].value for n, g in rows]
+        ax.plot(pv, y, "|", ms=9, mew=2, color="k", label="paper")
+        for j, (label, res) in enumerate(results_by_label.items()):
+            m = np.full(len(rows), np.nan)
+            ci = np.zeros(len(rows))
+            for i, (n, g) in enumerate(rows):
+                if (n, g) in res.cells and h in res.settings.horizons:
+                    m[i], ci[i] = res.summary(n, g, h, what)
+            off = 0.18 * (j - (len(results_by_label) - 1) / 2)
+            ax.errorbar(m, y + off, xerr=ci, fmt="o" if j == 0 else "s", ms=3.5, lw=0.8, color=f"C{j}", label=label)
+        ax.set_xscale("log")
+        ax.set_title(f"{h} frame{'s' if h > 1 else ''}", fontsize=9)
+        ax.set_xlabel(f"{'position' if what == 'pos' else 'heading'} RMSE [{'m' if what == 'pos' else 'rad'}]")
+    axes[0].set_yticks(y, [paper.LABELS[n] + (" + IF" if g else "") for n, g in rows], fontsize=7)
+    axes[0].invert_yaxis()
+    fig.legend(*axes[-1].get_legend_handles_labels(), loc="outside lower center", ncol=3, fontsize=8)
+    return fig

@@ -333,7 +333,8 @@ def study_rows(prov: dict) -> list[dict]:
 
 def report_sections(results, claim_rows: Sequence[dict], figures: Sequence[Figure] = (),
                     prov: dict | None = None, headline: int = 4, trajectories: bool = True,
-                    summary: str | None = None, summary_figures: Sequence[str] = ("atlas_ours_vs_paper",),
+                    summary: str | None = None,
+                    summary_figures: Sequence[str] = ("ours_vs_paper", "atlas_ours_vs_paper"),
                     links: str | None = None, sections: Sequence[Section] = (),
                     claim_figures: Sequence[str] = ("smoothness_zoom",)) -> list[Section]:
     """The report's sections: the summary (the bottom line ``summary``, :func:`paperkit.presentation.summary.
