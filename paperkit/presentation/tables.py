@@ -8,7 +8,8 @@ Layout (tables tab:result1–3): one row per filter in the paper's order, six co
 heading RMSE with the IF, the same without, and Tc/Tc_min with and without. Each of our cells is
 "mean ± half-width of the 95% Student-t interval" over all trajectories × runs, marked ᵃ/ᵇ/ᶜ when it
 is the best, second or third *of our means* in its column (lower is better; compared as printed, to
-4 decimals for RMSE and 3 for Tc, so ties share a rank); the
+4 decimals for RMSE and 3 for Tc, and one cell is below another only when its 95% interval lies wholly
+below the other's, so cells that agree within their intervals share a rank); the
 paper's value and its printed rank sit beside it. The PF has no IF, so its w/IF cells are "---".
 
 Rank agreement: Kendall's τ between our means and the paper's values over the filters present in
@@ -63,11 +64,14 @@ def our_value(results, name: str, column: str, horizon: int) -> tuple[float, flo
     return m, ci
 
 
-def ranks(values: dict, decimals: int | None = None) -> dict:
+def ranks(values: dict, decimals: int | None = None, cis: dict | None = None) -> dict:
     """'a', 'b', 'c' for the smallest, second and third finite values, else ''.
 
-    Competition ranking (1 + the number of strictly smaller values), so ties share a rank; with
-    ``decimals`` the values are compared as printed (rounded), as the paper does.
+    Competition ranking (1 + the number of values below), so ties share a rank. With ``decimals``
+    the values are compared as printed (rounded), as the paper does. With ``cis`` ({key: 95% CI
+    half-width}, our cells) a value counts as below only when its interval lies wholly below the other's
+    (:func:`paperkit.claims.differs`): configurations that agree within their intervals share a rank,
+    so no letter separates a tie.
     """
     def key(v):
         if v is None or not np.isfinite(v):
@@ -75,10 +79,14 @@ def ranks(values: dict, decimals: int | None = None) -> dict:
         return round(float(v), decimals) if decimals is not None else float(v)
 
     k = {n: key(v) for n, v in values.items()}
-    finite = [v for v in k.values() if v is not None]
+    if cis is not None:
+        half = {n: (float(cis.get(n)) if cis.get(n) is not None and np.isfinite(cis.get(n)) else 0.0) for n in k}
+        below = lambda w, v, m, n: w + half[m] < v - half[n]        # noqa: E731 — m's interval under n's
+    else:
+        below = lambda w, v, m, n: w < v                            # noqa: E731
     out = {}
     for n, v in k.items():
-        r = None if v is None else sum(1 for w in finite if w < v)
+        r = None if v is None else sum(1 for m, w in k.items() if w is not None and below(w, v, m, n))
         out[n] = "abc"[r] if r is not None and r < 3 else ""
     return out
 
@@ -92,7 +100,8 @@ def results_values(results, horizon: int) -> list[dict]:
     cols = {}
     for key, _, _ in COLUMNS:
         means = {n: our_value(results, n, key, horizon) for n in paper.FILTER_ORDER}
-        rk = ranks({n: m for n, (m, _) in means.items()}, DECIMALS[_QUANTITY[key]])
+        rk = ranks({n: m for n, (m, _) in means.items()}, DECIMALS[_QUANTITY[key]],
+                   cis={n: ci for n, (_, ci) in means.items()})
         cols[key] = (means, rk)
     rows = []
     for n in paper.FILTER_ORDER:
@@ -205,18 +214,29 @@ def results_table(results, horizon: int) -> list[dict]:
     return format_ci_columns(rows)
 
 
+def _best_text(summaries: dict) -> str:
+    """Our best filter of a column, or the filters tied for best (95% intervals overlapping the lowest's)."""
+    from ..claims import best_group
+    _, tied = best_group(summaries)
+    if len(tied) == 1:
+        return paper.LABELS[tied[0]]
+    return f"{len(tied)} tied: " + ", ".join(paper.LABELS[n] for n in tied)
+
+
 def rank_agreement(results, horizons: Sequence[int] | None = None) -> list[dict]:
-    """Kendall τ (and p-value) between our means and the paper's values, per horizon and column."""
+    """Kendall τ (and p-value) between our means and the paper's values, per horizon and column, with our
+    best filter (or the filters tied for best within their 95% intervals) and the paper's."""
     horizons = [h for h in (horizons or results.settings.horizons) if h in paper.TABLES]
     out = []
     for h in horizons:
         for v_key, _, _ in COLUMNS:
-            pairs = []
+            pairs, summ = [], {}
             for n in paper.FILTER_ORDER:
-                m, _ = our_value(results, n, v_key, h)
+                m, ci = our_value(results, n, v_key, h)
                 p = paper.TABLES[h][n][v_key].value
                 if p is not None and np.isfinite(m):
                     pairs.append((n, m, p))
+                    summ[n] = (m, ci)
             if len(pairs) >= 2:
                 res = stats.kendalltau([a for _, a, _ in pairs], [b for _, _, b in pairs])
                 tau, pval = float(res.statistic), float(res.pvalue)
@@ -224,7 +244,7 @@ def rank_agreement(results, horizons: Sequence[int] | None = None) -> list[dict]
                 tau = pval = math.nan
             out.append({"horizon": h, "column": COLUMN_TITLES[v_key], "key": v_key, "filters": len(pairs),
                         "tau": tau, "p": pval,
-                        "our best": paper.LABELS[min(pairs, key=lambda t: t[1])[0]] if pairs else "",
+                        "our best": _best_text(summ) if pairs else "",
                         "paper best": paper.LABELS[min(pairs, key=lambda t: t[2])[0]] if pairs else ""})
     return out
 
@@ -310,7 +330,7 @@ def write_all(results) -> dict:
         put(results_table(results, h), f"table{num}",
             f"{table_title(h)}: {h}-frame prediction, ours (mean ± 95% CI over {len(s.trajectories)} "
             f"trajectories × {s.runs} runs, profile {s.profile}) beside the paper's. ᵃ/ᵇ/ᶜ: best, second, "
-            f"third in the column.", display_columns())
+            f"third in the column (cells whose 95% intervals overlap share a rank).", display_columns())
         put(results_values(results, h), f"table{num}_values",
             f"{table_title(h)} as numbers (ours and the paper's).")
     put(rank_agreement(results), "rank_agreement",
