@@ -1,7 +1,7 @@
 """Speed benchmarks (``make bench``): per run-step time of every filter, single and batched,
 against baselines measured in the same run (FilterPy's EKF and UKF, a hand-written NumPy PF).
 
-Times are medians over repeats, in µs per run-step (one filter step of one Monte Carlo run);
+Times are medians over repeats of the process's CPU time, in µs per run-step (one filter step of one Monte Carlo run);
 ratios are against the baselines of *this* run, since the machine is shared and noisy. No
 assertion is made: this is a measurement, not a test.
 
@@ -27,11 +27,13 @@ K = pk.PAPER["steps"]
 
 
 def _median_time(fn, repeats: int) -> float:
+    """Median CPU time of the process over ``repeats`` calls: every candidate and baseline runs in one
+    thread, so on a shared machine this leaves out the waits for a core that wall time would add."""
     times = []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         fn()
-        times.append(time.perf_counter() - t0)
+        times.append(time.process_time() - t0)
     return statistics.median(times)
 
 
@@ -198,7 +200,12 @@ def main(argv=None) -> int:
                 try:
                     flt = pk.make_filter(name, model, gate=gate, backend=backend)
                 except ValueError:
-                    continue                       # no kernel for this filter yet
+                    if backend != "numba" or name != "gmsppf":
+                        continue                   # no kernel for this filter
+                    # the GMSPPF's kernel is kept out of the results (its EM collapse decisions differ from
+                    # NumPy's at rounding level) but computes the same algorithm: timed, as the study's Tc is
+                    flt = pk.make_filter(name, model, gate=gate)
+                    flt.backend = "numba"
                 R_big = args.batch if not (slow and args.quick and backend == "numpy") else max(1, args.batch // 6)
                 flt.run(sim.y[:1, :20], sim.u[:20], horizons=())              # compile / warm up
                 r1 = _median_time(lambda: flt.run(sim.y[:1], sim.u, horizons=()), 2 if slow and backend == "numpy" else rep)
