@@ -20,6 +20,7 @@ import numpy as np
 
 from .generated import omni_robot as gen
 from .params import NoiseParams, RobotParams
+from .validation import array_shape, check_int, check_real, check_seed, fail, finite, real_array
 
 __all__ = ["StateSpaceModel", "omni_robot", "linear_gaussian_model", "robot_limits"]
 
@@ -53,10 +54,20 @@ class StateSpaceModel:
             M = np.asarray(M, dtype=float)
             if M.shape != (k, k):
                 raise ValueError(f"StateSpaceModel.{name}: expected shape {(k, k)}, got {M.shape}")
-            if not np.allclose(M, M.T) or np.any(np.linalg.eigvalsh(M) <= 0):
-                raise ValueError(f"StateSpaceModel.{name}: must be symmetric positive definite")
+            if not np.all(np.isfinite(M)):
+                raise ValueError(f"StateSpaceModel.{name}: must be finite, got\n{M}")
+            if not np.allclose(M, M.T):
+                raise ValueError(f"StateSpaceModel.{name}: must be symmetric positive definite, got the "
+                                 f"non-symmetric\n{M}")
+            low = float(np.linalg.eigvalsh(M).min())
+            if low <= 0:
+                raise ValueError(f"StateSpaceModel.{name}: must be symmetric positive definite, got smallest "
+                                 f"eigenvalue {low:.3g} of\n{M}")
             object.__setattr__(self, name, M)
         object.__setattr__(self, "H", H)
+        check_real("StateSpaceModel.T", self.T, 0.0)
+        if self.input_dim is not None:
+            check_int("StateSpaceModel.input_dim", self.input_dim)
         for name, idx, k in (("state_angles", self.state_angles, n), ("obs_angles", self.obs_angles, p)):
             idx = tuple(int(i) for i in idx)
             if any(i < 0 or i >= k for i in idx):
@@ -117,12 +128,19 @@ class StateSpaceModel:
         Returns x (runs, K, n) and y (runs, K, p).
         """
         from .filters.linalg import wrap_angle
+        runs = check_int("runs", runs)
+        u = finite("u", array_shape("u", real_array("u", u), ("steps", self.m)))
+        if u.shape[0] < 1:
+            raise ValueError(f"u: expected at least one frame, got shape {u.shape}")
+        if x0 is not None:
+            x0 = finite("x0", array_shape("x0", real_array("x0", x0), (self.n,), (runs, self.n)))
+        if not (rng is None or isinstance(rng, np.random.Generator)):
+            check_seed("rng", rng)
         rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
-        u = np.asarray(u, dtype=float)
         K = u.shape[0]
         Lq, Lr, L0 = (np.linalg.cholesky(M) for M in (self.Q, self.R, self.P0))
         x = np.zeros((runs, K, self.n))
-        x[:, 0] = (0.0 if x0 is None else np.asarray(x0, dtype=float)) + rng.standard_normal((runs, self.n)) @ L0.T
+        x[:, 0] = (0.0 if x0 is None else x0) + rng.standard_normal((runs, self.n)) @ L0.T
         for k in range(1, K):
             x[:, k] = self.f(x[:, k - 1], u[k - 1]) + rng.standard_normal((runs, self.n)) @ Lq.T
         y = self.h(x) + rng.standard_normal((runs, K, self.p)) @ Lr.T
@@ -142,8 +160,12 @@ def omni_robot(robot: RobotParams | None = None, noise: NoiseParams | None = Non
     Q is diag(σ_v²) from §4.2 (times T² if ``noise.q_mode == 'rate_T2'``), R = diag(σ_w²), and
     P0 = diag(σ_v²)·T². The heading (state 2, measurement 2) is an angle.
     """
-    robot = robot or RobotParams()
-    noise = noise or NoiseParams()
+    if not (robot is None or isinstance(robot, RobotParams)):
+        fail("robot", robot, "None (the defaults) or a paperkit RobotParams", TypeError)
+    if not (noise is None or isinstance(noise, NoiseParams)):
+        fail("noise", noise, "None (the defaults) or a paperkit NoiseParams", TypeError)
+    robot = RobotParams() if robot is None else robot
+    noise = NoiseParams() if noise is None else noise
     kw = robot.codegen_args()
     f = partial(gen.f, **kw)
     F_full = partial(gen.F, **kw)
@@ -168,8 +190,10 @@ def linear_gaussian_model(T: float = 0.1, q: float = 0.5, r: float = 0.2) -> Sta
     """A 2-D constant-velocity model with a known input, linear and Gaussian: the exact Kalman
     filter is optimal on it, which makes it the oracle for every Gaussian filter's tests.
 
-    State [p_x, p_y, v_x, v_y], input an acceleration (2,), measurement the position.
+    State [p_x, p_y, v_x, v_y], input an acceleration (2,), measurement the position. ``T`` > 0 is
+    the step, ``q`` ≥ 0 the acceleration noise and ``r`` > 0 the position noise (standard deviations).
     """
+    T, q, r = check_real("T", T, 0.0), check_real("q", q, 0.0, strict=False), check_real("r", r, 0.0)
     A = np.array([[1, 0, T, 0], [0, 1, 0, T], [0, 0, 1, 0], [0, 0, 0, 1]], dtype=float)
     B = np.array([[T**2 / 2, 0], [0, T**2 / 2], [T, 0], [0, T]])
     G = np.array([[T**2 / 2, 0], [0, T**2 / 2], [T, 0], [0, T]])

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from .validation import fail, is_int, is_probability, is_real
+from .validation import check_bool, check_real, check_seed, fail, is_int, is_probability, is_real, real_array
 
 __all__ = ["Assumption", "PAPER", "ASSUMPTIONS", "RobotParams", "NoiseParams", "StudyParams",
            "assumptions", "chi2_quantile"]
@@ -107,7 +107,10 @@ def _positive(obj, names):
 
 
 def _as_sigma(obj, name, length):
-    v = np.asarray(getattr(obj, name), dtype=float)
+    try:
+        v = real_array(name, getattr(obj, name))
+    except TypeError:
+        fail(f"{type(obj).__name__}.{name}", getattr(obj, name), f"{length} standard deviations (finite numbers > 0)")
     if v.shape != (length,):
         fail(f"{type(obj).__name__}.{name}", getattr(obj, name), f"{length} standard deviations")
     if not np.all(np.isfinite(v)) or np.any(v <= 0):
@@ -169,18 +172,17 @@ class NoiseParams:
         if self.outlier_model not in self.OUTLIER_MODELS:
             fail("NoiseParams.outlier_model", self.outlier_model, "'uniform', 'local' or 'decoy'")
         for name in ("outlier_jump", "q_scale"):
-            v = getattr(self, name)
-            if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, float, np.floating)) or not (
-                    np.isfinite(v) and v > 0):
-                fail(f"NoiseParams.{name}", v, "a finite number > 0")
-        if not isinstance(self.first_frame_clean, (bool, np.bool_)):
-            fail("NoiseParams.first_frame_clean", self.first_frame_clean, "True or False")
+            check_real(f"NoiseParams.{name}", getattr(self, name), 0.0)
+        check_bool("NoiseParams.first_frame_clean", self.first_frame_clean)
         if self.q_mode not in ("literal", "rate_T2"):
             fail("NoiseParams.q_mode", self.q_mode, "'literal' or 'rate_T2'")
         p = self.outlier_prob
         if not is_probability(p):
             fail("NoiseParams.outlier_prob", p, "a probability in [0, 1]")
-        c = np.asarray(self.court, dtype=float)
+        try:
+            c = real_array("court", self.court)
+        except TypeError:
+            c = np.empty(0)
         if c.shape != (2,) or not np.all(np.isfinite(c)) or np.any(c <= 0):
             fail("NoiseParams.court", self.court, "(length, width) in metres, both > 0")
         object.__setattr__(self, "court", (float(c[0]), float(c[1])))
@@ -219,16 +221,17 @@ class StudyParams:
             v = getattr(self, n)
             if not is_int(v):
                 fail(f"StudyParams.{n}", v, "an integer ≥ 1")
-        h = tuple(self.horizons)
+        h = tuple(self.horizons) if np.iterable(self.horizons) and not isinstance(self.horizons, str) else ()
         if not h or any(not is_int(x) or x >= self.steps for x in h):
-            fail("StudyParams.horizons", self.horizons, f"integers in [1, {self.steps - 1}]")
+            fail("StudyParams.horizons", self.horizons, f"a non-empty tuple of integers in [1, {self.steps - 1}]")
         object.__setattr__(self, "horizons", h)
-        t = tuple(self.trajectories)
-        if not t or any(x not in range(1, 7) for x in t):
+        t = tuple(self.trajectories) if np.iterable(self.trajectories) and not isinstance(self.trajectories, str) else ()
+        if not t or any(not is_int(x) or x > 6 for x in t):
             fail("StudyParams.trajectories", self.trajectories, "trajectory numbers in 1..6")
         object.__setattr__(self, "trajectories", t)
         if not (is_real(self.if_probability) and 0.0 < self.if_probability < 1.0):
             fail("StudyParams.if_probability", self.if_probability, "a probability in (0, 1)")
+        check_seed("StudyParams.seed", self.seed)
 
     @property
     def if_threshold(self) -> float:

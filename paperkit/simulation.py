@@ -10,7 +10,7 @@ from . import noise as _noise
 from .model import StateSpaceModel
 from .params import PAPER, NoiseParams
 from .trajectories import TRAJECTORIES, reference
-from .validation import fail, is_int
+from .validation import check_int, check_seed, fail, is_int
 
 __all__ = ["Simulation", "simulate", "decoy_trajectory"]
 
@@ -54,15 +54,19 @@ def simulate(model: StateSpaceModel, trajectory: int = 2, runs: int = 20, seed: 
     Run r uses the measurement stream (seed, trajectory, run_offset + r), so any subset of runs is
     reproduced exactly by a smaller call. ``noise`` defaults to the model's.
     """
-    if trajectory not in TRAJECTORIES:
-        raise ValueError(f"trajectory={trajectory!r} is not allowed: expected an integer in 1..6")
-    if not is_int(runs):
-        fail("runs", runs, "an integer >= 1")
-    if not is_int(steps, 2):
-        fail("steps", steps, "an integer >= 2")
+    if not isinstance(model, StateSpaceModel):
+        raise TypeError(f"model: expected a paperkit StateSpaceModel, got {type(model).__name__}")
+    if not (is_int(trajectory) and trajectory in TRAJECTORIES):
+        fail("trajectory", trajectory, f"an integer in 1..{len(TRAJECTORIES)}")
+    check_int("runs", runs)
+    check_seed("seed", seed)
+    if not (noise is None or isinstance(noise, NoiseParams)):
+        fail("noise", noise, "None (the model's) or a paperkit NoiseParams", TypeError)
+    check_int("steps", steps, 2)
+    check_int("run_offset", run_offset, 0)
     if model.robot is None:
         raise ValueError("model: simulate needs the omni robot model (pk.omni_robot())")
-    noise = noise or model.noise
+    noise = model.noise if noise is None else noise
     u, x_ref = reference(trajectory, model.robot, steps)
     x_true = np.broadcast_to(x_ref, (runs,) + x_ref.shape)
     seeds = _noise.measurement_seeds(seed, trajectory, range(run_offset, run_offset + runs))

@@ -24,8 +24,9 @@ import numpy as np
 from .filters import filter_class
 from .model import StateSpaceModel
 from .rng import BatchRNG, spawn_streams
+from .validation import array_shape, check_horizons, check_int, check_seed, finite, real_array
 
-__all__ = ["Tracker", "TrackerOutput"]
+__all__ = ["Tracker", "TrackerOutput", "Replay"]
 
 
 @dataclass
@@ -39,10 +40,16 @@ class TrackerOutput:
     frame: int               # frames since the tracker started (0 for the first update)
 
 
-def _int(name, value, lo=1):
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) or value < lo:
-        raise ValueError(f"{name}={value!r} is not allowed: expected an integer >= {lo}")
-    return int(value)
+@dataclass
+class Replay:
+    """A recorded sequence fed to a :class:`Tracker` frame by frame (:meth:`Tracker.replay`): the
+    outputs of every update stacked over the K frames, and the time each update took."""
+
+    x: np.ndarray            # (R, K, n) filtered estimates
+    pred: dict               # h -> (R, K, n) predictions x_(k+h)|k (NaN past the end of the record)
+    accepted: np.ndarray     # (R, K) bool
+    nis: np.ndarray          # (R, K)
+    seconds: np.ndarray      # (K,) wall time of each update (the first one initializes)
 
 
 class Tracker:
@@ -68,26 +75,19 @@ class Tracker:
 
     def __init__(self, name, model: StateSpaceModel, robots: int = 1, gate: bool = True, horizons=(4,),
                  x0=None, seed=0, **options):
-        self.robots = _int("robots", robots)
+        self.robots = check_int("robots", robots)
         self.filter = filter_class(name)(model, gate=gate, backend="numpy", **options)
         self.model = model
-        hs = (horizons,) if isinstance(horizons, (int, np.integer)) and not isinstance(horizons, bool) else horizons
-        try:
-            hs = tuple(hs)
-        except TypeError:
-            raise ValueError(f"horizons={horizons!r} is not allowed: expected an integer >= 1 or a tuple of them") from None
-        self.horizons = tuple(sorted({_int("horizons", h) for h in hs}))
+        self.horizons = check_horizons(horizons)
         if x0 is not None:
-            x0 = np.asarray(x0, dtype=float)
-            if x0.shape != (self.robots, model.n) or not np.isfinite(x0).all():
-                raise ValueError(f"x0: expected finite values of shape ({self.robots}, {model.n}), got {x0.shape}")
+            x0 = finite("x0", array_shape("x0", real_array("x0", x0), (self.robots, model.n)))
         self._x0 = x0
         if isinstance(seed, BatchRNG):
             if seed.runs != self.robots:
                 raise ValueError(f"seed: a BatchRNG with {seed.runs} streams for {self.robots} robots")
             self._rng, self._seed = seed, 0
         else:
-            self._seed = _int("seed", seed, 0)
+            self._seed = check_seed("seed", seed)
             self._rng = BatchRNG([spawn_streams(self._seed, i) for i in range(self.robots)])
         self._restarts = 0
         self._state = None
@@ -99,24 +99,20 @@ class Tracker:
 
     # ---- inputs ---------------------------------------------------------------------------------
     def _rows(self, name, a, width):
-        a = np.asarray(a, dtype=float)
+        a = real_array(name, a)
         if a.ndim == 1 and self.robots == 1:
             a = a[None]
-        if a.shape != (self.robots, width):
-            raise ValueError(f"{name}: expected shape ({self.robots}, {width}), got {a.shape}")
-        return a
+        return array_shape(name, a, (self.robots, width))
 
     def _future(self, u_future, u, H):
         """The inputs u_k, u_(k+1), … of the predictions: u_future (≤ H, R, m), or u held H times.
         With fewer than H given, only the horizons they cover are predicted."""
         if u_future is None:
             return [u] * H
-        uf = np.asarray(u_future, dtype=float)
+        uf = real_array("u_future", u_future)
         if uf.ndim == 2 and self.robots == 1:
             uf = uf[:, None, :]
-        if uf.ndim != 3 or uf.shape[1:] != u.shape or not np.isfinite(uf[:H]).all():
-            raise ValueError(f"u_future: expected finite values of shape ({H}, {self.robots}, {u.shape[1]}), "
-                             f"got {uf.shape}")
+        finite("u_future", array_shape("u_future", uf, ("frames",) + u.shape)[:H])
         return [uf[j] for j in range(min(H, uf.shape[0]))]
 
     # ---- tracking -------------------------------------------------------------------------------
@@ -125,9 +121,7 @@ class Tracker:
         seen) and the inputs u (R, m) applied since the last frame (ignored on the first call, which
         initializes as ``run`` does). ``u_future`` (H, R, m): the inputs of the predictions."""
         m = self.model
-        y = self._rows("y", y, m.p)
-        if np.iscomplexobj(y) or np.isinf(y).any():
-            raise ValueError("y: measurements must be real and finite (NaN rows mean 'not seen')")
+        y = finite("y", self._rows("y", y, m.p), allow_nan=True, what="NaN rows: not seen")
         have = np.isfinite(y).all(axis=1)
         flt = self.filter
         if self._state is None:
@@ -152,11 +146,7 @@ class Tracker:
         return self._output(accepted, nis, u, u_future)
 
     def _inputs(self, u):
-        u = self._rows("u", u, self.model.m)
-        if not np.isfinite(u).all():
-            bad = np.argwhere(~np.isfinite(u))[0]
-            raise ValueError(f"u: must be finite, got {u[tuple(bad)]} at robot {bad[0]}, input {bad[1]}")
-        return u
+        return finite("u", self._rows("u", u, self.model.m))
 
     def _output(self, accepted, nis, u, u_future) -> TrackerOutput:
         flt, H = self.filter, (max(self.horizons) if self.horizons else 0)
@@ -173,11 +163,34 @@ class Tracker:
                 p[off] = np.nan
         return TrackerOutput(x=x, pred=pred, accepted=np.asarray(accepted, bool).copy(), nis=nis, frame=self.frame)
 
+    def replay(self, y, u) -> Replay:
+        """Feed the recorded measurements y (R, K, p) with the inputs u (K, m) or (R, K, m) frame by
+        frame, as a live planner would receive them; the predictions of frame k use the recorded
+        inputs u_k … u_(k+h−1) (as ``Filter.run``'s ``ahead_inputs="known"``), so a fresh tracker gives
+        ``run()``'s numbers. Each update is timed (``time.perf_counter``)."""
+        import time
+        m = self.model
+        y = array_shape("y", real_array("y", y), (self.robots, "steps", m.p))
+        K = y.shape[1]
+        u = finite("u", array_shape("u", real_array("u", u), (K, m.m), (self.robots, K, m.m)))
+        U = np.broadcast_to(u, (self.robots, K, m.m)).transpose(1, 0, 2)          # (K, R, m)
+        H = max(self.horizons) if self.horizons else 0
+        outs, seconds = [], np.empty(K)
+        for k in range(K):
+            fut = U[k:min(k + H, K - 1)]
+            t0 = time.perf_counter()
+            outs.append(self.update(y[:, k], None if k == 0 else U[k - 1], u_future=fut))
+            seconds[k] = time.perf_counter() - t0
+        return Replay(x=np.stack([o.x for o in outs], 1), pred={h: np.stack([o.pred[h] for o in outs], 1)
+                                                                for h in self.horizons},
+                      accepted=np.stack([o.accepted for o in outs], 1), nis=np.stack([o.nis for o in outs], 1),
+                      seconds=seconds)
+
     def predict(self, h: int, u_future=None) -> np.ndarray:
         """The h-frame prediction (R, n) from the current estimates, with the inputs u_future (h, R, m)
         (default: the last input held). Does not change the tracks (a particle filter's draws do
         advance its stream)."""
-        h = _int("h", h)
+        h = check_int("h", h)
         if self._state is None:
             raise RuntimeError("predict: no frame yet; call update() first")
         ahead = self.filter.predict_mean_ahead(self._state, self._future(u_future, self._u, h))
@@ -190,12 +203,10 @@ class Tracker:
     def reset(self, i: int, y) -> None:
         """(Re)start track i from the measurement y (p,) with the model's P0 (a new robot in slot i, or
         one that was lost)."""
-        i = _int("i", i, 0)
+        i = check_int("i", i, 0)
         if i >= self.robots:
             raise ValueError(f"i={i} is not allowed: expected a track index in [0, {self.robots})")
-        y = np.asarray(y, dtype=float).reshape(-1)
-        if y.shape != (self.model.p,) or not np.isfinite(y).all():
-            raise ValueError(f"y: expected {self.model.p} finite values, got {y}")
+        y = finite("y", array_shape("y", real_array("y", y).reshape(-1), (self.model.p,)))
         if self._state is None:
             raise RuntimeError("reset: no frame yet; call update() first")
         self._restarts += 1          # a (re)started track samples its first cloud from a stream of its own
@@ -206,7 +217,7 @@ class Tracker:
 
     def drop(self, i: int) -> None:
         """Stop track i: its outputs are NaN until :meth:`reset` or a new sighting starts it again."""
-        i = _int("i", i, 0)
+        i = check_int("i", i, 0)
         if i >= self.robots:
             raise ValueError(f"i={i} is not allowed: expected a track index in [0, {self.robots})")
         self._started[i] = False

@@ -337,15 +337,18 @@ def test_run_loop_accepts_a_measurement_exactly_at_the_threshold(name, missing):
 
 # ---- the filter contract's options and the run loop's inputs (what mutation testing found unpinned) ----
 def test_gate_is_off_by_default_and_tau_follows_the_options():
-    """No gate unless asked; τ is None then. gate_threshold or gate_probability alone set τ without
-    gating (for the NIS); gate=True alone gives the χ²_3 99.9% quantile, 16.27."""
+    """No gate unless asked; τ is None then. gate_threshold or gate_probability without gate=True
+    raise (a τ that is never used would be reported as if it were); with the gate they set τ, and
+    gate=True alone gives the χ²_3 99.9% quantile, 16.27."""
     m = pk.omni_robot()
     plain = pk.make_filter("ekf", m)
     assert plain.gate is False and plain.threshold is None
-    t = pk.make_filter("ekf", m, gate_threshold=9.0)
-    assert t.gate is False and t.threshold == 9.0
-    p = pk.make_filter("ekf", m, gate_probability=0.99)
-    assert p.gate is False and p.threshold == pytest.approx(stats.chi2.ppf(0.99, 3))
+    for kw in (dict(gate_threshold=9.0), dict(gate_probability=0.99)):
+        with pytest.raises(ValueError, match=f"{next(iter(kw))}=.* gate=False"):
+            pk.make_filter("ekf", m, **kw)
+    assert pk.make_filter("ekf", m, gate=True, gate_threshold=9.0).threshold == 9.0
+    p = pk.make_filter("ekf", m, gate=True, gate_probability=0.99)
+    assert p.threshold == pytest.approx(stats.chi2.ppf(0.99, 3))
     assert pk.make_filter("ekf", m, gate=True).threshold == pytest.approx(16.2662, abs=1e-4)
 
 
@@ -370,11 +373,11 @@ def test_run_input_checks_name_the_problem():
     flt = pk.make_filter("ekf", m)
     np.testing.assert_array_equal(flt.run(sim.y[0], sim.u, horizons=(1,)).x, flt.run(sim.y, sim.u, horizons=(1,)).x)
     cases = [
-        (dict(y=sim.y[..., :2]), r"y: expected shape \(runs, steps, 3\), got \(1, 5, 2\)"),
+        (dict(y=sim.y[..., :2]), r"y: expected shape \(steps, 3\) or \(runs, steps, 3\), got \(1, 5, 2\)"),
         (dict(y=sim.y[:, :1], u=sim.u[:1]), "y: need at least 2 steps, got 1"),
-        (dict(u=sim.u[:4]), r"u: expected shape \(5, m\) or \(1, 5, m\), got \(1, 4, 3\)"),
-        (dict(horizons=(5,)), r"horizons=\(5,\): each must be an integer in \[1, 4\]"),
-        (dict(horizons=(0, 2)), r"each must be an integer in \[1, 4\]"),
+        (dict(u=sim.u[:4]), r"u: expected shape \(5, 3\) or \(1, 5, 3\), got \(4, 3\)"),
+        (dict(horizons=(5,)), r"horizons=\(5,\) is not allowed: expected an integer in \[1, 4\]"),
+        (dict(horizons=(0, 2)), r"horizons=\(0, 2\) is not allowed: expected an integer in \[1, 4\]"),
     ]
     for kw, msg in cases:
         args = dict(y=sim.y, u=sim.u, horizons=(1,)) | kw

@@ -72,7 +72,7 @@ def test_unseen_robot_starts_when_first_seen_and_reset_drop():
 
 
 @pytest.mark.parametrize("kwargs, match", [
-    (dict(robots=0), "robots=0"), (dict(robots=2.5), "robots=2.5"), (dict(horizons=(0,)), "horizons=0"),
+    (dict(robots=0), "robots=0"), (dict(robots=2.5), "robots=2.5"), (dict(horizons=(0,)), r"horizons=\(0,\)"),
     (dict(horizons="4"), "horizons="), (dict(x0=np.zeros((2, 6))), "x0"), (dict(seed=-1), "seed=-1")])
 def test_bad_arguments(kwargs, match):
     """Bad tracker arguments raise ValueError naming them."""
@@ -90,7 +90,26 @@ def test_bad_frames():
         trk.update(np.zeros((2, 3)))
     with pytest.raises(ValueError, match=r"u: expected shape \(2, 3\)"):
         trk.update(np.zeros((2, 3)), np.zeros((2, 4)))
-    with pytest.raises(ValueError, match="u: must be finite"):
+    with pytest.raises(ValueError, match=r"u: expected finite values, got nan at index \(0, 0\)"):
         trk.update(np.zeros((2, 3)), np.full((2, 3), np.nan))
-    with pytest.raises(ValueError, match="y: measurements must be real and finite"):
+    with pytest.raises(ValueError, match=r"y: expected finite values or NaN \(NaN rows: not seen\), got inf"):
         trk.update(np.full((2, 3), np.inf), np.zeros((2, 3)))
+
+
+@pytest.mark.parametrize("name", ["ekf", "pf"])
+def test_replay_equals_run_and_times_every_frame(sim, name):
+    """Tracker.replay feeds a recorded sequence (with missing frames) frame by frame with the recorded
+    future inputs: its stacked estimates, predictions, acceptances and NIS are run()'s, and it times
+    each of the K updates. Fails if replay skips a frame, shifts the inputs or the predictions."""
+    s, y = sim
+    R = s.runs
+    opts = study.filter_options(name, SMOKE)
+    ref = pk.make_filter(name, MODEL, gate=True, backend="numpy", **opts).run(
+        y, s.u, horizons=(4,), rng=BatchRNG([spawn_streams(2, r) for r in range(R)]))
+    rep = pk.Tracker(name, MODEL, robots=R, horizons=4, seed=BatchRNG([spawn_streams(2, r) for r in range(R)]),
+                     **opts).replay(y, s.u)
+    np.testing.assert_allclose(rep.x, ref.x, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(rep.pred[4], ref.pred[4], rtol=0, atol=1e-12, equal_nan=True)
+    np.testing.assert_allclose(rep.nis[:, 1:], ref.nis[:, 1:], rtol=1e-12, equal_nan=True)
+    np.testing.assert_array_equal(rep.accepted[:, 1:], ~ref.missing[:, 1:] & ~ref.rejected[:, 1:])
+    assert rep.seconds.shape == (y.shape[1],) and (rep.seconds > 0).all()

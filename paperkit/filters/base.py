@@ -16,7 +16,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from ..model import StateSpaceModel
-from ..validation import is_bool
+from ..validation import array_shape, check_bool, check_horizons, check_seed, fail, finite, is_int, real_array
 from . import gating
 from .linalg import wrap_angle
 
@@ -156,8 +156,10 @@ class Filter:
     FAMILIES: ClassVar[tuple[str, ...]] = ("gaussian", "particle")
     GATE_OPTIONS: ClassVar[dict[str, str]] = {
         "gate": "True: the Improbability Filter (a Mahalanobis gate on the innovation); default False",
-        "gate_threshold": "τ on d² = νᵀS⁻¹ν, a number > 0; default: the χ²_p quantile of gate_probability",
-        "gate_probability": "the χ²_p probability that sets τ, in (0, 1); default 0.999 (τ = 16.27 for p = 3)",
+        "gate_threshold": "τ on d² = νᵀS⁻¹ν, a number > 0 (with gate=True only); default: the χ²_p quantile of "
+                          "gate_probability",
+        "gate_probability": "the χ²_p probability that sets τ, in (0, 1) (with gate=True only); default 0.999 "
+                            "(τ = 16.27 for p = 3)",
         "backend": "'auto' (compiled where a kernel exists for the model and options, else NumPy), "
                    "'numba' or 'numpy'; default 'auto'",
         "reacquire_after": "None (the paper's IF) or n >= 1: after n consecutive rejected measurements, restart "
@@ -174,8 +176,7 @@ class Filter:
                  **options):
         if not isinstance(model, StateSpaceModel):
             raise TypeError(f"model: expected a paperkit StateSpaceModel, got {type(model).__name__}")
-        if not is_bool(gate):
-            raise ValueError(f"gate={gate!r} is not allowed: expected True or False")
+        check_bool("gate", gate)
         unknown = sorted(set(options) - set(self.OPTIONS))
         if unknown:
             allowed = ", ".join(sorted(self.OPTIONS)) or "none"
@@ -193,10 +194,13 @@ class Filter:
             self.options[key] = value
         self.model = model
         self.gate = bool(gate)
-        self.threshold = gating.gate_threshold(model.p, gate_probability, gate_threshold) if (
-            gate or gate_threshold is not None or gate_probability is not None) else None
-        if reacquire_after is not None and (isinstance(reacquire_after, (bool, np.bool_)) or not isinstance(
-                reacquire_after, (int, np.integer)) or reacquire_after < 1 or not gate):
+        if not gate:       # τ belongs to the gate: a τ without it would be reported but never used
+            for key, value in (("gate_threshold", gate_threshold), ("gate_probability", gate_probability)):
+                if value is not None:
+                    fail(key, value, "None when gate=False (τ is the gate's threshold; pass gate=True)")
+        # the gate's τ is checked in gating.gate_threshold alone (the one place its allowed values live)
+        self.threshold = gating.gate_threshold(model.p, gate_probability, gate_threshold) if gate else None
+        if reacquire_after is not None and not (is_int(reacquire_after) and gate):
             raise ValueError(f"{self.name}: reacquire_after={reacquire_after!r} is not allowed: expected None or an "
                              "integer >= 1, with gate=True (it undoes a lock-out of the gate)")
         self.reacquire_after = None if reacquire_after is None else int(reacquire_after)
@@ -286,26 +290,34 @@ class Filter:
         raise self._missing("ahead_state")
 
     # ---- the shared loop ------------------------------------------------------------------------
-    def _check_inputs(self, y, u, horizons):
-        y = np.asarray(y, dtype=float)
+    def _check_inputs(self, y, u, horizons, x0=None):
+        """y (R, K, p), u (R, K, m), the horizons and x0 (R, n) or None, checked before any computation:
+        a TypeError or ValueError names the argument, the value (or the first bad entry and its index)
+        and what is allowed."""
+        p, m, n = self.model.p, self.model.m, self.model.n
+        y = array_shape("y", real_array("y", y), ("steps", p), ("runs", "steps", p))
         if y.ndim == 2:
             y = y[None]
-        if y.ndim != 3 or y.shape[-1] != self.model.p:
-            raise ValueError(f"y: expected shape (runs, steps, {self.model.p}), got {np.shape(y)}")
         R, K = y.shape[:2]
+        if R < 1:
+            raise ValueError(f"y: expected at least one run, got shape {y.shape}")
         if K < 2:
             raise ValueError(f"y: need at least 2 steps, got {K}")
-        u = np.asarray(u, dtype=float)
+        finite("y", y, allow_nan=True, what="NaN marks a missing measurement")
+        first = np.isfinite(y[:, 0])
+        if not first.all():
+            r, i = np.argwhere(~first)[0]
+            raise ValueError("y: the first measurement initializes the filter and must not be NaN (missing), "
+                             f"got {y[r, 0, i]} at index ({r}, 0, {i})")
+        u = array_shape("u", real_array("u", u), (K, m), (R, K, m))       # m None: not declared, any
+        finite("u", u)
         if u.ndim == 2:
             u = np.broadcast_to(u, (R,) + u.shape)
-        if u.ndim != 3 or u.shape[:2] != (R, K):
-            raise ValueError(f"u: expected shape ({K}, m) or ({R}, {K}, m), got {np.shape(u)}")
-        horizons = tuple(sorted({int(h) for h in horizons}))
-        if any(h < 1 or h >= K for h in horizons):
-            raise ValueError(f"horizons={horizons}: each must be an integer in [1, {K - 1}]")
-        if not np.all(np.isfinite(y[:, 0])):
-            raise ValueError("y: the first measurement initializes the filter and must not be NaN")
-        return y, u, horizons
+        horizons = check_horizons(horizons, K)
+        if x0 is not None:
+            x0 = finite("x0", array_shape("x0", real_array("x0", x0), (n,), (R, n)))
+            x0 = np.broadcast_to(x0, (R, n))
+        return y, u, horizons, x0
 
     def advance(self, state, y, u, have=None):
         """One frame of the loop: the time update with the input u (R, m), the gate and the measurement
@@ -380,15 +392,16 @@ class Filter:
         u_k … u_(k+h−1), as the paper's simulation knows them), ``"hold"`` (the last applied input
         u_(k−1) held; zero at k = 0) or ``"zero"``.
         """
-        if ahead_inputs not in ("known", "hold", "zero"):
-            raise ValueError(f"ahead_inputs={ahead_inputs!r} is not allowed: expected 'known', 'hold' or 'zero'")
-        y, u, horizons = self._check_inputs(y, u, horizons)
+        if not (isinstance(ahead_inputs, str) and ahead_inputs in ("known", "hold", "zero")):
+            fail("ahead_inputs", ahead_inputs, "'known', 'hold' or 'zero'")
+        check_bool("store_covariance", store_covariance)
+        y, u, horizons, x0 = self._check_inputs(y, u, horizons, x0)
         R, K, p = y.shape
         n = self.model.n
         if self.uses_rng:
             rng = _as_batch_rng(rng, R)
         t0 = time.perf_counter()
-        x0 = self.model.x0(y[:, 0]) if x0 is None else np.broadcast_to(np.asarray(x0, float), (R, n))
+        x0 = self.model.x0(y[:, 0]) if x0 is None else x0
         if self.backend == "numba" and ahead_inputs == "known":
             # writeable C arrays: numba types a read-only array (u broadcast for R = 1) or a strided one
             # apart, and compiles (and caches) the kernel once more for each
@@ -500,5 +513,5 @@ def _as_batch_rng(rng, R):
         if rng.runs != R:
             raise ValueError(f"rng: has {rng.runs} streams for {R} runs")
         return rng
-    seed = 0 if rng is None else rng
+    seed = 0 if rng is None else check_seed("rng", rng)
     return BatchRNG([spawn_streams(seed, 1, r) for r in range(R)])
