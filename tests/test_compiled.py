@@ -81,7 +81,7 @@ def data():
 def _close(a, b, what):
     a, b = np.asarray(a, float), np.asarray(b, float)
     np.testing.assert_array_equal(np.isnan(a), np.isnan(b), err_msg=f"{what}: NaN pattern")
-    if np.isnan(a).all():             # e.g. the PF's NIS without the gate (it forms no S then)
+    if np.isnan(a).all():
         return
     scale = np.nanmax(np.abs(a)) or 1.0
     err = np.nanmax(np.abs(a - b)) / scale if a.size else 0.0

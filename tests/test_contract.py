@@ -213,7 +213,7 @@ def _by_hand(flt, y, u, rng):
 @pytest.mark.parametrize("name, backend", BY_NAME, ids=name_ids)
 def test_nan_frame_means_predict_only(sim, name, backend):
     """A NaN measurement means predict only: the estimate is the predicted mean, the frame is marked
-    missing, not rejected, with NaN NIS; run() equals the contract's steps taken by hand."""
+    missing, not rejected, with NaN NIS there and a NIS on every measured frame; run() equals the contract's steps taken by hand."""
     cls = filters.filter_class(name)
     y = sim.y.copy()
     y[:, 20:23] = np.nan                  # every run misses three frames
@@ -230,7 +230,7 @@ def test_nan_frame_means_predict_only(sim, name, backend):
     assert not res.rejected.any() and np.isnan(res.nis[miss]).all()
     measured = ~miss
     measured[:, 0] = False
-    assert np.isfinite(res.nis[measured]).all() or cls.family == "particle"
+    assert np.isfinite(res.nis[measured]).all()            # every filter, the PF too
 
 
 @pytest.mark.parametrize("name, gate, backend", RUNS, ids=run_ids)

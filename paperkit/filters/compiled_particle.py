@@ -1,11 +1,11 @@
 r"""Compiled kernel of the SIR particle filter (:class:`paperkit.filters.particle.PF`).
 
 The kernel runs the PF's steps on ONE run at a time, particle by particle: the time update
-:math:`x^{(i)} = f(x^{(i)}, u) + v^{(i)}`, the Improbability Filter on the moment-matched predictive
-distribution (when gated), the floored likelihood and the weights normalized as the NumPy filter
-does, residual (stratified remainder), stratified or systematic resampling when
-:math:`N_{eff} <` threshold·N, the weighted mean and covariance, and the h-frame predictions that
-propagate the cloud (with process noise when ``predict_noise``).
+:math:`x^{(i)} = f(x^{(i)}, u) + v^{(i)}`, the moment-matched predictive distribution of every
+measured frame (its NIS, and the Improbability Filter when gated), the floored likelihood and the
+weights normalized as the NumPy filter does, residual (stratified remainder), stratified or
+systematic resampling when :math:`N_{eff} <` threshold·N, the weighted mean and covariance, and the
+h-frame predictions that propagate the cloud (with process noise when ``predict_noise``).
 
 **Random numbers.** The NumPy filter draws from a :class:`paperkit.rng.BatchRNG`, whose per-run
 generators refill their normal and uniform buffers at moments that are part of the stream's
@@ -312,8 +312,9 @@ def pf_block(k0, k1, y, u, x0, p, L0T, LqT, qdiag, Linv, lconst, floor, log_floo
                 yk = y[r, k]
                 have = math.isfinite(yk[0]) and math.isfinite(yk[1]) and math.isfinite(yk[2])
                 accept = have
-                if gate and have:
-                    # y_hat = Σ w h(x), S = Σ w (h − y_hat)(h − y_hat)ᵀ + R, ν wrapped, d² = νᵀS⁻¹ν
+                if have:
+                    # the NIS (and the gate's d²): y_hat = Σ w h(x), S = Σ w (h − y_hat)(h − y_hat)ᵀ + R,
+                    # ν wrapped, d² = νᵀS⁻¹ν
                     weighted_moments(Xr, wr, 3, m, S, D)
                     for a in range(3):
                         for b in range(3):
@@ -326,7 +327,7 @@ def pf_block(k0, k1, y, u, x0, p, L0T, LqT, qdiag, Linv, lconst, floor, log_floo
                         for b in range(3):
                             d2 += nu[a] * Si[a, b] * nu[b]
                     nis[r, k] = d2
-                    if not d2 <= tau:
+                    if gate and not d2 <= tau:
                         accept = False
                         rejected[r, k] = True
                 if accept:

@@ -24,12 +24,14 @@ does, drawing from the filter's own random stream (so it changes the numbers of 
 with horizons differs from one without); ``predict_noise=False`` propagates noise-free and leaves
 the filtering numbers unchanged.
 
-**With the Improbability Filter** (not in the paper) the gate uses the moment-matched predictive
-measurement distribution of the predicted cloud,
+**The NIS and the Improbability Filter** (the gate is not in the paper) use the moment-matched
+predictive measurement distribution of the predicted cloud,
 :math:`\hat y = \sum_i w^{(i)} h(x^{(i)})`,
 :math:`S = \sum_i w^{(i)} (h^{(i)} - \hat y)(h^{(i)} - \hat y)^T + R` (the particles' heading is
 continuous, so the deviations are not wrapped; only the innovation is).
 The predicted particles already carry the process noise, so :math:`HQH^T` is *not* added again.
+These moments draw no random numbers, so computing them on every frame (for ``FilterResult.nis``, with
+or without the gate) leaves every estimate unchanged.
 """
 
 from __future__ import annotations
@@ -240,9 +242,6 @@ class PF(Filter):
     def predict(self, st, u):
         Xc = _components(st.particles)
         return replace(st, particles=_particles(self._propagate(Xc, u, st.rng)))
-
-    def wants_moments(self):
-        return False
 
     def moments(self, st):
         Y = st.particles @ self._HT                               # (R, N, p)
