@@ -1,4 +1,4 @@
-"""Plotting helpers for the filter notebooks (03 sigma-point filters, 04 particle filters).
+"""Plotting helpers for the filter notebooks (02 the tracker, 03 sigma-point filters, 04 particle filters).
 
 Each function takes arrays the library computed and returns a matplotlib figure; nothing here
 filters or estimates anything.
@@ -8,7 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["cov_ellipse", "sigma_point_figure", "point_set_figure", "offspring_figure", "weights_figure"]
+__all__ = ["cov_ellipse", "sigma_point_figure", "point_set_figure", "offspring_figure", "weights_figure",
+           "tracker_figure"]
 
 
 def cov_ellipse(ax, mean, cov, nsig: float = 2.0, **kw):
@@ -137,4 +138,47 @@ def weights_figure(panels: dict, truth=None, measurement=None):
             handles.setdefault(lab, h)
     fig.legend(list(handles.values()), list(handles), loc="outside lower center", ncol=len(handles), fontsize=7)
     fig.colorbar(sc, ax=axes[0].tolist(), label="log10 weight", shrink=0.85)
+    return fig
+
+
+def tracker_figure(rep, x_true, y, horizon: int, labels=None, every: int = 15, budget: float | None = None,
+                   court=(4.9, 3.4)):
+    """A :class:`paperkit.tracker.Replay` of R robots. Left: on the court, each robot's reference,
+    measurements (frames without one marked on the reference) and, every ``every`` frames, its
+    ``horizon``-frame prediction as an arrow from the estimate x̂_k|k to x̂_(k+h)|k. Right: the time of
+    every update after the first, in ms, against the frame budget ``budget`` (seconds).
+
+    ``x_true`` (R, K, ≥2) and ``y`` (R, K, ≥2) are what the tracker was fed; ``labels`` name the robots.
+    """
+    import matplotlib.pyplot as plt
+    from .plots import _include, court_axes
+    R, K = y.shape[:2]
+    labels = labels or [f"robot {i + 1}" for i in range(R)]
+    fig, axes = plt.subplots(1, 2, figsize=(9.5, 4.2), gridspec_kw={"width_ratios": [1.35, 1]})
+    ax = court_axes(axes[0], court)
+    p = rep.pred[horizon]
+    for i in range(R):
+        c = f"C{i}"
+        ax.plot(y[i, :, 0], y[i, :, 1], ".", ms=1.5, color=c, alpha=0.35, zorder=2)
+        ax.plot(x_true[i, :, 0], x_true[i, :, 1], color="k", lw=0.7, zorder=3)
+        unseen = ~np.isfinite(y[i]).all(-1)
+        if unseen.any():
+            ax.plot(x_true[i, unseen, 0], x_true[i, unseen, 1], "o", ms=3, mfc="none", color="C3", zorder=4)
+        ks = np.arange(0, K - horizon, every)
+        a, b = rep.x[i, ks, :2], p[i, ks, :2]
+        ax.quiver(a[:, 0], a[:, 1], b[:, 0] - a[:, 0], b[:, 1] - a[:, 1], angles="xy", scale_units="xy", scale=1,
+                  color=c, width=0.004, zorder=5)
+        ax.plot([], [], color=c, lw=2, label=f"{labels[i]}: {horizon}-frame predictions")
+        _include(ax, b, x_true[i])
+    ax.plot([], [], color="k", lw=0.7, label="reference")
+    ax.plot([], [], "o", ms=3, mfc="none", color="C3", label="not seen")
+    ms = 1e3 * np.asarray(rep.seconds[1:])
+    axes[1].semilogy(np.arange(1, K), ms, ".", ms=2, color="0.3")
+    if budget is not None:
+        axes[1].axhline(1e3 * budget, color="C3", lw=1.0, label=f"frame budget {1e3 * budget:.1f} ms")
+        axes[1].legend(loc="center right", fontsize=8)
+    axes[1].set_xlabel("frame k")
+    axes[1].set_ylabel("update time [ms]")
+    axes[1].set_title(f"median {np.median(ms):.2f} ms, max {ms.max():.1f} ms", fontsize=9)
+    fig.legend(*ax.get_legend_handles_labels(), loc="outside lower center", ncol=3, fontsize=8)
     return fig
