@@ -12,7 +12,8 @@ them one frame per :meth:`Tracker.update`::
 Each update is exactly one iteration of the loop of :meth:`Filter.run` (:meth:`Filter.advance`),
 so a recorded sequence fed frame by frame gives the numbers of ``run()`` (a test checks it for every
 filter). The predictions use the inputs the caller expects to apply (``u_future``); by default the
-last input is held.
+last input is held. :meth:`Tracker.replay` feeds a recorded sequence frame by frame and times each
+update (notebook 02 compares it with ``run()`` and the 33 ms frame budget).
 """
 
 from __future__ import annotations
