@@ -113,3 +113,24 @@ def test_replay_equals_run_and_times_every_frame(sim, name):
     np.testing.assert_allclose(rep.nis[:, 1:], ref.nis[:, 1:], rtol=1e-12, equal_nan=True)
     np.testing.assert_array_equal(rep.accepted[:, 1:], ~ref.missing[:, 1:] & ~ref.rejected[:, 1:])
     assert rep.seconds.shape == (y.shape[1],) and (rep.seconds > 0).all()
+
+
+def test_tracker_figure_draws_each_prediction_from_its_estimate(sim):
+    """plots_filters.tracker_figure: one arrow per drawn frame and robot, from x̂_k|k to x̂_(k+h)|k of the
+    replay (fails if an arrow starts or ends elsewhere, e.g. at the frame it predicts), and the frame
+    budget line at T in ms."""
+    import matplotlib
+    matplotlib.use("Agg")
+    from matplotlib.quiver import Quiver
+    from paperkit.presentation import plots_filters
+    s, y = sim
+    rep = pk.Tracker("ekf", MODEL, robots=s.runs, horizons=4).replay(y, s.u)
+    fig = plots_filters.tracker_figure(rep, s.x_true, y, 4, every=10, budget=MODEL.T)
+    arrows = [c for c in fig.axes[0].get_children() if isinstance(c, Quiver)]
+    ks = np.arange(0, y.shape[1] - 4, 10)
+    assert len(arrows) == s.runs
+    for i, q in enumerate(arrows):
+        np.testing.assert_allclose(q.get_offsets(), rep.x[i, ks, :2])
+        np.testing.assert_allclose(np.column_stack([q.U, q.V]), rep.pred[4][i, ks, :2] - rep.x[i, ks, :2])
+    assert [ln.get_ydata()[0] for ln in fig.axes[1].get_lines() if ln.get_label().startswith("frame budget")] == \
+        [pytest.approx(1e3 * MODEL.T)]
