@@ -16,7 +16,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from ..model import StateSpaceModel
-from ..validation import is_bool
+from ..validation import is_bool, is_real
 from . import gating
 from .linalg import wrap_angle
 
@@ -50,6 +50,7 @@ class FilterResult:
     elapsed: float                # seconds for the whole run (all R runs)
     options: dict = field(default_factory=dict)
     reacquired: np.ndarray | None = None   # (R,) re-initializations after a lock-out (reacquire_after)
+    thresholds: np.ndarray | None = None   # (R, K) the τ of each frame (gate_threshold='auto'; else None)
 
     @property
     def runs(self) -> int:
@@ -156,12 +157,19 @@ class Filter:
     FAMILIES: ClassVar[tuple[str, ...]] = ("gaussian", "particle")
     GATE_OPTIONS: ClassVar[dict[str, str]] = {
         "gate": "True: the Improbability Filter (a Mahalanobis gate on the innovation); default False",
-        "gate_threshold": "τ on d² = νᵀS⁻¹ν, a number > 0; default: the χ²_p quantile of gate_probability",
+        "gate_threshold": "τ on d² = νᵀS⁻¹ν, a number > 0, or 'auto' (with gate=True: each run learns its τ "
+                          "online from its own d² by a χ²_p / broad-component mixture, rejecting where the outlier "
+                          "posterior exceeds 1/2; runs on NumPy; FilterResult.thresholds holds each frame's τ); "
+                          "default: the χ²_p quantile of gate_probability",
         "gate_probability": "the χ²_p probability that sets τ, in (0, 1); default 0.999 (τ = 16.27 for p = 3)",
         "backend": "'auto' (compiled where a kernel exists for the model and options, else NumPy), "
                    "'numba' or 'numpy'; default 'auto'",
         "reacquire_after": "None (the paper's IF) or n >= 1: after n consecutive rejected measurements, restart "
                            "that run from the current measurement with P0 (counted in FilterResult.reacquired)",
+        "robust_update": "None (the Kalman update), 'huber' (R/w with Huber's weight on the Mahalanobis distance) "
+                         "or 'student-t' (R/w from the variational Student-t update); Gaussian filters only, runs on "
+                         "NumPy; combines with the gate (applied to the measurements it accepts)",
+        "robust_dof": "ν > 0, the Student-t degrees of freedom of robust_update='student-t'; default 4",
     }
 
     def __init_subclass__(cls, **kwargs):
@@ -171,7 +179,7 @@ class Filter:
 
     def __init__(self, model: StateSpaceModel, gate: bool = False, gate_threshold: float | None = None,
                  gate_probability: float | None = None, backend: str = "auto", reacquire_after: int | None = None,
-                 **options):
+                 robust_update: str | None = None, robust_dof: float | None = None, **options):
         if not isinstance(model, StateSpaceModel):
             raise TypeError(f"model: expected a paperkit StateSpaceModel, got {type(model).__name__}")
         if not is_bool(gate):
@@ -200,10 +208,37 @@ class Filter:
             raise ValueError(f"{self.name}: reacquire_after={reacquire_after!r} is not allowed: expected None or an "
                              "integer >= 1, with gate=True (it undoes a lock-out of the gate)")
         self.reacquire_after = None if reacquire_after is None else int(reacquire_after)
+        self.auto_gate = isinstance(self.threshold, str)
+        if self.auto_gate and not gate:
+            raise ValueError(f"{self.name}: gate_threshold='auto' is not allowed with gate=False: expected gate=True "
+                             "(the automatic threshold is learned by the gate)")
+        self._check_robust(robust_update, robust_dof)
         self._configure()
         from . import compiled
-        reason = self.compiled_unavailable() if self.reacquire_after is None else "reacquire_after runs on NumPy"
+        reason = (self.compiled_unavailable() if self.reacquire_after is None else "reacquire_after runs on NumPy")
+        if reason is None and self.auto_gate:
+            reason = "gate_threshold='auto' runs on NumPy"
+        if reason is None and self.robust_update is not None:
+            reason = "robust_update runs on NumPy"
         self.backend = compiled.resolve_backend(self, backend, reason)
+
+    def _check_robust(self, robust_update, robust_dof):
+        if not (robust_update is None or (isinstance(robust_update, str) and robust_update in gating.ROBUST_UPDATES)):
+            raise ValueError(f"{self.name}: robust_update={robust_update!r} is not allowed: expected None, 'huber' "
+                             "or 'student-t'")
+        if robust_update is not None and self.family != "gaussian":
+            raise ValueError(f"{self.name}: robust_update={robust_update!r} is not allowed: expected None for a "
+                             f"{self.family} filter (the robust update scales R in a Gaussian update)")
+        if robust_dof is not None and (robust_update != "student-t" or not (is_real(robust_dof) and robust_dof > 0)):
+            raise ValueError(f"{self.name}: robust_dof={robust_dof!r} is not allowed: expected None or a number > 0, "
+                             "with robust_update='student-t'")
+        self.robust_update = robust_update
+        self.robust_dof = float(gating.STUDENT_DOF if robust_dof is None else robust_dof)
+
+    def new_gate_state(self, runs: int):
+        """The per-run state of the automatic gate (:class:`~paperkit.filters.gating.AutoGate`) for
+        :meth:`advance`; None for a fixed τ."""
+        return gating.AutoGate(runs, self.model.p) if self.auto_gate else None
 
     def compiled_unavailable(self) -> str | None:
         """Why this filter, with its model and options, cannot run compiled (None: it can, through
@@ -307,12 +342,17 @@ class Filter:
             raise ValueError("y: the first measurement initializes the filter and must not be NaN")
         return y, u, horizons
 
-    def advance(self, state, y, u, have=None):
+    def advance(self, state, y, u, have=None, gate_state=None):
         """One frame of the loop: the time update with the input u (R, m), the gate and the measurement
         update with y (R, p). ``have`` (R,) marks the runs that have a measurement (None: all; the
         others only predict, and their rows of y are ignored). Returns ``(state, accept (R,),
         d2 (R,) or None)``: which measurements were used, and νᵀS⁻¹ν (None when the filter needed no
-        moments); d2 of a run without a measurement is meaningless."""
+        moments); d2 of a run without a measurement is meaningless. ``gate_state``: the
+        :meth:`new_gate_state` of the runs, required with ``gate_threshold='auto'`` (it decides with the
+        current τ, then learns from this frame's d2)."""
+        if self.auto_gate and gate_state is None:
+            raise ValueError(f"{self.name}: gate_state is required with gate_threshold='auto': expected "
+                             "flt.new_gate_state(runs), kept from frame to frame")
         state = self.predict(state, u)
         gate_on, R = self.gate, y.shape[0]
         if gate_on or self.wants_moments():
@@ -325,10 +365,15 @@ class Filter:
                 if not (-np.pi < c.min() and c.max() <= np.pi):    # False with NaN too
                     nu[:, i] = wrap_angle(c)
             d2 = self.innovation_distance(nu, S, aux)
+            tau = gate_state.threshold() if self.auto_gate else self.threshold
             if have is None:
-                accept = d2 <= self.threshold if gate_on else _every(R)
+                accept = d2 <= tau if gate_on else _every(R)
             else:
-                accept = have & (d2 <= self.threshold) if gate_on else have
+                accept = have & (d2 <= tau) if gate_on else have
+            if self.auto_gate:
+                gate_state.observe(d2, have)
+            if self.robust_update is not None:
+                return self._robust_correct(state, y, nu, aux, d2, accept), accept, d2
         else:
             aux = nu = d2 = None
             if have is None:
@@ -337,6 +382,26 @@ class Filter:
                 y = np.where(have[:, None], y, 0.0)
                 accept = have
         return self.correct(state, y, nu, aux, accept), accept, d2
+
+    def _robust_correct(self, state, y, nu, aux, d2, accept):
+        """The measurement update with R/w (eqs. HUB, STU of :mod:`~paperkit.filters.gating`); w = 1
+        leaves the filter's own update (``aux``) untouched."""
+        m = self.model
+        if self.robust_update == "huber":
+            w = gating.robust_weight(d2, m.p)
+            if (w < 1.0).any():
+                aux = self.moments(state, r_scale=1.0 / w)[2]
+            return self.correct(state, y, nu, aux, accept)
+        H, R_inv = m.H, np.linalg.inv(m.R)
+        w_aux = aux
+        for _ in range(gating.STUDENT_ITERATIONS):
+            post = self.correct(state, y, nu, w_aux, accept)
+            e = y - self.mean(post) @ H.T
+            for i in m.obs_angles:
+                e[:, i] = wrap_angle(e[:, i])
+            w = gating.student_weight(e, H @ self.covariance(post) @ H.T, R_inv, self.robust_dof)
+            w_aux = self.moments(state, r_scale=1.0 / w)[2]
+        return self.correct(state, y, nu, w_aux, accept)
 
     def reinitialize(self, state, runs: np.ndarray, y: np.ndarray, rng=None):
         """The state with the runs ``runs`` (R,) bool restarted from their measurements y (R, p), as
@@ -428,10 +493,14 @@ class Filter:
                         pred[h][:, k] = ahead[h - 1]
 
         streak, reacquired = np.zeros(R, int), np.zeros(R, int)
+        gate_state = self.new_gate_state(R)
+        thresholds = np.full((R, K), np.nan) if self.auto_gate else None
         record(0, state)
         for k in range(1, K):
             have = None if complete[k] else have_all[:, k]      # None: all runs measured
-            state, accept, d2 = self.advance(state, y[:, k], u[:, k - 1], have)
+            if thresholds is not None:
+                thresholds[:, k] = gate_state.threshold()
+            state, accept, d2 = self.advance(state, y[:, k], u[:, k - 1], have, gate_state)
             if self.reacquire_after is not None:
                 state = self._reacquire(state, y[:, k], have, accept, streak, reacquired, rng)
             if d2 is not None:
@@ -442,11 +511,12 @@ class Filter:
         if later:
             self._predict_all_ahead(xs, Ps, u, horizons, pred, ahead_inputs)
         elapsed = time.perf_counter() - t0
-        return FilterResult(name=self.name, gate=gate_on, threshold=tau, x=xs,
+        return FilterResult(name=self.name, gate=gate_on, threshold=None if self.auto_gate else tau, x=xs,
                             P=Ps if store_covariance else None, pred=pred,
                             rejected=rejected, missing=missing, nis=nis,
                             resets=np.asarray(getattr(state, "resets", np.zeros(R, int))).copy(),
-                            elapsed=elapsed, options=dict(self.options), reacquired=reacquired)
+                            elapsed=elapsed, options=dict(self.options), reacquired=reacquired,
+                            thresholds=thresholds)
 
     def _predict_all_ahead(self, xs, Ps, u, horizons, pred, ahead_inputs="known"):
         """x̂_(k+h)|k for every k at once: predict_mean_ahead on the rebuilt states of a block of steps.

@@ -120,7 +120,7 @@ class _CentralDifferenceCore(Filter):
         return x_prior, S_prior
 
     # ---- measurement update ----------------------------------------------------------------
-    def _measurement_moments(self, x, S):
+    def _measurement_moments(self, x, S, r_scale=None):
         n, Ly = self.model.n, self._Ly
         Ys = self._cd.points(x, S) @ self._Ht                 # h at the state points (R, 2n+1, p)
         Y0 = Ys[:, :1]
@@ -130,6 +130,9 @@ class _CentralDifferenceCore(Filter):
         y_hat = Y0[:, 0] + self._wi * dev.sum(axis=1)          # = w0 Y0 + wi Σ Yi (pivot form)
         C = np.swapaxes(self._c1 * (dp - dm), -1, -2)          # (R, p, Ly)
         D = np.swapaxes(self._c2 * (dp + dm), -1, -2)
+        if r_scale is not None:
+            # robust update (R/w): the noise columns C_w (= chol R; their D columns vanish) times √(1/w)
+            C = np.concatenate([C[..., :n], np.sqrt(r_scale)[:, None, None] * C[..., n:]], axis=-1)
         Sy = tria(np.concatenate([C, D], axis=-1))
         return y_hat, Sy, _Moments(Sx=S, Sy=Sy, Cx=C[..., :n], Cw=C[..., n:], D=D)
 
@@ -179,8 +182,8 @@ class SRCDKF(_CentralDifferenceCore):
         S, resets = self._guard(S, st.resets)
         return replace(st, x=x, S=S, resets=resets)
 
-    def moments(self, st):
-        y_hat, Sy, mo = self._measurement_moments(st.x, st.S)
+    def moments(self, st, r_scale=None):
+        y_hat, Sy, mo = self._measurement_moments(st.x, st.S, r_scale)
         return y_hat, Sy @ np.swapaxes(Sy, -1, -2), mo
 
     def correct(self, st, y, nu, mo, accept):
@@ -233,9 +236,9 @@ class CDKF(_CentralDifferenceCore):
         S, failed = cholesky_or_reset(st.P, self._S0)
         return S, st.resets + failed
 
-    def moments(self, st):
+    def moments(self, st, r_scale=None):
         S, _ = self._prior_factor(st)
-        y_hat, Sy, mo = self._measurement_moments(st.x, S)
+        y_hat, Sy, mo = self._measurement_moments(st.x, S, r_scale)
         return y_hat, Sy @ np.swapaxes(Sy, -1, -2), mo
 
     def correct(self, st, y, nu, mo, accept):

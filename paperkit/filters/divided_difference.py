@@ -131,11 +131,13 @@ class _DividedDifference(Filter):
         return replace(st, x=x_bar, S=S_bar, resets=resets)
 
     # ---- measurement update ----------------------------------------------------------------
-    def moments(self, st):
+    def moments(self, st, r_scale=None):
         n = self.model.n
         x, S = st.x, st.S
         R = x.shape[0]
         Syw = np.broadcast_to(self._Sw, (R,) + self._Sw.shape)     # (g(x̄, +hSw) − g(x̄, −hSw))/(2h)
+        if r_scale is not None:
+            Syw = np.sqrt(r_scale)[:, None, None] * Syw              # robust update: the factor of R/w
         if self.options["linear_measurement"]:
             y_bar = x @ self._H.T
             Syx1 = self._H @ S                                      # exact first-order columns

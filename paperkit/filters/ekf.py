@@ -78,15 +78,16 @@ class EKF(Filter):
         P += self._Q
         return GaussianState(x=x, P=P, resets=st.resets)
 
-    def moments(self, st):
+    def moments(self, st, r_scale=None):
         sel = self._sel
+        Rm = self._R if r_scale is None else r_scale[:, None, None] * self._R     # robust update: R/w
         if sel is not None:
             PHt = st.P[..., :, sel]
-            S = PHt[..., sel, :] + self._R
+            S = PHt[..., sel, :] + Rm
             y_hat = st.x[..., sel]
         else:
             PHt = st.P @ self._H.T
-            S = self._H @ PHt + self._R
+            S = self._H @ PHt + Rm
             y_hat = st.x @ self._H.T
         return y_hat, S, (PHt, inv_small(S))
 

@@ -244,7 +244,12 @@ class UKF(_Unscented):
         X, dX = self._redraw(xm, Sm)
         return UKFState(x=xm, P=Pm, resets=resets, S=Sm, X=X, dX=dX)
 
-    def moments(self, st):
+    def moments(self, st, r_scale=None):
+        if r_scale is not None:
+            # robust update (R/w): additive noise independent of x changes only P_yy, by (1/w − 1) R
+            y_hat, Pyy, (Pxy, _) = self.moments(st)
+            Pyy = symmetrize(Pyy + (r_scale - 1.0)[:, None, None] * self.model.R)
+            return y_hat, Pyy, (Pxy, inv_small(Pyy))
         if not self._literal:
             # h is linear (StateSpaceModel: h(x) = H x), so the unscented transform of the
             # measurement is exact: ŷ = H x⁻, P_xy = P⁻Hᵀ, P_yy = H P⁻ Hᵀ + R, in both forms
@@ -405,10 +410,13 @@ class SRUKF(_Unscented):
         xm, Sm, X, dX, failed = self._time(st.x, st.S, u)
         return SRUKFState(x=xm, S=Sm, resets=st.resets + failed, X=X, dX=dX)
 
-    def moments(self, st):
+    def moments(self, st, r_scale=None):
         if st.X is None:
             raise ValueError(f"{self.name}: moments() needs a predicted state (call predict first)")
         ym, Sy, Pxy, failed = self._measurement(st.X, st.dX)
+        if r_scale is not None:
+            # robust update (R/w): S_y of P_yy + (1/w − 1) R; the cross-covariance is unchanged
+            Sy = np.linalg.cholesky(symmetrize(Sy @ Sy.mT + (r_scale - 1.0)[:, None, None] * self.model.R))
         return ym, Sy @ Sy.mT, (Pxy, Sy, failed)
 
     def correct(self, st, y, nu, aux, accept):
