@@ -54,19 +54,25 @@ FILTER_STREAM = 1          # first spawn key of the filters' own streams (measur
 # experiments, which read them from here: the particles of the SPPF's extra row (notebook 04), the
 # Monte Carlo samples of the point-set demo and the linear check's runs × steps (03), the resampling
 # repetitions (04), the gate quantiles (02), the decoy runs (05), and the worker processes of the
-# sensitivity sweep (05; None: one per core), the atlas's readings (06; None: all) and its replications. Runs and steps of a notebook's single trajectory are the
+# sensitivity sweep (05; None: one per core), the atlas's readings (06; None: all) and its replications, and the
+# gate study's runs, trajectories, steps, outlier rates and fixed quantiles (08, paperkit.beyond_gate). Runs and steps of a notebook's single trajectory are the
 # study's ``runs`` and ``steps``.
 PROFILES = {
     "paper": dict(runs=20, trajectories=(1, 2, 3, 4, 5, 6), steps=601, particles=600, sppf_particles=20,
                   gmsppf_particles=600, timing_repeats=10,
                   sppf_particles_more=100, point_set_samples=200_000, linear_runs=10, linear_steps=300,
                   resampling_reps=20_000, gate_quantiles=(0.9, 0.99, 0.999, 0.9999), decoy_runs=20,
-                  sensitivity_jobs=None, atlas_readings=None, replications=50),
+                  sensitivity_jobs=None, atlas_readings=None, replications=50,
+                  gate_runs=10, gate_trajectories=(1, 2, 3, 4, 5, 6), gate_steps=601,
+                  gate_rates=(0.001, 0.003, 0.01, 0.03, 0.1, 0.3),
+                  gate_fixed_quantiles=(0.9, 0.99, 0.999, 0.9999, 0.99999)),
     "smoke": dict(runs=2, trajectories=(2, 5), steps=121, particles=100, sppf_particles=4,
                   gmsppf_particles=100, timing_repeats=3,
                   sppf_particles_more=8, point_set_samples=20_000, linear_runs=3, linear_steps=100,
                   resampling_reps=4_000, gate_quantiles=(0.99, 0.999), decoy_runs=4,
-                  sensitivity_jobs=1, atlas_readings=("default", "Q x0.1", "no CRN"), replications=3),
+                  sensitivity_jobs=1, atlas_readings=("default", "Q x0.1", "no CRN"), replications=3,
+                  gate_runs=2, gate_trajectories=(2, 5), gate_steps=121, gate_rates=(0.01, 0.3),
+                  gate_fixed_quantiles=(0.99, 0.999, 0.9999)),
 }
 
 
@@ -170,7 +176,8 @@ _CODE_HASH = None
 
 # what does not compute a number of the study, as paths under the package (a folder stands for
 # everything in it): the presentation, the claims, the paper's values, the notebooks' side experiments
-_PRESENTATION = {"presentation", "claims.py", "paper.py", "decoy.py", "experiments.py", "atlas.py", "__main__.py"}
+_PRESENTATION = {"presentation", "claims.py", "paper.py", "decoy.py", "experiments.py", "atlas.py", "__main__.py",
+                 "beyond_gate.py"}
 
 
 _SCHEDULING = {"engine.py"}    # runs the cells (pool, Dask, locks): where a cell runs does not change it

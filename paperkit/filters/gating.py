@@ -13,22 +13,23 @@ hypothesis :math:`d_M \sim \chi^2_p`, so :math:`\tau` is set from a quantile; th
 "empirically" and does not give it (see :mod:`paperkit.params`).
 
 **Automatic gate** (``gate_threshold="auto"``, :class:`AutoGate`). Each run learns its own τ from
-its own d_M values, online, as a two-component mixture: inliers :math:`d_M \sim \chi^2_p`, outliers
-(relocations, jumps, confusions) a broad component :math:`d_M \sim \kappa\,\chi^2_p`, κ > 1, with
-outlier weight π (eq. MIX). The posterior odds of "outlier" are
+its own d_M values, online, as a two-component mixture (eq. MIX): inliers :math:`d_M \sim s\,\chi^2_p`
+(s = 1 for a consistent filter; learned, because a filter with a cautious Q has s < 1), outliers
+(relocations, jumps, confusions) a broad component :math:`d_M \sim \kappa\,\chi^2_p`, κ > s, with
+outlier weight π. The posterior odds of "outlier" are
 
-.. math:: \log\frac{r}{1-r} = \log\frac{\pi}{1-\pi} - \frac p2\log\kappa
-          + \frac{d_M}{2}\Bigl(1 - \frac1\kappa\Bigr),
+.. math:: \log\frac{r}{1-r} = \log\frac{\pi}{1-\pi} - \frac p2\log\frac\kappa s
+          + \frac{d_M}{2}\Bigl(\frac1s - \frac1\kappa\Bigr),
 
 so "reject where r > 1/2" is the gate :math:`d_M > \tau` with (eq. AUTO)
 
-.. math:: \tau(\pi, \kappa) = \frac{p\log\kappa - 2\log\frac{\pi}{1-\pi}}{1 - 1/\kappa}.
+.. math:: \tau(\pi, s, \kappa) = \frac{p\log(\kappa/s) - 2\log\frac{\pi}{1-\pi}}{1/s - 1/\kappa}.
 
-Every frame decides with the current (π, κ), then adds its responsibility r to the sufficient
-statistics (online EM: one E-step per frame, never revisited),
-:math:`\pi = N_o/(N_i + N_o)`, :math:`\kappa = \sum r\,d_M / (p\,N_o)`, starting from a weak prior
-(:data:`AUTO_PRIOR`: 100 inlier frames, one outlier frame at κ = 100). Nothing about the true outlier
-rate or the truth enters.
+Every frame decides with the current (π, s, κ), then adds its responsibility r to the sufficient
+statistics (online EM: one E-step per frame, never revisited): :math:`\pi = N_o/(N_i + N_o)`,
+:math:`s = \sum (1-r)\,d_M / (p\,N_i)`, :math:`\kappa = \sum r\,d_M / (p\,N_o)`, from a weak prior
+(:data:`AUTO_PRIOR`: 100 inlier frames at s = 1, one outlier frame at κ = 20). Nothing about the
+true outlier rate or the truth enters.
 
 **Robust update** (``robust_update``; no threshold). The measurement update with R replaced by
 :math:`R/w` for a per-run weight w ∈ (0, 1] (:func:`robust_weight`): ``"huber"`` takes
@@ -58,9 +59,10 @@ __all__ = ["DEFAULT_GATE_PROBABILITY", "AUTO", "AUTO_PRIOR", "ROBUST_UPDATES", "
 
 DEFAULT_GATE_PROBABILITY = 0.999
 AUTO = "auto"
-#: the automatic gate's prior, as pseudo-frames: inliers, outliers, and the outliers' scale κ
-AUTO_PRIOR = dict(inliers=100.0, outliers=1.0, scale=100.0)
-AUTO_MIN_SCALE = 2.0        # κ's floor: the broad component stays broader than the inliers'
+#: the automatic gate's prior, as pseudo-frames: inliers (at scale s = 1), outliers at scale κ
+AUTO_PRIOR = dict(inliers=100.0, outliers=1.0, scale=20.0)
+AUTO_MIN_RATIO = 2.0        # κ ≥ 2 s: the broad component stays broader than the inliers'
+AUTO_S_BOUNDS = (0.25, 4.0)   # s stays near a consistent filter's 1 (a lock-out must not teach s)
 ROBUST_UPDATES = (None, "huber", "student-t")
 HUBER_PROBABILITY = 0.95    # c² = χ²_p(0.95): Huber's weight is 1 for 95% of consistent innovations
 STUDENT_DOF = 4.0           # ν of the Student-t update unless robust_dof says otherwise
@@ -84,10 +86,10 @@ def gate_threshold(p: int, probability: float | None = None, threshold: float | 
     return chi2_quantile(probability, p)
 
 
-def auto_threshold(pi, kappa, p: int):
-    """τ(π, κ) of eq. AUTO: where the outlier posterior of the χ²_p / κχ²_p mixture is one half."""
-    pi, kappa = np.asarray(pi, float), np.asarray(kappa, float)
-    return (p * np.log(kappa) - 2.0 * (np.log(pi) - np.log1p(-pi))) / (1.0 - 1.0 / kappa)
+def auto_threshold(pi, kappa, p: int, s=1.0):
+    """τ(π, s, κ) of eq. AUTO: where the outlier posterior of the sχ²_p / κχ²_p mixture is one half."""
+    pi, kappa, s = np.asarray(pi, float), np.asarray(kappa, float), np.asarray(s, float)
+    return (p * np.log(kappa / s) - 2.0 * (np.log(pi) - np.log1p(-pi))) / (1.0 / s - 1.0 / kappa)
 
 
 class AutoGate:
@@ -103,23 +105,28 @@ class AutoGate:
         self.n_in = np.full(runs, float(pr["inliers"]))
         self.n_out = np.full(runs, float(pr["outliers"]))
         self.t_out = self.n_out * self.p * float(pr["scale"])       # Σ r d_M
+        self.t_in = self.n_in * self.p                               # Σ (1 − r) d_M, prior at s = 1
 
     @property
     def pi(self) -> np.ndarray:
         return self.n_out / (self.n_in + self.n_out)
 
     @property
+    def s(self) -> np.ndarray:
+        return np.clip(self.t_in / (self.p * self.n_in), *AUTO_S_BOUNDS)
+
+    @property
     def kappa(self) -> np.ndarray:
-        return np.maximum(self.t_out / (self.p * self.n_out), AUTO_MIN_SCALE)
+        return np.maximum(self.t_out / (self.p * self.n_out), AUTO_MIN_RATIO * self.s)
 
     def threshold(self) -> np.ndarray:
-        return auto_threshold(self.pi, self.kappa, self.p)
+        return auto_threshold(self.pi, self.kappa, self.p, self.s)
 
     def posterior(self, d2) -> np.ndarray:
-        """r: the outlier posterior of each d_M under the current (π, κ)."""
-        pi, kappa = self.pi, self.kappa
-        logit = (np.log(pi) - np.log1p(-pi) - 0.5 * self.p * np.log(kappa)
-                 + 0.5 * np.asarray(d2, float) * (1.0 - 1.0 / kappa))
+        """r: the outlier posterior of each d_M under the current (π, s, κ)."""
+        pi, kappa, s = self.pi, self.kappa, self.s
+        logit = (np.log(pi) - np.log1p(-pi) - 0.5 * self.p * np.log(kappa / s)
+                 + 0.5 * np.asarray(d2, float) * (1.0 / s - 1.0 / kappa))
         return 0.5 * (1.0 + np.tanh(0.5 * np.clip(logit, -700, 700)))     # the logistic, overflow-free
 
     def observe(self, d2, measured=None) -> None:
@@ -129,6 +136,7 @@ class AutoGate:
         self.n_out += r
         self.n_in += np.where(use, 1.0 - r, 0.0)
         self.t_out += r * np.where(use, d2, 0.0)
+        self.t_in += (1.0 - r) * np.where(use, d2, 0.0)
 
 
 def huber_constant(p: int) -> float:
