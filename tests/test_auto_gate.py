@@ -136,6 +136,16 @@ def test_every_gaussian_filter_runs_with_both_options(name, sim_outliers):
     assert err(st) < 1.5 * err(fixed)
 
 
+def test_robust_update_combines_with_the_gate(sim_outliers):
+    """With gate=True the robust update applies to the frames the gate accepts: the relocations are still
+    rejected, and the estimates differ from the plain gated filter's (the weights act on the inliers)."""
+    y, u = sim_outliers.y[:3, :120], sim_outliers.u[:120]
+    plain = pk.make_filter("ukf", MODEL, gate=True, backend="numpy").run(y, u)
+    both = pk.make_filter("ukf", MODEL, gate=True, robust_update="student-t").run(y, u)
+    np.testing.assert_array_equal(both.rejected[sim_outliers.outlier[:3, :120]], True)
+    assert not np.allclose(both.x, plain.x, rtol=0, atol=1e-9)
+
+
 def test_option_checks():
     """Bad values of the new options raise ValueError naming the option and what is allowed, before any run."""
     with pytest.raises(ValueError, match="gate_threshold='auto' is not allowed with gate=False"):

@@ -43,6 +43,11 @@ degrees of freedom (``robust_dof``) and iterates the variational-Bayes update (e
 with :math:`\hat x, P` the posterior of the update with :math:`R/w` (:data:`STUDENT_ITERATIONS`
 times from w = 1). Because the noise is additive and independent of the state, :math:`R/w` changes
 only the innovation covariance: :math:`S_w = S + (1/w - 1)R`, the cross-covariance and ŷ stay.
+Each Gaussian filter's ``moments(state, r_scale=1/w)`` returns its update with R/w in its own form
+(covariance or square-root factor).
+
+Both options run on NumPy: the compiled kernels implement the fixed τ only, so a filter built with
+either resolves ``backend='auto'`` to NumPy (and refuses ``backend='numba'``).
 """
 
 from __future__ import annotations

@@ -12,7 +12,8 @@ import numpy as np
 from .. import metrics
 from ..beyond_gate import wilson
 
-__all__ = ["gate_label", "gate_roc_table", "gate_rmse_table", "gate_verdict_table", "gate_verdict_text"]
+__all__ = ["gate_label", "gate_roc_table", "gate_rmse_table", "gate_verdict_table", "gate_verdict_text",
+           "gate_closing_table"]
 
 
 def gate_label(g) -> str:
@@ -138,3 +139,19 @@ def _paired_worse(gs, m, r, g) -> bool:
 
 
 
+
+
+def gate_closing_table(gs) -> list[dict]:
+    """The closing note: per outlier rate, the automatic gate's rejection rates against the best fixed
+    quantile's (per outlier model: the best quantile at that model and rate), outliers / inliers rejected in %."""
+    rows = []
+    for r in gs.rates:
+        row = {"rate": f"{r:g}"}
+        for m in gs.models:
+            v = gs.verdict(m, r)
+            a, b = v["auto"], v["fixed"]
+            row[f"{m}: auto"] = f"{100 * a.outliers_rejected:.2f} / {100 * a.inliers_rejected:.2f}"
+            row[f"{m}: best"] = (f"{100 * b.outliers_rejected:.2f} / {100 * b.inliers_rejected:.2f} "
+                                 f"({gate_label(v['best'])}, {v['verdict']})")
+        rows.append(row)
+    return rows
