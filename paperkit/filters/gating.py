@@ -58,8 +58,8 @@ from ..params import chi2_quantile
 from ..validation import fail, is_real
 from .linalg import mahalanobis_sq   # νᵀ S⁻¹ ν, the gate's d_M
 
-__all__ = ["DEFAULT_GATE_PROBABILITY", "AUTO", "AUTO_PRIOR", "ROBUST_UPDATES", "STUDENT_ITERATIONS",
-           "STUDENT_DOF", "AutoGate", "auto_threshold", "gate_threshold", "huber_constant", "mahalanobis_sq", "robust_weight",
+__all__ = ["DEFAULT_GATE_PROBABILITY", "AUTO", "AUTO_PRIOR", "ROBUST_UPDATES", "STUDENT_DOF", "STUDENT_ITERATIONS",
+           "AutoGate", "auto_threshold", "gate_threshold", "huber_constant", "mahalanobis_sq", "robust_weight",
            "student_weight"]
 
 DEFAULT_GATE_PROBABILITY = 0.999
