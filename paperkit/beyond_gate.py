@@ -36,7 +36,7 @@ from .filters import make_filter
 from .params import NoiseParams, chi2_quantile
 
 __all__ = ["OUTLIER_MODELS", "ROBUST", "Cell", "GateStudy", "fixed_tau", "gate_labels", "gate_settings",
-           "paired_ci", "run_cell", "run_gate_study", "wilson"]
+           "paired_ci", "run_cell", "run_gate_study", "run_filters_check", "wilson"]
 
 #: the outlier models of the study: name -> NoiseParams fields. The atlas's three, and local jumps of
 #: 0.03 m (6 σ_w): near enough to the truth for the gates to disagree
@@ -202,3 +202,22 @@ def fixed_tau(q: float, p: int = 3) -> float:
     """τ of a fixed quantile (for the tables)."""
     return chi2_quantile(q, p)
 
+
+
+#: the configurations of the every-filter check: the study's gate, the automatic gate, the Student-t update
+CHECK_GATES = (0.999, "auto", "student-t")
+
+
+def run_filters_check(profile: str = "smoke", model: str = "local 0.03 m", rate: float = 0.1,
+                      names=None) -> dict:
+    """Every Gaussian filter (``names``; default the registry's) with :data:`CHECK_GATES` on one outlier model
+    and rate, where the configurations differ (sizes: ``gate_check_runs`` runs of the profile's first gate
+    trajectory): ``{(name, gate): Cell}``. Shows whether the EKF's verdicts carry over to the other filters."""
+    from .filters import registered
+    p = study.PROFILES[profile]
+    names = registered("gaussian") if names is None else tuple(names)
+    s = gate_settings(profile, model, rate)
+    s = study.settings_for(profile, noise=s.noise, runs=p["gate_check_runs"], trajectories=(p["gate_trajectories"][0],),
+                           steps=p["gate_steps"])
+    data = study.stacked_data(s)
+    return {(n, g): run_cell(s, g, n, data, model) for n in names for g in CHECK_GATES}

@@ -65,14 +65,14 @@ PROFILES = {
                   sensitivity_jobs=None, atlas_readings=None, replications=50,
                   gate_runs=10, gate_trajectories=(1, 2, 3, 4, 5, 6), gate_steps=601,
                   gate_rates=(0.001, 0.003, 0.01, 0.03, 0.1, 0.3),
-                  gate_fixed_quantiles=(0.9, 0.99, 0.999, 0.9999, 0.99999)),
+                  gate_fixed_quantiles=(0.9, 0.99, 0.999, 0.9999, 0.99999), gate_check_runs=10),
     "smoke": dict(runs=2, trajectories=(2, 5), steps=121, particles=100, sppf_particles=4,
                   gmsppf_particles=100, timing_repeats=3,
                   sppf_particles_more=8, point_set_samples=20_000, linear_runs=3, linear_steps=100,
                   resampling_reps=4_000, gate_quantiles=(0.99, 0.999), decoy_runs=4,
                   sensitivity_jobs=1, atlas_readings=("default", "Q x0.1", "no CRN"), replications=3,
                   gate_runs=2, gate_trajectories=(2, 5), gate_steps=121, gate_rates=(0.01, 0.3),
-                  gate_fixed_quantiles=(0.99, 0.999, 0.9999)),
+                  gate_fixed_quantiles=(0.99, 0.999, 0.9999), gate_check_runs=2),
 }
 
 

@@ -13,7 +13,7 @@ from .. import metrics
 from ..beyond_gate import wilson
 
 __all__ = ["gate_label", "gate_roc_table", "gate_rmse_table", "gate_verdict_table", "gate_verdict_text",
-           "gate_closing_table"]
+           "gate_closing_table", "gate_filters_table"]
 
 
 def gate_label(g) -> str:
@@ -154,4 +154,17 @@ def gate_closing_table(gs) -> list[dict]:
             row[f"{m}: best"] = (f"{100 * b.outliers_rejected:.2f} / {100 * b.inliers_rejected:.2f} "
                                  f"({gate_label(v['best'])}, {v['verdict']})")
         rows.append(row)
+    return rows
+
+
+def gate_filters_table(check: dict) -> list[dict]:
+    """The every-filter check (:func:`paperkit.beyond_gate.run_filters_check`): per filter and configuration,
+    outliers / inliers rejected (%), the 1-frame position RMSE [mm] and the backend it ran on."""
+    from ..filters import REGISTRY
+    rows = []
+    for (n, g), c in check.items():
+        rows.append({"filter": REGISTRY[n].label, "configuration": gate_label(g),
+                     "outliers rejected %": "—" if not c.gated else f"{100 * c.outliers_rejected:.2f}",
+                     "inliers rejected %": "—" if not c.gated else f"{100 * c.inliers_rejected:.2f}",
+                     "1-frame pos RMSE [mm]": _mm(c.pos[1]), "backend": c.backend})
     return rows
