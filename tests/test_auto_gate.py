@@ -191,3 +191,18 @@ def test_wilson_interval_contains_the_proportion():
     lo2, hi2 = beyond_gate.wilson(300, 1000)
     assert hi2 - lo2 < hi - lo
     assert beyond_gate.wilson(0, 50)[0] == pytest.approx(0.0, abs=1e-12)
+
+
+def test_gate_study_small_run_and_bad_input():
+    """The gate study runs every configuration on the data of one (model, rate); against relocations the
+    automatic gate matches the best fixed quantile; an unknown outlier model or profile raises ValueError
+    naming it before anything runs."""
+    gs = beyond_gate.run_gate_study("smoke", models=("uniform",), rates=(0.3,))
+    assert len(gs.cells) == len(gs.gates) and gs.gates[0] == "none" and "auto" in gs.gates
+    v = gs.verdict("uniform", 0.3)
+    assert v["matches"] and v["auto"].outliers_rejected > 0.99
+    assert np.isnan(gs.cells[("uniform", 0.3, "student-t")].outliers_rejected)
+    with pytest.raises(ValueError, match="'ring' is not allowed"):
+        beyond_gate.run_gate_study("smoke", models=("ring",))
+    with pytest.raises(ValueError, match="profile='huge' is not allowed"):
+        beyond_gate.run_gate_study("huge")
