@@ -92,6 +92,7 @@ class Tracker:
             self._rng = BatchRNG([spawn_streams(self._seed, i) for i in range(self.robots)])
         self._restarts = 0
         self._state = None
+        self._gate_state = None
         self._started = np.zeros(self.robots, bool)
         if model.m is None:
             raise ValueError(f"model: {model.name!r} does not declare its input dimension (StateSpaceModel.input_dim)")
@@ -129,13 +130,15 @@ class Tracker:
             x0 = self._x0 if self._x0 is not None else np.where(have[:, None], m.x0(np.nan_to_num(y)), np.nan)
             self._started = have.copy() if self._x0 is None else np.ones(self.robots, bool)
             self._state = flt.initialize(np.nan_to_num(x0), self._rng if flt.uses_rng else None)
+            self._gate_state = flt.new_gate_state(self.robots)     # gate_threshold='auto': τ learned per track
             accepted, nis = self._started & have, np.full(self.robots, np.nan)
             u = self._inputs(np.zeros((self.robots, m.m)) if u is None else u)
         else:
             if u is None:
                 raise ValueError("u: the inputs applied since the last frame are required after the first frame")
             u = self._inputs(u)
-            self._state, accepted, d2 = flt.advance(self._state, y, u, None if have.all() else have)
+            self._state, accepted, d2 = flt.advance(self._state, y, u, None if have.all() else have,
+                                                    self._gate_state)
             nis = np.full(self.robots, np.nan) if d2 is None else np.where(have, d2, np.nan)
             accepted = accepted & self._started
         self.frame += 1

@@ -25,12 +25,12 @@ def sim():
 
 
 @pytest.mark.parametrize("name, gate", CONFIGS, ids=[f"{n}{'+IF' if g else ''}" for n, g in CONFIGS])
-def test_frame_by_frame_equals_run(sim, name, gate):
+def test_frame_by_frame_equals_run(sim, name, gate, extra=None):
     """A recorded sequence fed frame by frame (with the recorded future inputs for the predictions)
     gives run()'s estimates, predictions, gate decisions and NIS (same streams for the filters that sample)."""
     s, y = sim
     cls = filters.filter_class(name)
-    opts = study.filter_options(name, SMOKE)
+    opts = {**study.filter_options(name, SMOKE), **(extra or {})}
     R, K = s.runs, y.shape[1]
     hs = (1, 4)
     ref = pk.make_filter(name, MODEL, gate=gate, backend="numpy", **opts).run(
@@ -48,6 +48,14 @@ def test_frame_by_frame_equals_run(sim, name, gate):
             np.testing.assert_array_equal(out.accepted, np.isfinite(y[:, k]).all(-1) & ~ref.rejected[:, k])
             np.testing.assert_allclose(out.nis, ref.nis[:, k], rtol=1e-12, equal_nan=True)
     assert out.frame == K - 1 and cls.name == name
+
+
+@pytest.mark.parametrize("name", ["ekf", "srukf"])
+def test_frame_by_frame_equals_run_with_the_automatic_gate(sim, name):
+    """With gate_threshold='auto' each track keeps its own learned τ from frame to frame, so the tracker
+    still gives run()'s numbers and gate decisions (would catch a tracker that drops or shares the
+    per-run gate state)."""
+    test_frame_by_frame_equals_run(sim, name, True, extra={"gate_threshold": "auto"})
 
 
 def test_unseen_robot_starts_when_first_seen_and_reset_drop():
