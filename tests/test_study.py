@@ -201,6 +201,7 @@ def test_tc_times_every_configuration_on_one_backend_the_gmsppf_kernel_included(
     kept out of the results but is the same algorithm), is timed compiled; with PAPERKIT_BACKEND=numpy all on
     NumPy. Would catch the GMSPPF falling back to NumPy alone (a ratio measuring the interpreter) or the timing
     mixing backends."""
+    monkeypatch.delenv("PAPERKIT_BACKEND", raising=False)
     s = st.settings_for("smoke", filters=("ekf", "gmsppf"))
     cf = [("ekf", True), ("gmsppf", False)]
     out = st.time_configs(s, cf, repeats=1)
