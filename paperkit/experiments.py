@@ -7,11 +7,16 @@ it is used by the study (:mod:`paperkit.study`), so it is left out of the study'
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
+from . import metrics, study
 from .filters import make_filter
+from .filters.bank import mixture_moments
+from .filters.linalg import wrap_components
 from .filters.particle import GaussianLikelihood, apply_floor, weighted_mean
 from .filters.resampling import SCHEMES, normalize_log_weights, resample
 from .filters.sigma_points import CentralDifference, ScaledUnscented
@@ -20,7 +25,9 @@ from .params import NoiseParams
 from .rng import BatchRNG, spawn_streams
 
 __all__ = ["HORIZONS", "run_configs", "gate_sweep", "PointSetMoments", "point_set_moments",
-           "offspring_counts", "offspring_variance", "FloorCases", "floor_cases"]
+           "offspring_counts", "offspring_variance", "FloorCases", "floor_cases",
+           "SPPFData", "sppf_data", "weight_statistics", "optimal_proposal_cov", "SPPFDiagnostics",
+           "sppf_diagnostics", "nis_decomposition", "ParticleSweep", "sweep_runs", "sppf_particle_sweep"]
 
 HORIZONS = (1, 4, 8)
 
@@ -151,3 +158,201 @@ def floor_cases(model, sim, particles: int, seed: int = 0, distance: float = 0.5
         cases[label] = (state.particles[r_out], w[r_out], weighted_mean(w, state.particles)[r_out],
                         logl[r_out].max(), k)
     return FloorCases(r_out, k_out, cases)
+
+
+# ---- notebook 04 §7: why the SPPF trails the SR-UKF ------------------------------------------------
+@dataclass
+class SPPFData:
+    """The study's measurements for the SPPF experiments: the first ``sppf_runs`` runs of every
+    trajectory of the profile, ``sppf_steps`` frames each, stacked trajectory by trajectory."""
+
+    settings: Any                    # the study's Settings with those runs and frames
+    model: Any
+    y: np.ndarray                    # (R, K, p)
+    u: np.ndarray                    # (R, K, m)
+    x_true: np.ndarray               # (R, K, n)
+    outlier: np.ndarray              # (R, K) bool
+
+    def rng(self, name: str = "sppf"):
+        """The study's streams of filter ``name`` for these runs."""
+        return study.filter_rng(self.settings, name)
+
+    def first(self, runs: int) -> "SPPFData":
+        """The same data with the first ``runs`` runs of every trajectory (the study's measurements and
+        streams of those runs: a run's numbers do not depend on how many runs there are)."""
+        return _sppf_data(dataclasses.replace(self.settings, runs=int(runs)))
+
+    def rows_of(self, runs: int) -> np.ndarray:
+        """The rows of these data that :meth:`first` (``runs``) holds, in its order."""
+        T, R0 = len(self.settings.trajectories), self.settings.runs
+        return (np.arange(T)[:, None] * R0 + np.arange(runs)[None, :]).ravel()
+
+
+def sppf_data(profile: str) -> SPPFData:
+    """:class:`SPPFData` of ``profile`` (sizes from ``study.PROFILES``: ``sppf_runs``, ``sppf_steps``)."""
+    sizes = study.PROFILES[profile]
+    return _sppf_data(study.settings_for(profile, runs=sizes["sppf_runs"], steps=sizes["sppf_steps"]))
+
+
+def _sppf_data(s) -> SPPFData:
+    model, y, u, x_true, outlier = study.stacked_data(s)
+    return SPPFData(s, model, y, u, x_true, outlier)
+
+
+def weight_statistics(logw) -> tuple:
+    """(N_eff, σ_log w) of normalized log-weights (..., N): the effective sample size
+    N_eff = 1/Σ_i w_i² (eq. ESS) and the standard deviation of the log-weights over the particles."""
+    logw = np.asarray(logw, dtype=float)
+    w = np.exp(logw)
+    return 1.0 / np.sum(w * w, axis=-1), logw.std(axis=-1)
+
+
+def optimal_proposal_cov(model) -> np.ndarray:
+    """Σ_opt = (Q⁻¹ + Hᵀ R⁻¹ H)⁻¹: the covariance of the locally optimal proposal p(x_k | x_(k−1), y_k)
+    for the Gaussian transition and the linear measurement (the same for every particle)."""
+    Qi, Ri = np.linalg.inv(model.Q), np.linalg.inv(model.R)
+    return np.linalg.inv(Qi + model.H.T @ Ri @ model.H)
+
+
+@dataclass
+class SPPFDiagnostics:
+    """Per run and frame (R, K) of one SPPF run; frame 0 (the initialization) and, for the weight
+    read-outs, the frames the gate rejected are NaN."""
+
+    particles: int
+    gate: bool
+    neff: np.ndarray                 # N_eff of the weights before resampling
+    logw_sd: np.ndarray              # σ of the normalized log-weights over the particles
+    term_sd: dict                    # "loglik", "logprior", "logq" -> σ over the particles of that term
+    var_ratio: np.ndarray            # (R, K, n) median over particles of diag(Σ_i) / diag(Σ_opt)
+    accepted: np.ndarray             # (R, K) bool: the measurement was used (frame 0: False)
+    nis: np.ndarray                  # νᵀ S⁻¹ ν with the bank's S (every frame but 0)
+    nu: np.ndarray                   # (R, K, p) the innovation y − ŷ
+    S: np.ndarray                    # (R, K, p, p) the bank's S
+    S_within: np.ndarray             # (R, K, p, p) its part Σ_i w_i S_y,i S_y,iᵀ (the members' own)
+    d: np.ndarray                    # (R, K, p) H x_true − ŷ: the error of the predicted measurement
+    err: np.ndarray                  # (R, K, n) the estimate's error x̂ − x_true (heading wrapped)
+    P_sample: np.ndarray             # (R, K, n, n) the weighted spread of the proposal draws (the filter's P)
+    P_bank: np.ndarray               # (R, K, n, n) the resampled bank's covariance Σ w (x xᵀ + S Sᵀ) − x̂ x̂ᵀ
+    x: np.ndarray                    # (R, K, n) the estimates (those of run())
+
+
+def sppf_diagnostics(data: SPPFData, particles: int, gate: bool = True) -> SPPFDiagnostics:
+    """Step the library's SPPF with N = ``particles`` (NumPy; the calls :meth:`Filter.advance` makes,
+    with the study's streams and gate) through ``data`` and read, every frame, the weights before
+    resampling (``SPPFState.proposal``), the bank's S and the errors."""
+    y, u, xt = data.y, data.u, data.x_true
+    model, s = data.model, data.settings
+    R, K, p = y.shape
+    n = model.n
+    flt = make_filter("sppf", model, gate=gate, gate_probability=s.gate_probability if gate else None,
+                      backend="numpy", particles=particles)
+    d_opt = np.diag(optimal_proposal_cov(model))
+    nan = np.full((R, K), np.nan)
+    out = dict(neff=nan.copy(), logw_sd=nan.copy(), var_ratio=np.full((R, K, n), np.nan),
+               accepted=np.zeros((R, K), bool), nis=nan.copy(), nu=np.full((R, K, p), np.nan),
+               S=np.full((R, K, p, p), np.nan), S_within=np.full((R, K, p, p), np.nan),
+               d=np.full((R, K, p), np.nan), err=np.full((R, K, n), np.nan),
+               P_sample=np.full((R, K, n, n), np.nan), P_bank=np.full((R, K, n, n), np.nan),
+               x=np.full((R, K, n), np.nan))
+    terms = {t: nan.copy() for t in ("loglik", "logprior", "logq")}
+    st = flt.initialize(model.x0(y[:, 0]), data.rng())
+    out["x"][:, 0] = flt.mean(st)
+    for k in range(1, K):
+        st = flt.predict(st, u[:, k - 1])
+        y_hat, S, aux = flt.moments(st)
+        nu = wrap_components(y[:, k] - y_hat, model.obs_angles)
+        d2 = flt.innovation_distance(nu, S, aux)
+        accept = d2 <= flt.threshold if gate else np.ones(R, bool)
+        Sy = aux[1][1].reshape(R, -1, p, p)
+        S_within = np.einsum("rn,rnij->rij", st.w, Sy @ np.swapaxes(Sy, -1, -2))
+        st = flt.correct(st, y[:, k], nu, aux, accept)
+        prop = st.proposal
+        neff, sd = weight_statistics(prop["logw"])
+        a = accept
+        out["neff"][a, k], out["logw_sd"][a, k] = neff[a], sd[a]
+        for t in terms:
+            terms[t][a, k] = prop[t][a].std(axis=-1)
+        var = np.diagonal(prop["S"] @ np.swapaxes(prop["S"], -1, -2), axis1=-2, axis2=-1)
+        out["var_ratio"][a, k] = np.median(var / d_opt, axis=1)[a]
+        out["accepted"][:, k], out["nis"][:, k], out["nu"][:, k] = accept, d2, nu
+        out["S"][:, k], out["S_within"][:, k] = S, S_within
+        out["d"][:, k] = wrap_components(xt[:, k] @ model.H.T - y_hat, model.obs_angles)
+        est = flt.mean(st)
+        out["x"][:, k] = est
+        out["err"][:, k] = wrap_components(est - xt[:, k], model.state_angles)
+        out["P_sample"][:, k] = flt.covariance(st)
+        out["P_bank"][:, k] = mixture_moments(st.w, st.x, st.S @ np.swapaxes(st.S, -1, -2))[1]
+    return SPPFDiagnostics(particles=flt.N, gate=gate, term_sd=terms, **out)
+
+
+def nis_decomposition(nu, S, S_within, d, R, mask) -> dict:
+    """What the gate's NIS is made of, over the frames ``mask`` (R, K): ν (…, p), the bank's S and its
+    within-member part (…, p, p), the predicted measurement's error d = H x_true − ŷ (…, p), the
+    measurement noise R (p, p). Returns the mean NIS (3 for a consistent filter of the pose), the
+    empirical innovation covariance C = mean ννᵀ, the mean S and its parts (within, between = S −
+    within), what the bank claims for the predicted measurement (mean S − R) against its actual error
+    covariance D = mean ddᵀ, and the NIS that the mean S and that R + D would give, tr(S̄⁻¹C) and
+    tr((R + D)⁻¹C) (the second ≈ p when the innovations are the measurement noise plus that error)."""
+    m = np.asarray(mask, bool)
+    nu, S, S_within, d = (np.asarray(a, float)[m] for a in (nu, S, S_within, d))
+    R = np.asarray(R, float)
+    if not len(nu):
+        raise ValueError("mask: selects no frame (expected at least one accepted frame)")
+    nis = np.einsum("ki,ki->k", nu, np.linalg.solve(S, nu[..., None])[..., 0])
+    C = nu.T @ nu / len(nu)
+    S_mean, W = S.mean(axis=0), S_within.mean(axis=0)
+    D = d.T @ d / len(d)
+    return {"nis": float(nis.mean()), "frames": int(len(nu)), "C": C, "S": S_mean, "S_within": W,
+            "S_between": S_mean - W, "claimed": S_mean - R, "D": D,
+            "nis_mean_S": float(np.trace(np.linalg.solve(S_mean, C))),
+            "nis_actual": float(np.trace(np.linalg.solve(R + D, C)))}
+
+
+@dataclass
+class ParticleSweep:
+    """Position RMSE per run of the SPPF for each number of particles N, and of its SR-UKF (the
+    limit N → ∞ on this nearly linear, Gaussian model) on the same runs."""
+
+    particles: tuple
+    gates: tuple
+    horizons: tuple
+    rows: dict                       # N -> the rows of the data it ran on (the SR-UKF row of each of its runs)
+    rmse: dict                       # (gate, N) -> {h: (runs,) position RMSE [m]}
+    nis: dict                        # (gate, N) -> mean NIS of the accepted frames
+    inliers_rejected: dict           # (gate, N) -> share of the inliers the gate rejected
+    limit: dict                      # gate -> {h: (R,) the SR-UKF's position RMSE on every run}
+    limit_nis: dict                  # gate -> the SR-UKF's mean accepted NIS
+
+
+def sweep_runs(particles: int, runs: int, trajectories: int, frames: int, budget: int) -> int:
+    """Runs per trajectory for N particles within ``budget`` particle-frames (N · runs · trajectories ·
+    frames), at least 1 and at most ``runs``."""
+    return int(min(runs, max(1, budget // (particles * trajectories * frames))))
+
+
+def sppf_particle_sweep(data: SPPFData, particles, budget: int, gates=(True, False),
+                        horizons=HORIZONS) -> ParticleSweep:
+    """Run the SPPF with each N of ``particles`` (the study's streams and gate; ``run``, so either
+    backend) on the first :func:`sweep_runs` runs of every trajectory, and the SR-UKF on every run,
+    with and without the IF."""
+    s = data.settings
+    T, K = len(s.trajectories), data.y.shape[1]
+    rows, rmse, nis, inl, limit, limit_nis = {}, {}, {}, {}, {}, {}
+
+    def scored(name, gate, d, **opts):
+        flt = make_filter(name, d.model, gate=gate, gate_probability=s.gate_probability if gate else None, **opts)
+        res = flt.run(d.y, d.u, horizons=horizons, rng=d.rng(name) if flt.uses_rng else None, store_covariance=False)
+        errs = {h: metrics.rmse(res.pred[h], d.x_true, h)[0] for h in horizons}
+        return errs, metrics.accepted_nis(res), float(res.rejected[~d.outlier].mean())
+
+    for gate in gates:
+        limit[gate], limit_nis[gate], _ = scored("srukf", gate, data)
+    for N in particles:
+        k = sweep_runs(N, s.runs, T, K - 1, budget)
+        sub = data if k == s.runs else data.first(k)
+        rows[N] = data.rows_of(k)
+        for gate in gates:
+            rmse[gate, N], nis[gate, N], inl[gate, N] = scored("sppf", gate, sub, particles=int(N))
+    return ParticleSweep(tuple(int(N) for N in particles), tuple(gates), tuple(horizons), rows, rmse, nis, inl,
+                         limit, limit_nis)

@@ -55,18 +55,23 @@ FILTER_STREAM = 1          # first spawn key of the filters' own streams (measur
 # Monte Carlo samples of the point-set demo and the linear check's runs × steps (03), the resampling
 # repetitions (04), the gate quantiles (02), the decoy runs (05), and the worker processes of the
 # sensitivity sweep (05; None: one per core), the atlas's readings (06; None: all) and its replications. Runs and steps of a notebook's single trajectory are the
-# study's ``runs`` and ``steps``.
+# study's ``runs`` and ``steps``. The SPPF's diagnostics (04) run on the first ``sppf_runs`` runs of
+# every trajectory, ``sppf_steps`` frames, and its particle sweep on the numbers ``sppf_sweep``, each
+# with at most ``sppf_sweep_budget`` particle-frames (N · runs · frames: the largest N get fewer runs).
 PROFILES = {
     "paper": dict(runs=20, trajectories=(1, 2, 3, 4, 5, 6), steps=601, particles=600, sppf_particles=20,
                   gmsppf_particles=600, timing_repeats=10,
                   sppf_particles_more=100, point_set_samples=200_000, linear_runs=10, linear_steps=300,
                   resampling_reps=20_000, gate_quantiles=(0.9, 0.99, 0.999, 0.9999), decoy_runs=20,
-                  sensitivity_jobs=None, atlas_readings=None, replications=50),
+                  sensitivity_jobs=None, atlas_readings=None, replications=50,
+                  sppf_runs=2, sppf_steps=201, sppf_sweep=(5, 10, 20, 50, 100, 300, 1000, 2000),
+                  sppf_sweep_budget=2_500_000),
     "smoke": dict(runs=2, trajectories=(2, 5), steps=121, particles=100, sppf_particles=4,
                   gmsppf_particles=100, timing_repeats=3,
                   sppf_particles_more=8, point_set_samples=20_000, linear_runs=3, linear_steps=100,
                   resampling_reps=4_000, gate_quantiles=(0.99, 0.999), decoy_runs=4,
-                  sensitivity_jobs=1, atlas_readings=("default", "Q x0.1", "no CRN"), replications=3),
+                  sensitivity_jobs=1, atlas_readings=("default", "Q x0.1", "no CRN"), replications=3,
+                  sppf_runs=1, sppf_steps=61, sppf_sweep=(5, 20, 100), sppf_sweep_budget=12_000),
 }
 
 

@@ -16,6 +16,9 @@ estimate is :math:`\sum_i w^{(i)}\tilde x^{(i)}`, taken *before* resampling (ReB
 :math:`(\tilde x, \Sigma)` are resampled jointly when N_eff < threshold·N and become the next
 :math:`(x, S)`: the sampled point, not the SR-UKF mean, is carried (ReBEL). ``carry="mean"``
 carries :math:`m^{(i)}` instead (a diagnostic: with one particle the SPPF then *is* its SR-UKF).
+The state after a correction keeps, as a read-out, the proposal factors, the three log-density
+terms and the normalized log-weights before resampling (``SPPFState.proposal``; the effective
+sample size :math:`N_{eff} = 1/\sum_i w_i^2` of the weights is computed from it).
 
 **Initialization**: every particle at x0 with S = chol(P0), so the particle mixture is exactly the
 prior N(x0, P0) (ReBEL's demo sets the particles to x0).
@@ -64,6 +67,10 @@ class SPPFState:
     x_prev: Any = None        # (R, N, n) the points before predict (for the transition prior)
     u: Any = None             # (R, m) the input of the last predict
     m: Any = None             # (R, N, n) proposal means of the last update (introspection)
+    # a read-out of the last update, before resampling (diagnostics; nothing reads it back): the
+    # proposal factors "S" (R, N, n, n), the log-weight terms "loglik", "logprior", "logq" (R, N)
+    # and the normalized log-weights "logw" (R, N) they gave (equal to the old ones where rejected)
+    proposal: Any = None
 
 
 class SPPF(SRUKFBank):
@@ -138,6 +145,7 @@ class SPPF(SRUKFBank):
         logq = apply_floor(-0.5 * np.einsum("...i,...i->...", eps, eps) - logdet - 0.5 * n * LOG_2PI, floor)
         logw = np.where(accept[:, None], st.logw + loglik + logprior - logq, st.logw)
         logw, w = normalized(logw, st.logw, st.w, accept)
+        proposal = {"S": Sp, "loglik": loglik, "logprior": logprior, "logq": logq, "logw": logw}
 
         a = accept[:, None]
         x_new = np.where(a[..., None], xs, m)    # rejected: the time-updated means
@@ -151,7 +159,7 @@ class SPPF(SRUKFBank):
         logw, w, (x_new, S_new), _ = resample_step(logw, w, [carry, Sp], st.rng, self.options["resampling"],
                                                    self.options["resample_threshold"], accept)
         return replace(st, x=x_new, S=S_new, logw=logw, w=w, est=est, P=P, resets=resets,
-                       inner=None, x_prev=None, u=None, m=m)
+                       inner=None, x_prev=None, u=None, m=m, proposal=proposal)
 
     def compiled_unavailable(self):
         from . import compiled_unscented
