@@ -27,7 +27,7 @@ from .rng import BatchRNG, spawn_streams
 __all__ = ["HORIZONS", "run_configs", "gate_sweep", "PointSetMoments", "point_set_moments",
            "offspring_counts", "offspring_variance", "FloorCases", "floor_cases",
            "SPPFData", "sppf_data", "weight_statistics", "optimal_proposal_cov", "SPPFDiagnostics",
-           "sppf_diagnostics", "nis_decomposition", "ParticleSweep", "sweep_runs", "sppf_particle_sweep"]
+           "sppf_diagnostics", "nis_decomposition", "diagnostics_summary", "ParticleSweep", "sweep_runs", "sppf_particle_sweep"]
 
 HORIZONS = (1, 4, 8)
 
@@ -307,6 +307,27 @@ def nis_decomposition(nu, S, S_within, d, R, mask) -> dict:
             "S_between": S_mean - W, "claimed": S_mean - R, "D": D,
             "nis_mean_S": float(np.trace(np.linalg.solve(S_mean, C))),
             "nis_actual": float(np.trace(np.linalg.solve(R + D, C)))}
+
+
+def diagnostics_summary(diag: SPPFDiagnostics, mask) -> dict:
+    """The numbers of :class:`SPPFDiagnostics` over the frames ``mask`` (R, K) (e.g. the accepted
+    inliers): N_eff (median, quartiles, mean share of N), the median σ of the log-weights and of each
+    of its terms, the median proposal/optimal variance ratio per state, and the estimate's RMS error
+    per state against the square roots of the mean diagonal of the bank's covariance after
+    resampling and of the weighted spread of the proposal draws (the filter's P)."""
+    m = np.asarray(mask, bool)
+    if not m.any():
+        raise ValueError("mask: selects no frame (expected at least one accepted frame)")
+    neff = diag.neff[m]
+    return {"N": diag.particles, "frames": int(m.sum()),
+            "neff_median": float(np.median(neff)), "neff_quartiles": tuple(np.percentile(neff, [25, 75])),
+            "neff_share": float(np.mean(neff) / diag.particles),
+            "logw_sd": float(np.median(diag.logw_sd[m])),
+            "term_sd": {t: float(np.median(v[m])) for t, v in diag.term_sd.items()},
+            "var_ratio": np.median(diag.var_ratio[m], axis=0),
+            "err_rms": np.sqrt(np.mean(diag.err[m] ** 2, axis=0)),
+            "bank_sd": np.sqrt(np.mean(np.diagonal(diag.P_bank[m], axis1=-2, axis2=-1), axis=0)),
+            "sample_sd": np.sqrt(np.mean(np.diagonal(diag.P_sample[m], axis1=-2, axis2=-1), axis=0))}
 
 
 @dataclass

@@ -16,7 +16,7 @@ from .tables import MeanCI, format_ci_columns, paper_text
 __all__ = ["HORIZONS", "rmse_ci_table", "gate_statistics", "gate_sweep_table", "rmse_table",
            "unscented_weights_table", "central_difference_table", "moment_error_table", "agreement_table",
            "gaussian_rmse_table", "gaussian_cost_table", "pair_table", "score_row", "offspring_table",
-           "floor_table", "smoothness_table"]
+           "floor_table", "smoothness_table", "sppf_particles_table", "sppf_diagnostics_table"]
 
 HORIZONS = (1, 4, 8)
 
@@ -239,3 +239,71 @@ def smoothness_table(sim, predictors: dict, horizon: int) -> list[dict]:
                                "× reference": v.mean() / ref.mean(),
                                f"pos RMSE {horizon} [m]": None if r is None else _scores(r, sim, horizon)[0].mean()}
                               for k, (v, r) in paths.items()])
+
+
+def _yes(gate) -> str:
+    return "yes" if gate else "no"
+
+
+def sppf_particles_table(sweep) -> list[dict]:
+    """:func:`paperkit.experiments.sppf_particle_sweep`: per IF setting, the SR-UKF (the limit) and the
+    SPPF with each N: runs, position RMSE per horizon (mean ± 95% CI over runs, mm), the SPPF's
+    excess over the SR-UKF on the same runs (paired), the mean accepted NIS and the inliers rejected."""
+    rows = []
+    for gate in sweep.gates:
+        lim = sweep.limit[gate]
+        row = {"IF": _yes(gate), "filter": "SR-UKF (limit)", "N": "", "runs": len(lim[sweep.horizons[0]])}
+        for h in sweep.horizons:
+            row[f"pos {h} [mm]"] = MeanCI(*metrics.mean_ci(lim[h]), scale=1e3)
+            row[f"SPPF − SR-UKF {h} [mm]"] = None
+        row["NIS"] = sweep.limit_nis[gate]
+        row["inliers rejected %"] = None
+        rows.append(row)
+        for N in sweep.particles:
+            e, idx = sweep.rmse[gate, N], sweep.rows[N]
+            row = {"IF": _yes(gate), "filter": "SPPF", "N": N, "runs": len(idx)}
+            for h in sweep.horizons:
+                row[f"pos {h} [mm]"] = MeanCI(*metrics.mean_ci(e[h]), scale=1e3)
+                row[f"SPPF − SR-UKF {h} [mm]"] = MeanCI(*metrics.mean_ci(e[h] - lim[h][idx]), scale=1e3)
+            row["NIS"] = sweep.nis[gate, N]
+            row["inliers rejected %"] = 100 * sweep.inliers_rejected[gate, N]
+            rows.append(row)
+    return format_ci_columns(rows)
+
+
+def _mm(v) -> str:
+    """Position (x, y) in mm and heading in mrad of a (≥3,) vector in m and rad."""
+    return f"{1e3 * v[0]:.1f}, {1e3 * v[1]:.1f} mm; {1e3 * v[2]:.1f} mrad"
+
+
+def sppf_diagnostics_table(summary: dict, parts: dict) -> list[dict]:
+    """The SPPF's weights and gate (:func:`paperkit.experiments.diagnostics_summary` and
+    :func:`paperkit.experiments.nis_decomposition` of one run): what the weights do, how wide the
+    proposal is, and where the gate's NIS comes from."""
+    N, q = summary["N"], summary["neff_quartiles"]
+    vr, t = summary["var_ratio"], summary["term_sd"]
+    sd = lambda C: np.sqrt(np.diag(C))                       # noqa: E731
+    return [
+        {"quantity": "particles N; frames (accepted inliers)", "value": f"{N}; {summary['frames']}"},
+        {"quantity": "N_eff before resampling: median (quartiles)",
+         "value": f"{summary['neff_median']:.2f} ({q[0]:.2f}–{q[1]:.2f}) of {N}"},
+        {"quantity": "mean N_eff / N", "value": f"{100 * summary['neff_share']:.1f}%"},
+        {"quantity": "σ of the log-weights over the particles (median)", "value": f"{summary['logw_sd']:.2f}"},
+        {"quantity": "σ of its terms: log-likelihood, log-prior, log-proposal",
+         "value": f"{t['loglik']:.2f}, {t['logprior']:.2f}, {t['logq']:.2f}"},
+        {"quantity": "proposal variance / optimal proposal variance (median): x, y, θ",
+         "value": f"{vr[0]:.2f}, {vr[1]:.2f}, {vr[2]:.2f}"},
+        {"quantity": "the same for the velocities ẋ, ẏ, θ̇", "value": f"{vr[3]:.2f}, {vr[4]:.2f}, {vr[5]:.2f}"},
+        {"quantity": "mean NIS of the accepted inliers (χ²₃: 3)", "value": f"{parts['nis']:.2f}"},
+        {"quantity": "innovation σ: empirical", "value": _mm(sd(parts["C"]))},
+        {"quantity": "innovation σ: the bank's S", "value": _mm(sd(parts["S"]))},
+        {"quantity": "  of which the members' own S_y (within)", "value": _mm(sd(parts["S_within"]))},
+        {"quantity": "predicted measurement's error σ: the bank's S − R", "value": _mm(sd(parts["claimed"]))},
+        {"quantity": "predicted measurement's error σ: actual", "value": _mm(sd(parts["D"]))},
+        {"quantity": "NIS with the mean S; with R + the actual error",
+         "value": f"{parts['nis_mean_S']:.2f}; {parts['nis_actual']:.2f}"},
+        {"quantity": "estimate's error: RMS", "value": _mm(summary["err_rms"])},
+        {"quantity": "estimate's error: σ of the resampled bank", "value": _mm(summary["bank_sd"])},
+        {"quantity": "estimate's error: σ of the weighted proposal draws (the filter's P)",
+         "value": _mm(summary["sample_sd"])},
+    ]
