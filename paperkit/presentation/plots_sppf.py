@@ -30,7 +30,7 @@ def ess_figure(diag, mask):
     a.fill_between(k[seen], lo, hi, color="C0", alpha=0.3, lw=0, label="quartiles across runs")
     a.plot(k[seen], med, color="C0", lw=1, label="median across runs")
     a.axhline(N, color="k", ls="--", lw=0.8, label=f"N = {N}")
-    a.set_yscale("log")
+    a.set_ylim(0, 1.05 * N)
     a.set_xlabel("frame k")
     a.set_ylabel("N_eff before resampling")
     a.set_title(f"effective sample size ({v.shape[0]} runs)")
@@ -45,15 +45,16 @@ def ess_figure(diag, mask):
     return fig
 
 
-def particles_figure(sweep):
-    """Position RMSE against N (log axes) per horizon, mean ± 95% CI over runs, with and without the
-    IF; the SR-UKF's RMSE on all runs (the limit) as a horizontal band (mean ± 95% CI)."""
+def particles_figure(sweep, gates=(True,)):
+    """Position RMSE against N (log axes) per horizon, mean ± 95% CI over runs, for each IF setting of
+    ``gates`` (default: with the IF; without it the outliers dominate at every N, see the table); the
+    SR-UKF's RMSE on all runs (the limit) as a horizontal band (mean ± 95% CI)."""
     import matplotlib.pyplot as plt
     H = sweep.horizons
     fig, axes = plt.subplots(1, len(H), figsize=(3.3 * len(H), 3.4), squeeze=False)
     Ns = np.array(sweep.particles, float)
     for ax, h in zip(axes[0], H):
-        for j, gate in enumerate(sweep.gates):
+        for j, gate in enumerate(g for g in gates if g in sweep.gates):
             c, tag = f"C{j}", "with IF" if gate else "without IF"
             m, ci = np.array([metrics.mean_ci(sweep.rmse[gate, N][h]) for N in sweep.particles]).T
             ax.errorbar(Ns, 1e3 * m, yerr=1e3 * np.nan_to_num(ci), color=c, marker="o", ms=3, lw=1, capsize=2,
