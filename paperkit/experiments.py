@@ -23,6 +23,7 @@ from .filters.sigma_points import CentralDifference, ScaledUnscented
 from .model import omni_robot
 from .params import NoiseParams
 from .rng import BatchRNG, spawn_streams
+from .validation import fail, is_bool, is_int
 
 __all__ = ["HORIZONS", "run_configs", "gate_sweep", "PointSetMoments", "point_set_moments",
            "offspring_counts", "offspring_variance", "FloorCases", "floor_cases",
@@ -190,6 +191,8 @@ class SPPFData:
 
 def sppf_data(profile: str) -> SPPFData:
     """:class:`SPPFData` of ``profile`` (sizes from ``study.PROFILES``: ``sppf_runs``, ``sppf_steps``)."""
+    if profile not in study.PROFILES:
+        fail("profile", profile, f"one of {', '.join(study.PROFILES)}")
     sizes = study.PROFILES[profile]
     return _sppf_data(study.settings_for(profile, runs=sizes["sppf_runs"], steps=sizes["sppf_steps"]))
 
@@ -241,6 +244,8 @@ def sppf_diagnostics(data: SPPFData, particles: int, gate: bool = True) -> SPPFD
     """Step the library's SPPF with N = ``particles`` (NumPy; the calls :meth:`Filter.advance` makes,
     with the study's streams and gate) through ``data`` and read, every frame, the weights before
     resampling (``SPPFState.proposal``), the bank's S and the errors."""
+    if not is_int(particles):
+        fail("particles", particles, "an integer >= 1")
     y, u, xt = data.y, data.u, data.x_true
     model, s = data.model, data.settings
     R, K, p = y.shape
@@ -357,6 +362,13 @@ def sppf_particle_sweep(data: SPPFData, particles, budget: int, gates=(True, Fal
     """Run the SPPF with each N of ``particles`` (the study's streams and gate; ``run``, so either
     backend) on the first :func:`sweep_runs` runs of every trajectory, and the SR-UKF on every run,
     with and without the IF."""
+    particles = tuple(particles)
+    if not particles or not all(is_int(N) for N in particles):
+        fail("particles", particles, "a non-empty sequence of integers >= 1")
+    if not is_int(budget):
+        fail("budget", budget, "an integer >= 1 (particle-frames per N)")
+    if not gates or not all(is_bool(g) for g in gates):
+        fail("gates", gates, "a non-empty sequence of True/False")
     s = data.settings
     T, K = len(s.trajectories), data.y.shape[1]
     rows, rmse, nis, inl, limit, limit_nis = {}, {}, {}, {}, {}, {}

@@ -105,3 +105,16 @@ def test_particle_sweep_pairs_each_n_with_the_srukf_on_its_runs():
         sub.y, sub.u, horizons=(1,))
     from paperkit import metrics
     np.testing.assert_allclose(metrics.rmse(ref.pred[1], sub.x_true, 1)[0], sw.limit[True][1][sw.rows[40]], rtol=1e-12)
+
+
+def test_bad_arguments_are_refused_before_any_computation():
+    """An unknown profile, a bad particle count, list or budget raise ValueErrors naming the parameter."""
+    with pytest.raises(ValueError, match="profile='nope'"):
+        ex.sppf_data("nope")
+    data = ex._sppf_data(study.settings_for("smoke", runs=1, steps=10))
+    with pytest.raises(ValueError, match="particles=0"):
+        ex.sppf_diagnostics(data, 0)
+    with pytest.raises(ValueError, match="particles="):
+        ex.sppf_particle_sweep(data, (5, 2.5), budget=100)
+    with pytest.raises(ValueError, match="budget=0"):
+        ex.sppf_particle_sweep(data, (5,), budget=0)
