@@ -1,8 +1,9 @@
 """The filter notebooks' small experiments (02–04): each runs library code and returns its numbers.
 
 Nothing here plots or formats: the tables and figures of these results are in
-:mod:`paperkit.presentation.tables_filters` and :mod:`paperkit.presentation.plots_filters`. None of
-it is used by the study (:mod:`paperkit.study`), so it is left out of the study's code hash.
+:mod:`paperkit.presentation.tables_filters`, :mod:`paperkit.presentation.plots_filters` and
+:mod:`paperkit.presentation.plots_sppf`. None of it is used by the study (:mod:`paperkit.study`;
+the SPPF's experiments read its data, settings and streams), so it is left out of the study's code hash.
 """
 
 from __future__ import annotations

@@ -6,8 +6,9 @@ Nothing here computes a number of the study (the study's cache key leaves this f
   provenance stamp, and the one Markdown table renderer (:func:`.report.markdown_table`);
 * :mod:`.tables` — tables 1–3 beside the paper's, and the other tables of the study;
 * :mod:`.tables_filters` — the tables of the filter notebooks (02–04);
-* :mod:`.plots`, :mod:`.plots_filters` — figures (each function returns a matplotlib figure);
+* :mod:`.plots`, :mod:`.plots_filters`, :mod:`.plots_sppf` — figures (each function returns a matplotlib
+  figure; :mod:`.plots_sppf`: the SPPF's diagnostics of notebook 04);
 * :mod:`.report_html` — the report pages (self-contained HTML and Markdown).
 """
 
-__all__ = ["plots", "plots_filters", "report", "report_html", "tables", "tables_filters"]
+__all__ = ["plots", "plots_filters", "plots_sppf", "report", "report_html", "tables", "tables_filters"]
