@@ -118,3 +118,19 @@ def test_bad_arguments_are_refused_before_any_computation():
         ex.sppf_particle_sweep(data, (5, 2.5), budget=100)
     with pytest.raises(ValueError, match="budget=0"):
         ex.sppf_particle_sweep(data, (5,), budget=0)
+
+
+def test_particles_table_pairs_each_n_with_the_srukf_rows_it_ran_on():
+    """sppf_particles_table: the SR-UKF row per IF setting, then one row per N; the excess column is the
+    mean ± CI of the per-run difference on that N's rows (not of the SR-UKF on all runs), in mm."""
+    from paperkit.presentation import tables_filters as tf
+    lim = {1: np.array([0.010, 0.020, 0.030, 0.040])}
+    sw = ex.ParticleSweep(particles=(5,), gates=(True,), horizons=(1,), rows={5: np.array([0, 2])},
+                          rmse={(True, 5): {1: np.array([0.015, 0.035])}}, nis={(True, 5): 4.0},
+                          inliers_rejected={(True, 5): 0.01}, limit={True: lim}, limit_nis={True: 2.0})
+    rows = tf.sppf_particles_table(sw)
+    assert [r["filter"] for r in rows] == ["SR-UKF (limit)", "SPPF"]
+    assert rows[1]["runs"] == 2 and rows[0]["runs"] == 4
+    assert rows[1]["SPPF − SR-UKF 1 [mm]"].startswith("5.0000 ± 0")      # differences 5 and 5 mm: no spread
+    assert rows[1]["pos 1 [mm]"].startswith("25.0000 ±")
+    assert rows[1]["inliers rejected %"] == pytest.approx(1.0)
