@@ -30,11 +30,14 @@ def ess_figure(diag, mask):
     a.fill_between(k[seen], lo, hi, color="C0", alpha=0.3, lw=0, label="quartiles across runs")
     a.plot(k[seen], med, color="C0", lw=1, label="median across runs")
     a.axhline(N, color="k", ls="--", lw=0.8, label=f"N = {N}")
-    a.set_ylim(0, 1.05 * N)
+    from matplotlib.ticker import ScalarFormatter
+    a.set_yscale("log")                 # N_eff lies between 1 and N: a log axis shows both ends
+    a.set_ylim(0.9, 2.5 * N)            # room for the legend above the N line
+    a.yaxis.set_major_formatter(ScalarFormatter())
     a.set_xlabel("frame k")
     a.set_ylabel("N_eff before resampling")
     a.set_title(f"effective sample size ({v.shape[0]} runs)")
-    a.legend(fontsize=7, loc="lower right")
+    a.legend(fontsize=7, loc="upper center", ncol=3)
     vals = v[np.isfinite(v)]
     b.hist(vals, bins=np.linspace(1, N, min(N, 40) + 1), color="C0", alpha=0.8)
     b.axvline(np.median(vals), color="C3", lw=1, label=f"median {np.median(vals):.2f}")
