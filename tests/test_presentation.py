@@ -411,3 +411,24 @@ def test_ours_vs_paper_dots_draws_every_configuration_and_horizon():
     assert len(fig.axes[0].get_yticklabels()) == 19 and fig.axes[0].get_title() == "1 frame"
     with pytest.raises(ValueError, match="what='tc'"):
         plots.ours_vs_paper_dots({"d": res}, what="tc")
+
+
+def test_findings_reach_their_section_before_figures_and_tables(tmp_path, monkeypatch):
+    """A notebook's verdict kept with report.finding is shown, as printed, at the top of its section, then the
+    section's figures, then its tables; findings of another prefix stay out (would catch a verdict lost on the
+    way to the report or filed under the wrong section)."""
+    monkeypatch.setenv("PAPERKIT_OUTPUT", str(tmp_path))
+    text = "SPPF + IF / SR-UKF + IF at 8 frames: **not reproduced**."
+    assert report.finding("sppf_claim", text, "04_particle_filters") == text
+    report.finding("beyond_gate_verdict", "the automatic gate ties", "08")
+    found = summary.load_findings(report.findings_dir(), summary.SPPF_PREFIX)
+    assert found == {"sppf_claim": text}
+    tabs = {"sppf_particles": ([{"particles": "20"}], "cap")}
+    fig = report_html.Figure(tmp_path / "sppf_ess.png", "ESS", "sppf_ess", "", "04", None)
+    secs = summary.optional_sections(tabs, None, figures={"sppf_ess": fig, "PF_4fr": fig}, findings=found)
+    items = secs[0].items
+    assert isinstance(items[0], report_html.Text) and items[0].text == text
+    assert items[1] is fig and len([i for i in items if isinstance(i, report_html.Figure)]) == 1
+    assert isinstance(items[-1], report_html.Table)
+    with pytest.raises(ValueError, match="name="):
+        report.finding("a/b", text, "04")

@@ -47,6 +47,21 @@ def tables_dir() -> Path:
     return d
 
 
+def findings_dir() -> Path:
+    d = root() / "report" / "findings"
+    d.mkdir(parents=True, exist_ok=True)
+    return d
+
+
+def finding(name: str, text: str, notebook: str) -> str:
+    """Keep a notebook's computed verdict ``text`` (Markdown) as report/findings/<name>.md, so that the
+    report shows the very sentences the notebook printed and asserted; returns ``text`` for display."""
+    if not name or "/" in name:
+        raise ValueError(f"name={name!r}: expected a plain file stem such as 'sppf_claim'")
+    (findings_dir() / f"{name}.md").write_text(f"<!-- {notebook} -->\n{text.strip()}\n")
+    return text
+
+
 def profile(default: str = "paper") -> str:
     """The run profile: ``$PAPERKIT_PROFILE`` if set, else ``default`` ('smoke' or 'paper')."""
     value = os.environ.get("PAPERKIT_PROFILE", default)

@@ -26,7 +26,7 @@ from .report_html import Figure, Section, Table, Text
 
 __all__ = ["bottom_line", "tied_filters", "claim_phrase", "atlas_sections", "sensitivity_section",
            "consistency_table", "consistency_section", "trajectories_table", "optional_sections", "load_tables",
-           "links_text", "durations_markdown", "DURATIONS_START", "DURATIONS_END", "SPPF_PREFIX", "BEYOND_PREFIX"]
+           "links_text", "durations_markdown", "DURATIONS_START", "DURATIONS_END", "SPPF_PREFIX", "BEYOND_PREFIX", "load_findings"]
 
 L = paper.LABELS
 SPPF_PREFIX, BEYOND_PREFIX = "sppf_", "beyond_"
@@ -292,15 +292,29 @@ def load_tables(directory: Path, prefix: str) -> dict:
     return out
 
 
-def optional_sections(sppf: dict | None = None, beyond: dict | None = None) -> list[Section]:
+def load_findings(directory: Path, prefix: str) -> dict:
+    """{name: text} of the verdicts ``<prefix>*.md`` that notebooks kept with :func:`report.finding`."""
+    out = {}
+    for p in sorted(Path(directory).glob(f"{prefix}*.md")):
+        lines = p.read_text().splitlines()
+        out[p.stem] = "\n".join(lines[1:] if lines and lines[0].startswith("<!--") else lines).strip()
+    return out
+
+
+def optional_sections(sppf: dict | None = None, beyond: dict | None = None, figures: dict | None = None,
+                      findings: dict | None = None) -> list[Section]:
     """'The SPPF result' (tables ``sppf_*``, notebook 04) and 'Beyond the paper' (tables ``beyond_*``,
-    notebook 08): ``{name: (rows, caption)}`` as :func:`load_tables` gives; a section without tables is
-    skipped."""
+    notebooks 07 and 08): ``{name: (rows, caption)}`` as :func:`load_tables` gives; a section without tables is
+    skipped. ``figures`` ({name: Figure}) and ``findings`` ({name: text}, :func:`load_findings`) with the
+    section's prefix come first: the notebooks' computed verdicts, then their figures, then the tables."""
     secs = []
-    for title, tabs, nb in (("The SPPF result", sppf, "04"), ("Beyond the paper", beyond, "08")):
+    for title, tabs, prefix, nb in (("The SPPF result", sppf, SPPF_PREFIX, "04"),
+                                    ("Beyond the paper", beyond, BEYOND_PREFIX, "07 and 08")):
         if not tabs:
             continue
-        items = [Text(f"Tables of notebook {nb}.")]
+        items = [Text(t) for n, t in sorted((findings or {}).items()) if n.startswith(prefix) and t]
+        items += [f for n, f in sorted((figures or {}).items()) if n.startswith(prefix)]
+        items += [Text(f"Tables of notebook{'s' if 'and' in nb else ''} {nb}.")]
         items += [Table(rows, caption=cap or name) for name, (rows, cap) in tabs.items() if rows]
         secs.append(Section(title, items))
     return secs
