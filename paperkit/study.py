@@ -61,12 +61,20 @@ PROFILES = {
                   gmsppf_particles=600, timing_repeats=10,
                   sppf_particles_more=100, point_set_samples=200_000, linear_runs=10, linear_steps=300,
                   resampling_reps=20_000, gate_quantiles=(0.9, 0.99, 0.999, 0.9999), decoy_runs=20,
-                  sensitivity_jobs=None, atlas_readings=None, replications=50),
+                  sensitivity_jobs=None, atlas_readings=None, replications=50,
+                  front_pf_particles=(25, 50, 100, 200, 400, 600, 1000, 2000, 4000),
+                  front_pf_runs=((1000, 10), (2000, 5), (4000, 3)), front_sppf_particles=(5, 10, 20, 40),
+                  front_sppf_runs=3, front_gmsppf=((100, 1), (300, 3), (600, 3)), front_gmsppf_runs=2,
+                  front_variant_particles=600, front_variant_runs=5, front_timing_repeats=5,
+                  front_timing_steps=201),
     "smoke": dict(runs=2, trajectories=(2, 5), steps=121, particles=100, sppf_particles=4,
                   gmsppf_particles=100, timing_repeats=3,
                   sppf_particles_more=8, point_set_samples=20_000, linear_runs=3, linear_steps=100,
                   resampling_reps=4_000, gate_quantiles=(0.99, 0.999), decoy_runs=4,
-                  sensitivity_jobs=1, atlas_readings=("default", "Q x0.1", "no CRN"), replications=3),
+                  sensitivity_jobs=1, atlas_readings=("default", "Q x0.1", "no CRN"), replications=3,
+                  front_pf_particles=(25, 100, 400), front_pf_runs=((400, 1),), front_sppf_particles=(4,),
+                  front_sppf_runs=1, front_gmsppf=((50, 1),), front_gmsppf_runs=1, front_variant_particles=100,
+                  front_variant_runs=1, front_timing_repeats=3, front_timing_steps=61),
 }
 
 
