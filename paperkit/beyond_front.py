@@ -14,7 +14,9 @@ point gets two coordinates:
   (:func:`paperkit.study.tc_ratio_ci`), and the batched time per run and step of the accuracy run.
 
 A point is on the **Pareto front** when no other point is at most as costly *and* at most as
-inaccurate, and strictly better in one of the two (:func:`pareto_front`).
+inaccurate, and strictly better in one of the two (:func:`pareto_front`). A point on fewer runs is
+placed on the scale of all runs by its paired difference from the reference (:meth:`Front.common`):
+one bad run among the first runs, or missing from them, must not move it on the front.
 
 **When does the PF match the EKF + IF?** Per run r, the difference
 :math:`d_r = \mathrm{RMSE}_r^{PF} - \mathrm{RMSE}_r^{EKF+IF}` on the same measurements (common random
@@ -98,15 +100,10 @@ class Point:
             parts.append(f"N={o['particles']}")
         if "components" in o:
             parts.append(f"G={o['components']}")
-        if self.group == "variant":          # the variants name their scheme and floor, the default's too
-            cls_opts = cls.OPTIONS
-            parts.append(o.get("resampling", cls_opts["resampling"].default))
-            parts.append("floor" if o.get("floor", cls_opts["floor"].default) else "no floor")
-        else:
-            if "resampling" in o:
-                parts.append(o["resampling"])
-            if o.get("floor") is False:
-                parts.append("no floor")
+        if "resampling" in o or self.group == "variant":      # a variant names its scheme, the default's too
+            parts.append(o.get("resampling", cls.OPTIONS["resampling"].default))
+        if o.get("floor") is False:
+            parts.append("no floor")
         return " ".join(parts)
 
     def key(self) -> dict:
@@ -124,17 +121,19 @@ def _runs_for(rule, n: int) -> int | None:
 
 
 def front_points(profile: str, groups=("pf", "sppf", "gmsppf", "variant")) -> list[Point]:
-    """The particle-filter points of ``profile`` (its ``front_*`` sizes), for ``groups``."""
+    """The particle-filter points of ``profile`` (its ``front_*`` sizes), for ``groups``: the PF without
+    the IF, the SPPF and the GMSPPF with it (:func:`_gated`)."""
     z = study.PROFILES[profile]
     out = []
     if "pf" in groups:
         out += [Point("pf", options=(("particles", n),), runs=_runs_for(z["front_pf_runs"], n))
                 for n in z["front_pf_particles"]]
     if "sppf" in groups:
-        out += [Point("sppf", options=(("particles", n),), runs=z["front_sppf_runs"]) for n in z["front_sppf_particles"]]
+        out += [Point("sppf", gate=_gated("sppf"), options=(("particles", n),), runs=z["front_sppf_runs"])
+                for n in z["front_sppf_particles"]]
     if "gmsppf" in groups:
-        out += [Point("gmsppf", options=(("particles", n), ("components", g)), runs=z["front_gmsppf_runs"])
-                for n, g in z["front_gmsppf"]]
+        out += [Point("gmsppf", gate=_gated("gmsppf"), options=(("particles", n), ("components", g)),
+                      runs=z["front_gmsppf_runs"]) for n, g in z["front_gmsppf"]]
     if "variant" in groups:
         n, runs = z["front_variant_particles"], z["front_variant_runs"]
         default = filter_class("pf").OPTIONS["resampling"].default
@@ -143,6 +142,13 @@ def front_points(profile: str, groups=("pf", "sppf", "gmsppf", "variant")) -> li
                 for sch in _schemes() if sch != default]
         out.append(Point("pf", options=(("particles", n), ("floor", False)), runs=runs, group="variant"))
     return out
+
+
+def _gated(name: str) -> bool:
+    """The SPPF and the GMSPPF run with the IF where the paper ran them so (without it, an outlier
+    relocated across the court drags them metres away: they are off the front's scale); the PF runs
+    without, as in the paper (its likelihood floor is an implicit gate)."""
+    return filter_class(name).paper_gate
 
 
 def _schemes():
@@ -393,6 +399,17 @@ class Front:
         m, ci = metrics.mean_ci(self.rmse(p), self.confidence)
         return float(m), float(ci)
 
+    def common(self, p: Point) -> tuple:
+        """(mean, CI half-width) of ``p``'s RMSE on the scale of all the study's runs, so that points
+        on fewer runs compare with the others: ``p``'s own mean when it ran them all; else, with
+        common random numbers, the reference's mean over all runs plus ``p``'s paired difference on
+        its runs (a control variate: the runs' shared variation cancels), with the paired interval;
+        without common random numbers, ``p``'s own mean on its runs."""
+        if self.runs_of(p) == self.settings.runs or not self.settings.crn:
+            return self.summary(p)
+        c = self.compare(p)
+        return self.summary(self.reference)[0] + c["diff"], (c["hi"] - c["lo"]) / 2
+
     def compare(self, p: Point, ref: Point | None = None) -> dict:
         """:func:`matches` of ``p`` against ``ref`` (default the EKF + IF) on ``p``'s runs."""
         ref = ref or self.reference
@@ -401,7 +418,7 @@ class Front:
     def best_gaussian(self) -> Point:
         """The Gaussian configuration with the smallest mean RMSE at :data:`HORIZON` frames."""
         gs = [p for p in self.points if p.group == "gaussian"]
-        return min(gs, key=lambda p: self.summary(p)[0])
+        return min(gs, key=lambda p: self.common(p)[0])
 
     def shown(self) -> list:
         """The points the front draws: the particle filters', the EKF + IF, the UKF + IF and the best
@@ -440,7 +457,7 @@ class Front:
             fail("cost", cost, "'single' or 'batched'")
         pts = self.shown()
         c = [self.single_us(p) if cost == "single" else self.batched_us(p) for p in pts]
-        mask = pareto_front(c, [self.summary(p)[0] for p in pts])
+        mask = pareto_front(c, [self.common(p)[0] for p in pts])
         return [p for p, m in zip(pts, mask) if m]
 
     # -- the question
@@ -448,7 +465,8 @@ class Front:
         """The PF's grid against the EKF + IF: one row per N and the smallest matching N with the cost
         ratios there (Tc with its interval, and batched)."""
         pfs = sorted((p for p in self.points if p.group == "pf"), key=lambda p: p.option("particles"))
-        rows = [dict(point=p, N=p.option("particles"), **self.compare(p)) for p in pfs]
+        rows = [dict(point=p, N=p.option("particles"), ref_mean=float(self.on_runs_of(self.reference, p).mean()),
+                     **self.compare(p)) for p in pfs]
         n_star = smallest_match([r["N"] for r in rows], [r["matches"] for r in rows])
         out = {"rows": rows, "N": n_star, "rule": rows[0]["rule"] if rows else "", "reference": self.reference}
         if n_star is not None:

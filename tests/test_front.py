@@ -153,3 +153,12 @@ def test_tiny_front_structure(tmp_path):
     again = bf.run_front("smoke", groups=("pf",), cache=tmp_path, jobs=1, timing={})
     for p in front.points:
         np.testing.assert_array_equal(again.rmse(p), front.rmse(p))
+
+
+def test_ratio_text_says_not_testable_when_the_interval_holds_one():
+    """A cost ratio whose interval holds 1 is printed 'not testable'; a resolved one, and the
+    reference against itself (exactly 1), are not; a missing ratio is a dash."""
+    assert tables_front.ratio_text((1.2, 0.9, 1.5)).endswith("(not testable)")
+    assert "not testable" not in tables_front.ratio_text((2.0, 1.5, 3.0))
+    assert "not testable" not in tables_front.ratio_text((1.0, 1.0, 1.0))
+    assert tables_front.ratio_text((float("nan"),) * 3) == "—"

@@ -38,7 +38,7 @@ def _panel(ax, front, cost, groups):
         if g in ("pf", "sppf", "gmsppf"):
             mine = sorted(mine, key=lambda p: (p.option("particles", 0), p.option("components", 0)))
         x = np.array([_cost(front, p, cost) for p in mine])
-        y = np.array([front.summary(p) for p in mine])
+        y = np.array([front.common(p) for p in mine])
         st = dict(GROUP_STYLES[g])
         ms = st.pop("ms", 6)
         ax.errorbar(x, y[:, 0], yerr=y[:, 1], ls="-" if g in ("pf", "sppf") else "none", lw=0.8, ms=ms, capsize=2,
@@ -49,7 +49,7 @@ def _panel(ax, front, cost, groups):
     if on:
         on = sorted(on, key=lambda p: _cost(front, p, cost))
         x = [_cost(front, p, cost) for p in on]
-        y = [front.summary(p)[0] for p in on]
+        y = [front.common(p)[0] for p in on]
         ax.step(x, y, where="post", color="k", lw=1.2, alpha=0.6, label="Pareto front", zorder=0)
         ax.plot(x, y, "o", ms=11, mfc="none", mec="k", alpha=0.6)
     ax.set_xscale("log")
@@ -59,10 +59,12 @@ def _panel(ax, front, cost, groups):
 
 
 def front_figure(fronts: dict, costs=("single", "batched"), groups=("pf", "sppf", "gmsppf", "gaussian")):
-    """One panel per (cost, front): RMSE 4 frames ahead (mean ± 95 % CI) against cost, log axes,
-    each point labelled, the Pareto front drawn. ``fronts``: {title: Front}."""
+    """One panel per (cost, front): RMSE 4 frames ahead (mean ± 95 % CI, on the scale of all runs:
+    :meth:`~paperkit.beyond_front.Front.common`) against cost, log axes, each point labelled, the Pareto
+    front drawn. ``fronts``: {title: Front}."""
     import matplotlib.pyplot as plt
-    fig, axes = plt.subplots(len(costs), len(fronts), figsize=(5.2 * len(fronts), 4.2 * len(costs)), squeeze=False)
+    fig, axes = plt.subplots(len(costs), len(fronts), figsize=(5.2 * len(fronts), 4.2 * len(costs)), squeeze=False,
+                             layout="constrained")
     for j, (title, front) in enumerate(fronts.items()):
         for i, cost in enumerate(costs):
             ax = axes[i, j]
@@ -70,7 +72,6 @@ def front_figure(fronts: dict, costs=("single", "batched"), groups=("pf", "sppf"
             backend = front.timing.get("backend", "") if cost == "single" else "each filter's default backend"
             ax.set_title(f"{title} — {cost} cost ({backend})", fontsize=8.5)
     axes[0, 0].legend(fontsize=7, loc="best")
-    fig.tight_layout()
     return fig
 
 

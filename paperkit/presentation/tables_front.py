@@ -24,6 +24,16 @@ def _num(x, digits: int = 3):
     return round(x, max(0, digits - 1 - int(math.floor(math.log10(abs(x))))))
 
 
+def _sig(x, digits: int = 3) -> str:
+    """``x`` to ``digits`` significant digits as text ('—' for NaN)."""
+    return f"{_num(x, digits):g}" if np.isfinite(x) else "—"
+
+
+def _metres(x) -> str:
+    """A difference of RMSEs in metres, signed, to 0.1 mm."""
+    return f"{x:+.4f}" if np.isfinite(x) else "—"
+
+
 def interval_text(lo: float, hi: float, digits: int = 3) -> str:
     """'[lo, hi]' to ``digits`` significant digits, or '—' without an interval."""
     if not (np.isfinite(lo) and np.isfinite(hi)):
@@ -47,7 +57,8 @@ def _runs(front, p) -> int:
 
 
 def front_table(front) -> list[dict]:
-    """Every point the front draws: its RMSE 4 frames ahead (mean ± 95 % CI over its runs), the three
+    """Every point the front draws: its RMSE 4 frames ahead (mean ± 95 % CI over its runs, and on the
+    scale of all runs, :meth:`~paperkit.beyond_front.Front.common`, which the front uses), the three
     costs (median single-run time per step with the repeats' range, Tc/Tc_min with its interval, the
     batched time per run and step with its backend) and whether it is on the Pareto front of either."""
     on_single, on_batched = set(front.on_front("single")), set(front.on_front("batched"))
@@ -58,17 +69,19 @@ def front_table(front) -> list[dict]:
         t = 1e6 * front.seconds(p) / steps
         rows.append({"point": p.label, "group": p.group, "runs": _runs(front, p),
                      "pos RMSE 4 frames [m]": MeanCI(*front.summary(p)),
-                     f"single run [µs/step] ({timing_backend})": _num(front.single_us(p)),
+                     "on all runs' scale [m]": MeanCI(*front.common(p)),
+                     f"single run [µs/step] ({timing_backend})": _sig(front.single_us(p)),
                      "range of repeats": interval_text(np.min(t), np.max(t)) if np.isfinite(t).all() else "—",
                      "Tc/Tc_min": ratio_text(front.tc_ratio(p)),
-                     "batched [µs/run-step]": _num(front.batched_us(p)), "batched backend": str(front.cells[p]["backend"]),
+                     "batched [µs/run-step]": _sig(front.batched_us(p)), "batched backend": str(front.cells[p]["backend"]),
                      "front (single)": "yes" if p in on_single else "", "front (batched)": "yes" if p in on_batched else ""})
     return format_ci_columns(rows)
 
 
 def match_table(front) -> list[dict]:
     """The PF's grid against the reference (the EKF + IF) on the PF's runs: the difference of the mean
-    RMSEs with its 95 % interval (paired with common random numbers, else Welch's), the verdict, and
+    RMSEs with its 95 % interval (paired with common random numbers, else Welch's), relative to the
+    reference's mean on those runs, the verdict, and
     the cost ratios PF / reference (single run with its interval, batched)."""
     m = front.pf_match()
     ref = m["reference"]
@@ -76,10 +89,12 @@ def match_table(front) -> list[dict]:
     for r in m["rows"]:
         p = r["point"]
         rows.append({"N": r["N"], "runs": _runs(front, p), "pos RMSE 4 frames [m]": MeanCI(*front.summary(p)),
-                     f"minus {ref.label} [m]": _num(r["diff"]), "95% interval": interval_text(r["lo"], r["hi"]),
+                     f"minus {ref.label} [m]": _metres(r["diff"]),
+                     "95% interval": f"[{_metres(r['lo'])}, {_metres(r['hi'])}]",
+                     "relative": f"{100 * r['diff'] / r['ref_mean']:+.2f}%",
                      "verdict": r["verdict"], "matches": "yes" if r["matches"] else "no",
                      f"Tc / Tc({ref.label})": ratio_text(front.tc_ratio(p, ref)),
-                     f"batched / {ref.label}": _num(front.batched_us(p) / front.batched_us(ref))})
+                     f"batched / {ref.label}": _sig(front.batched_us(p) / front.batched_us(ref))})
     return format_ci_columns(rows)
 
 
@@ -95,10 +110,10 @@ def variant_table(front) -> list[dict]:
     for p in variants:
         c = front.compare(p, base) if p != base else None
         rows.append({"variant": p.label, "runs": _runs(front, p), "pos RMSE 4 frames [m]": MeanCI(*front.summary(p)),
-                     "minus default [m]": _num(c["diff"]) if c else "—",
-                     "95% interval": interval_text(c["lo"], c["hi"]) if c else "—",
+                     "minus default [m]": _metres(c["diff"]) if c else "—",
+                     "95% interval": f"[{_metres(c['lo'])}, {_metres(c['hi'])}]" if c else "—",
                      "verdict": c["verdict"] if c else "reference",
                      "single run / default": ratio_text(front.tc_ratio(p, base)) if p != base else "1",
-                     "batched [µs/run-step]": _num(front.batched_us(p)),
+                     "batched [µs/run-step]": _sig(front.batched_us(p)),
                      "batched backend": str(front.cells[p]["backend"])})
     return format_ci_columns(rows)
