@@ -111,12 +111,19 @@ def test_run_point_is_the_study_cell():
 
 def test_fewer_runs_are_the_first_runs():
     """A point on fewer runs per trajectory runs the first runs of each trajectory, so the reference's
-    per-run RMSE on those runs (Front.on_runs_of) is the reference run on them."""
+    per-run RMSE on those runs (Front.on_runs_of) is the reference run on them; Front.common puts it
+    on the all-runs scale as the reference's mean plus the paired difference (a full-run point keeps
+    its own mean)."""
     s = _tiny()
     ref, p = bf.Point("ekf", gate=True), bf.Point("pf", options=(("particles", 30),), runs=1)
-    front = bf.Front(reading="default", settings=s, points=[ref, p], cells={ref: bf.run_point(s, ref), p: bf.run_point(s, p)})
+    front = bf.Front(reading="default", settings=s, points=[ref, p], cells={ref: bf.run_point(s, ref), p: bf.run_point(s, p)},
+                     reference=ref)
     np.testing.assert_array_equal(front.on_runs_of(ref, p), bf.run_point(s, bf.Point("ekf", gate=True, runs=1))["pos_4"])
     assert front.rmse(p).shape == (2,)
+    # on the all-runs scale: the reference's own mean, and for p the reference's mean plus p's paired difference
+    assert front.common(ref) == front.summary(ref)
+    d = front.rmse(p) - front.on_runs_of(ref, p)
+    assert front.common(p)[0] == pytest.approx(front.rmse(ref).mean() + d.mean(), rel=1e-12)
 
 
 def test_pf_accuracy_improves_with_particles():
