@@ -401,11 +401,12 @@ class Front:
 
     def common(self, p: Point) -> tuple:
         """(mean, CI half-width) of ``p``'s RMSE on the scale of all the study's runs, so that points
-        on fewer runs compare with the others: ``p``'s own mean when it ran them all; else, with
-        common random numbers, the reference's mean over all runs plus ``p``'s paired difference on
-        its runs (a control variate: the runs' shared variation cancels), with the paired interval;
-        without common random numbers, ``p``'s own mean on its runs."""
-        if self.runs_of(p) == self.settings.runs or not self.settings.crn:
+        on fewer runs compare with the others. With common random numbers: the reference's mean over
+        all runs plus ``p``'s paired difference from it on ``p``'s runs (a control variate: the runs'
+        shared variation cancels; on all runs this is ``p``'s own mean), with the half-width of the
+        paired interval, i.e. the uncertainty *relative to the reference* (the reference itself: its
+        own interval). Without common random numbers: ``p``'s own mean and interval on its runs."""
+        if p == self.reference or not self.settings.crn:
             return self.summary(p)
         c = self.compare(p)
         return self.summary(self.reference)[0] + c["diff"], (c["hi"] - c["lo"]) / 2
@@ -461,19 +462,31 @@ class Front:
         return [p for p, m in zip(pts, mask) if m]
 
     # -- the question
-    def pf_match(self) -> dict:
-        """The PF's grid against the EKF + IF: one row per N and the smallest matching N with the cost
-        ratios there (Tc with its interval, and batched)."""
+    def pf_match(self, margin: float = 0.01) -> dict:
+        """The PF's grid against the EKF + IF: one row per N, the smallest matching N with the cost
+        ratios there (Tc with its interval, and batched), and, as a practical reading beside the
+        statistical one, the smallest N from which every larger N is *within* ``margin`` of the
+        reference (the upper end of the interval of the difference at most ``margin`` × the
+        reference's mean on the same runs), with its cost ratios (keys ``within_*``)."""
+        if not (isinstance(margin, (int, float)) and not isinstance(margin, bool) and 0 < margin < 1):
+            fail("margin", margin, "a number in (0, 1) (a fraction of the reference's RMSE)")
         pfs = sorted((p for p in self.points if p.group == "pf"), key=lambda p: p.option("particles"))
         rows = [dict(point=p, N=p.option("particles"), ref_mean=float(self.on_runs_of(self.reference, p).mean()),
                      **self.compare(p)) for p in pfs]
         n_star = smallest_match([r["N"] for r in rows], [r["matches"] for r in rows])
-        out = {"rows": rows, "N": n_star, "rule": rows[0]["rule"] if rows else "", "reference": self.reference}
-        if n_star is not None:
-            p = next(r["point"] for r in rows if r["N"] == n_star)
+        for r in rows:
+            r["within"] = bool(r["hi"] <= margin * r["ref_mean"])
+        n_within = smallest_match([r["N"] for r in rows], [r["within"] for r in rows])
+        out = {"rows": rows, "N": n_star, "rule": rows[0]["rule"] if rows else "", "reference": self.reference,
+               "margin": margin, "within_N": n_within}
+        for prefix, n in (("", n_star), ("within_", n_within)):
+            if n is None:
+                continue
+            p = next(r["point"] for r in rows if r["N"] == n)
             r, lo, hi = self.tc_ratio(p, self.reference)
-            out.update(point=p, tc_ratio=r, tc_lo=lo, tc_hi=hi, batched_ratio=self.batched_us(p) / self.batched_us(self.reference),
-                       tc_testable=not (np.isfinite(lo) and lo <= 1.0 <= hi))
+            out.update({f"{prefix}point": p, f"{prefix}tc_ratio": r, f"{prefix}tc_lo": lo, f"{prefix}tc_hi": hi,
+                        f"{prefix}batched_ratio": self.batched_us(p) / self.batched_us(self.reference),
+                        f"{prefix}tc_testable": not (np.isfinite(lo) and lo <= 1.0 <= hi)})
         return out
 
 

@@ -156,6 +156,13 @@ def test_tiny_front_structure(tmp_path):
     if m["N"] is not None:
         assert all(r["matches"] for r in m["rows"] if r["N"] >= m["N"])
         assert m["tc_lo"] <= m["tc_ratio"] <= m["tc_hi"]
+    # the practical reading: within the margin means the interval's upper end is below margin x the reference
+    for r in m["rows"]:
+        assert r["within"] == (r["hi"] <= 0.01 * r["ref_mean"])
+    wide = front.pf_match(margin=0.99)
+    assert wide["within_N"] == min(grid)          # every N is within 99% of the EKF + IF here
+    with pytest.raises(ValueError, match="margin=0"):
+        front.pf_match(margin=0)
     # a second call loads every point from the cache: the same numbers
     again = bf.run_front("smoke", groups=("pf",), cache=tmp_path, jobs=1, timing={})
     for p in front.points:

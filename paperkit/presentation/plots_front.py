@@ -14,7 +14,7 @@ __all__ = ["GROUP_STYLES", "front_figure", "variant_figure"]
 GROUP_STYLES = {"pf": dict(marker="o", color="C0"), "sppf": dict(marker="s", color="C1"),
                 "gmsppf": dict(marker="D", color="C2"), "variant": dict(marker="^", color="C4"),
                 "gaussian": dict(marker="*", color="C3", ms=11)}
-_GROUP_NAMES = {"pf": "PF (N)", "sppf": "SPPF (N)", "gmsppf": "GMSPPF (N, G)", "variant": "PF variants",
+_GROUP_NAMES = {"pf": "PF (N)", "sppf": "SPPF + IF (N)", "gmsppf": "GMSPPF + IF (N, G)", "variant": "PF variants",
                 "gaussian": "Gaussian filters"}
 
 
@@ -25,7 +25,7 @@ def _cost(front, p, cost):
 def _short(p) -> str:
     """The point's label without the filter name where its group says it (the PF's N, ...)."""
     if p.group in ("pf", "sppf", "gmsppf"):
-        return p.label.split(" ", 1)[1]
+        return " ".join(w for w in p.label.split(" ")[1:] if w != "+IF")
     return p.label
 
 
@@ -39,12 +39,15 @@ def _panel(ax, front, cost, groups):
             mine = sorted(mine, key=lambda p: (p.option("particles", 0), p.option("components", 0)))
         x = np.array([_cost(front, p, cost) for p in mine])
         y = np.array([front.common(p) for p in mine])
+        # the reference's own interval is run-to-run spread, not its uncertainty relative to itself
+        y[:, 1] = [0.0 if p == front.reference and front.settings.crn else v for p, v in zip(mine, y[:, 1])]
         st = dict(GROUP_STYLES[g])
         ms = st.pop("ms", 6)
         ax.errorbar(x, y[:, 0], yerr=y[:, 1], ls="-" if g in ("pf", "sppf") else "none", lw=0.8, ms=ms, capsize=2,
                     label=_GROUP_NAMES[g], **st)
+        below = g in ("gmsppf", "variant")            # their labels would sit on the PF's largest N
         for p, xi, yi in zip(mine, x, y[:, 0]):
-            ax.annotate(_short(p), (xi, yi), xytext=(4, 3), textcoords="offset points", fontsize=6.5)
+            ax.annotate(_short(p), (xi, yi), xytext=(4, -9 if below else 3), textcoords="offset points", fontsize=6.5)
     on = [p for p in front.on_front(cost) if p in pts]
     if on:
         on = sorted(on, key=lambda p: _cost(front, p, cost))
@@ -59,9 +62,10 @@ def _panel(ax, front, cost, groups):
 
 
 def front_figure(fronts: dict, costs=("single", "batched"), groups=("pf", "sppf", "gmsppf", "gaussian")):
-    """One panel per (cost, front): RMSE 4 frames ahead (mean ± 95 % CI, on the scale of all runs:
-    :meth:`~paperkit.beyond_front.Front.common`) against cost, log axes, each point labelled, the Pareto
-    front drawn. ``fronts``: {title: Front}."""
+    """One panel per (cost, front): RMSE 4 frames ahead against cost, log axes, each point labelled,
+    the Pareto front drawn. ``fronts``: {title: Front}. The RMSE is on the scale of all runs with the
+    95 % interval of the paired difference from the EKF + IF as error bar
+    (:meth:`~paperkit.beyond_front.Front.common`); the EKF + IF itself has none."""
     import matplotlib.pyplot as plt
     fig, axes = plt.subplots(len(costs), len(fronts), figsize=(5.2 * len(fronts), 4.2 * len(costs)), squeeze=False,
                              layout="constrained")

@@ -29,9 +29,9 @@ def _sig(x, digits: int = 3) -> str:
     return f"{_num(x, digits):g}" if np.isfinite(x) else "—"
 
 
-def _metres(x) -> str:
-    """A difference of RMSEs in metres, signed, to 0.1 mm."""
-    return f"{x:+.4f}" if np.isfinite(x) else "—"
+def _mm(x) -> str:
+    """A difference of RMSEs (given in metres) in millimetres, signed, to 1 µm."""
+    return f"{1e3 * x:+.3f}" if np.isfinite(x) else "—"
 
 
 def interval_text(lo: float, hi: float, digits: int = 3) -> str:
@@ -58,7 +58,8 @@ def _runs(front, p) -> int:
 
 def front_table(front) -> list[dict]:
     """Every point the front draws: its RMSE 4 frames ahead (mean ± 95 % CI over its runs, and on the
-    scale of all runs, :meth:`~paperkit.beyond_front.Front.common`, which the front uses), the three
+    scale of all runs with the interval of the paired difference from the EKF + IF,
+    :meth:`~paperkit.beyond_front.Front.common`, which the front uses), the three
     costs (median single-run time per step with the repeats' range, Tc/Tc_min with its interval, the
     batched time per run and step with its backend) and whether it is on the Pareto front of either."""
     on_single, on_batched = set(front.on_front("single")), set(front.on_front("batched"))
@@ -69,7 +70,7 @@ def front_table(front) -> list[dict]:
         t = 1e6 * front.seconds(p) / steps
         rows.append({"point": p.label, "group": p.group, "runs": _runs(front, p),
                      "pos RMSE 4 frames [m]": MeanCI(*front.summary(p)),
-                     "on all runs' scale [m]": MeanCI(*front.common(p)),
+                     "on all runs' scale [m] (± paired)": MeanCI(*front.common(p)),
                      f"single run [µs/step] ({timing_backend})": _sig(front.single_us(p)),
                      "range of repeats": interval_text(np.min(t), np.max(t)) if np.isfinite(t).all() else "—",
                      "Tc/Tc_min": ratio_text(front.tc_ratio(p)),
@@ -89,10 +90,11 @@ def match_table(front) -> list[dict]:
     for r in m["rows"]:
         p = r["point"]
         rows.append({"N": r["N"], "runs": _runs(front, p), "pos RMSE 4 frames [m]": MeanCI(*front.summary(p)),
-                     f"minus {ref.label} [m]": _metres(r["diff"]),
-                     "95% interval": f"[{_metres(r['lo'])}, {_metres(r['hi'])}]",
+                     f"minus {ref.label} [mm]": _mm(r["diff"]),
+                     "95% interval [mm]": f"[{_mm(r['lo'])}, {_mm(r['hi'])}]",
                      "relative": f"{100 * r['diff'] / r['ref_mean']:+.2f}%",
                      "verdict": r["verdict"], "matches": "yes" if r["matches"] else "no",
+                     f"within {100 * m['margin']:g}%": "yes" if r["within"] else "no",
                      f"Tc / Tc({ref.label})": ratio_text(front.tc_ratio(p, ref)),
                      f"batched / {ref.label}": _sig(front.batched_us(p) / front.batched_us(ref))})
     return format_ci_columns(rows)
@@ -110,8 +112,8 @@ def variant_table(front) -> list[dict]:
     for p in variants:
         c = front.compare(p, base) if p != base else None
         rows.append({"variant": p.label, "runs": _runs(front, p), "pos RMSE 4 frames [m]": MeanCI(*front.summary(p)),
-                     "minus default [m]": _metres(c["diff"]) if c else "—",
-                     "95% interval": f"[{_metres(c['lo'])}, {_metres(c['hi'])}]" if c else "—",
+                     "minus default [mm]": _mm(c["diff"]) if c else "—",
+                     "95% interval [mm]": f"[{_mm(c['lo'])}, {_mm(c['hi'])}]" if c else "—",
                      "verdict": c["verdict"] if c else "reference",
                      "single run / default": ratio_text(front.tc_ratio(p, base)) if p != base else "1",
                      "batched [µs/run-step]": _sig(front.batched_us(p)),
