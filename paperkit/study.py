@@ -54,14 +54,23 @@ FILTER_STREAM = 1          # first spawn key of the filters' own streams (measur
 # experiments, which read them from here: the particles of the SPPF's extra row (notebook 04), the
 # Monte Carlo samples of the point-set demo and the linear check's runs × steps (03), the resampling
 # repetitions (04), the gate quantiles (02), the decoy runs (05), and the worker processes of the
-# sensitivity sweep (05; None: one per core), the atlas's readings (06; None: all) and its replications. Runs and steps of a notebook's single trajectory are the
-# study's ``runs`` and ``steps``.
+# sensitivity sweep (05; None: one per core), the atlas's readings (06; None: all) and its replications, and the
+# gate study's runs, trajectories, steps, outlier rates and fixed quantiles (paperkit.beyond_gate). Runs and steps
+# of a notebook's single trajectory are the study's ``runs`` and ``steps``. The SPPF's diagnostics (04) run on the
+# first ``sppf_runs`` runs of every trajectory, ``sppf_steps`` frames, and its particle sweep on the numbers
+# ``sppf_sweep``, each with at most ``sppf_sweep_budget`` particle-frames (N · runs · frames: the largest N get
+# fewer runs).
 PROFILES = {
     "paper": dict(runs=20, trajectories=(1, 2, 3, 4, 5, 6), steps=601, particles=600, sppf_particles=20,
                   gmsppf_particles=600, timing_repeats=10,
                   sppf_particles_more=100, point_set_samples=200_000, linear_runs=10, linear_steps=300,
                   resampling_reps=20_000, gate_quantiles=(0.9, 0.99, 0.999, 0.9999), decoy_runs=20,
                   sensitivity_jobs=None, atlas_readings=None, replications=50,
+                  gate_runs=10, gate_trajectories=(1, 2, 3, 4, 5, 6), gate_steps=601,
+                  gate_rates=(0.001, 0.003, 0.01, 0.03, 0.1, 0.3),
+                  gate_fixed_quantiles=(0.9, 0.99, 0.999, 0.9999, 0.99999), gate_check_runs=10,
+                  sppf_runs=2, sppf_steps=201, sppf_sweep=(5, 10, 20, 50, 100, 300, 1000, 2000),
+                  sppf_sweep_budget=2_500_000,
                   front_pf_particles=(25, 50, 100, 200, 400, 600, 1000, 2000, 4000),
                   front_pf_runs=((1000, 10), (2000, 5), (4000, 3)), front_sppf_particles=(5, 10, 20, 40),
                   front_sppf_runs=3, front_gmsppf=((100, 1), (300, 3), (600, 3)), front_gmsppf_runs=2,
@@ -72,6 +81,9 @@ PROFILES = {
                   sppf_particles_more=8, point_set_samples=20_000, linear_runs=3, linear_steps=100,
                   resampling_reps=4_000, gate_quantiles=(0.99, 0.999), decoy_runs=4,
                   sensitivity_jobs=1, atlas_readings=("default", "Q x0.1", "no CRN"), replications=3,
+                  gate_runs=2, gate_trajectories=(2, 5), gate_steps=121, gate_rates=(0.01, 0.3),
+                  gate_fixed_quantiles=(0.99, 0.999, 0.9999), gate_check_runs=2,
+                  sppf_runs=1, sppf_steps=61, sppf_sweep=(5, 20, 100), sppf_sweep_budget=12_000,
                   front_pf_particles=(25, 100, 400), front_pf_runs=((400, 1),), front_sppf_particles=(4,),
                   front_sppf_runs=1, front_gmsppf=((50, 1),), front_gmsppf_runs=1, front_variant_particles=100,
                   front_variant_runs=1, front_timing_repeats=3, front_timing_steps=61),
@@ -178,7 +190,8 @@ _CODE_HASH = None
 
 # what does not compute a number of the study, as paths under the package (a folder stands for
 # everything in it): the presentation, the claims, the paper's values, the notebooks' side experiments
-_PRESENTATION = {"presentation", "claims.py", "paper.py", "decoy.py", "experiments.py", "atlas.py", "__main__.py"}
+_PRESENTATION = {"presentation", "claims.py", "paper.py", "decoy.py", "experiments.py", "atlas.py", "__main__.py",
+                 "beyond_gate.py", "beyond_front.py"}
 
 
 _SCHEDULING = {"engine.py"}    # runs the cells (pool, Dask, locks): where a cell runs does not change it
@@ -287,14 +300,30 @@ def time_config(s: Settings, name: str, gate: bool, horizon: int, repeats: int |
     return time_configs(s, [(name, gate)], repeats)[(name, gate)][f"tc_{horizon}"]
 
 
+def _timing_kernel(flt):
+    """The filter to time: on its kernel also where that kernel is only kept out of the results
+    because it cannot be compared with the NumPy filter to 1e-10 (the GMSPPF, whose EM refits decide
+    collapsed components at rounding level): it computes the same algorithm, so its time is the
+    algorithm's cost, while its numbers never enter a table."""
+    from .filters import compiled, compiled_unscented
+    if (flt.backend == "numpy" and compiled.AVAILABLE and os.environ.get("PAPERKIT_BACKEND", "auto") != "numpy"
+            and flt.compiled_unavailable() == compiled_unscented.GMSPPF_NOT_COMPARABLE):
+        flt.backend = "numba"
+    return flt
+
+
 def time_configs(s: Settings, configs, repeats: int | None = None, progress=None) -> dict:
     """Tc of every configuration and horizon: ``{(name, gate): {"tc_h": seconds (repeats,)}}``.
 
     One run over the study's first trajectory, as the paper defines Tc, on one backend for every
-    configuration: compiled when every filter has a kernel, else NumPy (a ratio of a compiled to a
-    NumPy run would measure the interpreter, not the algorithms). Each (configuration, horizon) runs once untimed
+    configuration: compiled when every filter has a kernel (the GMSPPF's included, see
+    :func:`_timing_kernel`), else NumPy (a ratio of a compiled to a NumPy run would measure the
+    interpreter, not the algorithms). Each (configuration, horizon) runs once untimed
     (compilation, caches), then the repeats are interleaved — every configuration once per round —
-    so that a change of the machine's load during the measurement falls on all of them alike.
+    so that a change of the machine's load during the measurement falls on all of them alike. The
+    time is the process's CPU time (the runs are single-threaded): on an idle machine it equals the
+    wall time, and on a shared one it leaves out the time the process waited for a core, which
+    otherwise adds a scheduler quantum (about 10 ms, 25× an EKF run) to some repeats.
     """
     repeats = max(1, int(s.timing_repeats if repeats is None else repeats))
     model, y, u, _, _ = stacked_data(dataclasses.replace(s, runs=1, trajectories=(s.trajectories[0],)))
@@ -303,15 +332,15 @@ def time_configs(s: Settings, configs, repeats: int | None = None, progress=None
         return make_filter(c[0], model, gate=c[1], gate_probability=s.gate_probability if c[1] else None,
                            backend=backend, **filter_options(c[0], s))
 
-    flts = {c: build(c) for c in configs}
+    flts = {c: _timing_kernel(build(c)) for c in configs}
     if len({f.backend for f in flts.values()}) > 1:      # Tc/Tc_min compares like with like
         flts = {c: build(c, "numpy") for c in configs}
 
     def once(c, h, rep):
         rng = BatchRNG([spawn_streams(s.seed, FILTER_STREAM, filter_class(c[0]).stream, 99, rep)])
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         flts[c].run(y, u, horizons=(h,), rng=rng, store_covariance=False)
-        return time.perf_counter() - t0
+        return time.process_time() - t0
 
     out = {c: {f"tc_{h}": np.empty(repeats) for h in s.horizons} for c in configs}
     for c in configs:

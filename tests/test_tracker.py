@@ -25,12 +25,12 @@ def sim():
 
 
 @pytest.mark.parametrize("name, gate", CONFIGS, ids=[f"{n}{'+IF' if g else ''}" for n, g in CONFIGS])
-def test_frame_by_frame_equals_run(sim, name, gate):
+def test_frame_by_frame_equals_run(sim, name, gate, extra=None):
     """A recorded sequence fed frame by frame (with the recorded future inputs for the predictions)
     gives run()'s estimates, predictions, gate decisions and NIS (same streams for the filters that sample)."""
     s, y = sim
     cls = filters.filter_class(name)
-    opts = study.filter_options(name, SMOKE)
+    opts = {**study.filter_options(name, SMOKE), **(extra or {})}
     R, K = s.runs, y.shape[1]
     hs = (1, 4)
     ref = pk.make_filter(name, MODEL, gate=gate, backend="numpy", **opts).run(
@@ -48,6 +48,14 @@ def test_frame_by_frame_equals_run(sim, name, gate):
             np.testing.assert_array_equal(out.accepted, np.isfinite(y[:, k]).all(-1) & ~ref.rejected[:, k])
             np.testing.assert_allclose(out.nis, ref.nis[:, k], rtol=1e-12, equal_nan=True)
     assert out.frame == K - 1 and cls.name == name
+
+
+@pytest.mark.parametrize("name", ["ekf", "srukf"])
+def test_frame_by_frame_equals_run_with_the_automatic_gate(sim, name):
+    """With gate_threshold='auto' each track keeps its own learned τ from frame to frame, so the tracker
+    still gives run()'s numbers and gate decisions (would catch a tracker that drops or shares the
+    per-run gate state)."""
+    test_frame_by_frame_equals_run(sim, name, True, extra={"gate_threshold": "auto"})
 
 
 def test_unseen_robot_starts_when_first_seen_and_reset_drop():
@@ -72,7 +80,7 @@ def test_unseen_robot_starts_when_first_seen_and_reset_drop():
 
 
 @pytest.mark.parametrize("kwargs, match", [
-    (dict(robots=0), "robots=0"), (dict(robots=2.5), "robots=2.5"), (dict(horizons=(0,)), "horizons=0"),
+    (dict(robots=0), "robots=0"), (dict(robots=2.5), "robots=2.5"), (dict(horizons=(0,)), r"horizons=\(0,\)"),
     (dict(horizons="4"), "horizons="), (dict(x0=np.zeros((2, 6))), "x0"), (dict(seed=-1), "seed=-1")])
 def test_bad_arguments(kwargs, match):
     """Bad tracker arguments raise ValueError naming them."""
@@ -90,7 +98,47 @@ def test_bad_frames():
         trk.update(np.zeros((2, 3)))
     with pytest.raises(ValueError, match=r"u: expected shape \(2, 3\)"):
         trk.update(np.zeros((2, 3)), np.zeros((2, 4)))
-    with pytest.raises(ValueError, match="u: must be finite"):
+    with pytest.raises(ValueError, match=r"u: expected finite values, got nan at index \(0, 0\)"):
         trk.update(np.zeros((2, 3)), np.full((2, 3), np.nan))
-    with pytest.raises(ValueError, match="y: measurements must be real and finite"):
+    with pytest.raises(ValueError, match=r"y: expected finite values or NaN \(NaN rows: not seen\), got inf"):
         trk.update(np.full((2, 3), np.inf), np.zeros((2, 3)))
+
+
+@pytest.mark.parametrize("name", ["ekf", "pf"])
+def test_replay_equals_run_and_times_every_frame(sim, name):
+    """Tracker.replay feeds a recorded sequence (with missing frames) frame by frame with the recorded
+    future inputs: its stacked estimates, predictions, acceptances and NIS are run()'s, and it times
+    each of the K updates. Fails if replay skips a frame, shifts the inputs or the predictions."""
+    s, y = sim
+    R = s.runs
+    opts = study.filter_options(name, SMOKE)
+    ref = pk.make_filter(name, MODEL, gate=True, backend="numpy", **opts).run(
+        y, s.u, horizons=(4,), rng=BatchRNG([spawn_streams(2, r) for r in range(R)]))
+    rep = pk.Tracker(name, MODEL, robots=R, horizons=4, seed=BatchRNG([spawn_streams(2, r) for r in range(R)]),
+                     **opts).replay(y, s.u)
+    np.testing.assert_allclose(rep.x, ref.x, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(rep.pred[4], ref.pred[4], rtol=0, atol=1e-12, equal_nan=True)
+    np.testing.assert_allclose(rep.nis[:, 1:], ref.nis[:, 1:], rtol=1e-12, equal_nan=True)
+    np.testing.assert_array_equal(rep.accepted[:, 1:], ~ref.missing[:, 1:] & ~ref.rejected[:, 1:])
+    assert rep.seconds.shape == (y.shape[1],) and (rep.seconds > 0).all()
+
+
+def test_tracker_figure_draws_each_prediction_from_its_estimate(sim):
+    """plots_filters.tracker_figure: one arrow per drawn frame and robot, from x̂_k|k to x̂_(k+h)|k of the
+    replay (fails if an arrow starts or ends elsewhere, e.g. at the frame it predicts), and the frame
+    budget line at T in ms."""
+    import matplotlib
+    matplotlib.use("Agg")
+    from matplotlib.quiver import Quiver
+    from paperkit.presentation import plots_filters
+    s, y = sim
+    rep = pk.Tracker("ekf", MODEL, robots=s.runs, horizons=4).replay(y, s.u)
+    fig = plots_filters.tracker_figure(rep, s.x_true, y, 4, every=10, budget=MODEL.T)
+    arrows = [c for c in fig.axes[0].get_children() if isinstance(c, Quiver)]
+    ks = np.arange(0, y.shape[1] - 4, 10)
+    assert len(arrows) == s.runs
+    for i, q in enumerate(arrows):
+        np.testing.assert_allclose(q.get_offsets(), rep.x[i, ks, :2])
+        np.testing.assert_allclose(np.column_stack([q.U, q.V]), rep.pred[4][i, ks, :2] - rep.x[i, ks, :2])
+    assert [ln.get_ydata()[0] for ln in fig.axes[1].get_lines() if ln.get_label().startswith("frame budget")] == \
+        [pytest.approx(1e3 * MODEL.T)]

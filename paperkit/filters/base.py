@@ -16,7 +16,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from ..model import StateSpaceModel
-from ..validation import is_bool
+from ..validation import array_shape, check_bool, check_horizons, check_seed, fail, finite, is_int, is_real, real_array
 from . import gating
 from .linalg import wrap_angle
 
@@ -50,6 +50,7 @@ class FilterResult:
     elapsed: float                # seconds for the whole run (all R runs)
     options: dict = field(default_factory=dict)
     reacquired: np.ndarray | None = None   # (R,) re-initializations after a lock-out (reacquire_after)
+    thresholds: np.ndarray | None = None   # (R, K) the τ of each frame (gate_threshold='auto'; else None)
 
     @property
     def runs(self) -> int:
@@ -156,12 +157,20 @@ class Filter:
     FAMILIES: ClassVar[tuple[str, ...]] = ("gaussian", "particle")
     GATE_OPTIONS: ClassVar[dict[str, str]] = {
         "gate": "True: the Improbability Filter (a Mahalanobis gate on the innovation); default False",
-        "gate_threshold": "τ on d² = νᵀS⁻¹ν, a number > 0; default: the χ²_p quantile of gate_probability",
-        "gate_probability": "the χ²_p probability that sets τ, in (0, 1); default 0.999 (τ = 16.27 for p = 3)",
+        "gate_threshold": "τ on d² = νᵀS⁻¹ν, a number > 0, or 'auto' (with gate=True only; 'auto': each run learns "
+                          "its τ online from its own d² by a χ²_p / broad-component mixture, rejecting where the "
+                          "outlier posterior exceeds 1/2; runs on NumPy; FilterResult.thresholds holds each frame's "
+                          "τ); default: the χ²_p quantile of gate_probability",
+        "gate_probability": "the χ²_p probability that sets τ, in (0, 1) (with gate=True only); default 0.999 "
+                            "(τ = 16.27 for p = 3)",
         "backend": "'auto' (compiled where a kernel exists for the model and options, else NumPy), "
                    "'numba' or 'numpy'; default 'auto'",
         "reacquire_after": "None (the paper's IF) or n >= 1: after n consecutive rejected measurements, restart "
                            "that run from the current measurement with P0 (counted in FilterResult.reacquired)",
+        "robust_update": "None (the Kalman update), 'huber' (R/w with Huber's weight on the Mahalanobis distance) "
+                         "or 'student-t' (R/w from the variational Student-t update); Gaussian filters only, runs on "
+                         "NumPy; combines with the gate (applied to the measurements it accepts)",
+        "robust_dof": "ν > 0, the Student-t degrees of freedom of robust_update='student-t'; default 4",
     }
 
     def __init_subclass__(cls, **kwargs):
@@ -171,11 +180,10 @@ class Filter:
 
     def __init__(self, model: StateSpaceModel, gate: bool = False, gate_threshold: float | None = None,
                  gate_probability: float | None = None, backend: str = "auto", reacquire_after: int | None = None,
-                 **options):
+                 robust_update: str | None = None, robust_dof: float | None = None, **options):
         if not isinstance(model, StateSpaceModel):
             raise TypeError(f"model: expected a paperkit StateSpaceModel, got {type(model).__name__}")
-        if not is_bool(gate):
-            raise ValueError(f"gate={gate!r} is not allowed: expected True or False")
+        check_bool("gate", gate)
         unknown = sorted(set(options) - set(self.OPTIONS))
         if unknown:
             allowed = ", ".join(sorted(self.OPTIONS)) or "none"
@@ -193,17 +201,44 @@ class Filter:
             self.options[key] = value
         self.model = model
         self.gate = bool(gate)
-        self.threshold = gating.gate_threshold(model.p, gate_probability, gate_threshold) if (
-            gate or gate_threshold is not None or gate_probability is not None) else None
-        if reacquire_after is not None and (isinstance(reacquire_after, (bool, np.bool_)) or not isinstance(
-                reacquire_after, (int, np.integer)) or reacquire_after < 1 or not gate):
+        if not gate:       # τ belongs to the gate: a τ without it would be reported but never used
+            for key, value in (("gate_threshold", gate_threshold), ("gate_probability", gate_probability)):
+                if value is not None:
+                    fail(key, value, "None when gate=False (τ is the gate's threshold; pass gate=True)")
+        # the gate's τ is checked in gating.gate_threshold alone (the one place its allowed values live)
+        self.threshold = gating.gate_threshold(model.p, gate_probability, gate_threshold) if gate else None
+        if reacquire_after is not None and not (is_int(reacquire_after) and gate):
             raise ValueError(f"{self.name}: reacquire_after={reacquire_after!r} is not allowed: expected None or an "
                              "integer >= 1, with gate=True (it undoes a lock-out of the gate)")
         self.reacquire_after = None if reacquire_after is None else int(reacquire_after)
+        self.auto_gate = isinstance(self.threshold, str)     # 'auto' (gate=True was checked above)
+        self._check_robust(robust_update, robust_dof)
         self._configure()
         from . import compiled
-        reason = self.compiled_unavailable() if self.reacquire_after is None else "reacquire_after runs on NumPy"
+        reason = (self.compiled_unavailable() if self.reacquire_after is None else "reacquire_after runs on NumPy")
+        if reason is None and self.auto_gate:
+            reason = "gate_threshold='auto' runs on NumPy"
+        if reason is None and self.robust_update is not None:
+            reason = "robust_update runs on NumPy"
         self.backend = compiled.resolve_backend(self, backend, reason)
+
+    def _check_robust(self, robust_update, robust_dof):
+        if not (robust_update is None or (isinstance(robust_update, str) and robust_update in gating.ROBUST_UPDATES)):
+            raise ValueError(f"{self.name}: robust_update={robust_update!r} is not allowed: expected None, 'huber' "
+                             "or 'student-t'")
+        if robust_update is not None and self.family != "gaussian":
+            raise ValueError(f"{self.name}: robust_update={robust_update!r} is not allowed: expected None for a "
+                             f"{self.family} filter (the robust update scales R in a Gaussian update)")
+        if robust_dof is not None and (robust_update != "student-t" or not (is_real(robust_dof) and robust_dof > 0)):
+            raise ValueError(f"{self.name}: robust_dof={robust_dof!r} is not allowed: expected None or a number > 0, "
+                             "with robust_update='student-t'")
+        self.robust_update = robust_update
+        self.robust_dof = float(gating.STUDENT_DOF if robust_dof is None else robust_dof)
+
+    def new_gate_state(self, runs: int):
+        """The per-run state of the automatic gate (:class:`~paperkit.filters.gating.AutoGate`) for
+        :meth:`advance`; None for a fixed τ."""
+        return gating.AutoGate(runs, self.model.p) if self.auto_gate else None
 
     def compiled_unavailable(self) -> str | None:
         """Why this filter, with its model and options, cannot run compiled (None: it can, through
@@ -286,33 +321,46 @@ class Filter:
         raise self._missing("ahead_state")
 
     # ---- the shared loop ------------------------------------------------------------------------
-    def _check_inputs(self, y, u, horizons):
-        y = np.asarray(y, dtype=float)
+    def _check_inputs(self, y, u, horizons, x0=None):
+        """y (R, K, p), u (R, K, m), the horizons and x0 (R, n) or None, checked before any computation:
+        a TypeError or ValueError names the argument, the value (or the first bad entry and its index)
+        and what is allowed."""
+        p, m, n = self.model.p, self.model.m, self.model.n
+        y = array_shape("y", real_array("y", y), ("steps", p), ("runs", "steps", p))
         if y.ndim == 2:
             y = y[None]
-        if y.ndim != 3 or y.shape[-1] != self.model.p:
-            raise ValueError(f"y: expected shape (runs, steps, {self.model.p}), got {np.shape(y)}")
         R, K = y.shape[:2]
+        if R < 1:
+            raise ValueError(f"y: expected at least one run, got shape {y.shape}")
         if K < 2:
             raise ValueError(f"y: need at least 2 steps, got {K}")
-        u = np.asarray(u, dtype=float)
+        finite("y", y, allow_nan=True, what="NaN marks a missing measurement")
+        first = np.isfinite(y[:, 0])
+        if not first.all():
+            r, i = np.argwhere(~first)[0]
+            raise ValueError("y: the first measurement initializes the filter and must not be NaN (missing), "
+                             f"got {y[r, 0, i]} at index ({r}, 0, {i})")
+        u = array_shape("u", real_array("u", u), (K, m), (R, K, m))       # m None: not declared, any
+        finite("u", u)
         if u.ndim == 2:
             u = np.broadcast_to(u, (R,) + u.shape)
-        if u.ndim != 3 or u.shape[:2] != (R, K):
-            raise ValueError(f"u: expected shape ({K}, m) or ({R}, {K}, m), got {np.shape(u)}")
-        horizons = tuple(sorted({int(h) for h in horizons}))
-        if any(h < 1 or h >= K for h in horizons):
-            raise ValueError(f"horizons={horizons}: each must be an integer in [1, {K - 1}]")
-        if not np.all(np.isfinite(y[:, 0])):
-            raise ValueError("y: the first measurement initializes the filter and must not be NaN")
-        return y, u, horizons
+        horizons = check_horizons(horizons, K)
+        if x0 is not None:
+            x0 = finite("x0", array_shape("x0", real_array("x0", x0), (n,), (R, n)))
+            x0 = np.broadcast_to(x0, (R, n))
+        return y, u, horizons, x0
 
-    def advance(self, state, y, u, have=None):
+    def advance(self, state, y, u, have=None, gate_state=None):
         """One frame of the loop: the time update with the input u (R, m), the gate and the measurement
         update with y (R, p). ``have`` (R,) marks the runs that have a measurement (None: all; the
         others only predict, and their rows of y are ignored). Returns ``(state, accept (R,),
         d2 (R,) or None)``: which measurements were used, and νᵀS⁻¹ν (None when the filter needed no
-        moments); d2 of a run without a measurement is meaningless."""
+        moments); d2 of a run without a measurement is meaningless. ``gate_state``: the
+        :meth:`new_gate_state` of the runs, required with ``gate_threshold='auto'`` (it decides with the
+        current τ, then learns from this frame's d2)."""
+        if self.auto_gate and gate_state is None:
+            raise ValueError(f"{self.name}: gate_state is required with gate_threshold='auto': expected "
+                             "flt.new_gate_state(runs), kept from frame to frame")
         state = self.predict(state, u)
         gate_on, R = self.gate, y.shape[0]
         if gate_on or self.wants_moments():
@@ -325,10 +373,15 @@ class Filter:
                 if not (-np.pi < c.min() and c.max() <= np.pi):    # False with NaN too
                     nu[:, i] = wrap_angle(c)
             d2 = self.innovation_distance(nu, S, aux)
+            tau = gate_state.threshold() if self.auto_gate else self.threshold
             if have is None:
-                accept = d2 <= self.threshold if gate_on else _every(R)
+                accept = d2 <= tau if gate_on else _every(R)
             else:
-                accept = have & (d2 <= self.threshold) if gate_on else have
+                accept = have & (d2 <= tau) if gate_on else have
+            if self.auto_gate:
+                gate_state.observe(d2, have)
+            if self.robust_update is not None:
+                return self._robust_correct(state, y, nu, aux, d2, accept), accept, d2
         else:
             aux = nu = d2 = None
             if have is None:
@@ -337,6 +390,26 @@ class Filter:
                 y = np.where(have[:, None], y, 0.0)
                 accept = have
         return self.correct(state, y, nu, aux, accept), accept, d2
+
+    def _robust_correct(self, state, y, nu, aux, d2, accept):
+        """The measurement update with R/w (eqs. HUB, STU of :mod:`~paperkit.filters.gating`); w = 1
+        leaves the filter's own update (``aux``) untouched."""
+        m = self.model
+        if self.robust_update == "huber":
+            w = gating.robust_weight(d2, m.p)
+            if (w < 1.0).any():
+                aux = self.moments(state, r_scale=1.0 / w)[2]
+            return self.correct(state, y, nu, aux, accept)
+        H, R_inv = m.H, np.linalg.inv(m.R)
+        w_aux = aux
+        for _ in range(gating.STUDENT_ITERATIONS):
+            post = self.correct(state, y, nu, w_aux, accept)
+            e = y - self.mean(post) @ H.T
+            for i in m.obs_angles:
+                e[:, i] = wrap_angle(e[:, i])
+            w = gating.student_weight(e, H @ self.covariance(post) @ H.T, R_inv, self.robust_dof)
+            w_aux = self.moments(state, r_scale=1.0 / w)[2]
+        return self.correct(state, y, nu, w_aux, accept)
 
     def reinitialize(self, state, runs: np.ndarray, y: np.ndarray, rng=None):
         """The state with the runs ``runs`` (R,) bool restarted from their measurements y (R, p), as
@@ -380,15 +453,16 @@ class Filter:
         u_k … u_(k+h−1), as the paper's simulation knows them), ``"hold"`` (the last applied input
         u_(k−1) held; zero at k = 0) or ``"zero"``.
         """
-        if ahead_inputs not in ("known", "hold", "zero"):
-            raise ValueError(f"ahead_inputs={ahead_inputs!r} is not allowed: expected 'known', 'hold' or 'zero'")
-        y, u, horizons = self._check_inputs(y, u, horizons)
+        if not (isinstance(ahead_inputs, str) and ahead_inputs in ("known", "hold", "zero")):
+            fail("ahead_inputs", ahead_inputs, "'known', 'hold' or 'zero'")
+        check_bool("store_covariance", store_covariance)
+        y, u, horizons, x0 = self._check_inputs(y, u, horizons, x0)
         R, K, p = y.shape
         n = self.model.n
         if self.uses_rng:
             rng = _as_batch_rng(rng, R)
         t0 = time.perf_counter()
-        x0 = self.model.x0(y[:, 0]) if x0 is None else np.broadcast_to(np.asarray(x0, float), (R, n))
+        x0 = self.model.x0(y[:, 0]) if x0 is None else x0
         if self.backend == "numba" and ahead_inputs == "known":
             # writeable C arrays: numba types a read-only array (u broadcast for R = 1) or a strided one
             # apart, and compiles (and caches) the kernel once more for each
@@ -428,10 +502,14 @@ class Filter:
                         pred[h][:, k] = ahead[h - 1]
 
         streak, reacquired = np.zeros(R, int), np.zeros(R, int)
+        gate_state = self.new_gate_state(R)
+        thresholds = np.full((R, K), np.nan) if self.auto_gate else None
         record(0, state)
         for k in range(1, K):
             have = None if complete[k] else have_all[:, k]      # None: all runs measured
-            state, accept, d2 = self.advance(state, y[:, k], u[:, k - 1], have)
+            if thresholds is not None:
+                thresholds[:, k] = gate_state.threshold()
+            state, accept, d2 = self.advance(state, y[:, k], u[:, k - 1], have, gate_state)
             if self.reacquire_after is not None:
                 state = self._reacquire(state, y[:, k], have, accept, streak, reacquired, rng)
             if d2 is not None:
@@ -442,11 +520,12 @@ class Filter:
         if later:
             self._predict_all_ahead(xs, Ps, u, horizons, pred, ahead_inputs)
         elapsed = time.perf_counter() - t0
-        return FilterResult(name=self.name, gate=gate_on, threshold=tau, x=xs,
+        return FilterResult(name=self.name, gate=gate_on, threshold=None if self.auto_gate else tau, x=xs,
                             P=Ps if store_covariance else None, pred=pred,
                             rejected=rejected, missing=missing, nis=nis,
                             resets=np.asarray(getattr(state, "resets", np.zeros(R, int))).copy(),
-                            elapsed=elapsed, options=dict(self.options), reacquired=reacquired)
+                            elapsed=elapsed, options=dict(self.options), reacquired=reacquired,
+                            thresholds=thresholds)
 
     def _predict_all_ahead(self, xs, Ps, u, horizons, pred, ahead_inputs="known"):
         """x̂_(k+h)|k for every k at once: predict_mean_ahead on the rebuilt states of a block of steps.
@@ -500,5 +579,5 @@ def _as_batch_rng(rng, R):
         if rng.runs != R:
             raise ValueError(f"rng: has {rng.runs} streams for {R} runs")
         return rng
-    seed = 0 if rng is None else rng
+    seed = 0 if rng is None else check_seed("rng", rng)
     return BatchRNG([spawn_streams(seed, 1, r) for r in range(R)])

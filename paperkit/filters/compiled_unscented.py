@@ -1,4 +1,4 @@
-r"""Compiled kernels (numba) of the unscented family: UKF, SR-UKF, and the SPPF (a bank of SR-UKFs).
+r"""Compiled kernels (numba) of the unscented family: UKF, SR-UKF, SPPF and GMSPPF (banks of SR-UKFs).
 
 The design is that of :mod:`paperkit.filters.compiled`: each kernel is the filter's step for ONE
 run, written as plain loops on small arrays, inside the loops over runs (outer) and time (inner);
@@ -9,24 +9,34 @@ the NumPy classes stay the tested reference and a compiled run equals them to ro
   distinct state points x, x ± γ S[:, i] (S = chol(P), a failed factorization resets to P0 and is
   counted) through f with the aggregated weights, P⁻ = Σ Wc dX dXᵀ + Q; the exact linear
   measurement update (ŷ = H x⁻, P_xy = P⁻Hᵀ, P_yy = H P⁻Hᵀ + R).
-* **SR-UKF** (:class:`~paperkit.filters.ukf.SRUKF`): the literal points (31 augmented, or 13 plus
-  Q), S⁻ = tria(√Wi dX₁…) then a rank-one update (Wc0 > 0) or downdate (Wc0 < 0) with √|Wc0| dX₀,
-  S_y likewise, K = (P_xy / S_yᵀ) / S_y and the posterior factor S⁻ downdated by the columns of
-  K S_y; a failed S⁻ or posterior downdate resets S to chol(P0), a failed S_y downdate keeps the
-  outer-point factor; both are counted as in the NumPy filter.
+* **SR-UKF** (:class:`~paperkit.filters.ukf.SRUKF`): S⁻ by QR of the square-root columns of the
+  points and a rank-one update or downdate with the centre column (Wc0 of either sign), S_y by QR,
+  K = (P_xy / S_yᵀ) / S_y and the posterior factor S⁻ downdated by the columns of K S_y; a failed
+  S⁻ or posterior downdate resets S to chol(P0), a failed S_y downdate keeps the outer-point
+  factor; both are counted as in the NumPy filter. The columns of ReBEL's 31 augmented points are
+  merged where they repeat (the compact form, see the SR-UKF section below).
 * **SPPF** (:class:`~paperkit.filters.sppf.SPPF`): one SR-UKF per particle, the proposal sample,
   the three log densities with ReBEL's floors, residual resampling (stratified remainder), the
   bank-moment gate. Its random numbers are drawn in Python, per block of steps, by the very calls
   the NumPy filter makes on the same :class:`~paperkit.rng.BatchRNG` (same shapes, same order), and
   handed to the kernel, so both backends consume the same stream.
+* **GMSPPF** (:class:`~paperkit.filters.gmsppf.GMSPPF`): a bank of SR-UKFs for the mixture's
+  components, importance sampling from the posterior mixture, and the EM refit of gmm.py (k-means
+  start, floors, collapse resets) for one run at a time, with the same draws. Kept but not chosen
+  by ``backend='auto'``: it equals the NumPy filter only until a refit meets a singular component
+  (see :data:`GMSPPF_NOT_COMPARABLE`).
 
 The h-frame predictions are those of the NumPy ``run()``: from each posterior, the filter's own
 time update iterated h times (the UKF's and SR-UKF's full predict, the SPPF's bank of SR-UKF time
-updates or the noise-free f), and the weighted mean; the first of these time updates is the next
+updates or the noise-free f, and the weighted mean); the first of these time updates is the next
 step's prediction, which the kernels reuse.
 
 The triangularization ``tria`` is a Householder LQ on the rows of M (no Q is formed, nothing is
 allocated): the same factor as linalg.tria's QR to rounding.
+
+Performance notes. The helpers take whole arrays and an index (``xb, i`` for ``xb[i]``) and copy
+through small scratch arrays instead of passing array views: in numba each view costs an atomic
+reference-count increment and decrement, which took a fifth of the SPPF's time.
 """
 
 from __future__ import annotations
@@ -35,10 +45,11 @@ import math
 
 import numpy as np
 
-from .compiled import _jit, f_into, wrap
+from .compiled import _jit, f_into, inv3, wrap
 from .compiled_linalg import cholesky, cholupdate
 
-__all__ = ["ukf_run", "srukf_run", "run_ukf", "run_srukf", "ukf_unavailable", "srukf_unavailable"]
+__all__ = ["ukf_run", "srukf_run", "sppf_block", "gmsppf_block", "gmm_fit1", "run_ukf", "run_srukf", "run_sppf",
+           "run_gmsppf", "ukf_unavailable", "srukf_unavailable", "sppf_unavailable", "gmsppf_unavailable"]
 
 _LOG2PI = math.log(2.0 * math.pi)
 _TWO_PI = 2.0 * math.pi
@@ -83,6 +94,40 @@ def tria_rows(A, S):
 
 
 @_jit
+def tria_lb(L, B):
+    """In place: L = lower factor (non-negative diagonal) of L Lᵀ + B Bᵀ for a lower-triangular
+    L (n, n) and B (n, q), i.e. tria([L B]), by the reflections of tria_rows, which in row i touch
+    column i of L and the columns of B only (the rest of row i is zero). B is overwritten."""
+    n, q = B.shape
+    for i in range(n):
+        s = 0.0
+        for c in range(q):
+            s += B[i, c] * B[i, c]
+        a0 = L[i, i]
+        if s > 0.0:
+            nrm = math.sqrt(a0 * a0 + s)
+            beta = -nrm if a0 >= 0.0 else nrm
+            tau = (beta - a0) / beta
+            sc = 1.0 / (a0 - beta)
+            for c in range(q):
+                B[i, c] *= sc
+            for j in range(i + 1, n):
+                t = 0.0
+                for c in range(q):
+                    t += B[j, c] * B[i, c]
+                t = (t + L[j, i]) * tau
+                L[j, i] -= t
+                for c in range(q):
+                    B[j, c] -= t * B[i, c]
+            L[i, i] = beta
+        if L[i, i] < 0.0:
+            for j in range(i, n):
+                L[j, i] = -L[j, i]
+        for j in range(i + 1, n):
+            L[i, j] = 0.0
+
+
+@_jit
 def _finite2(A):
     for i in range(A.shape[0]):
         for j in range(A.shape[1]):
@@ -109,27 +154,60 @@ def _update1(S, v, sign):
 
 
 @_jit
-def _state_points_f(x, S, u, p, gamma, pt, Xs):
-    """Xs[j] = f(point j, u) for the 2n+1 points x, x + γ S[:, i], x − γ S[:, i] (ReBEL order)."""
-    n = x.shape[0]
-    f_into(x, u, p, Xs[0])
-    for i in range(n):
+def _points_f(xb, i, Sb, si, uu, p, gamma, pt, fo, Xs, o):
+    """Xs[o, j] = f(point j, uu) for the 2n+1 points x, x ± γ S[:, l] (ReBEL order) of x = xb[i],
+    S = Sb[si]."""
+    n = xb.shape[1]
+    for a in range(n):
+        pt[a] = xb[i, a]
+    f_into(pt, uu, p, fo)
+    for a in range(n):
+        Xs[o, 0, a] = fo[a]
+    for l in range(n):
         for a in range(n):
-            pt[a] = x[a] + gamma * S[a, i]
-        f_into(pt, u, p, Xs[1 + i])
+            pt[a] = xb[i, a] + gamma * Sb[si, a, l]
+        f_into(pt, uu, p, fo)
         for a in range(n):
-            pt[a] = x[a] + (-gamma) * S[a, i]
-        f_into(pt, u, p, Xs[1 + n + i])
+            Xs[o, 1 + l, a] = fo[a]
+        for a in range(n):
+            pt[a] = xb[i, a] + (-gamma) * Sb[si, a, l]
+        f_into(pt, uu, p, fo)
+        for a in range(n):
+            Xs[o, 1 + n + l, a] = fo[a]
 
 
 @_jit
-def _sym_lower_to_full(P):
-    n = P.shape[0]
-    for i in range(n):
-        for j in range(i + 1, n):
-            s = 0.5 * (P[i, j] + P[j, i])
-            P[i, j] = s
-            P[j, i] = s
+def _load(src, r, k, dst):
+    """dst = src[r, k] (a 3-D array's row, without a view)."""
+    for a in range(dst.shape[0]):
+        dst[a] = src[r, k, a]
+
+
+@_jit
+def _cp1(src, i, dst, o):
+    """dst[o] = src[i] for banks of vectors."""
+    for a in range(src.shape[1]):
+        dst[o, a] = src[i, a]
+
+
+@_jit
+def _cp2(src, i, dst, o):
+    """dst[o] = src[i] for banks of matrices."""
+    for a in range(src.shape[1]):
+        for b in range(src.shape[2]):
+            dst[o, a, b] = src[i, a, b]
+
+
+@_jit
+def _log_floor(x):
+    """np.logaddexp(x, log 1e-99), skipping log1p(e) where it cannot change x (e < half an ulp)."""
+    t = x - _LOG_FLOOR
+    if t > 0.0:
+        e = math.exp(-t)
+        if e < 5e-17 * abs(x):
+            return x
+        return x + math.log1p(e)
+    return _logaddexp(x, _LOG_FLOOR)
 
 
 @_jit
@@ -145,37 +223,63 @@ def _logaddexp(x, y):
     return t
 
 
+@_jit
+def _inv3_quad(S, nu):
+    """νᵀ S⁻¹ ν for a 3×3 S by its adjugate (the EKF kernel's inverse)."""
+    a00, a01, a02 = S[0, 0], S[0, 1], S[0, 2]
+    a10, a11, a12 = S[1, 0], S[1, 1], S[1, 2]
+    a20, a21, a22 = S[2, 0], S[2, 1], S[2, 2]
+    c00 = a11 * a22 - a12 * a21
+    c01 = a12 * a20 - a10 * a22
+    c02 = a10 * a21 - a11 * a20
+    det = a00 * c00 + a01 * c01 + a02 * c02
+    i00 = c00 / det
+    i10 = c01 / det
+    i20 = c02 / det
+    i01 = (a02 * a21 - a01 * a22) / det
+    i11 = (a00 * a22 - a02 * a20) / det
+    i21 = (a01 * a20 - a00 * a21) / det
+    i02 = (a01 * a12 - a02 * a11) / det
+    i12 = (a02 * a10 - a00 * a12) / det
+    i22 = (a00 * a11 - a01 * a10) / det
+    n0, n1, n2 = nu[0], nu[1], nu[2]
+    return (n0 * (i00 * n0 + i01 * n1 + i02 * n2) + n1 * (i10 * n0 + i11 * n1 + i12 * n2)
+            + n2 * (i20 * n0 + i21 * n1 + i22 * n2))
+
+
 # --------------------------------------------------------------------------------------- UKF
 @_jit
-def _ukf_time(x, P, u, p, gamma, wm, wc, Q, S0, S, pt, Xs, xm, Pm, mean_only):
-    """The UKF fast-path time update from (x, P): xm, Pm (unless mean_only); returns True when
-    chol(P) failed and S = chol(P0) was used."""
-    n = x.shape[0]
+def _ukf_time(xv, P, uu, p, gamma, wm, wc, Q, S0, Sv, pt, fo, Xs, xo, Po, mean_only):
+    """The UKF fast-path time update of x = xv[0] (xv a (1, n) view) and P: xo, Po (unless
+    mean_only); returns True when chol(P) failed and S = chol(P0) was used. Sv (1, n, n) and
+    Xs (1, 2n+1, n) are scratch."""
+    n = xv.shape[1]
+    S = Sv[0]
     failed = not cholesky(P, S)
     if not failed:
         failed = not _finite2(S)
     if failed:
         S[:, :] = S0
-    _state_points_f(x, S, u, p, gamma, pt, Xs)
-    np_ = Xs.shape[0]
+    _points_f(xv, 0, Sv, 0, uu, p, gamma, pt, fo, Xs, 0)
+    npts = wm.shape[0]
     for a in range(n):
         s = 0.0
-        for j in range(np_):
-            s += wm[j] * Xs[j, a]
-        xm[a] = s
+        for j in range(npts):
+            s += wm[j] * Xs[0, j, a]
+        xo[a] = s
     if mean_only:
         return failed
-    for j in range(np_):
+    for j in range(npts):
         for a in range(n):
-            Xs[j, a] -= xm[a]
+            Xs[0, j, a] -= xo[a]
     for a in range(n):
         for b in range(a + 1):
             s = 0.0
-            for j in range(np_):
-                s += wc[j] * Xs[j, a] * Xs[j, b]
+            for j in range(npts):
+                s += wc[j] * Xs[0, j, a] * Xs[0, j, b]
             s += Q[a, b]
-            Pm[a, b] = s
-            Pm[b, a] = s
+            Po[a, b] = s
+            Po[b, a] = s
     return failed
 
 
@@ -191,22 +295,28 @@ def ukf_run(y, u, x0, P0, S0, Q, Rm, p, gamma, wm, wc, gate, tau, hs, xs, Ps, pr
         H = max(H, hs[i])
     npts = wm.shape[0]
     x = np.empty(n)
+    xv = x.reshape((1, n))
     P = np.empty((n, n))
     xm = np.empty(n)
     Pm = np.empty((n, n))
-    S = np.empty((n, n))
+    Sv = np.empty((1, n, n))
     pt = np.empty(n)
-    Xs = np.empty((npts, n))
+    fo = np.empty(n)
+    uu = np.empty(u.shape[2])
+    Xs = np.empty((1, npts, n))
     xa = np.empty(n)
+    xav = xa.reshape((1, n))
     Pa = np.empty((n, n))
     xb = np.empty(n)
+    xbv = xb.reshape((1, n))
     Pb = np.empty((n, n))
-    Si = np.empty((3, 3))
     Sy = np.empty((3, 3))
+    Si = np.empty((3, 3))
     G = np.empty((n, 3))
     nu = np.empty(3)
     for r in range(R):
-        x[:] = x0[r]
+        for a in range(n):
+            x[a] = x0[r, a]
         P[:, :] = P0
         nres = 0
         failed = False
@@ -217,156 +327,180 @@ def ukf_run(y, u, x0, P0, S0, Q, Rm, p, gamma, wm, wc, gate, tau, hs, xs, Ps, pr
                 P[:, :] = Pm
                 if failed:
                     nres += 1
-                yk = y[r, k]
-                if math.isfinite(yk[0]) and math.isfinite(yk[1]) and math.isfinite(yk[2]):
-                    for i in range(3):
-                        nu[i] = yk[i] - x[i]
-                        for j in range(3):
-                            Sy[i, j] = P[i, j] + Rm[i, j]
-                    nu[2] = wrap(nu[2])
-                    det = 0.0
-                    a00, a01, a02 = Sy[0, 0], Sy[0, 1], Sy[0, 2]
-                    a10, a11, a12 = Sy[1, 0], Sy[1, 1], Sy[1, 2]
-                    a20, a21, a22 = Sy[2, 0], Sy[2, 1], Sy[2, 2]
-                    c00 = a11 * a22 - a12 * a21
-                    c01 = a12 * a20 - a10 * a22
-                    c02 = a10 * a21 - a11 * a20
-                    det = a00 * c00 + a01 * c01 + a02 * c02
-                    Si[0, 0] = c00 / det
-                    Si[1, 0] = c01 / det
-                    Si[2, 0] = c02 / det
-                    Si[0, 1] = (a02 * a21 - a01 * a22) / det
-                    Si[1, 1] = (a00 * a22 - a02 * a20) / det
-                    Si[2, 1] = (a01 * a20 - a00 * a21) / det
-                    Si[0, 2] = (a01 * a12 - a02 * a11) / det
-                    Si[1, 2] = (a02 * a10 - a00 * a12) / det
-                    Si[2, 2] = (a00 * a11 - a01 * a10) / det
+                y0, y1, y2 = y[r, k, 0], y[r, k, 1], y[r, k, 2]
+                if math.isfinite(y0) and math.isfinite(y1) and math.isfinite(y2):
+                    nu[0] = y0 - x[0]
+                    nu[1] = y1 - x[1]
+                    nu[2] = wrap(y2 - x[2])
+                    for a in range(3):
+                        for b in range(3):
+                            Sy[a, b] = P[a, b] + Rm[a, b]
+                    inv3(Sy, Si)
                     d2 = 0.0
-                    for i in range(3):
-                        for j in range(3):
-                            d2 += nu[i] * Si[i, j] * nu[j]
+                    for a in range(3):
+                        for b in range(3):
+                            d2 += nu[a] * Si[a, b] * nu[b]
                     nis[r, k] = d2
                     if gate and not d2 <= tau:
                         rejected[r, k] = True
                     else:
                         # K = P Hᵀ S⁻¹, x += K ν, P −= K H P, symmetrized
-                        for i in range(n):
-                            for j in range(3):
-                                G[i, j] = P[i, 0] * Si[0, j] + P[i, 1] * Si[1, j] + P[i, 2] * Si[2, j]
-                        for i in range(n):
-                            x[i] += G[i, 0] * nu[0] + G[i, 1] * nu[1] + G[i, 2] * nu[2]
-                        for i in range(n):
-                            for j in range(n):
-                                Pm[i, j] = P[i, j] - (G[i, 0] * P[0, j] + G[i, 1] * P[1, j] + G[i, 2] * P[2, j])
-                        _sym_lower_to_full(Pm)
-                        P[:, :] = Pm
-            xs[r, k] = x
+                        for a in range(n):
+                            for b in range(3):
+                                G[a, b] = P[a, 0] * Si[0, b] + P[a, 1] * Si[1, b] + P[a, 2] * Si[2, b]
+                        for a in range(n):
+                            x[a] += G[a, 0] * nu[0] + G[a, 1] * nu[1] + G[a, 2] * nu[2]
+                        for a in range(n):
+                            for b in range(n):
+                                Pm[a, b] = P[a, b] - (G[a, 0] * P[0, b] + G[a, 1] * P[1, b] + G[a, 2] * P[2, b])
+                        for a in range(n):
+                            for b in range(a, n):
+                                s = 0.5 * (Pm[a, b] + Pm[b, a])
+                                P[a, b] = s
+                                P[b, a] = s
+            for a in range(n):
+                xs[r, k, a] = x[a]
             if store_P:
-                Ps[r, k] = P
+                for a in range(n):
+                    for b in range(n):
+                        Ps[r, k, a, b] = P[a, b]
             if k == K - 1:
                 break
             # the time update to step k + 1: the next prior and the first h-frame prediction
-            failed = _ukf_time(x, P, u[r, k], p, gamma, wm, wc, Q, S0, S, pt, Xs, xm, Pm, False)
+            _load(u, r, k, uu)
+            failed = _ukf_time(xv, P, uu, p, gamma, wm, wc, Q, S0, Sv, pt, fo, Xs, xm, Pm, False)
             if H:
                 for i in range(hs.shape[0]):
                     if hs[i] == 1:
-                        pred[i, r, k, :] = xm
+                        for a in range(n):
+                            pred[i, r, k, a] = xm[a]
                 if H > 1 and k + 2 <= K - 1:
                     xa[:] = xm
                     Pa[:, :] = Pm
                     for j in range(2, H + 1):
                         if k + j > K - 1:
                             break
-                        _ukf_time(xa, Pa, u[r, k + j - 1], p, gamma, wm, wc, Q, S0, S, pt, Xs, xb, Pb, j == H)
+                        _load(u, r, k + j - 1, uu)
+                        _ukf_time(xav, Pa, uu, p, gamma, wm, wc, Q, S0, Sv, pt, fo, Xs, xb, Pb, j == H)
                         xa[:] = xb
                         Pa[:, :] = Pb
                         for i in range(hs.shape[0]):
                             if hs[i] == j:
-                                pred[i, r, k, :] = xa
+                                for a in range(n):
+                                    pred[i, r, k, a] = xa[a]
         resets[r] = nres
 
 
 # --------------------------------------------------------------------------------------- SR-UKF
+# The constants of an SR-UKF (sr_constants): sc = (γ, √Wi, Wc0, √|Wc0|, sign0, augmented, c₀,
+# c_q, √|c₀|), wm the weights aggregated on the 2n+1 state points (as UnscentedPoints.wm), and for the
+# augmented form's literal points (its fallback after a reset) Wm, Wc, idx, Voff, Noff.
+#
+# Compact time update. With additive noise the 2L+1 points share the 2n+1 state points Xs_j, so
+# with d_j = Xs_j − x⁻ the columns of ReBEL's M = √Wi dX₁… come in groups whose M Mᵀ adds up
+# exactly: the state points (√Wi d_j, j ≥ 1), the ± process-noise pairs (2 Wi γ² Sq Sqᵀ =
+# c_q² Sq Sqᵀ) and the centre (Wi (2n + 2p) d₀d₀ᵀ, measurement-noise points included), and the
+# rank-one term Wc0 d₀d₀ᵀ joins the centre: S⁻ = tria([c_q Sq, √Wi d₁…d₂ₙ, √c₀ d₀]) with
+# c₀ = Wc0 + (2n + 2p) Wi (the aggregated centre weight) when c₀ > 0, else tria of the other
+# columns downdated by √|c₀| d₀ (a failure resets, as the NumPy downdate does). The additive form
+# is the same with c_q = 1 and c₀ = Wc0. The same factor as SRUKF._time to rounding, from a QR of
+# 6 × 19 (whose lower-triangular block c_q Sq it does not fill) instead of 6 × 30.
+#
+# Compact measurement update. h is linear (the first three states), so the points' moments are
+# exact: ŷ = x⁻[:3], P_yy = S⁻[:3] S⁻[:3]ᵀ + R, so Sy = tria([Sr, S⁻[:3]]), and
+# P_xy = S⁻ S⁻[:3]ᵀ. This needs S⁻ to be the factor of the points' covariance, which fails only
+# after an augmented-form reset (S⁻ = S0 while the points stay); then the literal points are used
+# (the additive form redraws its points from S0, so it stays exact).
+
+
 @_jit
-def sr_time(x, S, u, p, sc, Wm, Wc, idx, Voff, Sq, S0, pt, Xs, A, X, dX, xm, Sm, v, mean_only):
-    """The SR-UKF time update (ukf.SRUKF._time) of one mean x and lower factor S: xm, Sm and the
-    measurement points X, dX (P, n); Xs[0] = f(x, u). Returns True when the S⁻ update failed
-    (Sm = S0 then). With mean_only, only Xs, X and xm are computed.
-    sc = (γ, √Wi, Wc0, √|Wc0|, sign0, augmented)."""
-    n = x.shape[0]
-    gamma, sqrtWi, Wc0, sqrtWc0, sign0, aug = sc[0], sc[1], sc[2], sc[3], sc[4], sc[5] != 0.0
-    _state_points_f(x, S, u, p, gamma, pt, Xs)
-    P = Wm.shape[0]
-    if aug:
-        for j in range(P):
-            for a in range(n):
-                X[j, a] = Xs[idx[j], a] + Voff[j, a]
-    else:
-        for j in range(P):
-            for a in range(n):
-                X[j, a] = Xs[j, a]
+def sr_time(xb, Sb, i, uu, p, sc, wm, Sq, S0, pt, fo, Xs, Lw, Bw, v, xm, Sm, o, mean_only):
+    """The SR-UKF time update of (xb[i], Sb[i]) (compact form, see above): xm[o], Sm[o] and the
+    propagated state points Xs[o] (2n+1, n), Xs[o, 0] = f(x, u). Returns True when S⁻ failed
+    (Sm[o] = S0 then). Lw (n, n), Bw (n, 2n + [c₀ > 0]) scratch. mean_only: Xs and xm only."""
+    n = xb.shape[1]
+    gamma, sqrtWi, Wc0, c0, cq, sqrtc0 = sc[0], sc[1], sc[2], sc[6], sc[7], sc[8]
+    _points_f(xb, i, Sb, i, uu, p, gamma, pt, fo, Xs, o)
+    npts = 2 * n + 1
     for a in range(n):
         s = 0.0
-        for j in range(P):
-            s += Wm[j] * X[j, a]
-        xm[a] = s
+        for j in range(npts):
+            s += wm[j] * Xs[o, j, a]
+        xm[o, a] = s
     if mean_only:
         return False
-    for j in range(P):
-        for a in range(n):
-            dX[j, a] = X[j, a] - xm[a]
     for a in range(n):
-        for j in range(1, P):
-            A[a, j - 1] = sqrtWi * dX[j, a]
-        if not aug:
-            for c in range(n):
-                A[a, P - 1 + c] = Sq[a, c]
-    tria_rows(A, Sm)
+        xa = xm[o, a]
+        for j in range(1, npts):
+            Bw[a, j - 1] = sqrtWi * (Xs[o, j, a] - xa)
+        if c0 > 0.0:
+            Bw[a, 2 * n] = sqrtc0 * (Xs[o, 0, a] - xa)
+        for b in range(n):
+            Lw[a, b] = cq * Sq[a, b]
+    tria_lb(Lw, Bw)
     failed = False
-    if Wc0 != 0.0:
+    if c0 < 0.0:
         for a in range(n):
-            v[a] = sqrtWc0 * dX[0, a]
-        if not _update1(Sm, v, sign0):
-            failed = True
-            Sm[:, :] = S0
-    if not aug:                               # additive form: new points from (x⁻, S⁻)
+            v[a] = sqrtc0 * (Xs[o, 0, a] - xm[o, a])
+        failed = not _update1(Lw, v, -1)
+    elif Wc0 != 0.0:
+        failed = not _finite2(Lw)          # the NumPy rank-one update refuses non-finite factors
+    if failed:
         for a in range(n):
-            X[0, a] = xm[a]
-        for i in range(n):
-            for a in range(n):
-                X[1 + i, a] = xm[a] + gamma * Sm[a, i]
-                X[1 + n + i, a] = xm[a] + (-gamma) * Sm[a, i]
-        for j in range(P):
-            for a in range(n):
-                dX[j, a] = X[j, a] - xm[a]
+            for b in range(n):
+                Sm[o, a, b] = S0[a, b]
+    else:
+        for a in range(n):
+            for b in range(n):
+                Sm[o, a, b] = Lw[a, b]
     return failed
 
 
 @_jit
+def sr_moments(xm, Sm, i, Sr, Lc, Bc, ym, Sy, Pxy, o):
+    """ŷ, Sy, Pxy of the prior (xm[i], Sm[i]) in the compact form (see above) into ym[o], Sy[o],
+    Pxy[o]. Lc (p, p), Bc (p, n) scratch."""
+    n = xm.shape[1]
+    p = ym.shape[1]
+    for b in range(p):
+        ym[o, b] = xm[i, b]
+        for k in range(n):
+            Bc[b, k] = Sm[i, b, k]
+        for k in range(p):
+            Lc[b, k] = Sr[b, k]
+    tria_lb(Lc, Bc)
+    for a in range(p):
+        for b in range(p):
+            Sy[o, a, b] = Lc[a, b]
+    for a in range(n):
+        for b in range(p):
+            s = 0.0
+            for k in range(min(a, b) + 1):
+                s += Sm[i, a, k] * Sm[i, b, k]
+            Pxy[o, a, b] = s
+
+
+@_jit
 def sr_measurement(X, dX, sc, Wm, Wc, Noff, Sr, B, ym, dY, Sy, Sy_keep, v, Pxy):
-    """ŷ, Sy, Pxy of the points X, dX (ukf.SRUKF._measurement, h = the first 3 states); returns True
-    when the Sy update failed (Sy = the outer-point factor then)."""
+    """ŷ, Sy, Pxy of the literal points X, dX (SRUKF._measurement, h = the first 3 states); returns
+    True when the Sy update failed (Sy = the outer-point factor then)."""
     P, n = X.shape
     p = ym.shape[0]
     sqrtWi, Wc0, sqrtWc0, sign0, aug = sc[1], sc[2], sc[3], sc[4], sc[5] != 0.0
     for b in range(p):
         s = 0.0
-        if aug:
-            for j in range(P):
-                s += Wm[j] * (X[j, b] + Noff[j, b])
-        else:
-            for j in range(P):
-                s += Wm[j] * X[j, b]
+        for j in range(P):
+            s += Wm[j] * (X[j, b] + Noff[j, b])
         ym[b] = s
     for j in range(P):
         for b in range(p):
-            dY[j, b] = (X[j, b] + Noff[j, b] if aug else X[j, b]) - ym[b]
+            dY[j, b] = (X[j, b] + Noff[j, b]) - ym[b]
     for b in range(p):
         for j in range(1, P):
             B[b, j - 1] = sqrtWi * dY[j, b]
         if not aug:
-            for c in range(p):
-                B[b, P - 1 + c] = Sr[b, c]
+            for k in range(p):
+                B[b, P - 1 + k] = Sr[b, k]
     tria_rows(B, Sy)
     failed = False
     if Wc0 != 0.0:
@@ -386,65 +520,106 @@ def sr_measurement(X, dX, sc, Wm, Wc, Noff, Sr, B, ym, dY, Sy, Sy_keep, v, Pxy):
 
 
 @_jit
-def sr_update(x, Sm, Pxy, Sy, nu, S0, T, Kg, U, v, xp, Sp):
-    """Posterior (xp, Sp) from x⁻, S⁻ (ukf.SRUKF._update); returns True when the downdate failed
-    (Sp = S0 then; xp is the updated mean regardless)."""
-    n = x.shape[0]
+def sr_moments_literal(Xs, i, sc, Wm, Wc, idx, Voff, Noff, Sr, ym, Sy, Pxy, o):
+    """The augmented form's literal measurement moments (after a reset of S⁻): the points
+    X_j = Xs[i, idx_j] + Voff_j (SRUKF._propagate) through SRUKF._measurement. Rare: allocates."""
+    P = Wm.shape[0]
+    n = Xs.shape[2]
+    p = ym.shape[1]
+    X = np.empty((P, n))
+    dX = np.empty((P, n))
+    for j in range(P):
+        for a in range(n):
+            X[j, a] = Xs[i, idx[j], a] + Voff[j, a]
+    for a in range(n):
+        s = 0.0
+        for j in range(P):
+            s += Wm[j] * X[j, a]
+        for j in range(P):
+            dX[j, a] = X[j, a] - s
+    y1 = np.empty(p)
+    S1 = np.empty((p, p))
+    C1 = np.empty((n, p))
+    failed = sr_measurement(X, dX, sc, Wm, Wc, Noff, Sr, np.empty((p, P - 1)), y1, np.empty((P, p)), S1,
+                            np.empty((p, p)), np.empty(p), C1)
+    ym[o] = y1
+    Sy[o] = S1
+    Pxy[o] = C1
+    return failed
+
+
+@_jit
+def sr_update(xm, Sm, Pxy, Sy, i, nu, S0, T, Kg, U, v, Lw, xp, Sp, o):
+    """Posterior (xp[o], Sp[o]) from the prior xm[i], Sm[i] with Pxy[i], Sy[i] and the innovation nu
+    (ukf.SRUKF._update); returns True when the downdate failed (Sp[o] = S0 then; xp[o] is the
+    updated mean regardless)."""
+    n = xm.shape[1]
     p = nu.shape[0]
     # K = Pxy (Sy Syᵀ)⁻¹: per row a of Pxy, solve Sy t = Pxy[a], then Syᵀ k = t
     for a in range(n):
-        for i in range(p):
-            s = Pxy[a, i]
-            for c in range(i):
-                s -= Sy[i, c] * T[c]
-            T[i] = s / Sy[i, i]
-        for i in range(p - 1, -1, -1):
-            s = T[i]
-            for c in range(i + 1, p):
-                s -= Sy[c, i] * Kg[a, c]
-            Kg[a, i] = s / Sy[i, i]
+        for l in range(p):
+            s = Pxy[i, a, l]
+            for k in range(l):
+                s -= Sy[i, l, k] * T[k]
+            T[l] = s / Sy[i, l, l]
+        for l in range(p - 1, -1, -1):
+            s = T[l]
+            for k in range(l + 1, p):
+                s -= Sy[i, k, l] * Kg[a, k]
+            Kg[a, l] = s / Sy[i, l, l]
     for a in range(n):
         s = 0.0
-        for i in range(p):
-            s += Kg[a, i] * nu[i]
-        xp[a] = x[a] + s
+        for l in range(p):
+            s += Kg[a, l] * nu[l]
+        xp[o, a] = xm[i, a] + s
     # U = K Sy, and S⁻ downdated by each column of U in turn
     for a in range(n):
-        for c in range(p):
+        for k in range(p):
             s = 0.0
-            for i in range(c, p):
-                s += Kg[a, i] * Sy[i, c]
-            U[a, c] = s
-    Sp[:, :] = Sm
-    ok = _finite2(Sp) and _finite2(U)
+            for l in range(k, p):
+                s += Kg[a, l] * Sy[i, l, k]
+            U[a, k] = s
+    for a in range(n):
+        for b in range(n):
+            Lw[a, b] = Sm[i, a, b]
+    ok = _finite2(Lw) and _finite2(U)
     if ok:
-        for c in range(p):
+        for k in range(p):
             for a in range(n):
-                v[a] = U[a, c]
-            if not cholupdate(Sp, v, -1):
+                v[a] = U[a, k]
+            if not cholupdate(Lw, v, -1):
                 ok = False
                 break
-    if not ok:
-        Sp[:, :] = S0
+    src = Lw if ok else S0
+    for a in range(n):
+        for b in range(n):
+            Sp[o, a, b] = src[a, b]
     return not ok
 
 
 @_jit
-def _maha_lower(Sy, nu, z):
-    """νᵀ (Sy Syᵀ)⁻¹ ν by forward substitution."""
+def _maha_lower(Sy, i, nu, z):
+    """νᵀ (Sy[i] Sy[i]ᵀ)⁻¹ ν by forward substitution."""
     p = nu.shape[0]
     d2 = 0.0
-    for i in range(p):
-        s = nu[i]
-        for c in range(i):
-            s -= Sy[i, c] * z[c]
-        z[i] = s / Sy[i, i]
-        d2 += z[i] * z[i]
+    for l in range(p):
+        s = nu[l]
+        for k in range(l):
+            s -= Sy[i, l, k] * z[k]
+        z[l] = s / Sy[i, l, l]
+        d2 += z[l] * z[l]
     return d2
 
 
 @_jit
-def srukf_run(y, u, x0, S0, p, sc, Wm, Wc, idx, Voff, Noff, Sq, Sr, gate, tau, hs, xs, Ps, pred,
+def _sr_scratch(sc, n, p):
+    """Scratch of sr_time (Lw, Bw) and sr_moments (Lc, Bc)."""
+    return (np.empty((n, n)), np.empty((n, 2 * n + (1 if sc[6] > 0.0 else 0))), np.empty((p, p)),
+            np.empty((p, n)))
+
+
+@_jit
+def srukf_run(y, u, x0, p, sc, wm, Wm, Wc, idx, Voff, Noff, Sq, Sr, S0, gate, tau, hs, xs, Ps, pred,
               rejected, nis, resets, store_P):
     """The SR-UKF on every run (shapes as ukf_run)."""
     R, K, _ = y.shape
@@ -452,98 +627,1207 @@ def srukf_run(y, u, x0, S0, p, sc, Wm, Wc, idx, Voff, Noff, Sq, Sr, gate, tau, h
     H = 0
     for i in range(hs.shape[0]):
         H = max(H, hs[i])
-    P = Wm.shape[0]
     aug = sc[5] != 0.0
-    ma = P - 1 if aug else P - 1 + n
-    mb = P - 1 if aug else P - 1 + 3
-    x = np.empty(n)
-    S = np.empty((n, n))
-    xm = np.empty(n)
-    Sm = np.empty((n, n))
+    Lw, Bw, Lc, Bc = _sr_scratch(sc, n, 3)
+    X1 = np.empty((1, n))          # the state (x, S), the prior, the posterior: banks of one
+    S1 = np.empty((1, n, n))
+    xm = np.empty((1, n))
+    Sm = np.empty((1, n, n))
+    Xs = np.empty((1, 2 * n + 1, n))
+    xp = np.empty((1, n))
+    Sp = np.empty((1, n, n))
+    XA = np.empty((1, n))          # the h-frame predictions: input and output, never the same array
+    SA = np.empty((1, n, n))       # (passing one array as both made LLVM crash at interpreter exit)
+    XB = np.empty((1, n))
+    SB = np.empty((1, n, n))
+    XsA = np.empty((1, 2 * n + 1, n))
     pt = np.empty(n)
-    Xs = np.empty((2 * n + 1, n))
-    A = np.empty((n, ma))
-    B = np.empty((3, mb))
-    X = np.empty((P, n))
-    dX = np.empty((P, n))
-    dY = np.empty((P, 3))
+    fo = np.empty(n)
+    uu = np.empty(u.shape[2])
     v = np.empty(n)
-    ym = np.empty(3)
-    Sy = np.empty((3, 3))
-    Sy_keep = np.empty((3, 3))
-    Pxy = np.empty((n, 3))
+    ym = np.empty((1, 3))
+    Sy = np.empty((1, 3, 3))
+    Pxy = np.empty((1, n, 3))
     T = np.empty(3)
     Kg = np.empty((n, 3))
     U = np.empty((n, 3))
     nu = np.empty(3)
-    xp = np.empty(n)
-    Sp = np.empty((n, n))
-    xa = np.empty(n)
-    Sa = np.empty((n, n))
-    xb = np.empty(n)
-    Sb = np.empty((n, n))
-    Xa = np.empty((P, n))
-    dXa = np.empty((P, n))
     for r in range(R):
-        x[:] = x0[r]
-        S[:, :] = S0
+        for a in range(n):
+            X1[0, a] = x0[r, a]
+        S1[0] = S0
         nres = 0
         failed = False
         for k in range(K):
             if k > 0:
-                x[:] = xm
-                S[:, :] = Sm
+                _cp1(xm, 0, X1, 0)
+                _cp2(Sm, 0, S1, 0)
                 if failed:
                     nres += 1
-                yk = y[r, k]
-                if math.isfinite(yk[0]) and math.isfinite(yk[1]) and math.isfinite(yk[2]):
-                    fsy = sr_measurement(X, dX, sc, Wm, Wc, Noff, Sr, B, ym, dY, Sy, Sy_keep, v, Pxy)
-                    for i in range(3):
-                        nu[i] = yk[i] - ym[i]
-                    nu[2] = wrap(nu[2])
-                    d2 = _maha_lower(Sy, nu, T)
+                y0, y1, y2 = y[r, k, 0], y[r, k, 1], y[r, k, 2]
+                if math.isfinite(y0) and math.isfinite(y1) and math.isfinite(y2):
+                    fsy = False
+                    if failed and aug:
+                        fsy = sr_moments_literal(Xs, 0, sc, Wm, Wc, idx, Voff, Noff, Sr, ym, Sy, Pxy, 0)
+                    else:
+                        sr_moments(xm, Sm, 0, Sr, Lc, Bc, ym, Sy, Pxy, 0)
+                    nu[0] = y0 - ym[0, 0]
+                    nu[1] = y1 - ym[0, 1]
+                    nu[2] = wrap(y2 - ym[0, 2])
+                    d2 = _maha_lower(Sy, 0, nu, T)
                     nis[r, k] = d2
                     if gate and not d2 <= tau:
                         rejected[r, k] = True
                     else:
-                        fup = sr_update(x, S, Pxy, Sy, nu, S0, T, Kg, U, v, xp, Sp)
+                        fup = sr_update(xm, Sm, Pxy, Sy, 0, nu, S0, T, Kg, U, v, Lw, xp, Sp, 0)
                         if fup or fsy:
                             nres += 1
-                        x[:] = xp
-                        S[:, :] = Sp
-            xs[r, k] = x
+                        _cp1(xp, 0, X1, 0)
+                        _cp2(Sp, 0, S1, 0)
+            for a in range(n):
+                xs[r, k, a] = X1[0, a]
             if store_P:
                 for a in range(n):
                     for b in range(n):
                         s = 0.0
                         for c in range(min(a, b) + 1):
-                            s += S[a, c] * S[b, c]
+                            s += S1[0, a, c] * S1[0, b, c]
                         Ps[r, k, a, b] = s
             if k == K - 1:
                 break
-            failed = sr_time(x, S, u[r, k], p, sc, Wm, Wc, idx, Voff, Sq, S0, pt, Xs, A, X, dX, xm, Sm, v,
-                             False)
+            _load(u, r, k, uu)
+            failed = sr_time(X1, S1, 0, uu, p, sc, wm, Sq, S0, pt, fo, Xs, Lw, Bw, v, xm, Sm, 0, False)
             if H:
                 for i in range(hs.shape[0]):
                     if hs[i] == 1:
-                        pred[i, r, k, :] = xm
+                        for a in range(n):
+                            pred[i, r, k, a] = xm[0, a]
                 if H > 1 and k + 2 <= K - 1:
-                    xa[:] = xm
-                    Sa[:, :] = Sm
+                    _cp1(xm, 0, XA, 0)
+                    _cp2(Sm, 0, SA, 0)
                     for j in range(2, H + 1):
                         if k + j > K - 1:
                             break
-                        sr_time(xa, Sa, u[r, k + j - 1], p, sc, Wm, Wc, idx, Voff, Sq, S0, pt, Xs, A, Xa, dXa,
-                                xb, Sb, v, j == H)
-                        xa[:] = xb
-                        Sa[:, :] = Sb
+                        _load(u, r, k + j - 1, uu)
+                        sr_time(XA, SA, 0, uu, p, sc, wm, Sq, S0, pt, fo, XsA, Lw, Bw, v, XB, SB, 0, j == H)
+                        _cp1(XB, 0, XA, 0)
+                        _cp2(SB, 0, SA, 0)
                         for i in range(hs.shape[0]):
                             if hs[i] == j:
-                                pred[i, r, k, :] = xa
+                                for a in range(n):
+                                    pred[i, r, k, a] = XA[0, a]
         resets[r] = nres
 
 
+# --------------------------------------------------------------------------------------- banks
+# A bank of M SR-UKFs with weights (the SPPF's particles, the GMSPPF's mixture components): their
+# time update, the moment-matched predictive measurement density that gates, their measurement
+# updates, the weighted moments and the h-frame predictions (sppf.bank_moments, bank_mean_ahead).
+@_jit
+def _bank_prior(X, S, uu, p, sc, wm, Sq, S0, pt, fo, XsP, Lw, Bw, v, xm, Sm, tfail):
+    """Every member's SR-UKF time update; returns how many failed (resets)."""
+    nf = 0
+    for i in range(X.shape[0]):
+        tfail[i] = sr_time(X, S, i, uu, p, sc, wm, Sq, S0, pt, fo, XsP, Lw, Bw, v, xm, Sm, i, False)
+        if tfail[i]:
+            nf += 1
+    return nf
+
+
+@_jit
+def _bank_gate(wts, xm, Sm, XsP, tfail, sc, Wm, Wc, idx, Voff, Noff, Sr, Lc, Bc, ym, Sy, Pxy, fsy, y0, y1, y2,
+               nu, yh, Smix):
+    """Every member's ŷ, Sy, Pxy, and d² = νᵀ S⁻¹ ν of the mixture Σ_i w_i N(ŷ_i, Sy_i Sy_iᵀ) moment-
+    matched (sppf.bank_moments), ν = y − ŷ wrapped."""
+    M = xm.shape[0]
+    p = ym.shape[1]
+    aug = sc[5] != 0.0
+    for i in range(M):
+        fsy[i] = False
+        if tfail[i] and aug:
+            fsy[i] = sr_moments_literal(XsP, i, sc, Wm, Wc, idx, Voff, Noff, Sr, ym, Sy, Pxy, i)
+        else:
+            sr_moments(xm, Sm, i, Sr, Lc, Bc, ym, Sy, Pxy, i)
+    for b in range(p):
+        s = 0.0
+        for i in range(M):
+            s += wts[i] * ym[i, b]
+        yh[b] = s
+    for a in range(p):
+        for b in range(a + 1):
+            s = 0.0
+            t = 0.0
+            for i in range(M):
+                s += wts[i] * (ym[i, a] - yh[a]) * (ym[i, b] - yh[b])
+                q = 0.0
+                for c in range(b + 1):
+                    q += Sy[i, a, c] * Sy[i, b, c]
+                t += wts[i] * q
+            Smix[a, b] = s + t
+            Smix[b, a] = s + t
+    nu[0] = y0 - yh[0]
+    nu[1] = y1 - yh[1]
+    nu[2] = wrap(y2 - yh[2])
+    return _inv3_quad(Smix, nu)
+
+
+@_jit
+def _bank_update(xm, Sm, Pxy, Sy, ym, fsy, y0, y1, y2, S0, nu, T, Kg, U3, v, Lw, mp, Spr):
+    """Every member's SR-UKF measurement update into (mp, Spr); returns the resets (a failed
+    posterior or Sy downdate)."""
+    nr = 0
+    for i in range(xm.shape[0]):
+        nu[0] = y0 - ym[i, 0]
+        nu[1] = y1 - ym[i, 1]
+        nu[2] = wrap(y2 - ym[i, 2])
+        fup = sr_update(xm, Sm, Pxy, Sy, i, nu, S0, T, Kg, U3, v, Lw, mp, Spr, i)
+        if fup or fsy[i]:
+            nr += 1
+    return nr
+
+
+@_jit
+def _mixture_moments(wts, xm, Sm, est, Pe, store_P):
+    """Mean and covariance of Σ_i w_i N(xm_i, Sm_i Sm_iᵀ) (sppf.mixture_moments)."""
+    M, n = xm.shape
+    for a in range(n):
+        s = 0.0
+        for i in range(M):
+            s += wts[i] * xm[i, a]
+        est[a] = s
+    if store_P:
+        for a in range(n):
+            for b in range(a + 1):
+                s = 0.0
+                t = 0.0
+                for i in range(M):
+                    s += wts[i] * (xm[i, a] - est[a]) * (xm[i, b] - est[b])
+                    q = 0.0
+                    for c in range(b + 1):
+                        q += Sm[i, a, c] * Sm[i, b, c]
+                    t += wts[i] * q
+                Pe[a, b] = s + t
+                Pe[b, a] = s + t
+
+
+@_jit
+def _bank_ahead(r, k, K, H, hs, wts, xm, Sm, XsP, u, uu, p, sc, wm, Sq, S0, pt, fo, XsA, Lw, Bw, v, XA, SA, XB, SB,
+                acc, predict_noise, pred):
+    """pred[·, r, k] = the weighted mean of the members after h time updates (sppf.bank_mean_ahead):
+    from the next prior (xm, Sm; XsP[:, 0] = f(x_i, u_k)), each member's SR-UKF time update
+    iterated, or (predict_noise False) its point through the noise-free f."""
+    n = xm.shape[1]
+    acc[:, :] = 0.0
+    for i in range(xm.shape[0]):
+        wi = wts[i]
+        if predict_noise:
+            for a in range(n):
+                acc[1, a] += wi * xm[i, a]
+            _cp1(xm, i, XA, 0)
+            _cp2(Sm, i, SA, 0)
+        else:
+            for a in range(n):
+                acc[1, a] += wi * XsP[i, 0, a]
+                XA[0, a] = XsP[i, 0, a]
+        for j in range(2, H + 1):
+            if k + j > K - 1:
+                break
+            _load(u, r, k + j - 1, uu)
+            if predict_noise:
+                sr_time(XA, SA, 0, uu, p, sc, wm, Sq, S0, pt, fo, XsA, Lw, Bw, v, XB, SB, 0, j == H)
+                _cp1(XB, 0, XA, 0)
+                _cp2(SB, 0, SA, 0)
+            else:
+                for a in range(n):
+                    pt[a] = XA[0, a]
+                f_into(pt, uu, p, fo)
+                for a in range(n):
+                    XA[0, a] = fo[a]
+            for a in range(n):
+                acc[j, a] += wi * XA[0, a]
+    for i in range(hs.shape[0]):
+        if k + hs[i] <= K - 1:
+            for a in range(n):
+                pred[i, r, k, a] = acc[hs[i], a]
+
+
+@_jit
+def _normalize_logw(lw, wn):
+    """resampling.normalize_log_weights of one row: wn = the weights; returns dlog (−inf when every
+    entry is −inf or one is NaN: then wn is uniform)."""
+    N = lw.shape[0]
+    mx = -np.inf
+    has_nan = False
+    for i in range(N):
+        if math.isnan(lw[i]):
+            has_nan = True
+        elif lw[i] > mx:
+            mx = lw[i]
+    dead = has_nan or not math.isfinite(mx)
+    if dead:
+        mx = 0.0
+    s = 0.0
+    for i in range(N):
+        wn[i] = 1.0 if dead else math.exp(lw[i] - mx)
+        s += wn[i]
+    for i in range(N):
+        wn[i] = wn[i] / s
+    return -np.inf if dead else mx + math.log(s)
+
+
+
+
+# --------------------------------------------------------------------------------------- SPPF
+@_jit
+def _residual_ancestors(w, U, Nw, c, counts, anc):
+    """resampling.resample(w, ·, 'residual') of one run with its N uniforms U: ⌊N w_i⌋ copies, the
+    remainder stratified over the residual weights; anc (N,) sorted ancestors."""
+    N = w.shape[0]
+    t = 0.0
+    for i in range(N):
+        t += w[i]
+    t2 = 0.0
+    for i in range(N):
+        Nw[i] = w[i] / t                       # _check_weights
+        t2 += Nw[i]
+    n_res = N
+    for i in range(N):
+        wi = Nw[i] / t2                        # ancestors_flat renormalizes
+        a = N * wi
+        b = math.floor(a)
+        counts[i] = int(b)
+        n_res -= counts[i]
+        Nw[i] = a - b                          # the residual
+    if n_res > 0:
+        s = 0.0
+        for i in range(N):
+            s += Nw[i]
+            c[i] = s
+        last = c[N - 1]
+        if not last > 0.0:
+            last = 1.0
+        Fprev = 0
+        for i in range(N):
+            a = n_res * (c[i] / last)
+            kk = int(a)
+            F = kk
+            if kk < n_res and U[kk] < a - kk:
+                F += 1
+            counts[i] += F - Fprev
+            Fprev = F
+    j = 0
+    for i in range(N):
+        for _ in range(counts[i]):
+            anc[j] = i
+            j += 1
+
+
+@_jit
+def sppf_block(k0, k1, y, u, p, sc, wm, Wm, Wc, idx, Voff, Noff, Sq, Sr, S0, P0, LinvT, lconst, LqinvT, qconst,
+               floor, carry_mean, thr, predict_noise, gate, tau, hs, eps, U, Xb, Sb, logw, w, resets, xs, Ps,
+               pred, rejected, nis, store_P):
+    """Steps k0 … k1−1 of the SPPF on every run; the bank (Xb (R, N, n), Sb (R, N, n, n), logw, w,
+    resets) carries the state from one block to the next. eps (R, B, N, n) and U (R, B, N) are the
+    normals and uniforms of step k at k − k0 (drawn in Python, as SPPF.correct draws them)."""
+    R, K, _ = y.shape
+    N, n = Xb.shape[1], Xb.shape[2]
+    p_ = 3
+    H = 0
+    for i in range(hs.shape[0]):
+        H = max(H, hs[i])
+    Lw, Bw, Lc, Bc = _sr_scratch(sc, n, p_)
+    logN = math.log(N)
+    # the bank's prior (the SR-UKF time update of every particle); XsP[i, 0] = f(x_i, u)
+    xm = np.empty((N, n))
+    Sm = np.empty((N, n, n))
+    XsP = np.empty((N, 2 * n + 1, n))
+    tfail = np.zeros(N, np.bool_)
+    # measurement moments, the proposal, the samples
+    ym = np.empty((N, p_))
+    Sy = np.empty((N, p_, p_))
+    Pxy = np.empty((N, n, p_))
+    fsy = np.zeros(N, np.bool_)
+    mp = np.empty((N, n))
+    Spr = np.empty((N, n, n))
+    xsm = np.empty((N, n))
+    lw = np.empty(N)
+    # h-frame predictions of one particle: input and output (never the same array, see srukf_run)
+    XA = np.empty((1, n))
+    SA = np.empty((1, n, n))
+    XB = np.empty((1, n))
+    SB = np.empty((1, n, n))
+    XsA = np.empty((1, 2 * n + 1, n))
+    acc = np.empty((H + 1, n))
+    # scratch
+    pt = np.empty(n)
+    fo = np.empty(n)
+    uu = np.empty(u.shape[2])
+    v = np.empty(n)
+    T = np.empty(p_)
+    Kg = np.empty((n, p_))
+    U3 = np.empty((n, p_))
+    nu = np.empty(p_)
+    yh = np.empty(p_)
+    Smix = np.empty((p_, p_))
+    d = np.empty(n)
+    est = np.empty(n)
+    Pe = np.empty((n, n))
+    Nw = np.empty(N)
+    cdf = np.empty(N)
+    counts = np.empty(N, np.int64)
+    anc = np.empty(N, np.int64)
+    for r in range(R):
+        X = Xb[r]
+        S = Sb[r]
+        lwr = logw[r]
+        wr = w[r]
+        nres = resets[r]
+        ready = False
+        for k in range(k0, k1):
+            jb = k - k0
+            if k == 0:
+                for a in range(n):
+                    est[a] = X[0, a]
+                Pe[:, :] = P0
+            else:
+                if not ready:
+                    _load(u, r, k - 1, uu)
+                    _bank_prior(X, S, uu, p, sc, wm, Sq, S0, pt, fo, XsP, Lw, Bw, v, xm, Sm, tfail)
+                for i in range(N):
+                    if tfail[i]:
+                        nres += 1
+                y0, y1, y2 = y[r, k, 0], y[r, k, 1], y[r, k, 2]
+                accept = False
+                if math.isfinite(y0) and math.isfinite(y1) and math.isfinite(y2):
+                    d2 = _bank_gate(wr, xm, Sm, XsP, tfail, sc, Wm, Wc, idx, Voff, Noff, Sr, Lc, Bc, ym, Sy, Pxy,
+                                    fsy, y0, y1, y2, nu, yh, Smix)
+                    nis[r, k] = d2
+                    if gate and not d2 <= tau:
+                        rejected[r, k] = True
+                    else:
+                        accept = True
+                if accept:
+                    # each particle's SR-UKF measurement update: the proposal N(m_i, S_i S_iᵀ)
+                    nres += _bank_update(xm, Sm, Pxy, Sy, ym, fsy, y0, y1, y2, S0, nu, T, Kg, U3, v, Lw, mp, Spr)
+                    # sample, weigh (likelihood × transition prior / proposal, floored), normalize
+                    for i in range(N):
+                        for a in range(n):
+                            s = 0.0
+                            for c in range(a + 1):
+                                s += Spr[i, a, c] * eps[r, jb, i, c]
+                            xsm[i, a] = mp[i, a] + s
+                        loglik = _loglik(y0 - xsm[i, 0], y1 - xsm[i, 1], y2 - xsm[i, 2], LinvT, lconst)
+                        for a in range(n):
+                            d[a] = xsm[i, a] - XsP[i, 0, a]
+                        q = 0.0
+                        for c in range(n):
+                            s = 0.0
+                            for a in range(n):
+                                s += d[a] * LqinvT[a, c]
+                            q += s * s
+                        logprior = qconst - 0.5 * q
+                        q = 0.0
+                        pd = 1.0
+                        for a in range(n):
+                            e = eps[r, jb, i, a]
+                            q += e * e
+                            pd *= abs(Spr[i, a, a])
+                        if 0.0 < pd < np.inf:
+                            ld = math.log(pd)
+                        else:                                # under- or overflow: the sum of logs
+                            ld = 0.0
+                            for a in range(n):
+                                ld += math.log(abs(Spr[i, a, a]))
+                        logq = -0.5 * q - ld - 0.5 * n * _LOG2PI
+                        if floor:
+                            loglik = _log_floor(loglik)
+                            logprior = _log_floor(logprior)
+                            logq = _log_floor(logq)
+                        lw[i] = lwr[i] + loglik + logprior - logq
+                    dlog = _normalize_logw(lw, wr)
+                    ok = math.isfinite(dlog)
+                    for i in range(N):
+                        lwr[i] = lw[i] - dlog if ok else -logN
+                    # the estimate: the weighted samples, before resampling
+                    _weighted_points(wr, xsm, est, Pe, store_P)
+                    # carry (x, S) on, resampled where N_eff < threshold·N
+                    Xc = mp if carry_mean else xsm
+                    q = 0.0
+                    for i in range(N):
+                        q += wr[i] * wr[i]
+                    if 1.0 / q < thr * N * (1.0 - 1e-9):
+                        _residual_ancestors(wr, U[r, jb], Nw, cdf, counts, anc)
+                        for i in range(N):
+                            _cp1(Xc, anc[i], X, i)
+                            _cp2(Spr, anc[i], S, i)
+                            lwr[i] = -logN
+                            wr[i] = 1.0 / N
+                    else:
+                        for i in range(N):
+                            _cp1(Xc, i, X, i)
+                            _cp2(Spr, i, S, i)
+                else:
+                    # predict only: the time-updated bank, its weights, the mixture's moments
+                    for i in range(N):
+                        _cp1(xm, i, X, i)
+                        _cp2(Sm, i, S, i)
+                    _mixture_moments(wr, xm, Sm, est, Pe, store_P)
+            for a in range(n):
+                xs[r, k, a] = est[a]
+            if store_P:
+                for a in range(n):
+                    for b in range(n):
+                        Ps[r, k, a, b] = Pe[a, b]
+            ready = False
+            if k == K - 1 or (k + 1 >= k1 and not (H and predict_noise)):
+                continue
+            # the next prior (the bank's time update with u_k): the next step's predict and the
+            # first step of the h-frame predictions
+            _load(u, r, k, uu)
+            _bank_prior(X, S, uu, p, sc, wm, Sq, S0, pt, fo, XsP, Lw, Bw, v, xm, Sm, tfail)
+            ready = k + 1 < k1
+            if H:
+                _bank_ahead(r, k, K, H, hs, wr, xm, Sm, XsP, u, uu, p, sc, wm, Sq, S0, pt, fo, XsA, Lw, Bw, v, XA,
+                            SA, XB, SB, acc, predict_noise, pred)
+        resets[r] = nres
+
+
+@_jit
+def _loglik(d0, d1, d2, LinvT, lconst):
+    """GaussianLikelihood: log N(wrap(d); 0, R) of the residual d = y − h(x), R's inverse factor
+    LinvT (the heading wrapped to [−π, π] as there)."""
+    d2 = d2 - _TWO_PI * np.rint(d2 * _INV_TWO_PI)
+    q = 0.0
+    for c in range(3):
+        s = d0 * LinvT[0, c] + d1 * LinvT[1, c] + d2 * LinvT[2, c]
+        q += s * s
+    return lconst - 0.5 * q
+
+
+@_jit
+def _weighted_points(wts, X, est, Pe, store_P):
+    """est = Σ_i w_i X_i and (store_P) Pe = Σ_i w_i (X_i − est)(X_i − est)ᵀ (particle.weighted_cov)."""
+    N, n = X.shape
+    for a in range(n):
+        s = 0.0
+        for i in range(N):
+            s += wts[i] * X[i, a]
+        est[a] = s
+    if store_P:
+        for a in range(n):
+            for b in range(a + 1):
+                s = 0.0
+                for i in range(N):
+                    s += wts[i] * (X[i, a] - est[a]) * (X[i, b] - est[b])
+                Pe[a, b] = s
+                Pe[b, a] = s
+
+
+# --------------------------------------------------------------------------------------- GMSPPF
+# Gaussian mixtures (paperkit.filters.gmm) for ONE run: points XT (n, N) component-major, weights
+# (N,), mixtures alpha (G,), mu (G, n), lower factors S (G, n, n). The arithmetic of gmm.py: the
+# same column-by-column Cholesky (_chol), the explicit inverse of the factors (_tril_inv), the
+# shifted mixture terms with ReBEL's floors, EM warm-started or after the deterministic weighted
+# k-means, the collapse tests and resets, the per-run stopping rule.
+_SQRT_EPS = math.sqrt(np.finfo(np.float64).eps)
+_DEAD_MASS = 1e-10
+_KMEANS_ITERS = 5
+
+
+@_jit
+def _chol_gmm(P, L, g):
+    """gmm._chol of P (n, n) into L[g]: a non-positive or non-finite pivot fails (returns False)
+    and is replaced by 1 with a zero column below, as the NumPy code continues."""
+    n = P.shape[0]
+    ok = True
+    for j in range(n):
+        s = 0.0
+        for k in range(j):
+            s += L[g, j, k] * L[g, j, k]
+        d2 = P[j, j] - s
+        good = math.isfinite(d2) and d2 > 0.0
+        ok = ok and good
+        d = math.sqrt(d2) if good else 1.0
+        L[g, j, j] = d
+        for i in range(j + 1, n):
+            t = 0.0
+            for k in range(j):
+                t += L[g, i, k] * L[g, j, k]
+            L[g, i, j] = (P[i, j] - t) / d if good else 0.0
+        for i in range(j):
+            L[g, i, j] = 0.0
+    return ok
+
+
+@_jit
+def _tril_inv_g(S, g, inv):
+    """inv = S[g]⁻¹ for a lower-triangular S[g] (gmm._tril_inv: row by row)."""
+    n = inv.shape[0]
+    for j in range(n):
+        for c in range(n):
+            s = 0.0
+            for k in range(j):
+                s += S[g, j, k] * inv[k, c]
+            row = -s
+            if c == j:
+                row += 1.0
+            inv[j, c] = row / S[g, j, j]
+
+
+@_jit
+def _logdet_g(S, g):
+    n = S.shape[1]
+    s = 0.0
+    for a in range(n):
+        s += math.log(abs(S[g, a, a]))
+    return s
+
+
+@_jit
+def _comp_logpdf(XT, mu, S, g, Sinv, out):
+    """out[i] = log N(x_i; mu[g], S[g] S[g]ᵀ) for the points XT (n, N) (gmm._logpdf_from_dev)."""
+    n, N = XT.shape
+    _tril_inv_g(S, g, Sinv)
+    c = _logdet_g(S, g) + 0.5 * n * _LOG2PI
+    if n == 6:
+        _comp_logpdf6(XT, mu, g, Sinv, c, out)
+        return
+    for i in range(N):
+        q = 0.0
+        for a in range(n):
+            z = 0.0
+            for b in range(a + 1):
+                z += Sinv[a, b] * (XT[b, i] - mu[g, b])
+            q += z * z
+        out[i] = -0.5 * q - c
+
+
+@_jit
+def _comp_logpdf6(XT, mu, g, Sinv, c, out):
+    """_comp_logpdf for n = 6 with every sum written out: no inner loops, so the loop over the
+    points runs in SIMD lanes (the robot's case)."""
+    N = XT.shape[1]
+    s00 = Sinv[0, 0]
+    s10, s11 = Sinv[1, 0], Sinv[1, 1]
+    s20, s21, s22 = Sinv[2, 0], Sinv[2, 1], Sinv[2, 2]
+    s30, s31, s32, s33 = Sinv[3, 0], Sinv[3, 1], Sinv[3, 2], Sinv[3, 3]
+    s40, s41, s42, s43, s44 = Sinv[4, 0], Sinv[4, 1], Sinv[4, 2], Sinv[4, 3], Sinv[4, 4]
+    s50, s51, s52, s53, s54, s55 = Sinv[5, 0], Sinv[5, 1], Sinv[5, 2], Sinv[5, 3], Sinv[5, 4], Sinv[5, 5]
+    m0, m1, m2, m3, m4, m5 = mu[g, 0], mu[g, 1], mu[g, 2], mu[g, 3], mu[g, 4], mu[g, 5]
+    x0, x1, x2, x3, x4, x5 = XT[0], XT[1], XT[2], XT[3], XT[4], XT[5]
+    for i in range(N):
+        d0 = x0[i] - m0
+        d1 = x1[i] - m1
+        d2 = x2[i] - m2
+        d3 = x3[i] - m3
+        d4 = x4[i] - m4
+        d5 = x5[i] - m5
+        z0 = s00 * d0
+        z1 = s10 * d0 + s11 * d1
+        z2 = s20 * d0 + s21 * d1 + s22 * d2
+        z3 = s30 * d0 + s31 * d1 + s32 * d2 + s33 * d3
+        z4 = s40 * d0 + s41 * d1 + s42 * d2 + s43 * d3 + s44 * d4
+        z5 = s50 * d0 + s51 * d1 + s52 * d2 + s53 * d3 + s54 * d4 + s55 * d5
+        out[i] = -0.5 * (z0 * z0 + z1 * z1 + z2 * z2 + z3 * z3 + z4 * z4 + z5 * z5) - c
+
+
+@_jit
+def _mixture(XT, alpha, mu, S, floor, Sinv, lc, e, m, s, f):
+    """gmm._mixture_terms of the points: e (G, N), m, s, f (N,); floor ≤ 0: none."""
+    G = alpha.shape[0]
+    N = XT.shape[1]
+    for g in range(G):
+        _comp_logpdf(XT, mu, S, g, Sinv, lc[g])
+        la = math.log(alpha[g]) if alpha[g] > 0.0 else -np.inf
+        for i in range(N):
+            lc[g, i] += la                          # joint = log α_g + log N_g
+    logF = math.log(floor) if floor > 0.0 else 0.0
+    for i in range(N):
+        mx = -np.inf
+        nan = False
+        for g in range(G):
+            v = lc[g, i]
+            if math.isnan(v):
+                nan = True
+            elif v > mx:
+                mx = v
+        if nan:
+            mx = np.nan
+        if floor > 0.0 and not mx >= logF:         # np.maximum(m, log floor) (NaN stays NaN)
+            if not math.isnan(mx):
+                mx = logF
+        if not math.isfinite(mx):
+            mx = 0.0
+        m[i] = mx
+        fi = math.exp(logF - mx) if floor > 0.0 else 0.0
+        f[i] = fi
+        t = 0.0
+        for g in range(G):
+            dv = lc[g, i] - mx
+            ev = 1.0 if dv == 0.0 else math.exp(dv)       # exp(0) = 1 exactly: the largest term
+            if floor > 0.0:
+                ev = ev + alpha[g] * fi
+            e[g, i] = ev
+            t += ev
+        s[i] = t
+
+
+@_jit
+def _gmm_logpdf(XT, alpha, mu, S, floor, Sinv, lc, e, m, s, f, out):
+    """gmm.gmm_logpdf: out[i] = log Σ_g α_g (N_g(x_i) + floor)."""
+    _mixture(XT, alpha, mu, S, floor, Sinv, lc, e, m, s, f)
+    for i in range(XT.shape[1]):
+        out[i] = m[i] + math.log(s[i])
+
+
+@_jit
+def _wsums(XT, wr, g, out):
+    """Σ_i wr[g, i] (returned) and out[g] = Σ_i wr[g, i] x_i, in one pass for n = 6."""
+    n, N = XT.shape
+    if n == 6:
+        x0, x1, x2, x3, x4, x5 = XT[0], XT[1], XT[2], XT[3], XT[4], XT[5]
+        w = wr[g]
+        ms = t0 = t1 = t2 = t3 = t4 = t5 = 0.0
+        for i in range(N):
+            wi = w[i]
+            ms += wi
+            t0 += wi * x0[i]
+            t1 += wi * x1[i]
+            t2 += wi * x2[i]
+            t3 += wi * x3[i]
+            t4 += wi * x4[i]
+            t5 += wi * x5[i]
+        out[g, 0], out[g, 1], out[g, 2], out[g, 3], out[g, 4], out[g, 5] = t0, t1, t2, t3, t4, t5
+        return ms
+    ms = 0.0
+    for i in range(N):
+        ms += wr[g, i]
+    for a in range(n):
+        t = 0.0
+        for i in range(N):
+            t += wr[g, i] * XT[a, i]
+        out[g, a] = t
+    return ms
+
+
+@_jit
+def _wmoments(XT, wr, g, mu, P):
+    """gmm._weighted_moments of component g with the weights wr[g] (N,): mass; mu[g], P (n, n)."""
+    n = XT.shape[0]
+    mass = _wsums(XT, wr, g, mu)
+    safe = mass if mass > 0.0 else 1.0
+    for a in range(n):
+        mu[g, a] = mu[g, a] / safe
+    _wcov(XT, wr, g, mu, safe, P)
+    return mass
+
+
+@_jit
+def _wcov(XT, wr, g, mu, safe, P):
+    """P = Σ_i wr[g, i] (x_i − mu[g])(x_i − mu[g])ᵀ / safe, symmetrized."""
+    n, N = XT.shape
+    if n == 6:
+        _wcov6(XT, wr[g], mu[g, 0], mu[g, 1], mu[g, 2], mu[g, 3], mu[g, 4], mu[g, 5], safe, P)
+        return
+    for a in range(n):
+        for b in range(a + 1):
+            t = 0.0
+            for i in range(N):
+                t += (XT[a, i] - mu[g, a]) * wr[g, i] * (XT[b, i] - mu[g, b])
+            P[a, b] = t / safe
+            P[b, a] = t / safe
+
+
+@_jit
+def _wcov6(XT, w, m0, m1, m2, m3, m4, m5, safe, P):
+    """_wcov for n = 6: the 21 sums in one pass over the points (independent accumulators instead
+    of 21 passes, each a chain of dependent additions)."""
+    N = XT.shape[1]
+    x0, x1, x2, x3, x4, x5 = XT[0], XT[1], XT[2], XT[3], XT[4], XT[5]
+    p00 = p10 = p11 = p20 = p21 = p22 = 0.0
+    p30 = p31 = p32 = p33 = p40 = p41 = p42 = p43 = p44 = 0.0
+    p50 = p51 = p52 = p53 = p54 = p55 = 0.0
+    for i in range(N):
+        d0 = x0[i] - m0
+        d1 = x1[i] - m1
+        d2 = x2[i] - m2
+        d3 = x3[i] - m3
+        d4 = x4[i] - m4
+        d5 = x5[i] - m5
+        wi = w[i]
+        e0 = d0 * wi
+        e1 = d1 * wi
+        e2 = d2 * wi
+        e3 = d3 * wi
+        e4 = d4 * wi
+        e5 = d5 * wi
+        p00 += e0 * d0
+        p10 += e1 * d0
+        p11 += e1 * d1
+        p20 += e2 * d0
+        p21 += e2 * d1
+        p22 += e2 * d2
+        p30 += e3 * d0
+        p31 += e3 * d1
+        p32 += e3 * d2
+        p33 += e3 * d3
+        p40 += e4 * d0
+        p41 += e4 * d1
+        p42 += e4 * d2
+        p43 += e4 * d3
+        p44 += e4 * d4
+        p50 += e5 * d0
+        p51 += e5 * d1
+        p52 += e5 * d2
+        p53 += e5 * d3
+        p54 += e5 * d4
+        p55 += e5 * d5
+    vals = (p00, p10, p11, p20, p21, p22, p30, p31, p32, p33, p40, p41, p42, p43, p44,
+            p50, p51, p52, p53, p54, p55)
+    k = 0
+    for a in range(6):
+        for b in range(a + 1):
+            P[a, b] = vals[k] / safe
+            P[b, a] = P[a, b]
+            k += 1
+
+
+@_jit
+def _collapsed(S, g, ok, mass, scale, check_cov):
+    """gmm._collapsed for component g."""
+    n = S.shape[1]
+    if not ok or mass < _DEAD_MASS:
+        return True
+    dmin = np.inf
+    rmin = np.inf
+    for a in range(n):
+        for b in range(n):
+            if not math.isfinite(S[g, a, b]):
+                return True
+        d = abs(S[g, a, a])
+        dmin = min(dmin, d)
+        rmin = min(rmin, d / scale[a])
+    if dmin == 0.0:
+        return True
+    return check_cov and rmin < _SQRT_EPS
+
+
+@_jit
+def _dist2(ZT, C, g, i):
+    s = 0.0
+    for a in range(ZT.shape[0]):
+        t = ZT[a, i] - C[g, a]
+        s += t * t
+    return s
+
+
+@_jit
+def gmm_fit1(XT, wts, weighted, G, a0, m0, S0, has_init, tol, max_iter, check_cov, floor, alpha, mu, S):
+    """gmm.gmm_fit of ONE run's points XT (n, N): weights wts (N,) if weighted (else uniform), warm
+    start (a0, m0, S0) if has_init (else the weighted k-means); writes alpha (G,), mu (G, n),
+    S (G, n, n). Allocates its scratch."""
+    n, N = XT.shape
+    w = np.empty(N)
+    if weighted:
+        t = 0.0
+        for i in range(N):
+            t += wts[i]
+        for i in range(N):
+            w[i] = wts[i] / t
+    else:
+        for i in range(N):
+            w[i] = 1.0 / N
+    # the pooled moments, factor and per-dimension scale (gmm._pooled)
+    w1 = w.reshape((1, N))
+    mp = np.empty((1, n))
+    P = np.empty((n, n))
+    _wmoments(XT, w1, 0, mp, P)
+    scale = np.empty(n)
+    top = 0.0
+    for a in range(n):
+        scale[a] = math.sqrt(max(P[a, a], 0.0))
+        top = max(top, scale[a])
+    ref = top
+    if not top > 0.0:
+        ref = 1.0
+        for a in range(n):
+            ref = max(ref, abs(mp[0, a]))
+    for a in range(n):
+        scale[a] = max(scale[a], 1e-6 * ref)
+    Lp = np.empty((1, n, n))
+    okp = _chol_gmm(P, Lp, 0)
+    bad = not okp
+    for a in range(n):
+        if abs(Lp[0, a, a]) / scale[a] < _SQRT_EPS:
+            bad = True
+    if bad:
+        for a in range(n):
+            P[a, a] += (1e-6 * scale[a]) ** 2
+        _chol_gmm(P, Lp, 0)
+    S_res = np.empty((G, n, n))
+    a_ = np.empty(G)
+    m_ = np.empty((G, n))
+    S_ = np.empty((G, n, n))
+    if has_init:
+        t = 0.0
+        for g in range(G):
+            t += a0[g]
+        for g in range(G):
+            a_[g] = a0[g] / t
+            for a in range(n):
+                m_[g, a] = m0[g, a]
+            dmin = np.inf
+            for b in range(n):
+                sg = -1.0 if S0[g, b, b] < 0.0 else 1.0
+                for a in range(n):
+                    S_res[g, a, b] = S0[g, a, b] * sg
+                dmin = min(dmin, abs(S0[g, b, b]))
+            if dmin == 0.0:                         # a singular incoming factor: the pooled one
+                S_res[g] = Lp[0]
+            S_[g] = S_res[g]
+    else:
+        _kmeans_init(XT, w, G, Lp, mp, scale, check_cov, a_, m_, S_)
+        for g in range(G):
+            S_res[g] = Lp[0]
+    # EM; a run stops when its log evidence changed by less than tol (relative)
+    lc = np.empty((G, N))
+    e = np.empty((G, N))
+    mm = np.empty(N)
+    s = np.empty(N)
+    f = np.empty(N)
+    Sinv = np.empty((n, n))
+    wr = np.empty((G, N))
+    mass = np.empty(G)
+    mu_new = np.empty((G, n))
+    Snew = np.empty((G, n, n))
+    ll_old = -np.inf
+    for it in range(max_iter):
+        _mixture(XT, a_, m_, S_, floor, Sinv, lc, e, mm, s, f)
+        ll = 0.0
+        for i in range(N):
+            s[i] += f[i]                            # the evidence (+ floor)
+            ll += w[i] * (mm[i] + math.log(s[i]))
+        ll *= N
+        if it > 0 and abs(ll - ll_old) < tol * abs(ll_old):
+            break
+        ll_old = ll
+        # responsibilities (+ floor, renormalized) and the M-step
+        for i in range(N):
+            if floor > 0.0:
+                t = 0.0
+                for g in range(G):
+                    rr = e[g, i] / s[i] + floor
+                    wr[g, i] = rr
+                    t += rr
+                for g in range(G):
+                    wr[g, i] = wr[g, i] / t * w[i]
+            else:
+                for g in range(G):
+                    wr[g, i] = e[g, i] / s[i] * w[i]
+        tm = 0.0
+        for g in range(G):
+            ms = _wsums(XT, wr, g, mu_new)
+            mass[g] = ms
+            tm += ms
+            safe = ms if ms > 0.0 else 1.0
+            for a in range(n):
+                mu_new[g, a] = mu_new[g, a] / safe
+            if ms < _DEAD_MASS:                     # keeps its mean; its factor is reset below
+                for a in range(n):
+                    mu_new[g, a] = m_[g, a]
+            _wcov(XT, wr, g, mu_new, safe, P)
+            ok = _chol_gmm(P, Snew, g)
+            if _collapsed(Snew, g, ok, ms, scale, check_cov):
+                Snew[g] = S_res[g]
+        for g in range(G):
+            a_[g] = mass[g] / tm
+            m_[g] = mu_new[g]
+            S_[g] = Snew[g]
+    for g in range(G):
+        alpha[g] = a_[g]
+        mu[g] = m_[g]
+        S[g] = S_[g]
+
+
+@_jit
+def _kmeans_init(XT, w, G, Lp, mp, scale, check_cov, alpha, mu, S):
+    """gmm._kmeans_init: farthest-point seeding from the particle nearest the weighted mean, then
+    weighted Lloyd iterations (Euclidean, raw units); collapsed clusters get the pooled factor."""
+    n, N = XT.shape
+    ZT = np.empty((n, N))
+    for a in range(n):
+        for i in range(N):
+            ZT[a, i] = XT[a, i] - mp[0, a]
+    C = np.empty((G, n))
+    best = np.inf
+    first = 0
+    for i in range(N):
+        if w[i] > 0.0:
+            t = 0.0
+            for a in range(n):
+                t += ZT[a, i] * ZT[a, i]
+            if t < best:
+                best = t
+                first = i
+    for a in range(n):
+        C[0, a] = ZT[a, first]
+    dmin = np.empty(N)
+    for i in range(N):
+        dmin[i] = _dist2(ZT, C, 0, i)
+    for g in range(1, G):
+        pick = 0
+        top = -np.inf
+        for i in range(N):
+            v = dmin[i] if w[i] > 0.0 else -1.0
+            if v > top:
+                top = v
+                pick = i
+        for a in range(n):
+            C[g, a] = ZT[a, pick]
+        for i in range(N):
+            dmin[i] = min(dmin[i], _dist2(ZT, C, g, i))
+    lab = np.empty(N, np.int64)
+    oh = np.zeros((G, N))
+    for it in range(_KMEANS_ITERS + 1):
+        for i in range(N):
+            bg = 0
+            bd = np.inf
+            for g in range(G):
+                dd = _dist2(ZT, C, g, i)
+                if dd < bd:
+                    bd = dd
+                    bg = g
+            lab[i] = bg
+        for g in range(G):
+            for i in range(N):
+                oh[g, i] = w[i] if lab[i] == g else 0.0
+        if it == _KMEANS_ITERS:
+            break
+        for g in range(G):
+            ms = 0.0
+            for i in range(N):
+                ms += oh[g, i]
+            if ms > 0.0:
+                for a in range(n):
+                    t = 0.0
+                    for i in range(N):
+                        t += oh[g, i] * ZT[a, i]
+                    C[g, a] = t / ms
+    P = np.empty((n, n))
+    tm = 0.0
+    mass = np.empty(G)
+    for g in range(G):
+        ms = _wmoments(XT, oh, g, mu, P)
+        mass[g] = ms
+        tm += ms
+        if not ms > 0.0:
+            for a in range(n):
+                mu[g, a] = C[g, a] + mp[0, a]
+        ok = _chol_gmm(P, S, g)
+        if _collapsed(S, g, ok, ms, scale, check_cov):
+            S[g] = Lp[0]
+    for g in range(G):
+        alpha[g] = mass[g] / tm
+
+
+@_jit
+def gmsppf_block(k0, k1, y, u, p, sc, wm, Wm, Wc, idx, Voff, Noff, Sq, Sr, S0, x0, L0, LinvT, lconst, floor,
+                 weighted, tol, max_iter, predict_noise, gate, tau, hs, eps0, Ub, eps, U2, Ab, Mb, Sb, resets, xs,
+                 Ps, pred, rejected, nis, store_P):
+    """Steps k0 … k1−1 of the GMSPPF on every run; the mixture (Ab (R, G), Mb (R, G, n),
+    Sb (R, G, n, n), resets) carries the state from block to block. Draws (Python, as the NumPy
+    filter makes them): eps0 (R, N, n) the initial particles (block k0 = 0), and per step k at
+    k − k0: Ub (R, B, N) and eps (R, B, N, n) of gmm_sample, U2 (R, B, N) of the resampler
+    (em='resample'). floor ≤ 0: no floors."""
+    R, K, _ = y.shape
+    G, n = Mb.shape[1], Mb.shape[2]
+    N = eps.shape[2]
+    p_ = 3
+    H = 0
+    for i in range(hs.shape[0]):
+        H = max(H, hs[i])
+    Lw, Bw, Lc, Bc = _sr_scratch(sc, n, p_)
+    # the components' prior, moments and posteriors
+    xm = np.empty((G, n))
+    Sm = np.empty((G, n, n))
+    XsP = np.empty((G, 2 * n + 1, n))
+    tfail = np.zeros(G, np.bool_)
+    ym = np.empty((G, p_))
+    Sy = np.empty((G, p_, p_))
+    Pxy = np.empty((G, n, p_))
+    fsy = np.zeros(G, np.bool_)
+    mp = np.empty((G, n))
+    Spr = np.empty((G, n, n))
+    apost = np.empty(G)
+    lg = np.empty(G)
+    cdf = np.empty(G)
+    # the particles (component-major) and their weights
+    XT = np.empty((n, N))
+    XrT = np.empty((n, N))
+    lw = np.empty(N)
+    wn = np.empty(N)
+    lpq = np.empty(N)
+    lc = np.empty((G, N))
+    e = np.empty((G, N))
+    mm = np.empty(N)
+    s_ = np.empty(N)
+    f_ = np.empty(N)
+    Sinv = np.empty((n, n))
+    Nw = np.empty(N)
+    cdfN = np.empty(N)
+    counts = np.empty(N, np.int64)
+    anc = np.empty(N, np.int64)
+    # h-frame predictions of one component
+    XA = np.empty((1, n))
+    SA = np.empty((1, n, n))
+    XB = np.empty((1, n))
+    SB = np.empty((1, n, n))
+    XsA = np.empty((1, 2 * n + 1, n))
+    acc = np.empty((H + 1, n))
+    pt = np.empty(n)
+    fo = np.empty(n)
+    uu = np.empty(u.shape[2])
+    v = np.empty(n)
+    T = np.empty(p_)
+    Kg = np.empty((n, p_))
+    U3 = np.empty((n, p_))
+    nu = np.empty(p_)
+    yh = np.empty(p_)
+    Smix = np.empty((p_, p_))
+    est = np.empty(n)
+    Pe = np.empty((n, n))
+    logN3 = 0.5 * p_ * _LOG2PI
+    for r in range(R):
+        alpha = Ab[r]
+        mu = Mb[r]
+        S = Sb[r]
+        nres = resets[r]
+        ready = False
+        for k in range(k0, k1):
+            jb = k - k0
+            if k == 0:
+                # N particles from N(x0, P0) and a G-component EM fit from the k-means start
+                for i in range(N):
+                    for a in range(n):
+                        s = 0.0
+                        for c in range(a + 1):
+                            s += eps0[r, i, c] * L0[a, c]
+                        XT[a, i] = x0[r, a] + s
+                gmm_fit1(XT, wn, False, G, apost, mp, Spr, False, tol, max_iter, True, floor, alpha, mu, S)
+                _mixture_moments(alpha, mu, S, est, Pe, store_P)
+            else:
+                if not ready:
+                    _load(u, r, k - 1, uu)
+                    _bank_prior(mu, S, uu, p, sc, wm, Sq, S0, pt, fo, XsP, Lw, Bw, v, xm, Sm, tfail)
+                for g in range(G):
+                    if tfail[g]:
+                        nres += 1
+                y0, y1, y2 = y[r, k, 0], y[r, k, 1], y[r, k, 2]
+                accept = False
+                if math.isfinite(y0) and math.isfinite(y1) and math.isfinite(y2):
+                    d2 = _bank_gate(alpha, xm, Sm, XsP, tfail, sc, Wm, Wc, idx, Voff, Noff, Sr, Lc, Bc, ym, Sy, Pxy,
+                                    fsy, y0, y1, y2, nu, yh, Smix)
+                    nis[r, k] = d2
+                    if gate and not d2 <= tau:
+                        rejected[r, k] = True
+                    else:
+                        accept = True
+                if accept:
+                    # 1. every component's SR-UKF update; α_g ∝ α_g⁻ (N(ν_g; 0, Sy Syᵀ) + floor)
+                    nres += _bank_update(xm, Sm, Pxy, Sy, ym, fsy, y0, y1, y2, S0, nu, T, Kg, U3, v, Lw, mp, Spr)
+                    for g in range(G):
+                        nu[0] = y0 - ym[g, 0]
+                        nu[1] = y1 - ym[g, 1]
+                        nu[2] = wrap(y2 - ym[g, 2])
+                        lev = -0.5 * _maha_lower(Sy, g, nu, T) - _logdet_g(Sy, g) - logN3
+                        if floor > 0.0:
+                            lev = _log_floor(lev)
+                        lg[g] = (math.log(alpha[g]) if alpha[g] > 0.0 else -np.inf) + lev
+                    _normalize_logw(lg, apost)
+                    # 2. N particles from the posterior mixture (gmm_sample), weighed by
+                    #    likelihood × predicted mixture / posterior mixture
+                    t = 0.0
+                    for g in range(G):
+                        t += apost[g]
+                        cdf[g] = t
+                    for g in range(G):
+                        cdf[g] = cdf[g] / t
+                    for i in range(N):
+                        ui = Ub[r, jb, i]
+                        lab = 0
+                        for g in range(G):
+                            if ui >= cdf[g]:
+                                lab += 1
+                        lab = min(lab, G - 1)
+                        for a in range(n):
+                            s = 0.0
+                            for c in range(a + 1):
+                                s += eps[r, jb, i, c] * Spr[lab, a, c]
+                            XT[a, i] = s + mp[lab, a]
+                    for i in range(N):
+                        ll = _loglik(y0 - XT[0, i], y1 - XT[1, i], y2 - XT[2, i], LinvT, lconst)
+                        lw[i] = _log_floor(ll) if floor > 0.0 else ll
+                    _gmm_logpdf(XT, alpha, xm, Sm, floor, Sinv, lc, e, mm, s_, f_, lpq)
+                    for i in range(N):
+                        lw[i] += lpq[i]
+                    _gmm_logpdf(XT, apost, mp, Spr, floor, Sinv, lc, e, mm, s_, f_, lpq)
+                    for i in range(N):
+                        lw[i] -= lpq[i]
+                    _normalize_logw(lw, wn)
+                    # the estimate: the weighted particles
+                    _weighted_points_T(wn, XT, est, Pe, store_P)
+                    # 3. refit the mixture, warm-started at the posterior mixture
+                    if weighted:
+                        gmm_fit1(XT, wn, True, G, apost, mp, Spr, True, tol, max_iter, True, floor, alpha, mu, S)
+                    else:
+                        _residual_ancestors(wn, U2[r, jb], Nw, cdfN, counts, anc)
+                        for i in range(N):
+                            for a in range(n):
+                                XrT[a, i] = XT[a, anc[i]]
+                        gmm_fit1(XrT, wn, False, G, apost, mp, Spr, True, tol, max_iter, True, floor, alpha, mu, S)
+                else:
+                    # predict only: the time-updated components and their weights
+                    for g in range(G):
+                        _cp1(xm, g, mu, g)
+                        _cp2(Sm, g, S, g)
+                    _mixture_moments(alpha, xm, Sm, est, Pe, store_P)
+            for a in range(n):
+                xs[r, k, a] = est[a]
+            if store_P:
+                for a in range(n):
+                    for b in range(n):
+                        Ps[r, k, a, b] = Pe[a, b]
+            ready = False
+            if k == K - 1 or (k + 1 >= k1 and not (H and predict_noise)):
+                continue
+            _load(u, r, k, uu)
+            _bank_prior(mu, S, uu, p, sc, wm, Sq, S0, pt, fo, XsP, Lw, Bw, v, xm, Sm, tfail)
+            ready = k + 1 < k1
+            if H:
+                _bank_ahead(r, k, K, H, hs, alpha, xm, Sm, XsP, u, uu, p, sc, wm, Sq, S0, pt, fo, XsA, Lw, Bw, v,
+                            XA, SA, XB, SB, acc, predict_noise, pred)
+        resets[r] = nres
+
+
+@_jit
+def _weighted_points_T(wts, XT, est, Pe, store_P):
+    """_weighted_points for component-major points XT (n, N)."""
+    n = XT.shape[0]
+    w1 = wts.reshape((1, wts.shape[0]))
+    e1 = est.reshape((1, n))
+    _wsums(XT, w1, 0, e1)
+    if store_P:
+        _wcov(XT, w1, 0, e1, 1.0, Pe)
+
+
 # --------------------------------------------------------------------------------------- Python side
+def _arg(a):
+    """A C-contiguous writeable float array (a copy only if needed): numba compiles one
+    specialization per layout and writeability, so a read-only broadcast u (a single run) would
+    compile (or load) a second kernel."""
+    return np.require(a, dtype=float, requirements=["C", "W"])
+
+
 def _common(flt, y, horizons, store_covariance):
     m = flt.model
     R, K, _ = y.shape
@@ -579,33 +1863,133 @@ def run_ukf(flt, y, u, horizons, x0, store_covariance):
     from . import compiled
     m = flt.model
     hs, xs, Ps, pred, rejected, nis, resets, tau = _common(flt, y, horizons, store_covariance)
-    ukf_run(y, np.ascontiguousarray(u), x0, m.P0, flt._S0, m.Q, m.R, compiled.model_params(m),
+    ukf_run(_arg(y), _arg(u), _arg(x0), m.P0, flt._S0, m.Q, m.R, compiled.model_params(m),
             float(flt.points.gamma), np.ascontiguousarray(flt.points.wm, dtype=float), np.ascontiguousarray(flt.points.wc, dtype=float),
             flt.gate, tau, hs, xs, Ps, pred, rejected, nis, resets, store_covariance)
     return _result(horizons, xs, Ps, pred, rejected, nis, resets, store_covariance)
 
 
 def sr_constants(flt):
-    """(sc, Wm, Wc, idx, Voff, Noff, Sq, Sr, S0) of an SR-UKF instance, as the kernels take them."""
+    """(sc, wm, Wm, Wc, idx, Voff, Noff, Sq, Sr, S0) of an SR-UKF instance (see the SR-UKF section)."""
     m = flt.model
     n, p = m.n, m.p
     pts = flt.points
     P = 2 * pts.L + 1
     if flt._aug:
         idx, (Voff, Noff) = pts.index.astype(np.int64), pts.noise
+        c0 = float(np.bincount(pts.index, weights=pts.Wc)[0])
+        cq = math.sqrt(2.0 * float(pts.Wc[1])) * pts.gamma
+        wm = np.array(pts.wm)[:2 * n + 1]
     else:
         idx, Voff, Noff = np.arange(P, dtype=np.int64), np.zeros((P, n)), np.zeros((P, p))
-    sc = np.array([pts.gamma, flt._sqrtWi, flt._Wc0, flt._sqrtWc0, float(flt._sign0), 1.0 if flt._aug else 0.0])
-    return (sc, np.array(pts.Wm, dtype=float), np.array(pts.Wc, dtype=float), idx,
-            np.ascontiguousarray(Voff, dtype=float), np.ascontiguousarray(Noff, dtype=float),
-            np.ascontiguousarray(flt._Sq), np.ascontiguousarray(flt._Sr), np.ascontiguousarray(flt._S0))
+        c0, cq = flt._Wc0, 1.0
+        wm = np.array(pts.Wm)
+    sc = np.array([pts.gamma, flt._sqrtWi, flt._Wc0, flt._sqrtWc0, float(flt._sign0), 1.0 if flt._aug else 0.0,
+                   c0, cq, math.sqrt(abs(c0))])
+    f = lambda a: np.array(a, dtype=float, order="C")       # noqa: E731 (writeable C copies: one signature)
+    return (sc, f(wm), f(pts.Wm), f(pts.Wc), idx, f(Voff), f(Noff), f(flt._Sq), f(flt._Sr), f(flt._S0))
 
 
 def run_srukf(flt, y, u, horizons, x0, store_covariance):
     from . import compiled
-    m = flt.model
     hs, xs, Ps, pred, rejected, nis, resets, tau = _common(flt, y, horizons, store_covariance)
-    sc, Wm, Wc, idx, Voff, Noff, Sq, Sr, S0 = sr_constants(flt)
-    srukf_run(y, np.ascontiguousarray(u), x0, S0, compiled.model_params(m), sc, Wm, Wc, idx, Voff, Noff, Sq, Sr,
-              flt.gate, tau, hs, xs, Ps, pred, rejected, nis, resets, store_covariance)
+    srukf_run(_arg(y), _arg(u), _arg(x0), compiled.model_params(flt.model), *sr_constants(flt), flt.gate, tau,
+              hs, xs, Ps, pred, rejected, nis, resets, store_covariance)
+    return _result(horizons, xs, Ps, pred, rejected, nis, resets, store_covariance)
+
+
+# --------------------------------------------------------------------------------------- SPPF (Python)
+def sppf_unavailable(flt):
+    from . import compiled
+    if flt.options["resampling"] != "residual":
+        return f"the kernel resamples with 'residual' (the default), not {flt.options['resampling']!r}"
+    return compiled.supports_model(flt.model)
+
+
+#: numbers per block of pre-drawn normals (R × steps × N × n): bounds the memory of the draws
+_DRAW_BLOCK = 1 << 20
+
+
+def run_sppf(flt, y, u, horizons, x0, rng, store_covariance):
+    from . import compiled
+    m = flt.model
+    R, K, _ = y.shape
+    N, n = flt.N, m.n
+    hs, xs, Ps, pred, rejected, nis, resets, tau = _common(flt, y, horizons, store_covariance)
+    c = sr_constants(flt.ukf)
+    S0 = c[-1]
+    X = np.broadcast_to(x0[:, None, :], (R, N, n)).copy()
+    S = np.broadcast_to(S0, (R, N, n, n)).copy()
+    logw = np.full((R, N), -np.log(N))
+    w = np.full((R, N), 1.0 / N)
+    y, u, x0 = _arg(y), _arg(u), _arg(x0)
+    lik = flt._lik
+    opts = flt.options
+    B = int(max(1, min(K, _DRAW_BLOCK // (R * N * (n + 1)))))
+    eps = np.empty((R, B, N, n))
+    U = np.empty((R, B, N))
+    p = compiled.model_params(m)
+    for k0 in range(0, K, B):
+        k1 = min(K, k0 + B)
+        for k in range(max(k0, 1), k1):           # SPPF.correct: ε (N, n), then the resampler's N uniforms
+            eps[:, k - k0] = rng.standard_normal((N, n))
+            U[:, k - k0] = rng.random((N,))
+        sppf_block(k0, k1, y, u, p, *c, m.P0,
+                   np.ascontiguousarray(lik.Linv_T), float(lik.const), np.ascontiguousarray(flt._LqinvT),
+                   float(flt._qconst), bool(opts["floor"]), opts["carry"] == "mean",
+                   float(opts["resample_threshold"]), bool(opts["predict_noise"]), flt.gate, tau, hs, eps, U,
+                   X, S, logw, w, resets, xs, Ps, pred, rejected, nis, store_covariance)
+    return _result(horizons, xs, Ps, pred, rejected, nis, resets, store_covariance)
+
+
+# --------------------------------------------------------------------------------------- GMSPPF (Python)
+#: Why the GMSPPF kernel is not chosen: it equals the NumPy filter to rounding only until an EM
+#: refit meets a (nearly) singular component covariance, e.g. after an accepted outlier, when the
+#: resampled particles are copies of a few: gmm's collapse test (a pivot, or min |S_jj|/s_j against
+#: √ε) then compares rounding noise, and the two implementations' noise decides differently. Its
+#: runs are as valid, but not comparable to 1e-10, the test every kernel meets
+#: (tests/test_compiled.py); tests/test_compiled_unscented.py checks its pieces and runs without
+#: such an event. ``flt.backend = "numba"`` after construction runs it anyway (benchmarks).
+GMSPPF_NOT_COMPARABLE = ("the GMSPPF kernel does not equal the NumPy filter to 1e-10: its EM refits decide "
+                         "collapsed components at rounding level (compiled_unscented.GMSPPF_NOT_COMPARABLE)")
+
+
+def gmsppf_unavailable(flt):
+    from . import compiled
+    if flt.options["em"] == "resample" and flt.options["resampling"] != "residual":
+        return f"the kernel resamples with 'residual' (the default), not {flt.options['resampling']!r}"
+    return compiled.supports_model(flt.model) or GMSPPF_NOT_COMPARABLE
+
+
+def run_gmsppf(flt, y, u, horizons, x0, rng, store_covariance):
+    from . import compiled
+    m = flt.model
+    R, K, _ = y.shape
+    N, G, n = flt.N, flt.G, m.n
+    hs, xs, Ps, pred, rejected, nis, resets, tau = _common(flt, y, horizons, store_covariance)
+    c = sr_constants(flt.ukf)
+    A = np.empty((R, G))
+    M = np.empty((R, G, n))
+    S = np.empty((R, G, n, n))
+    y, u, x0 = _arg(y), _arg(u), _arg(x0)
+    lik = flt._lik
+    opts = flt.options
+    resample = opts["em"] == "resample"
+    B = int(max(1, min(K, _DRAW_BLOCK // (R * N * (n + 2)))))
+    eps0 = np.ascontiguousarray(rng.standard_normal((N, n)))       # GMSPPF.initialize
+    Ub = np.empty((R, B, N))
+    eps = np.empty((R, B, N, n))
+    U2 = np.empty((R, B, N) if resample else (R, 1, 1))
+    p = compiled.model_params(m)
+    for k0 in range(0, K, B):
+        k1 = min(K, k0 + B)
+        for k in range(max(k0, 1), k1):           # GMSPPF.correct: gmm_sample's N uniforms and N×n
+            Ub[:, k - k0] = rng.random((N,))       # normals, then the resampler's N uniforms
+            eps[:, k - k0] = rng.standard_normal((N, n))
+            if resample:
+                U2[:, k - k0] = rng.random((N,))
+        gmsppf_block(k0, k1, y, u, p, *c, x0, np.ascontiguousarray(flt._L0T.T), np.ascontiguousarray(lik.Linv_T),
+                     float(lik.const), 1e-99 if opts["floor"] else 0.0, not resample, float(opts["em_tol"]),
+                     int(opts["em_iterations"]), bool(opts["predict_noise"]), flt.gate, tau, hs, eps0, Ub, eps, U2,
+                     A, M, S, resets, xs, Ps, pred, rejected, nis, store_covariance)
     return _result(horizons, xs, Ps, pred, rejected, nis, resets, store_covariance)
