@@ -27,10 +27,12 @@ grid from which every larger N matches as well (:func:`smallest_match`), so one 
 not decide it.
 
 Sizes come from :data:`paperkit.study.PROFILES` (the ``front_*`` keys). The particle filters cost
-most: the largest N, the SPPF and the GMSPPF run on fewer runs per trajectory (the first runs of each
-trajectory, so their comparisons use the same runs of the reference), and one run's time is taken
-over the first ``front_timing_steps`` frames of the study's first trajectory, on one backend for
-every point (compiled when every point has a kernel, else NumPy, as the study's Tc).
+most: the largest N, the SPPF, the GMSPPF and the variants run on fewer runs per trajectory (the first
+runs of each trajectory, so their comparisons use the same runs of the reference), and one run's time
+is taken over the first ``front_timing_steps`` frames of the study's first trajectory, in CPU time, on
+one backend for every point of a timing group (compiled when every point has a kernel, else NumPy, as
+the study's Tc): the front's points form one group, the resampling/floor variants another (two of the
+schemes have no kernel, so the variants are timed on NumPy).
 """
 
 from __future__ import annotations
@@ -52,7 +54,7 @@ from .rng import BatchRNG, spawn_streams
 from .validation import fail, is_bool, is_int
 
 __all__ = ["Point", "HORIZON", "front_points", "gaussian_points", "run_point", "time_points", "pareto_front",
-           "matches", "smallest_match", "Front", "run_front"]
+           "matches", "smallest_match", "Front", "run_front", "shared_timing", "cached_timing"]
 
 #: the horizon (frames ahead) of the front's accuracy axis
 HORIZON = 4
@@ -260,10 +262,11 @@ def run_points(s: study.Settings, points, cache: Path | None = None, jobs: int |
 
 # ---- timing -------------------------------------------------------------------------------------
 def time_points(s: study.Settings, points, repeats: int, steps: int) -> dict:
-    """One run's wall time over the first ``steps`` frames of the study's first trajectory, ``repeats``
+    """One run's time over the first ``steps`` frames of the study's first trajectory, ``repeats``
     times, interleaved (every point once per round, after one untimed warm-up run each), predicting
     :data:`HORIZON` frames ahead: {"seconds": {point: (repeats,)}, "backend": str, "steps": int}.
-    Every point runs on one backend (compiled when every point has a kernel, else NumPy)."""
+    As the study's Tc (:func:`paperkit.study.time_configs`): every point on one backend (compiled when
+    every point has a kernel, the GMSPPF's timing kernel included, else NumPy), the process's CPU time."""
     if not is_int(repeats):
         fail("repeats", repeats, "an integer >= 1")
     if not is_int(steps, 2):
@@ -276,15 +279,15 @@ def time_points(s: study.Settings, points, repeats: int, steps: int) -> dict:
         return make_filter(p.name, model, gate=p.gate, gate_probability=s.gate_probability if p.gate else None,
                            backend=backend, **opts)
 
-    flts = {p: build(p) for p in points}
+    flts = {p: study._timing_kernel(build(p)) for p in points}
     if len({f.backend for f in flts.values()}) > 1:
         flts = {p: build(p, "numpy") for p in points}
 
     def once(p, rep):
         rng = BatchRNG([spawn_streams(s.seed, study.FILTER_STREAM, filter_class(p.name).stream, 99, rep)])
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         flts[p].run(y, u, horizons=(HORIZON,), rng=rng, store_covariance=False)
-        return time.perf_counter() - t0
+        return time.process_time() - t0
 
     out = {p: np.empty(repeats) for p in points}
     for p in points:
@@ -313,6 +316,21 @@ def cached_timing(s: study.Settings, points, repeats: int, steps: int, cache: Pa
                 study.save_cell(path, key, data)
     return {"seconds": {p: data[f"t{i}"] for i, p in enumerate(points)}, "backend": str(data["backend"]),
             "steps": int(data["steps"])}
+
+
+def shared_timing(s: study.Settings, point_lists, repeats: int, steps: int, cache: Path | None = None) -> dict:
+    """:func:`cached_timing` of each list of points (a *timing group*: interleaved together, on one
+    backend), merged: {"seconds": {point: (repeats,)}, "backend": {point: str}, "group": {point: i},
+    "steps": int}. Cost ratios are taken within a group only."""
+    timing = {"seconds": {}, "backend": {}, "group": {}, "steps": steps}
+    for i, points in enumerate(point_lists):
+        if not points:
+            continue
+        t = cached_timing(s, points, repeats, steps, cache=cache)
+        timing["seconds"].update(t["seconds"])
+        timing["backend"].update({p: t["backend"] for p in points})
+        timing["group"].update({p: i for p in points})
+    return timing
 
 
 # ---- statistics ---------------------------------------------------------------------------------
@@ -421,12 +439,12 @@ class Front:
         gs = [p for p in self.points if p.group == "gaussian"]
         return min(gs, key=lambda p: self.common(p)[0])
 
-    def shown(self) -> list:
-        """The points the front draws: the particle filters', the EKF + IF, the UKF + IF and the best
-        Gaussian configuration."""
+    def shown(self, groups=("pf", "sppf", "gmsppf"), gaussian: bool = True) -> list:
+        """The points the front draws: those of ``groups`` and (``gaussian``) the EKF + IF, the UKF + IF
+        and the best Gaussian configuration. The variants are a group of their own (timed apart)."""
         singles = [Point("ekf", gate=True, group="gaussian"), Point("ukf", gate=True, group="gaussian"), self.best_gaussian()]
-        out = [p for p in self.points if p.group != "gaussian"]
-        return out + [p for i, p in enumerate(singles) if p in self.cells and p not in singles[:i]]
+        out = [p for p in self.points if p.group in groups]
+        return out + ([p for i, p in enumerate(singles) if p in self.cells and p not in singles[:i]] if gaussian else [])
 
     # -- cost
     def seconds(self, p: Point) -> np.ndarray:
@@ -437,26 +455,34 @@ class Front:
         return float(1e6 * np.median(self.seconds(p)) / (self.timing.get("steps", 2) - 1)) if p in self.timing.get(
             "seconds", {}) else math.nan
 
-    def fastest(self) -> Point:
-        timed = [p for p in self.timing.get("seconds", {})]
-        return min(timed, key=lambda p: self.seconds(p).mean())
+    def single_backend(self, p: Point) -> str:
+        """The backend of ``p``'s single-run timing ('' when not timed)."""
+        return self.timing.get("backend", {}).get(p, "")
+
+    def fastest(self, p: Point) -> Point:
+        """The fastest point timed with ``p`` (same timing group, hence the same backend): Tc_min."""
+        group = self.timing["group"][p]
+        timed = [q for q in self.timing["seconds"] if self.timing["group"][q] == group]
+        return min(timed, key=lambda q: self.seconds(q).mean())
 
     def tc_ratio(self, p: Point, ref: Point | None = None) -> tuple:
-        """(Tc/Tc_ref, lower, upper): against ``ref`` (default the fastest timed point, the paper's Tc_min)."""
-        if p not in self.timing.get("seconds", {}):
+        """(Tc/Tc_ref, lower, upper): against ``ref`` (default the fastest point timed with ``p``, the
+        paper's Tc_min); NaN when either is untimed or they were timed apart (other backends)."""
+        seconds = self.timing.get("seconds", {})
+        ref = ref or (self.fastest(p) if p in seconds else None)
+        if p not in seconds or ref not in seconds or self.timing["group"][p] != self.timing["group"][ref]:
             return (math.nan,) * 3
-        ref = ref or self.fastest()
         return study.tc_ratio_ci(self.seconds(p), self.seconds(ref), self.confidence, same=p == ref)
 
     def batched_us(self, p: Point) -> float:
         c = self.cells[p]
         return float(1e6 * c["elapsed"] / (c["runs_total"] * (self.settings.steps - 1)))
 
-    def on_front(self, cost: str = "single") -> list:
+    def on_front(self, cost: str = "single", groups=("pf", "sppf", "gmsppf"), gaussian: bool = True) -> list:
         """The points of :meth:`shown` on the Pareto front of (cost, RMSE); cost 'single' or 'batched'."""
         if cost not in ("single", "batched"):
             fail("cost", cost, "'single' or 'batched'")
-        pts = self.shown()
+        pts = self.shown(groups, gaussian)
         c = [self.single_us(p) if cost == "single" else self.batched_us(p) for p in pts]
         mask = pareto_front(c, [self.common(p)[0] for p in pts])
         return [p for p, m in zip(pts, mask) if m]
@@ -509,8 +535,10 @@ def run_front(profile: str = "smoke", reading: str = "default", groups=("pf", "s
     if timing is None:
         z = study.PROFILES[profile]
         s0 = atlas.settings_of(profile, atlas.READINGS["default"], filters=registered())
-        timed = front_points(profile) + gaussian_points()      # every group: one timing serves every call
-        timing = cached_timing(s0, timed, z["front_timing_repeats"], min(z["front_timing_steps"], s0.steps),
-                               cache=cache)
+        # every group, whatever ``groups``: one timing serves every call. The variants are timed apart:
+        # two of their schemes have no kernel, and one backend per timing would put the front on NumPy
+        timing = shared_timing(s0, [front_points(profile, ("pf", "sppf", "gmsppf")) + gaussian_points(),
+                                    front_points(profile, ("variant",))],
+                               z["front_timing_repeats"], min(z["front_timing_steps"], s0.steps), cache=cache)
     front.timing = timing
     return front

@@ -143,7 +143,7 @@ def test_tiny_front_structure(tmp_path):
     matches, as do all larger N."""
     front = bf.run_front("smoke", groups=("pf",), cache=tmp_path, jobs=1, timing={})
     shown = front.shown()
-    front.timing = bf.time_points(front.settings, shown, repeats=2, steps=20)
+    front.timing = bf.shared_timing(front.settings, [shown], repeats=2, steps=20, cache=tmp_path)
     rows = tables_front.front_table(front)
     assert [r["point"] for r in rows] == [p.label for p in shown]
     assert all(np.isfinite(front.single_us(p)) and front.batched_us(p) > 0 for p in shown)

@@ -30,7 +30,9 @@ def _short(p) -> str:
 
 
 def _panel(ax, front, cost, groups):
-    pts = [p for p in front.shown() if p.group in groups]
+    gaussian = "gaussian" in groups
+    particle = tuple(g for g in groups if g != "gaussian")
+    pts = front.shown(particle, gaussian)
     for g in groups:
         mine = [p for p in pts if p.group == g]
         if not mine:
@@ -48,7 +50,7 @@ def _panel(ax, front, cost, groups):
         below = g in ("gmsppf", "variant")            # their labels would sit on the PF's largest N
         for p, xi, yi in zip(mine, x, y[:, 0]):
             ax.annotate(_short(p), (xi, yi), xytext=(4, -9 if below else 3), textcoords="offset points", fontsize=6.5)
-    on = [p for p in front.on_front(cost) if p in pts]
+    on = front.on_front(cost, particle, gaussian)
     if on:
         on = sorted(on, key=lambda p: _cost(front, p, cost))
         x = [_cost(front, p, cost) for p in on]
@@ -59,6 +61,7 @@ def _panel(ax, front, cost, groups):
     ax.set_yscale("log")
     ax.set_xlabel("single run [µs/step]" if cost == "single" else "batched [µs per run and step]")
     ax.set_ylabel("position RMSE, 4 frames ahead [m]")
+    return pts
 
 
 def front_figure(fronts: dict, costs=("single", "batched"), groups=("pf", "sppf", "gmsppf", "gaussian")):
@@ -72,14 +75,14 @@ def front_figure(fronts: dict, costs=("single", "batched"), groups=("pf", "sppf"
     for j, (title, front) in enumerate(fronts.items()):
         for i, cost in enumerate(costs):
             ax = axes[i, j]
-            _panel(ax, front, cost, groups)
-            backend = front.timing.get("backend", "") if cost == "single" else "each filter's default backend"
+            pts = _panel(ax, front, cost, groups)
+            backend = front.single_backend(pts[0]) if cost == "single" and pts else "each filter's default backend"
             ax.set_title(f"{title} — {cost} cost ({backend})", fontsize=8.5)
     axes[0, 0].legend(fontsize=7, loc="best")
     return fig
 
 
 def variant_figure(front, costs=("single", "batched")):
-    """The resampling schemes and the floor at one N: RMSE (mean ± 95 % CI) against each cost, beside
-    the EKF + IF."""
-    return front_figure({"variants": front}, costs=costs, groups=("variant", "gaussian"))
+    """The resampling schemes and the floor at one N: RMSE (on the all-runs scale, paired error bars)
+    against each cost (single run: timed together, on one backend)."""
+    return front_figure({"variants": front}, costs=costs, groups=("variant",))

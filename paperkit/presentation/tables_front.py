@@ -63,7 +63,7 @@ def front_table(front) -> list[dict]:
     costs (median single-run time per step with the repeats' range, Tc/Tc_min with its interval, the
     batched time per run and step with its backend) and whether it is on the Pareto front of either."""
     on_single, on_batched = set(front.on_front("single")), set(front.on_front("batched"))
-    timing_backend = front.timing.get("backend", "")
+    timing_backend = front.single_backend(front.reference)
     steps = front.timing.get("steps", 2) - 1
     rows = []
     for p in front.shown():
@@ -108,6 +108,7 @@ def variant_table(front) -> list[dict]:
     if not variants:
         return []
     base = variants[0]
+    backend = front.single_backend(base)
     rows = []
     for p in variants:
         c = front.compare(p, base) if p != base else None
@@ -115,7 +116,7 @@ def variant_table(front) -> list[dict]:
                      "minus default [mm]": _mm(c["diff"]) if c else "—",
                      "95% interval [mm]": f"[{_mm(c['lo'])}, {_mm(c['hi'])}]" if c else "—",
                      "verdict": c["verdict"] if c else "reference",
-                     "single run / default": ratio_text(front.tc_ratio(p, base)) if p != base else "1",
+                     f"single run / default ({backend})": ratio_text(front.tc_ratio(p, base)) if p != base else "1",
                      "batched [µs/run-step]": _sig(front.batched_us(p)),
                      "batched backend": str(front.cells[p]["backend"])})
     return format_ci_columns(rows)
