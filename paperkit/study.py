@@ -70,7 +70,12 @@ PROFILES = {
                   gate_rates=(0.001, 0.003, 0.01, 0.03, 0.1, 0.3),
                   gate_fixed_quantiles=(0.9, 0.99, 0.999, 0.9999, 0.99999), gate_check_runs=10,
                   sppf_runs=2, sppf_steps=201, sppf_sweep=(5, 10, 20, 50, 100, 300, 1000, 2000),
-                  sppf_sweep_budget=2_500_000),
+                  sppf_sweep_budget=2_500_000,
+                  front_pf_particles=(25, 50, 100, 200, 400, 600, 1000, 2000, 4000),
+                  front_pf_runs=((1000, 10), (2000, 5), (4000, 3)), front_sppf_particles=(5, 10, 20, 40),
+                  front_sppf_runs=3, front_gmsppf=((100, 1), (300, 3), (600, 3)), front_gmsppf_runs=2,
+                  front_variant_particles=600, front_variant_runs=5, front_timing_repeats=5,
+                  front_timing_steps=201),
     "smoke": dict(runs=2, trajectories=(2, 5), steps=121, particles=100, sppf_particles=4,
                   gmsppf_particles=100, timing_repeats=3,
                   sppf_particles_more=8, point_set_samples=20_000, linear_runs=3, linear_steps=100,
@@ -78,7 +83,10 @@ PROFILES = {
                   sensitivity_jobs=1, atlas_readings=("default", "Q x0.1", "no CRN"), replications=3,
                   gate_runs=2, gate_trajectories=(2, 5), gate_steps=121, gate_rates=(0.01, 0.3),
                   gate_fixed_quantiles=(0.99, 0.999, 0.9999), gate_check_runs=2,
-                  sppf_runs=1, sppf_steps=61, sppf_sweep=(5, 20, 100), sppf_sweep_budget=12_000),
+                  sppf_runs=1, sppf_steps=61, sppf_sweep=(5, 20, 100), sppf_sweep_budget=12_000,
+                  front_pf_particles=(25, 100, 400), front_pf_runs=((400, 1),), front_sppf_particles=(4,),
+                  front_sppf_runs=1, front_gmsppf=((50, 1),), front_gmsppf_runs=1, front_variant_particles=100,
+                  front_variant_runs=1, front_timing_repeats=3, front_timing_steps=61),
 }
 
 
@@ -183,7 +191,7 @@ _CODE_HASH = None
 # what does not compute a number of the study, as paths under the package (a folder stands for
 # everything in it): the presentation, the claims, the paper's values, the notebooks' side experiments
 _PRESENTATION = {"presentation", "claims.py", "paper.py", "decoy.py", "experiments.py", "atlas.py", "__main__.py",
-                 "beyond_gate.py"}
+                 "beyond_gate.py", "beyond_front.py"}
 
 
 _SCHEDULING = {"engine.py"}    # runs the cells (pool, Dask, locks): where a cell runs does not change it
