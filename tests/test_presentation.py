@@ -293,7 +293,7 @@ def test_notebook_durations(tmp_path):
     assert report.notebook_durations(tmp_path) == {"01_a": 12.5}
 
 
-# ---- the bottom line and the report's sections (notebook 07) ------------------------------------
+# ---- the bottom line and the report's sections (notebook 09) ------------------------------------
 from paperkit import claims  # noqa: E402
 from paperkit.presentation import summary  # noqa: E402
 

@@ -1,6 +1,6 @@
 """The figures of the "beyond the paper" notebooks.
 
-The gate part (notebook 08): the gates' ROC per outlier model and rate, and the prediction RMSE of
+The gate part (notebook 07): the gates' ROC per outlier model and rate, and the prediction RMSE of
 every configuration against the outlier rate. Each function takes a
 :class:`paperkit.beyond_gate.GateStudy` and returns a matplotlib figure; nothing here filters.
 """

@@ -1,4 +1,4 @@
-"""The figures of the accuracy–cost front (notebook 09, :mod:`paperkit.beyond_front`).
+"""The figures of the accuracy–cost front (notebook 08, :mod:`paperkit.beyond_front`).
 
 Each function takes a :class:`paperkit.beyond_front.Front` (or several) and returns a matplotlib
 figure; nothing here runs a filter.

@@ -419,7 +419,7 @@ def report_sections(results, claim_rows: Sequence[dict], figures: Sequence[Figur
     return secs
 
 
-HEADLINE_START = "<!-- headline:start (written by notebooks/07_report.ipynb; do not edit) -->"
+HEADLINE_START = "<!-- headline:start (written by notebooks/09_report.ipynb; do not edit) -->"
 HEADLINE_END = "<!-- headline:end -->"
 
 

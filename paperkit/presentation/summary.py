@@ -7,7 +7,7 @@ when given, the atlas's distances and the replication experiment (:mod:`paperkit
 result rewrites it. The qualitative words ("reproduces", "does not") follow the verdicts.
 
 :func:`optional_sections` is the place for sections that other notebooks produce: "The SPPF result"
-(tables ``sppf_*`` of notebook 04) and "Beyond the paper" (tables ``beyond_*`` of notebook 08); each is
+(tables ``sppf_*`` of notebook 04) and "Beyond the paper" (tables ``beyond_*`` of notebooks 07 and 08); each is
 rendered when its tables exist and skipped silently otherwise.
 """
 
@@ -321,7 +321,7 @@ def optional_sections(sppf: dict | None = None, beyond: dict | None = None, figu
 
 
 # ---- the README's durations -------------------------------------------------------------------------
-DURATIONS_START = "<!-- durations:start (written by notebooks/07_report.ipynb from report/provenance.json; do not edit) -->"
+DURATIONS_START = "<!-- durations:start (written by notebooks/09_report.ipynb from report/provenance.json; do not edit) -->"
 DURATIONS_END = "<!-- durations:end -->"
 
 

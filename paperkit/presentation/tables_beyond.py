@@ -1,6 +1,6 @@
 """The tables of the "beyond the paper" notebooks.
 
-The gate part (notebook 08, :mod:`paperkit.beyond_gate`): the gates' operating points, the prediction
+The gate part (notebook 07, :mod:`paperkit.beyond_gate`): the gates' operating points, the prediction
 RMSE and lock-outs of every configuration, and the automatic gate against the best fixed quantile.
 Each function takes a :class:`paperkit.beyond_gate.GateStudy` and returns a list of dicts, one per row.
 """

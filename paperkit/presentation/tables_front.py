@@ -1,4 +1,4 @@
-"""The tables of the accuracy–cost front (notebook 09, :mod:`paperkit.beyond_front`).
+"""The tables of the accuracy–cost front (notebook 08, :mod:`paperkit.beyond_front`).
 
 Each function takes a :class:`paperkit.beyond_front.Front` and returns a list of dicts, one per row,
 for :func:`paperkit.presentation.report.markdown_table` and ``write_table``; means ± 95 % CIs are
