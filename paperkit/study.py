@@ -320,7 +320,10 @@ def time_configs(s: Settings, configs, repeats: int | None = None, progress=None
     :func:`_timing_kernel`), else NumPy (a ratio of a compiled to a NumPy run would measure the
     interpreter, not the algorithms). Each (configuration, horizon) runs once untimed
     (compilation, caches), then the repeats are interleaved — every configuration once per round —
-    so that a change of the machine's load during the measurement falls on all of them alike. The
+    so that a change of the machine's load during the measurement falls on all of them alike; each
+    timed run follows an untimed one of the same configuration, since the first run after another
+    configuration (a GMSPPF's 600-particle bank, say) found cold caches and took up to 1.6× as long
+    (the EKF + IF's 1-frame Tc, the first of each round, read 0.92 ± 0.23 ms against 0.50 at 4 frames). The
     time is the process's CPU time (the runs are single-threaded): on an idle machine it equals the
     wall time, and on a shared one it leaves out the time the process waited for a core, which
     otherwise adds a scheduler quantum (about 10 ms, 25× an EKF run) to some repeats.
@@ -349,6 +352,7 @@ def time_configs(s: Settings, configs, repeats: int | None = None, progress=None
     for rep in range(repeats):
         for c in configs:
             for h in s.horizons:
+                once(c, h, rep)                        # caches refilled after the previous configuration
                 out[c][f"tc_{h}"][rep] = once(c, h, rep)
         if progress:
             progress.show(rep + 1, last=f"round {rep + 1}")

@@ -81,6 +81,13 @@ class CommittedResults:
     def tc_ratio(self, name, gate, horizon):
         return self._get(name, gate, horizon, "tc")[0]
 
+    def tc_interval(self, name, gate, horizon, confidence=0.95):
+        """(mean, lower, upper) of Tc [ms] from the committed study_timing table ('m ± half')."""
+        label = f"{paper.LABELS[name]}{' +IF' if gate else ''}"
+        row = next(r for r in _rows("study_timing") if r["configuration"] == label)
+        m, half = (float(x) for x in row[f"Tc h={horizon} [ms]"].split("±"))
+        return m, m - half, m + half
+
     def tc_seconds(self, name, gate, horizon):
         # the ratio to the column's fastest orders a column as the seconds do (the claims compare within one)
         return self.tc_ratio(name, gate, horizon)
@@ -208,7 +215,13 @@ def test_readme_headline_follows_from_committed_tables(committed):
     `headline_markdown` writes from the committed table values and claims."""
     block = _headline_block((ROOT / "README.md").read_text())
     want = report_html.headline_markdown(committed, _rows("claims")).strip()
-    assert block == want, f"README.md's headline differs from the committed tables' numbers:\n{block}\n---\n{want}\n{RERUN}"
+    assert block.endswith(want), f"README.md's headline differs from the committed tables' numbers:\n{block}\n---\n{want}\n{RERUN}"
+    # the bottom line above the table is the report's own summary, paragraph for paragraph
+    bottom = [p for p in block[:-len(want)].strip().split("\n\n") if p.strip()]
+    assert bottom and bottom[0].startswith("**Bottom line.**"), f"README.md's headline lost its bottom line: {RERUN}"
+    report_md = (ROOT / "report" / "README.md").read_text()
+    missing = [p[:80] for p in bottom if p not in report_md]
+    assert not missing, f"README.md's bottom line is not report/README.md's summary: {missing}; {RERUN}"
 
 
 def test_report_readme_shows_the_committed_tables(committed):
