@@ -200,12 +200,11 @@ def main(argv=None) -> int:
                 try:
                     flt = pk.make_filter(name, model, gate=gate, backend=backend)
                 except ValueError:
-                    if backend != "numba" or name != "gmsppf":
-                        continue                   # no kernel for this filter
-                    # the GMSPPF's kernel is kept out of the results (its EM collapse decisions differ from
-                    # NumPy's at rounding level) but computes the same algorithm: timed, as the study's Tc is
+                    # no kernel for the results; timed on one anyway where the study's Tc is (the GMSPPF)
                     flt = pk.make_filter(name, model, gate=gate)
-                    flt.backend = "numba"
+                    if flt.timing_backend() != backend:
+                        continue
+                    flt.backend = backend
                 R_big = args.batch if not (slow and args.quick and backend == "numpy") else max(1, args.batch // 6)
                 flt.run(sim.y[:1, :20], sim.u[:20], horizons=())              # compile / warm up
                 r1 = _median_time(lambda: flt.run(sim.y[:1], sim.u, horizons=()), 2 if slow and backend == "numpy" else rep)

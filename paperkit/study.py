@@ -300,25 +300,13 @@ def time_config(s: Settings, name: str, gate: bool, horizon: int, repeats: int |
     return time_configs(s, [(name, gate)], repeats)[(name, gate)][f"tc_{horizon}"]
 
 
-def _timing_kernel(flt):
-    """The filter to time: on its kernel also where that kernel is only kept out of the results
-    because it cannot be compared with the NumPy filter to 1e-10 (the GMSPPF, whose EM refits decide
-    collapsed components at rounding level): it computes the same algorithm, so its time is the
-    algorithm's cost, while its numbers never enter a table."""
-    from .filters import compiled, compiled_unscented
-    if (flt.backend == "numpy" and compiled.AVAILABLE and os.environ.get("PAPERKIT_BACKEND", "auto") != "numpy"
-            and flt.compiled_unavailable() == compiled_unscented.GMSPPF_NOT_COMPARABLE):
-        flt.backend = "numba"
-    return flt
-
-
 def time_configs(s: Settings, configs, repeats: int | None = None, progress=None) -> dict:
     """Tc of every configuration and horizon: ``{(name, gate): {"tc_h": seconds (repeats,)}}``.
 
     One run over the study's first trajectory, as the paper defines Tc, on one backend for every
     configuration: compiled when every filter has a kernel (the GMSPPF's included, see
-    :func:`_timing_kernel`), else NumPy (a ratio of a compiled to a NumPy run would measure the
-    interpreter, not the algorithms). Each (configuration, horizon) runs once untimed
+    :meth:`~paperkit.filters.base.Filter.timing_backend`), else NumPy (a ratio of a compiled to a
+    NumPy run would measure the interpreter, not the algorithms). Each (configuration, horizon) runs once untimed
     (compilation, caches), then the repeats are interleaved — every configuration once per round —
     so that a change of the machine's load during the measurement falls on all of them alike; each
     timed run follows an untimed one of the same configuration, since the first run after another
@@ -335,7 +323,9 @@ def time_configs(s: Settings, configs, repeats: int | None = None, progress=None
         return make_filter(c[0], model, gate=c[1], gate_probability=s.gate_probability if c[1] else None,
                            backend=backend, **filter_options(c[0], s))
 
-    flts = {c: _timing_kernel(build(c)) for c in configs}
+    flts = {c: build(c) for c in configs}
+    for f in flts.values():
+        f.backend = f.timing_backend()
     if len({f.backend for f in flts.values()}) > 1:      # Tc/Tc_min compares like with like
         flts = {c: build(c, "numpy") for c in configs}
 

@@ -245,6 +245,11 @@ class Filter:
         :meth:`_run_compiled`). The default: it has no compiled kernel."""
         return f"{self.name} has no compiled kernel"
 
+    def timing_backend(self) -> str:
+        """The backend on which Tc times this filter (built with ``backend="auto"``): its own. A filter
+        whose kernel computes the same algorithm but is kept out of the results overrides it."""
+        return self.backend
+
     def _run_compiled(self, y, u, horizons, x0, rng, store_covariance):
         """The whole run in compiled code: ``(x, P or None, pred {h: array}, rejected, nis, resets)``."""
         raise self._missing("_run_compiled")

@@ -34,7 +34,8 @@ except ImportError:                       # pragma: no cover - numba is in the l
     numba = None
     AVAILABLE = False
 
-__all__ = ["AVAILABLE", "BACKENDS", "resolve_backend", "model_params", "warm", "ekf_run"]
+__all__ = ["AVAILABLE", "BACKENDS", "resolve_backend", "model_params", "warm", "ekf_run", "kernel_outputs",
+           "kernel_result", "logaddexp"]
 
 BACKENDS = ("auto", "numba", "numpy")
 
@@ -141,8 +142,42 @@ def model_params(model) -> np.ndarray:
     return np.array([kw[k] for k in gen.PARAMS], dtype=float)
 
 
+def kernel_outputs(flt, y, horizons, store_covariance):
+    """The arrays every kernel fills for ``y`` (R, K, p): ``(hs, xs, Ps, pred, rejected, nis, resets,
+    tau)`` — the horizons as int64, x (R, K, n), P (or an empty stand-in), pred (H, R, K, n) NaN where
+    k + h ≥ K, rejections, NIS (NaN until set), resets per run and the gate's τ (inf without it)."""
+    R, K, _ = y.shape
+    n = flt.model.n
+    return (np.array(horizons, dtype=np.int64), np.empty((R, K, n)),
+            np.empty((R, K, n, n)) if store_covariance else np.empty((0, 0, 0, 0)),
+            np.full((len(horizons), R, K, n), np.nan), np.zeros((R, K), bool), np.full((R, K), np.nan),
+            np.zeros(R, np.int64), np.inf if flt.threshold is None else float(flt.threshold))
+
+
+def kernel_result(horizons, xs, Ps, pred, rejected, nis, resets, store_covariance):
+    """``Filter._run_compiled``'s return value from the arrays of :func:`kernel_outputs`."""
+    return (xs, Ps if store_covariance else None, {h: pred[i] for i, h in enumerate(horizons)},
+            rejected, nis, resets.astype(int))
+
+
 f_into = _jit(gen.f_into)
 f_and_F_into = _jit(gen.f_and_F_into)
+
+
+_LOG2 = math.log(2.0)
+
+
+@_jit
+def logaddexp(x, y):
+    """np.logaddexp for two floats (NumPy's branches)."""
+    if x == y:
+        return x + _LOG2
+    t = x - y
+    if t > 0.0:
+        return x + math.log1p(math.exp(-t))
+    if t <= 0.0:
+        return y + math.log1p(math.exp(t))
+    return t
 
 
 @_jit

@@ -463,43 +463,28 @@ def dd_run(y, u, x0, S0, Sv, Sw, h, p, second, upper, linear, gate, tau, hs, xs,
         resets[r] = res
 
 
-def _outputs(R, K, n, horizons, store_covariance):
-    return (np.empty((R, K, n)), np.empty((R, K, n, n)) if store_covariance else np.empty((0, 0, 0, 0)),
-            np.full((len(horizons), R, K, n), np.nan), np.zeros((R, K), bool), np.full((R, K), np.nan),
-            np.zeros(R, np.int64))
-
-
-def _result(out, horizons, store_covariance):
-    xs, Ps, pred, rejected, nis, resets = out
-    return (xs, Ps if store_covariance else None, {h: pred[i] for i, h in enumerate(horizons)}, rejected, nis,
-            resets.astype(int))
-
-
 def run_cd(flt, y, u, horizons, x0, store_covariance):
     """_run_compiled of the CDKF and the SR-CDKF (:class:`.cdkf.SRCDKF` carries the factor)."""
     from . import compiled
     from .cdkf import SRCDKF
     m = flt.model
-    R, K, _ = y.shape
-    out = _outputs(R, K, m.n, horizons, store_covariance)
+    hs, xs, Ps, pred, rejected, nis, resets, tau = compiled.kernel_outputs(flt, y, horizons, store_covariance)
     cd_run(np.ascontiguousarray(y), np.ascontiguousarray(u), np.ascontiguousarray(x0), np.ascontiguousarray(m.P0),
            np.ascontiguousarray(flt._S0), np.ascontiguousarray(flt._hSvT), np.ascontiguousarray(flt._hSwT),
            float(flt._cd.h),
            tuple(compiled.model_params(m).tolist()), isinstance(flt, SRCDKF), flt.gate,
-           np.inf if flt.threshold is None else float(flt.threshold), np.array(horizons, dtype=np.int64),
-           out[0], out[1], store_covariance, out[2], out[3], out[4], out[5])
-    return _result(out, horizons, store_covariance)
+           tau, hs, xs, Ps, store_covariance, pred, rejected, nis, resets)
+    return compiled.kernel_result(horizons, xs, Ps, pred, rejected, nis, resets, store_covariance)
 
 
 def run_dd(flt, y, u, horizons, x0, store_covariance):
     """_run_compiled of DD1 and DD2."""
     from . import compiled
     m = flt.model
-    R, K, _ = y.shape
-    out = _outputs(R, K, m.n, horizons, store_covariance)
+    hs, xs, Ps, pred, rejected, nis, resets, tau = compiled.kernel_outputs(flt, y, horizons, store_covariance)
     dd_run(np.ascontiguousarray(y), np.ascontiguousarray(u), np.ascontiguousarray(x0), np.ascontiguousarray(flt._S0),
            np.ascontiguousarray(flt._Sv), np.ascontiguousarray(flt._Sw), float(flt._h),
            tuple(compiled.model_params(m).tolist()), bool(flt.second_order), flt.options["factor"] == "upper",
-           bool(flt.options["linear_measurement"]), flt.gate, np.inf if flt.threshold is None else float(flt.threshold),
-           np.array(horizons, dtype=np.int64), out[0], out[1], store_covariance, out[2], out[3], out[4], out[5])
-    return _result(out, horizons, store_covariance)
+           bool(flt.options["linear_measurement"]), flt.gate, tau, hs, xs, Ps, store_covariance, pred, rejected, nis,
+           resets)
+    return compiled.kernel_result(horizons, xs, Ps, pred, rejected, nis, resets, store_covariance)

@@ -34,7 +34,7 @@ import numpy as np
 
 from ..generated import omni_robot_scalar as gen
 from . import compiled
-from .compiled import _jit, inv3, wrap
+from .compiled import _jit, inv3, kernel_outputs, kernel_result, logaddexp, wrap
 from .compiled_linalg import pairwise_sum, weighted_mean, weighted_moments
 from .compiled_random import TABLES, jit_inline, take
 
@@ -205,19 +205,6 @@ def _counts(w, us, uo, scheme, counts, c):
                 F = int(min(max(np.ceil(a - us[uo]), 0.0), float(N)))
             counts[i] = F - F0
             F0 = F
-
-
-@_jit
-def _logaddexp(x, y):
-    """np.logaddexp for two floats (NumPy's formula)."""
-    if x == y:
-        return x + math.log(2.0)
-    t = x - y
-    if t > 0:
-        return x + math.log1p(math.exp(-t))
-    if t <= 0:
-        return y + math.log1p(math.exp(t))
-    return t
 
 
 @_jit
@@ -413,7 +400,7 @@ def pf_block(k0, k1, y, u, x0, p, L0T, LqT, qdiag, Linv, lconst, floor, log_floo
                             if alive:
                                 li = logl[i]
                                 if floor:
-                                    li = _logaddexp(li, log_floor)
+                                    li = logaddexp(li, log_floor)
                                 lw[i] = lw[i] + li - dlog
                             else:
                                 lw[i] = -logN
@@ -459,19 +446,14 @@ def run(flt, y, u, horizons, x0, rng, store_covariance):
     N, n = flt.N, m.n
     H = max(horizons) if horizons else 0
     noise, scheme = bool(flt.options["predict_noise"]), flt.options["resampling"]
-    hs = np.array(horizons, dtype=np.int64)
-    xs = np.empty((R, K, n))
-    Ps = np.empty((R, K, n, n)) if store_covariance else np.empty((0, 0, 0, 0))
-    pred = np.full((len(hs), R, K, n), np.nan)
-    rejected = np.zeros((R, K), bool)
-    nis = np.full((R, K), np.nan)
+    hs, xs, Ps, pred, rejected, nis, resets, tau = kernel_outputs(flt, y, horizons, store_covariance)
     X, logw, w = np.empty((R, n, N)), np.empty((R, N)), np.empty((R, N))
     y, u, x0 = np.ascontiguousarray(y), np.ascontiguousarray(u), np.ascontiguousarray(x0)
     fixed = (x0, tuple(compiled.model_params(m).tolist()), np.ascontiguousarray(flt._L0T),
              np.ascontiguousarray(flt._LqT), flt._q_diag is not None, np.ascontiguousarray(flt._lik.Linv_T.T),
              float(flt._lik.const), bool(flt.options["floor"]), LOG_FLOOR,
              flt.options["resample_threshold"] * N * (1.0 - 1e-9), SCHEMES.index(scheme), flt.gate,
-             np.inf if flt.threshold is None else float(flt.threshold), np.ascontiguousarray(m.R), hs, noise)
+             tau, np.ascontiguousarray(m.R), hs, noise)
     out = (X, logw, w, xs, Ps, store_covariance, pred, rejected, nis)
     streams = rng.export_pcg64() if GENERATE else None
     if streams is not None:                 # the kernel draws the BatchRNG's numbers itself
@@ -488,5 +470,4 @@ def run(flt, y, u, horizons, x0, rng, store_covariance):
             (nb, noff), (ub, uoff) = rng.draws(plan(k0, k1, N, n, K, H, noise, scheme))
             pf_block(k0, k1, y, u, *fixed, False, st, none, none, 0, nb, noff, ub, uoff, *out)
             del nb, ub                       # the buffers may refill in place
-    return (xs, Ps if store_covariance else None, {h: pred[i] for i, h in enumerate(horizons)},
-            rejected, nis, np.zeros(R, int))
+    return kernel_result(horizons, xs, Ps, pred, rejected, nis, resets, store_covariance)

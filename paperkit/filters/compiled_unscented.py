@@ -45,7 +45,7 @@ import math
 
 import numpy as np
 
-from .compiled import _jit, f_into, inv3, wrap
+from .compiled import _jit, f_into, inv3, kernel_outputs, kernel_result, logaddexp, wrap
 from .compiled_linalg import cholesky, cholupdate
 
 __all__ = ["ukf_run", "srukf_run", "sppf_block", "gmsppf_block", "gmm_fit1", "run_ukf", "run_srukf", "run_sppf",
@@ -207,20 +207,7 @@ def _log_floor(x):
         if e < 5e-17 * abs(x):
             return x
         return x + math.log1p(e)
-    return _logaddexp(x, _LOG_FLOOR)
-
-
-@_jit
-def _logaddexp(x, y):
-    """np.logaddexp for two floats (the same branches)."""
-    if x == y:
-        return x + _LOGE2
-    t = x - y
-    if t > 0.0:
-        return x + math.log1p(math.exp(-t))
-    if t <= 0.0:
-        return y + math.log1p(math.exp(t))
-    return t
+    return logaddexp(x, _LOG_FLOOR)
 
 
 @_jit
@@ -308,7 +295,6 @@ def ukf_run(y, u, x0, P0, S0, Q, Rm, p, gamma, wm, wc, gate, tau, hs, xs, Ps, pr
     xav = xa.reshape((1, n))
     Pa = np.empty((n, n))
     xb = np.empty(n)
-    xbv = xb.reshape((1, n))
     Pb = np.empty((n, n))
     Sy = np.empty((3, 3))
     Si = np.empty((3, 3))
@@ -1828,25 +1814,6 @@ def _arg(a):
     return np.require(a, dtype=float, requirements=["C", "W"])
 
 
-def _common(flt, y, horizons, store_covariance):
-    m = flt.model
-    R, K, _ = y.shape
-    hs = np.array(horizons, dtype=np.int64)
-    xs = np.empty((R, K, m.n))
-    Ps = np.empty((R, K, m.n, m.n)) if store_covariance else np.empty((0, 0, 0, 0))
-    pred = np.full((len(hs), R, K, m.n), np.nan)
-    rejected = np.zeros((R, K), bool)
-    nis = np.full((R, K), np.nan)
-    resets = np.zeros(R, np.int64)
-    tau = np.inf if flt.threshold is None else float(flt.threshold)
-    return hs, xs, Ps, pred, rejected, nis, resets, tau
-
-
-def _result(horizons, xs, Ps, pred, rejected, nis, resets, store_covariance):
-    return (xs, Ps if store_covariance else None, {h: pred[i] for i, h in enumerate(horizons)},
-            rejected, nis, resets.astype(int))
-
-
 def ukf_unavailable(flt):
     from . import compiled
     if flt.options["literal"]:
@@ -1862,11 +1829,11 @@ def srukf_unavailable(flt):
 def run_ukf(flt, y, u, horizons, x0, store_covariance):
     from . import compiled
     m = flt.model
-    hs, xs, Ps, pred, rejected, nis, resets, tau = _common(flt, y, horizons, store_covariance)
+    hs, xs, Ps, pred, rejected, nis, resets, tau = kernel_outputs(flt, y, horizons, store_covariance)
     ukf_run(_arg(y), _arg(u), _arg(x0), m.P0, flt._S0, m.Q, m.R, compiled.model_params(m),
             float(flt.points.gamma), np.ascontiguousarray(flt.points.wm, dtype=float), np.ascontiguousarray(flt.points.wc, dtype=float),
             flt.gate, tau, hs, xs, Ps, pred, rejected, nis, resets, store_covariance)
-    return _result(horizons, xs, Ps, pred, rejected, nis, resets, store_covariance)
+    return kernel_result(horizons, xs, Ps, pred, rejected, nis, resets, store_covariance)
 
 
 def sr_constants(flt):
@@ -1892,10 +1859,10 @@ def sr_constants(flt):
 
 def run_srukf(flt, y, u, horizons, x0, store_covariance):
     from . import compiled
-    hs, xs, Ps, pred, rejected, nis, resets, tau = _common(flt, y, horizons, store_covariance)
+    hs, xs, Ps, pred, rejected, nis, resets, tau = kernel_outputs(flt, y, horizons, store_covariance)
     srukf_run(_arg(y), _arg(u), _arg(x0), compiled.model_params(flt.model), *sr_constants(flt), flt.gate, tau,
               hs, xs, Ps, pred, rejected, nis, resets, store_covariance)
-    return _result(horizons, xs, Ps, pred, rejected, nis, resets, store_covariance)
+    return kernel_result(horizons, xs, Ps, pred, rejected, nis, resets, store_covariance)
 
 
 # --------------------------------------------------------------------------------------- SPPF (Python)
@@ -1915,7 +1882,7 @@ def run_sppf(flt, y, u, horizons, x0, rng, store_covariance):
     m = flt.model
     R, K, _ = y.shape
     N, n = flt.N, m.n
-    hs, xs, Ps, pred, rejected, nis, resets, tau = _common(flt, y, horizons, store_covariance)
+    hs, xs, Ps, pred, rejected, nis, resets, tau = kernel_outputs(flt, y, horizons, store_covariance)
     c = sr_constants(flt.ukf)
     S0 = c[-1]
     X = np.broadcast_to(x0[:, None, :], (R, N, n)).copy()
@@ -1939,7 +1906,7 @@ def run_sppf(flt, y, u, horizons, x0, rng, store_covariance):
                    float(flt._qconst), bool(opts["floor"]), opts["carry"] == "mean",
                    float(opts["resample_threshold"]), bool(opts["predict_noise"]), flt.gate, tau, hs, eps, U,
                    X, S, logw, w, resets, xs, Ps, pred, rejected, nis, store_covariance)
-    return _result(horizons, xs, Ps, pred, rejected, nis, resets, store_covariance)
+    return kernel_result(horizons, xs, Ps, pred, rejected, nis, resets, store_covariance)
 
 
 # --------------------------------------------------------------------------------------- GMSPPF (Python)
@@ -1966,7 +1933,7 @@ def run_gmsppf(flt, y, u, horizons, x0, rng, store_covariance):
     m = flt.model
     R, K, _ = y.shape
     N, G, n = flt.N, flt.G, m.n
-    hs, xs, Ps, pred, rejected, nis, resets, tau = _common(flt, y, horizons, store_covariance)
+    hs, xs, Ps, pred, rejected, nis, resets, tau = kernel_outputs(flt, y, horizons, store_covariance)
     c = sr_constants(flt.ukf)
     A = np.empty((R, G))
     M = np.empty((R, G, n))
@@ -1992,4 +1959,4 @@ def run_gmsppf(flt, y, u, horizons, x0, rng, store_covariance):
                      float(lik.const), 1e-99 if opts["floor"] else 0.0, not resample, float(opts["em_tol"]),
                      int(opts["em_iterations"]), bool(opts["predict_noise"]), flt.gate, tau, hs, eps0, Ub, eps, U2,
                      A, M, S, resets, xs, Ps, pred, rejected, nis, store_covariance)
-    return _result(horizons, xs, Ps, pred, rejected, nis, resets, store_covariance)
+    return kernel_result(horizons, xs, Ps, pred, rejected, nis, resets, store_covariance)

@@ -115,18 +115,10 @@ class EKF(Filter):
     def _run_compiled(self, y, u, horizons, x0, rng, store_covariance):
         from . import compiled
         m = self.model
-        R, K, _ = y.shape
-        hs = np.array(horizons, dtype=np.int64)
-        xs = np.empty((R, K, m.n))
-        Ps = np.empty((R, K, m.n, m.n)) if store_covariance else np.empty((0, 0, 0, 0))
-        pred = np.full((len(hs), R, K, m.n), np.nan)
-        rejected = np.zeros((R, K), bool)
-        nis = np.full((R, K), np.nan)
+        hs, xs, Ps, pred, rejected, nis, resets, tau = compiled.kernel_outputs(self, y, horizons, store_covariance)
         compiled.ekf_run(y, np.ascontiguousarray(u), x0, m.P0, m.Q, m.R, compiled.model_params(m), self.gate,
-                         np.inf if self.threshold is None else float(self.threshold), hs, xs, Ps, pred,
-                         rejected, nis, store_covariance)
-        return (xs, Ps if store_covariance else None, {h: pred[i] for i, h in enumerate(horizons)},
-                rejected, nis, np.zeros(R, int))
+                         tau, hs, xs, Ps, pred, rejected, nis, store_covariance)
+        return compiled.kernel_result(horizons, xs, Ps, pred, rejected, nis, resets, store_covariance)
 
     def mean(self, st):
         return st.x

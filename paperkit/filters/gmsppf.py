@@ -162,6 +162,15 @@ class GMSPPF(SRUKFBank):
         from . import compiled_unscented
         return compiled_unscented.gmsppf_unavailable(self)
 
+    def timing_backend(self):
+        """The kernel, where it is kept out of the results only because its EM collapse decisions differ
+        from NumPy's at rounding level (compiled_unscented.GMSPPF_NOT_COMPARABLE): the same algorithm,
+        so its time is the algorithm's cost."""
+        from . import compiled, compiled_unscented
+        if self.backend == "numpy" and self.compiled_unavailable() == compiled_unscented.GMSPPF_NOT_COMPARABLE:
+            return compiled.resolve_backend(self, "auto", None)      # NumPy still under PAPERKIT_BACKEND=numpy
+        return self.backend
+
     def _run_compiled(self, y, u, horizons, x0, rng, store_covariance):
         from . import compiled_unscented
         return compiled_unscented.run_gmsppf(self, y, u, horizons, x0, rng, store_covariance)
