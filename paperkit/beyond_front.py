@@ -279,7 +279,9 @@ def time_points(s: study.Settings, points, repeats: int, steps: int) -> dict:
         return make_filter(p.name, model, gate=p.gate, gate_probability=s.gate_probability if p.gate else None,
                            backend=backend, **opts)
 
-    flts = {p: study._timing_kernel(build(p)) for p in points}
+    flts = {p: build(p) for p in points}
+    for f in flts.values():
+        f.backend = f.timing_backend()       # as the study's Tc (the GMSPPF on its kernel)
     if len({f.backend for f in flts.values()}) > 1:
         flts = {p: build(p, "numpy") for p in points}
 
