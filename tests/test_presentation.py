@@ -432,3 +432,17 @@ def test_findings_reach_their_section_before_figures_and_tables(tmp_path, monkey
     assert isinstance(items[-1], report_html.Table)
     with pytest.raises(ValueError, match="name="):
         report.finding("a/b", text, "04")
+
+
+def test_durations_say_when_the_study_cells_came_from_an_earlier_run():
+    """The README's durations sentence says how many study cells were loaded from an earlier run's cache
+    (written before this run began), so a cached rerun's minutes are not read as a full run's; nothing is
+    added when every cell was computed in the run."""
+    prov = {"date": "2026-12-15T20:00:00+00:00", "profile": "paper", "machine": {"cpus": 2},
+            "notebook_durations_s": {"05_study": 100.0, "09_report": 20.0},
+            "study_sources": {"cells": [{"written": "2026-12-15T19:40:00+00:00", "commit": "abcdef1234567 x"},
+                                        {"written": "2026-12-15T19:59:00+00:00", "commit": "fedcba7654321 y"}]}}
+    text = summary.durations_markdown(prov)
+    assert "with 1 of the study's 2 cells loaded from an earlier run's cache (commit abcdef1234)" in text
+    prov["study_sources"]["cells"].pop(0)
+    assert "earlier run" not in summary.durations_markdown(prov)

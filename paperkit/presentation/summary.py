@@ -341,4 +341,22 @@ def durations_markdown(prov: dict) -> str:
     return (f"The last `make report` ({prov.get('date', 'date not recorded')}, profile `{prov.get('profile', '?')}`, "
             f"{cpus} CPUs) spent {_minutes(total)} in the notebooks, most in "
             + ", ".join(f"{nb} ({_minutes(s)})" for nb, s in top)
+            + _cached_cells(prov, total)
             + "; a rerun loads the study's cells from its cache (`report/provenance.json` has every duration).")
+
+
+def _cached_cells(prov: dict, total: float) -> str:
+    """', with N of the study's cells loaded from an earlier run's cache' when the provenance shows cells
+    written before this run began (its end minus the notebooks' durations), else ''."""
+    import datetime as dt
+    cells = ((prov.get("study_sources") or {}).get("cells")) or []
+    try:
+        start = dt.datetime.fromisoformat(prov["date"]) - dt.timedelta(seconds=total)
+        old = [c for c in cells if c.get("written") and dt.datetime.fromisoformat(c["written"]) < start]
+    except (KeyError, TypeError, ValueError):
+        return ""
+    if not old:
+        return ""
+    commits = sorted({str(c.get("commit", "")).split()[0][:10] for c in old} - {""})
+    return (f", with {len(old)} of the study's {len(cells)} cells loaded from an earlier run's cache"
+            + (f" (commit {', '.join(commits)})" if commits else "") + ", whose computing is not in these times")
