@@ -41,13 +41,28 @@ check-generated: $(STAMP)  ## fail if paperkit/generated/ is stale
 
 # notebooks: one pytest each, stopped at its first failing cell (-x: the cells after it would only fail
 # with NameErrors); every notebook runs, and the target fails if any did
-test: $(STAMP)  ## run every test: the library, then the notebooks under nbval (smoke profile)
+define run_notebooks
+failed=; for nb in $(NOTEBOOKS); do \
+  PAPERKIT_PROFILE=smoke PAPERKIT_OUTPUT=$(1) $(PY) -m pytest -q -x --nbval-lax "$$nb" || failed="$$failed $$nb"; \
+done; if [ -n "$$failed" ]; then echo "notebooks that failed:$$failed"; exit 1; fi
+endef
+
+# the library tests in one process and the notebooks beside them in another (this machine has 2
+# cores; a test process is single-threaded): the notebooks' log is printed when both have ended
+test: $(STAMP)  ## run every test: the library, and beside it the notebooks under nbval (smoke profile)
+	@out=$$(mktemp -d); log=$$out/notebooks.log; \
+	  ( $(call run_notebooks,$$out) ) > $$log 2>&1 & nbjob=$$!; \
+	  trap 'pkill -TERM -P $$nbjob 2>/dev/null; kill $$nbjob 2>/dev/null' EXIT INT TERM; \
+	  PAPERKIT_PROFILE=smoke $(PY) -m pytest -q -rs tests; lib=$$?; \
+	  wait $$nbjob; nbrc=$$?; trap - EXIT INT TERM; \
+	  echo "notebooks (smoke profile, run beside the library tests; their outputs are in $$out)"; cat $$log; \
+	  if [ $$lib -ne 0 ] || [ $$nbrc -ne 0 ]; then echo "make test: failed (library tests: exit $$lib, notebooks: exit $$nbrc)"; exit 1; fi
+
+test-lib: $(STAMP)  ## the library tests alone
 	PAPERKIT_PROFILE=smoke $(PY) -m pytest -q -rs tests
-	@out=$$(mktemp -d); echo "notebooks (smoke profile; their outputs go to $$out)"; failed=; \
-	  for nb in $(NOTEBOOKS); do \
-	    PAPERKIT_PROFILE=smoke PAPERKIT_OUTPUT=$$out $(PY) -m pytest -q -x --nbval-lax "$$nb" || failed="$$failed $$nb"; \
-	  done; \
-	  if [ -n "$$failed" ]; then echo "notebooks that failed:$$failed"; exit 1; fi
+
+test-notebooks: $(STAMP)  ## the notebooks alone, under nbval (smoke profile)
+	@out=$$(mktemp -d); echo "notebooks (smoke profile; their outputs go to $$out)"; $(call run_notebooks,$$out)
 
 report: $(STAMP)  ## rebuild every output: run the notebooks in order (PROFILE=paper) with papermill
 	@mkdir -p report/notebooks figures

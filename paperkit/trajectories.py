@@ -16,6 +16,8 @@ these voltages (:func:`reference`), so it is exactly a trajectory of the model t
 
 from __future__ import annotations
 
+import functools
+
 from dataclasses import dataclass
 
 import numpy as np
@@ -182,9 +184,15 @@ def simulate_noise_free(f, x0: np.ndarray, u: np.ndarray) -> np.ndarray:
 
 def reference(number: int, robot: RobotParams | None = None, steps: int = PAPER["steps"]):
     """(u (K, 3), x_ref (K, 6)): the voltage program and the noise-free generated-model response,
-    x_ref[k] = f(x_ref[k-1], u[k-1])."""
+    x_ref[k] = f(x_ref[k-1], u[k-1]). Computed once per (trajectory, robot, steps) and copied out to
+    every later call (a study asks for them once per cell)."""
+    u, x_ref = _reference(number, robot or RobotParams(), steps)
+    return u.copy(), x_ref.copy()
+
+
+@functools.lru_cache(maxsize=64)
+def _reference(number: int, robot: RobotParams, steps: int):
     from .generated import omni_robot as gen
-    robot = robot or RobotParams()
     u, x = voltage_program(number, robot, steps)
     kw = robot.codegen_args()
     return u, simulate_noise_free(lambda xx, uu: gen.f(xx, uu, **kw), x[0], u)

@@ -120,20 +120,20 @@ def test_every_gaussian_filter_runs_with_both_options(name, sim_outliers):
     """Every Gaussian filter runs with the automatic gate and with each robust update, on NumPy, with finite
     estimates; the gate rejects the relocations and the Student-t update keeps the error near the gated one."""
     y, u, x = sim_outliers.y[:3, :120], sim_outliers.u[:120], sim_outliers.x_true[:3, :120]
-    fixed = pk.make_filter(name, MODEL, gate=True).run(y, u)
+    fixed = pk.make_filter(name, MODEL, gate=True).run(y, u, horizons=())
     auto_f = pk.make_filter(name, MODEL, gate=True, gate_threshold="auto")
     assert auto_f.backend == "numpy"
-    auto = auto_f.run(y, u)
+    auto = auto_f.run(y, u, horizons=())
     out = sim_outliers.outlier[:3, 1:120]
     assert auto.rejected[:, 1:][out].all()
     err = lambda r: float(np.sqrt(np.mean(np.sum((r.x[..., :2] - x[..., :2]) ** 2, -1))))   # noqa: E731
+    runs = {}
     for kind in gating.ROBUST_UPDATES[1:]:
         flt = pk.make_filter(name, MODEL, robust_update=kind)
         assert flt.backend == "numpy"
-        res = flt.run(y, u)
-        assert np.isfinite(res.x).all(), kind
-    st = pk.make_filter(name, MODEL, robust_update="student-t").run(y, u)
-    assert err(st) < 1.5 * err(fixed)
+        runs[kind] = flt.run(y, u, horizons=())
+        assert np.isfinite(runs[kind].x).all(), kind
+    assert err(runs["student-t"]) < 1.5 * err(fixed)
 
 
 def test_robust_update_combines_with_the_gate(sim_outliers):

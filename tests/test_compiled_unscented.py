@@ -247,7 +247,7 @@ def test_tria_equals_linalg_tria():
                 np.testing.assert_allclose(L, linalg.tria(full), rtol=1e-12, atol=1e-14)
 
 
-# ----------------------------------------------------------------------------- GMSPPF (not chosen)
+# ----------------------------------------------------------------------------- GMSPPF
 def _gmm_points(seed=0, N=120):
     rng = np.random.default_rng(seed)
     X = rng.normal(size=(1, N, 6)) * [0.002, 0.002, 0.006, 0.06, 0.06, 0.06] + [1.0, 2.0, 0.3, 0.0, 0.0, 0.0]
@@ -284,14 +284,33 @@ def test_gmm_fit1_equals_gmm_fit(floor):
     _close(gmm.gmm_logpdf(X, a, m, S, floor=floor)[0], lp, "log density", tol=1e-13)
 
 
-def test_gmsppf_kernel_is_not_chosen():
-    """The GMSPPF kernel is kept but not chosen (GMSPPF_NOT_COMPARABLE): 'auto' runs NumPy and
-    backend='numba' says why."""
+def test_gmsppf_kernel_is_chosen_with_the_if_only():
+    """'auto' runs the GMSPPF kernel with the IF and NumPy without it (GMSPPF_NOT_COMPARABLE), and
+    backend='numba' without the IF says why; Tc still times the kernel (timing_backend)."""
     from paperkit.filters import compiled_unscented as cu
+    assert pk.make_filter("gmsppf", MODEL, gate=True).backend == "numba"
     assert pk.make_filter("gmsppf", MODEL).backend == "numpy"
-    with pytest.raises(ValueError, match="does not equal the NumPy filter"):
+    assert pk.make_filter("gmsppf", MODEL).timing_backend() == "numba"
+    with pytest.raises(ValueError, match="without the IF the GMSPPF kernel does not equal the NumPy filter"):
         pk.make_filter("gmsppf", MODEL, backend="numba")
     assert cu.gmsppf_unavailable(pk.make_filter("gmsppf", MODEL, resampling="systematic")).startswith("the kernel resamples")
+
+
+def test_gmsppf_without_the_if_parts_after_an_accepted_outlier(data):
+    """Why the kernel is not chosen without the IF: on the same draws the two implementations agree
+    to rounding until an outlier is accepted, and part after it. Would fail if that stopped being
+    true (then GMSPPF_NOT_COMPARABLE is stale and the kernel should be chosen)."""
+    sim, y = data
+    res = {}
+    for backend in ("numpy", "numba"):
+        flt = pk.make_filter("gmsppf", MODEL, backend="numpy")
+        flt.backend = backend
+        res[backend] = flt.run(y[:, :120], sim.u[:120], horizons=(),
+                               rng=BatchRNG([spawn_streams(6, r) for r in range(3)]))
+    first_outlier = int(np.argmax(sim.outlier[:, :120].any(axis=0)))
+    a, b = res["numba"].x, res["numpy"].x
+    _close(a[:, :first_outlier], b[:, :first_outlier], "x before the first outlier")
+    assert np.nanmax(np.abs(a - b)) > 1e-6, "the runs no longer part: choose the kernel without the IF too"
 
 
 @pytest.mark.parametrize("opts", [dict(particles=600), dict(particles=100, components=1),

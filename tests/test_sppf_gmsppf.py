@@ -66,10 +66,14 @@ def test_gmsppf_weighted_em_tracks_too():
 
 @pytest.mark.parametrize("name, kw", [("sppf", dict(particles=5)), ("gmsppf", dict(particles=60))])
 def test_horizon_predictions_iterate_time_updates_and_leave_the_filter_unchanged(name, kw):
-    """h-step means equal h SR-UKF time updates of the recorded state; horizons do not change x."""
+    """h-step means equal h SR-UKF time updates of the recorded state; horizons do not change x.
+    The oracle steps the NumPy filter, so the GMSPPF runs on NumPy: with 60 particles its EM refits
+    meet singular components, and the kernel's run parts from NumPy's at rounding level (see
+    compiled_unscented.GMSPPF_NOT_COMPARABLE); its horizons are checked against NumPy's where the
+    two agree (tests/test_compiled_unscented.py)."""
     m = pk.omni_robot()
     sim = pk.simulate(m, 2, runs=2, seed=8, steps=14)
-    flt = pk.make_filter(name, m, gate=True, **kw)
+    flt = pk.make_filter(name, m, gate=True, **kw, **({"backend": "numpy"} if name == "gmsppf" else {}))
     streams = [spawn_streams(9, r) for r in range(2)]
     a = flt.run(sim.y, sim.u, horizons=(1, 3), rng=BatchRNG(streams))
     b = flt.run(sim.y, sim.u, horizons=(), rng=BatchRNG(streams))

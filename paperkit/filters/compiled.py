@@ -325,21 +325,37 @@ def ekf_run(y, u, x0, P0, Q, Rm, p, gate, tau, hs, xs, Ps, pred, rejected, nis, 
                 _ahead_f(x, u[r], k, H, hs, pred, r, p, xa, tmp)
 
 
-def warm() -> float:
-    """Compile (or load from numba's cache) every kernel by running each filter that has one on a
-    tiny problem; returns the seconds it took. ``make env`` calls it, so a user's first run is not
-    the one that compiles."""
-    import time
+def _warm_filter(name: str) -> None:
+    """Compile (or load) the kernels of filter ``name``, with and without the IF, on a tiny problem."""
     import paperkit as pk
-    from . import registered, filter_class
+    from . import filter_class
     from ..rng import BatchRNG, spawn_streams
-    t0 = time.perf_counter()
     model = pk.omni_robot()
     sim = pk.simulate(model, 2, runs=1, seed=0, steps=12)
-    for name in registered():
-        cls = filter_class(name)
-        for gate in (False, True):
-            flt = cls(model, gate=gate, **({"particles": 4} if "particles" in cls.OPTIONS else {}))
-            if flt.backend == "numba":
-                flt.run(sim.y, sim.u, horizons=(1, 2), rng=BatchRNG([spawn_streams(0, 0)]) if cls.uses_rng else None)
+    cls = filter_class(name)
+    for gate in (False, True):
+        flt = cls(model, gate=gate, **({"particles": 4} if "particles" in cls.OPTIONS else {}))
+        if flt.backend == "numba":
+            flt.run(sim.y, sim.u, horizons=(1, 2), rng=BatchRNG([spawn_streams(0, 0)]) if cls.uses_rng else None)
+
+
+def warm(jobs: int | None = None) -> float:
+    """Compile (or load from numba's cache) every kernel by running each filter that has one on a
+    tiny problem; returns the seconds it took. ``jobs`` processes compile side by side (default: one
+    per core; numba writes each cache file atomically). ``make env`` calls it, so a user's first run is
+    not the one that compiles."""
+    import concurrent.futures as cf
+    import multiprocessing as mp
+    import time
+    from . import registered
+    t0 = time.perf_counter()
+    names = list(registered())
+    jobs = min(len(names), os.cpu_count() or 1) if jobs is None else int(jobs)
+    if jobs <= 1:
+        for name in names:
+            _warm_filter(name)
+    else:
+        with cf.ProcessPoolExecutor(jobs, mp_context=mp.get_context("fork")) as pool:
+            for f in [pool.submit(_warm_filter, n) for n in reversed(names)]:    # the costliest first
+                f.result()
     return time.perf_counter() - t0

@@ -22,9 +22,9 @@ the NumPy classes stay the tested reference and a compiled run equals them to ro
   handed to the kernel, so both backends consume the same stream.
 * **GMSPPF** (:class:`~paperkit.filters.gmsppf.GMSPPF`): a bank of SR-UKFs for the mixture's
   components, importance sampling from the posterior mixture, and the EM refit of gmm.py (k-means
-  start, floors, collapse resets) for one run at a time, with the same draws. Kept but not chosen
-  by ``backend='auto'``: it equals the NumPy filter only until a refit meets a singular component
-  (see :data:`GMSPPF_NOT_COMPARABLE`).
+  start, floors, collapse resets) for one run at a time, with the same draws. Chosen by
+  ``backend='auto'`` with the IF only: without it, accepted outliers make the refits amplify
+  rounding differences (see :data:`GMSPPF_NOT_COMPARABLE`).
 
 The h-frame predictions are those of the NumPy ``run()``: from each posterior, the filter's own
 time update iterated h times (the UKF's and SR-UKF's full predict, the SPPF's bank of SR-UKF time
@@ -1910,22 +1910,28 @@ def run_sppf(flt, y, u, horizons, x0, rng, store_covariance):
 
 
 # --------------------------------------------------------------------------------------- GMSPPF (Python)
-#: Why the GMSPPF kernel is not chosen: it equals the NumPy filter to rounding only until an EM
-#: refit meets a (nearly) singular component covariance, e.g. after an accepted outlier, when the
-#: resampled particles are copies of a few: gmm's collapse test (a pivot, or min |S_jj|/s_j against
-#: √ε) then compares rounding noise, and the two implementations' noise decides differently. Its
-#: runs are as valid, but not comparable to 1e-10, the test every kernel meets
-#: (tests/test_compiled.py); tests/test_compiled_unscented.py checks its pieces and runs without
-#: such an event. ``flt.backend = "numba"`` after construction runs it anyway (benchmarks).
-GMSPPF_NOT_COMPARABLE = ("the GMSPPF kernel does not equal the NumPy filter to 1e-10: its EM refits decide "
-                         "collapsed components at rounding level (compiled_unscented.GMSPPF_NOT_COMPARABLE)")
+#: Why the GMSPPF kernel is not chosen without the IF: there, accepted outliers collapse the
+#: resampled particles onto copies of a few, and the EM refits that follow are so ill-conditioned
+#: that rounding differences grow by orders of magnitude per step (measured on the study's data: from
+#: 1e-14 to 1e-10 within two steps of an accepted outlier, to O(1) a few outliers later), so the two
+#: implementations' runs part; on the study's 120 runs the cells' mean RMSEs then differ by less than
+#: 0.1 of their 95% half-widths, but not to 1e-10, the test every kernel meets (tests/test_compiled.py).
+#: With the IF (the outliers rejected) and the paper's 600 particles the kernel equals the NumPy filter
+#: on every one of the study's runs (largest difference 2.7e-11), and ``backend='auto'`` chooses it.
+#: With far fewer particles (60–150) refits meet singular components even with the IF, and runs part
+#: as above: the kernel's run is then as valid as NumPy's but not equal to it (``backend='numpy'``
+#: gives the reference). ``flt.backend = "numba"`` after construction runs the kernel without the IF
+#: anyway (Tc and the benchmarks time the algorithm on it).
+GMSPPF_NOT_COMPARABLE = ("without the IF the GMSPPF kernel does not equal the NumPy filter to 1e-10: after an "
+                         "accepted outlier its EM refits amplify rounding differences "
+                         "(compiled_unscented.GMSPPF_NOT_COMPARABLE)")
 
 
 def gmsppf_unavailable(flt):
     from . import compiled
     if flt.options["em"] == "resample" and flt.options["resampling"] != "residual":
         return f"the kernel resamples with 'residual' (the default), not {flt.options['resampling']!r}"
-    return compiled.supports_model(flt.model) or GMSPPF_NOT_COMPARABLE
+    return compiled.supports_model(flt.model) or (None if flt.gate else GMSPPF_NOT_COMPARABLE)
 
 
 def run_gmsppf(flt, y, u, horizons, x0, rng, store_covariance):
