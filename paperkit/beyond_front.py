@@ -43,7 +43,6 @@ import json
 import math
 import time
 from dataclasses import dataclass, field
-from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -215,49 +214,16 @@ def _point_file(cache: Path, s: study.Settings, p: Point) -> tuple[Path, str]:
     return cache / s.profile / f"front-{p.name}-{key[:20]}.npz", key
 
 
-def _compute(s, p):
-    import warnings
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
-        return study.code_hash(), run_point(s, p)
-
-
-def _store(path, key, value):
-    code, data = value
-    if code != study.code_hash():
-        raise RuntimeError(f"the worker runs other paperkit code (code hash {code}, here {study.code_hash()})")
-    study.save_cell(path, key, data)
-    return study.load_cell(path, key)
-
-
 def run_points(s: study.Settings, points, cache: Path | None = None, jobs: int | None = None,
                progress: bool = False) -> dict:
     """{point: arrays of :func:`run_point`}, each loaded from the study's cache or computed there (in a
     process pool of ``jobs`` workers, default one per core), slowest first."""
     cache = study.check_cache(cache)
-    cells, todo = {}, []
-    for p in points:
-        path, key = _point_file(cache, s, p)
-        data = study.load_cell(path, key)
-        if data is None:
-            todo.append((p, path, key))
-        else:
-            cells[p] = data
-    if todo:
-        study._check_writable(cache / s.profile)
-        todo.sort(key=lambda t: -filter_class(t[0].name).cost * t[0].option("particles", 1) * (t[0].runs or s.runs))
-        tasks = [engine.Task(key=p, label=p.label, name=f"front-{p.name}-{i}", args=(s, p), lock=path.with_suffix(".lock"),
-                             load=partial(study.load_cell, path, key), save=partial(_store, path, key))
-                 for i, (p, path, key) in enumerate(todo)]
-        executor, scheduler, jobs = engine.resolve_executor(None, None, jobs)
-        with engine.load_lock(cache).acquire(shared=True):
-            with engine.open_backend(executor, jobs, scheduler, tasks=len(tasks)) as backend:
-                prog = engine.Progress(len(tasks), f"front[{s.profile}] points") if progress else None
-                out = engine.run_tasks(_compute, tasks, backend, prog)
-        if out.failures:
-            raise engine.TasksFailed([(t.label, e) for t, e in out.failures], len(tasks), "points") from out.failures[0][1]
-        cells.update(out.results)
-    return cells
+    points = list(points)
+    slowest = sorted(points, key=lambda p: -filter_class(p.name).cost * p.option("particles", 1) * (p.runs or s.runs))
+    items = [(p, f"front-{p.name}-{i}", (s, p)) + _point_file(cache, s, p) for i, p in enumerate(slowest)]
+    cells = study.run_cached(items, run_point, cache, f"front[{s.profile}] points", jobs=jobs, progress=progress)
+    return {p: cells[p] for p in points}
 
 
 # ---- timing -------------------------------------------------------------------------------------

@@ -358,11 +358,32 @@ def sweep_runs(particles: int, runs: int, trajectories: int, frames: int, budget
     return int(min(runs, max(1, budget // (particles * trajectories * frames))))
 
 
+def _sweep_run(s, name: str, gate: bool, options: tuple, horizons: tuple) -> dict:
+    """One run of the sweep on the data of settings ``s`` (the study's measurements and streams):
+    per-run position RMSE per horizon, the mean accepted NIS, the share of inliers rejected."""
+    d = _sppf_data(s)
+    flt = make_filter(name, d.model, gate=gate, gate_probability=s.gate_probability if gate else None, **dict(options))
+    res = flt.run(d.y, d.u, horizons=horizons, rng=d.rng(name) if flt.uses_rng else None, store_covariance=False)
+    out = {f"pos_{h}": metrics.rmse(res.pred[h], d.x_true, h)[0] for h in horizons}
+    out["nis"] = np.array(metrics.accepted_nis(res))
+    out["inliers_rejected"] = np.array(float(res.rejected[~d.outlier].mean()))
+    return out
+
+
+def _sweep_source_hash() -> str:
+    import hashlib
+    from pathlib import Path
+    return hashlib.sha256(Path(__file__).read_bytes()).hexdigest()[:16]
+
+
 def sppf_particle_sweep(data: SPPFData, particles, budget: int, gates=(True, False),
-                        horizons=HORIZONS) -> ParticleSweep:
+                        horizons=HORIZONS, cache=None, jobs: int | None = None, progress: bool = False) -> ParticleSweep:
     """Run the SPPF with each N of ``particles`` (the study's streams and gate; ``run``, so either
     backend) on the first :func:`sweep_runs` runs of every trajectory, and the SR-UKF on every run,
-    with and without the IF."""
+    with and without the IF. Each run is one task of the study's engine (``jobs`` processes, default
+    one per core), stored in the study's ``cache`` as it ends: a rerun loads it."""
+    import hashlib
+    import json
     particles = tuple(particles)
     if not particles or not all(is_int(N) for N in particles):
         fail("particles", particles, "a non-empty sequence of integers >= 1")
@@ -370,23 +391,31 @@ def sppf_particle_sweep(data: SPPFData, particles, budget: int, gates=(True, Fal
         fail("budget", budget, "an integer >= 1 (particle-frames per N)")
     if not gates or not all(is_bool(g) for g in gates):
         fail("gates", gates, "a non-empty sequence of True/False")
+    cache = study.check_cache(cache)
     s = data.settings
     T, K = len(s.trajectories), data.y.shape[1]
+    runs = {N: sweep_runs(N, s.runs, T, K - 1, budget) for N in particles}
+    # (what, settings it runs on, filter, gate, options), the costliest first
+    jobs_ = [(("sppf", gate, int(N)), dataclasses.replace(s, runs=runs[N]), "sppf", gate, (("particles", int(N)),))
+             for N in sorted(particles, key=lambda N: -N * runs[N]) for gate in gates]
+    jobs_ += [(("srukf", gate, None), s, "srukf", gate, ()) for gate in gates]
+    items = []
+    for i, (what, sk, name, gate, opts) in enumerate(jobs_):
+        d = sk.as_dict()
+        d.pop("filters")
+        key = hashlib.sha256(json.dumps({"settings": d, "what": repr(what), "horizons": list(horizons),
+                                         "code": study.code_hash(), "experiments": _sweep_source_hash()},
+                                        sort_keys=True, default=repr).encode()).hexdigest()
+        path = cache / s.profile / f"sppf-sweep-{name}-{'if' if gate else 'noif'}-{key[:20]}.npz"
+        items.append((what, f"sppf-sweep-{i}", (sk, name, gate, opts, tuple(horizons)), path, key))
+    cells = study.run_cached(items, _sweep_run, cache, f"sppf sweep[{s.profile}]", jobs=jobs, progress=progress)
+    unpack = lambda c: ({h: c[f"pos_{h}"] for h in horizons}, float(c["nis"]), float(c["inliers_rejected"]))  # noqa: E731
     rows, rmse, nis, inl, limit, limit_nis = {}, {}, {}, {}, {}, {}
-
-    def scored(name, gate, d, **opts):
-        flt = make_filter(name, d.model, gate=gate, gate_probability=s.gate_probability if gate else None, **opts)
-        res = flt.run(d.y, d.u, horizons=horizons, rng=d.rng(name) if flt.uses_rng else None, store_covariance=False)
-        errs = {h: metrics.rmse(res.pred[h], d.x_true, h)[0] for h in horizons}
-        return errs, metrics.accepted_nis(res), float(res.rejected[~d.outlier].mean())
-
     for gate in gates:
-        limit[gate], limit_nis[gate], _ = scored("srukf", gate, data)
+        limit[gate], limit_nis[gate], _ = unpack(cells["srukf", gate, None])
     for N in particles:
-        k = sweep_runs(N, s.runs, T, K - 1, budget)
-        sub = data if k == s.runs else data.first(k)
-        rows[N] = data.rows_of(k)
+        rows[N] = data.rows_of(runs[N])
         for gate in gates:
-            rmse[gate, N], nis[gate, N], inl[gate, N] = scored("sppf", gate, sub, particles=int(N))
+            rmse[gate, N], nis[gate, N], inl[gate, N] = unpack(cells["sppf", gate, int(N)])
     return ParticleSweep(tuple(int(N) for N in particles), tuple(gates), tuple(horizons), rows, rmse, nis, inl,
                          limit, limit_nis)

@@ -309,9 +309,11 @@ def time_configs(s: Settings, configs, repeats: int | None = None, progress=None
     NumPy run would measure the interpreter, not the algorithms). Each (configuration, horizon) runs once untimed
     (compilation, caches), then the repeats are interleaved — every configuration once per round —
     so that a change of the machine's load during the measurement falls on all of them alike; each
-    timed run follows an untimed one of the same configuration, since the first run after another
+    timed run follows a run of the same configuration, since the first run after another
     configuration (a GMSPPF's 600-particle bank, say) found cold caches and took up to 1.6× as long
-    (the EKF + IF's 1-frame Tc, the first of each round, read 0.92 ± 0.23 ms against 0.50 at 4 frames). The
+    (the EKF + IF's 1-frame Tc, the first of each round, read 0.92 ± 0.23 ms against 0.50 at 4 frames);
+    one untimed run per configuration and round suffices, since its timed runs at the horizons follow
+    one another. The
     time is the process's CPU time (the runs are single-threaded): on an idle machine it equals the
     wall time, and on a shared one it leaves out the time the process waited for a core, which
     otherwise adds a scheduler quantum (about 10 ms, 25× an EKF run) to some repeats.
@@ -341,8 +343,8 @@ def time_configs(s: Settings, configs, repeats: int | None = None, progress=None
             once(c, h, repeats)                        # warm-up, not timed
     for rep in range(repeats):
         for c in configs:
-            for h in s.horizons:
-                once(c, h, rep)                        # caches refilled after the previous configuration
+            once(c, s.horizons[0], rep)                # caches refilled after the previous configuration
+            for h in s.horizons:                       # (its own runs at the other horizons keep them warm)
                 out[c][f"tc_{h}"][rep] = once(c, h, rep)
         if progress:
             progress.show(rep + 1, last=f"round {rep + 1}")
@@ -435,6 +437,45 @@ def _store_cell(path: Path, key: str, value: tuple) -> dict:
 
 def default_cache() -> Path:
     return Path(os.environ.get("PAPERKIT_CACHE") or Path(__file__).resolve().parents[1] / ".cache" / "study")
+
+
+# ---- cached pieces of work beyond the study's cells (the front's points, the SPPF sweep) ----------------
+def _computed(fn, args):
+    """``(code hash, fn(*args))`` where it runs, as :func:`_compute_cell` (stored by :func:`_store_cell`)."""
+    import warnings
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return code_hash(), fn(*args)
+
+
+def run_cached(items, fn, cache: Path, label: str, jobs: int | None = None, progress: bool = False) -> dict:
+    """``{item: arrays}`` for ``items`` = [(item, name, args, path, key)]: each loaded from its cache file
+    ``path`` (when its ``key`` matches) or computed as ``fn(*args)`` (a module-level function returning a
+    dict of arrays) on the study's engine, ``jobs`` processes (default one per core), in the order given,
+    saved as it arrives: an interrupted run keeps what had finished, and a rerun computes only the rest."""
+    cells, todo = {}, []
+    for item, name, args, path, key in items:
+        data = load_cell(path, key)
+        if data is None:
+            todo.append((item, name, args, path, key))
+        else:
+            cells[item] = data
+    if todo:
+        for folder in {t[3].parent for t in todo}:
+            _check_writable(folder)
+        tasks = [engine.Task(key=item, label=str(getattr(item, "label", item)), name=name, args=(fn, args),
+                             lock=path.with_suffix(".lock"), load=partial(load_cell, path, key),
+                             save=partial(_store_cell, path, key))
+                 for item, name, args, path, key in todo]
+        executor, scheduler, jobs = engine.resolve_executor(None, None, jobs)
+        with engine.load_lock(cache).acquire(shared=True):
+            with engine.open_backend(executor, jobs, scheduler, tasks=len(tasks)) as backend:
+                prog = engine.Progress(len(tasks), label) if progress else None
+                out = engine.run_tasks(_computed, tasks, backend, prog)
+        if out.failures:
+            raise engine.TasksFailed([(t.label, e) for t, e in out.failures], len(tasks), "tasks") from out.failures[0][1]
+        cells.update(out.results)
+    return cells
 
 
 def check_cache(cache=None) -> Path:

@@ -90,15 +90,22 @@ def test_diagnostics_step_the_filter_run_steps():
     np.testing.assert_allclose(np.exp(pr["logw"]), w, rtol=1e-10)
 
 
-def test_particle_sweep_pairs_each_n_with_the_srukf_on_its_runs():
+def test_particle_sweep_pairs_each_n_with_the_srukf_on_its_runs(tmp_path, monkeypatch):
     """sweep_runs keeps N · runs · trajectories · frames within the budget (at least one run per
-    trajectory); the sweep's rows of an N with fewer runs are the SR-UKF rows of those same runs."""
+    trajectory); the sweep's rows of an N with fewer runs are the SR-UKF rows of those same runs; a
+    rerun loads every run from the cache (computes nothing) and gives the same numbers."""
     assert ex.sweep_runs(10, 5, 2, 100, 10 * 2 * 100 * 3) == 3
     assert ex.sweep_runs(10, 5, 2, 100, 1) == 1 and ex.sweep_runs(1, 5, 2, 100, 10 ** 9) == 5
     data = ex._sppf_data(study.settings_for("smoke", runs=2, steps=25))
     K = data.y.shape[1]
-    sw = ex.sppf_particle_sweep(data, (2, 40), budget=2 * 2 * 2 * (K - 1), gates=(True,), horizons=(1,))
+    sw = ex.sppf_particle_sweep(data, (2, 40), budget=2 * 2 * 2 * (K - 1), gates=(True,), horizons=(1,),
+                                cache=tmp_path, jobs=1)
     assert len(sw.rows[2]) == 4 and len(sw.rows[40]) == 2
+    monkeypatch.setattr(ex, "_sweep_run", lambda *a: pytest.fail("a cached sweep run was computed again"))
+    again = ex.sppf_particle_sweep(data, (2, 40), budget=2 * 2 * 2 * (K - 1), gates=(True,), horizons=(1,),
+                                   cache=tmp_path, jobs=1)
+    for N in (2, 40):
+        np.testing.assert_array_equal(again.rmse[True, N][1], sw.rmse[True, N][1])
     sub = data.first(1)
     np.testing.assert_array_equal(sub.y, data.y[sw.rows[40]])
     ref = pk.make_filter("srukf", sub.model, gate=True, gate_probability=data.settings.gate_probability).run(
