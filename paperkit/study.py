@@ -309,11 +309,12 @@ def time_configs(s: Settings, configs, repeats: int | None = None, progress=None
     NumPy run would measure the interpreter, not the algorithms). Each (configuration, horizon) runs once untimed
     (compilation, caches), then the repeats are interleaved — every configuration once per round —
     so that a change of the machine's load during the measurement falls on all of them alike; each
-    timed run follows a run of the same configuration, since the first run after another
+    timed run follows an untimed one of the same configuration, since the first run after another
     configuration (a GMSPPF's 600-particle bank, say) found cold caches and took up to 1.6× as long
     (the EKF + IF's 1-frame Tc, the first of each round, read 0.92 ± 0.23 ms against 0.50 at 4 frames);
-    one untimed run per configuration and round suffices, since its timed runs at the horizons follow
-    one another. The
+    an untimed run at the same horizon before every timed one still matters: with one per configuration
+    and round instead, the EKF's median Tc read 3–8% higher (the runs at the three horizons touch
+    different arrays). The
     time is the process's CPU time (the runs are single-threaded): on an idle machine it equals the
     wall time, and on a shared one it leaves out the time the process waited for a core, which
     otherwise adds a scheduler quantum (about 10 ms, 25× an EKF run) to some repeats.
@@ -343,8 +344,8 @@ def time_configs(s: Settings, configs, repeats: int | None = None, progress=None
             once(c, h, repeats)                        # warm-up, not timed
     for rep in range(repeats):
         for c in configs:
-            once(c, s.horizons[0], rep)                # caches refilled after the previous configuration
-            for h in s.horizons:                       # (its own runs at the other horizons keep them warm)
+            for h in s.horizons:
+                once(c, h, rep)                        # caches refilled after the previous configuration
                 out[c][f"tc_{h}"][rep] = once(c, h, rep)
         if progress:
             progress.show(rep + 1, last=f"round {rep + 1}")
