@@ -48,11 +48,13 @@ done; if [ -n "$$failed" ]; then echo "notebooks that failed:$$failed"; exit 1; 
 endef
 
 # the library tests in one process and the notebooks beside them in another (this machine has 2
-# cores; a test process is single-threaded): the notebooks' log is printed when both have ended
+# cores; a test process is single-threaded): the notebooks' log is printed when both have ended. The
+# notebooks run in a process group of their own (set -m), which the trap stops as a whole on Ctrl-C
+# or an error (stopping only the running pytest would let the loop start the next notebook)
 test: $(STAMP)  ## run every test: the library, and beside it the notebooks under nbval (smoke profile)
 	@out=$$(mktemp -d); log=$$out/notebooks.log; \
-	  ( $(call run_notebooks,$$out) ) > $$log 2>&1 & nbjob=$$!; \
-	  trap 'pkill -TERM -P $$nbjob 2>/dev/null; kill $$nbjob 2>/dev/null' EXIT INT TERM; \
+	  set -m; ( $(call run_notebooks,$$out) ) > $$log 2>&1 & nbjob=$$!; set +m; \
+	  trap 'kill -TERM -- -$$nbjob 2>/dev/null && echo "make test: notebooks stopped (their log: $$log)"' EXIT INT TERM; \
 	  PAPERKIT_PROFILE=smoke $(PY) -m pytest -q -rs tests; lib=$$?; \
 	  wait $$nbjob; nbrc=$$?; trap - EXIT INT TERM; \
 	  echo "notebooks (smoke profile, run beside the library tests; their outputs are in $$out)"; cat $$log; \

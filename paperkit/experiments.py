@@ -381,7 +381,10 @@ def sppf_particle_sweep(data: SPPFData, particles, budget: int, gates=(True, Fal
     """Run the SPPF with each N of ``particles`` (the study's streams and gate; ``run``, so either
     backend) on the first :func:`sweep_runs` runs of every trajectory, and the SR-UKF on every run,
     with and without the IF. Each run is one task of the study's engine (``jobs`` processes, default
-    one per core), stored in the study's ``cache`` as it ends: a rerun loads it."""
+    one per core), stored in the study's ``cache`` as it ends: a rerun loads it. The tasks rebuild
+    their data from ``data.settings`` (the study's measurements and streams, as :func:`sppf_data` and
+    :meth:`SPPFData.first` make them): an :class:`SPPFData` whose arrays were changed by hand is not
+    what they run on."""
     import hashlib
     import json
     particles = tuple(particles)

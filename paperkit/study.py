@@ -414,13 +414,19 @@ def save_cell(path: Path, key: str, data: dict) -> None:
         raise
 
 
-def _compute_cell(s: Settings, name: str, gate: bool) -> tuple:
-    """One cell where it runs (this process, a pool worker, a Dask worker): (the code hash there, the
-    arrays). It writes nothing: the process that runs the study stores it."""
+def _computed(fn, args):
+    """``(code hash, fn(*args))`` where it runs (this process, a pool worker, a Dask worker), stored by
+    :func:`_store_cell`, which refuses a worker on other code."""
     import warnings
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
-        return code_hash(), run_cell(s, name, gate)
+        return code_hash(), fn(*args)
+
+
+def _compute_cell(s: Settings, name: str, gate: bool) -> tuple:
+    """One cell where it runs (this process, a pool worker, a Dask worker): (the code hash there, the
+    arrays). It writes nothing: the process that runs the study stores it."""
+    return _computed(run_cell, (s, name, gate))
 
 
 def _store_cell(path: Path, key: str, value: tuple) -> dict:
@@ -441,14 +447,6 @@ def default_cache() -> Path:
 
 
 # ---- cached pieces of work beyond the study's cells (the front's points, the SPPF sweep) ----------------
-def _computed(fn, args):
-    """``(code hash, fn(*args))`` where it runs, as :func:`_compute_cell` (stored by :func:`_store_cell`)."""
-    import warnings
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
-        return code_hash(), fn(*args)
-
-
 def run_cached(items, fn, cache: Path, label: str, jobs: int | None = None, progress: bool = False) -> dict:
     """``{item: arrays}`` for ``items`` = [(item, name, args, path, key)]: each loaded from its cache file
     ``path`` (when its ``key`` matches) or computed as ``fn(*args)`` (a module-level function returning a

@@ -29,7 +29,7 @@ def _opts(name):
 
 
 COMPILED = [(n, g) for n in filters.registered() for g in (False, True)
-            if pk.make_filter(n, MODEL, **_opts(n)).compiled_unavailable() is None]
+            if pk.make_filter(n, MODEL, gate=g, **_opts(n)).compiled_unavailable() is None]
 
 
 def test_scalar_code_is_fresh():

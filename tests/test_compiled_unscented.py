@@ -284,15 +284,21 @@ def test_gmm_fit1_equals_gmm_fit(floor):
     _close(gmm.gmm_logpdf(X, a, m, S, floor=floor)[0], lp, "log density", tol=1e-13)
 
 
-def test_gmsppf_kernel_is_chosen_with_the_if_only():
-    """'auto' runs the GMSPPF kernel with the IF and NumPy without it (GMSPPF_NOT_COMPARABLE), and
-    backend='numba' without the IF says why; Tc still times the kernel (timing_backend)."""
+def test_gmsppf_kernel_is_chosen_with_the_if_and_600_particles_only(monkeypatch):
+    """'auto' runs the GMSPPF kernel with the IF and at least 600 particles, and NumPy without the IF
+    (GMSPPF_NOT_COMPARABLE) or with fewer particles (GMSPPF_FEW_PARTICLES); backend='numba' says why;
+    Tc still times the kernel (timing_backend)."""
     from paperkit.filters import compiled_unscented as cu
+    monkeypatch.delenv("PAPERKIT_BACKEND", raising=False)
     assert pk.make_filter("gmsppf", MODEL, gate=True).backend == "numba"
+    assert pk.make_filter("gmsppf", MODEL, gate=True, particles=599).backend == "numpy"
     assert pk.make_filter("gmsppf", MODEL).backend == "numpy"
-    assert pk.make_filter("gmsppf", MODEL).timing_backend() == "numba"
+    for kw in (dict(), dict(gate=True, particles=100)):
+        assert pk.make_filter("gmsppf", MODEL, **kw).timing_backend() == "numba"
     with pytest.raises(ValueError, match="without the IF the GMSPPF kernel does not equal the NumPy filter"):
         pk.make_filter("gmsppf", MODEL, backend="numba")
+    with pytest.raises(ValueError, match="with fewer than 600 particles"):
+        pk.make_filter("gmsppf", MODEL, gate=True, particles=100, backend="numba")
     assert cu.gmsppf_unavailable(pk.make_filter("gmsppf", MODEL, resampling="systematic")).startswith("the kernel resamples")
 
 

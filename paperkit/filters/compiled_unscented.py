@@ -23,8 +23,9 @@ the NumPy classes stay the tested reference and a compiled run equals them to ro
 * **GMSPPF** (:class:`~paperkit.filters.gmsppf.GMSPPF`): a bank of SR-UKFs for the mixture's
   components, importance sampling from the posterior mixture, and the EM refit of gmm.py (k-means
   start, floors, collapse resets) for one run at a time, with the same draws. Chosen by
-  ``backend='auto'`` with the IF only: without it, accepted outliers make the refits amplify
-  rounding differences (see :data:`GMSPPF_NOT_COMPARABLE`).
+  ``backend='auto'`` with the IF and at least 600 particles only: without the IF, accepted outliers
+  make the refits amplify rounding differences (:data:`GMSPPF_NOT_COMPARABLE`), and with fewer
+  particles singular refits do (:data:`GMSPPF_MIN_PARTICLES`).
 
 The h-frame predictions are those of the NumPy ``run()``: from each posterior, the filter's own
 time update iterated h times (the UKF's and SR-UKF's full predict, the SPPF's bank of SR-UKF time
@@ -1916,22 +1917,34 @@ def run_sppf(flt, y, u, horizons, x0, rng, store_covariance):
 #: 1e-14 to 1e-10 within two steps of an accepted outlier, to O(1) a few outliers later), so the two
 #: implementations' runs part; on the study's 120 runs the cells' mean RMSEs then differ by less than
 #: 0.1 of their 95% half-widths, but not to 1e-10, the test every kernel meets (tests/test_compiled.py).
-#: With the IF (the outliers rejected) and the paper's 600 particles the kernel equals the NumPy filter
-#: on every one of the study's runs (largest difference 2.7e-11), and ``backend='auto'`` chooses it.
-#: With far fewer particles (60–150) refits meet singular components even with the IF, and runs part
-#: as above: the kernel's run is then as valid as NumPy's but not equal to it (``backend='numpy'``
-#: gives the reference). ``flt.backend = "numba"`` after construction runs the kernel without the IF
-#: anyway (Tc and the benchmarks time the algorithm on it).
+#: ``flt.backend = "numba"`` after construction runs the kernel anyway (Tc and the benchmarks time the
+#: algorithm on it).
 GMSPPF_NOT_COMPARABLE = ("without the IF the GMSPPF kernel does not equal the NumPy filter to 1e-10: after an "
                          "accepted outlier its EM refits amplify rounding differences "
                          "(compiled_unscented.GMSPPF_NOT_COMPARABLE)")
+
+#: With the IF the kernel is chosen from the paper's 600 particles on: there it equals the NumPy filter
+#: on every one of the study's 120 runs (largest difference 2.7e-11) and on the tests' data. With fewer
+#: particles, refits meet singular components even with the IF and runs part the same way (measured:
+#: 6% at 100 particles and 3 components on tests/test_compiled.py's data).
+GMSPPF_MIN_PARTICLES = 600
+GMSPPF_FEW_PARTICLES = (f"with fewer than {GMSPPF_MIN_PARTICLES} particles the GMSPPF kernel does not equal the NumPy "
+                        "filter to 1e-10 even with the IF: its EM refits meet singular components "
+                        "(compiled_unscented.GMSPPF_MIN_PARTICLES)")
+#: the reasons that keep the kernel out of the results only for comparability (Tc still times it)
+GMSPPF_COMPARABILITY = (GMSPPF_NOT_COMPARABLE, GMSPPF_FEW_PARTICLES)
 
 
 def gmsppf_unavailable(flt):
     from . import compiled
     if flt.options["em"] == "resample" and flt.options["resampling"] != "residual":
         return f"the kernel resamples with 'residual' (the default), not {flt.options['resampling']!r}"
-    return compiled.supports_model(flt.model) or (None if flt.gate else GMSPPF_NOT_COMPARABLE)
+    unsupported = compiled.supports_model(flt.model)
+    if unsupported:
+        return unsupported
+    if not flt.gate:
+        return GMSPPF_NOT_COMPARABLE
+    return GMSPPF_FEW_PARTICLES if flt.options["particles"] < GMSPPF_MIN_PARTICLES else None
 
 
 def run_gmsppf(flt, y, u, horizons, x0, rng, store_covariance):

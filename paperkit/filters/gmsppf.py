@@ -31,10 +31,11 @@ and EM.
 **Horizon predictions**: the mixture mean after h SR-UKF time updates of every component
 (``predict_noise=True``), or of the component means pushed through the noise-free f (``False``).
 
-**Backend**: with the IF, ``backend="auto"`` runs the compiled kernel; without it, NumPy. After an
-accepted outlier the resampled particles are copies of a few, the EM refits are ill-conditioned and
-rounding differences grow, so the two implementations' runs part (the kernel's as valid, but not
-equal to 1e-10; :data:`~paperkit.filters.compiled_unscented.GMSPPF_NOT_COMPARABLE`).
+**Backend**: with the IF and at least the paper's 600 particles, ``backend="auto"`` runs the compiled
+kernel; otherwise NumPy. After an accepted outlier (no IF) the resampled particles are copies of a
+few, the EM refits are ill-conditioned and rounding differences grow, so the two implementations'
+runs part (the kernel's as valid, but not equal to 1e-10); with few particles singular refits do the
+same even with the IF (:data:`~paperkit.filters.compiled_unscented.GMSPPF_COMPARABILITY`).
 """
 
 from __future__ import annotations
@@ -168,11 +169,11 @@ class GMSPPF(SRUKFBank):
         return compiled_unscented.gmsppf_unavailable(self)
 
     def timing_backend(self):
-        """The kernel also without the IF, where it is kept out of the results only because its runs
-        part from NumPy's after an accepted outlier (compiled_unscented.GMSPPF_NOT_COMPARABLE): the
-        same algorithm, so its time is the algorithm's cost."""
+        """The kernel also where it is kept out of the results only because its runs part from NumPy's
+        at rounding level (compiled_unscented.GMSPPF_COMPARABILITY: without the IF, or with few
+        particles): the same algorithm, so its time is the algorithm's cost."""
         from . import compiled, compiled_unscented
-        if self.backend == "numpy" and self.compiled_unavailable() == compiled_unscented.GMSPPF_NOT_COMPARABLE:
+        if self.backend == "numpy" and self.compiled_unavailable() in compiled_unscented.GMSPPF_COMPARABILITY:
             return compiled.resolve_backend(self, "auto", None)      # NumPy still under PAPERKIT_BACKEND=numpy
         return self.backend
 
