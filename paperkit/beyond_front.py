@@ -38,8 +38,6 @@ schemes have no kernel, so the variants are timed on NumPy).
 from __future__ import annotations
 
 import dataclasses
-import hashlib
-import json
 import math
 import time
 from dataclasses import dataclass, field
@@ -197,16 +195,8 @@ def run_point(s: study.Settings, p: Point) -> dict:
     return out
 
 
-def _source_hash() -> str:
-    return hashlib.sha256(Path(__file__).read_bytes()).hexdigest()[:16]
-
-
 def _key(s: study.Settings, what, kind: str) -> str:
-    d = s.as_dict()
-    d.pop("filters")
-    blob = json.dumps({"settings": d, "what": what, "kind": kind, "code": study.code_hash(), "front": _source_hash()},
-                      sort_keys=True, default=repr)
-    return hashlib.sha256(blob.encode()).hexdigest()
+    return study.work_key(s, what, kind, __file__)
 
 
 def _point_file(cache: Path, s: study.Settings, p: Point) -> tuple[Path, str]:
@@ -222,7 +212,7 @@ def run_points(s: study.Settings, points, cache: Path | None = None, jobs: int |
     points = list(points)
     slowest = sorted(points, key=lambda p: -filter_class(p.name).cost * p.option("particles", 1) * (p.runs or s.runs))
     items = [(p, f"front-{p.name}-{i}", (s, p)) + _point_file(cache, s, p) for i, p in enumerate(slowest)]
-    cells = study.run_cached(items, run_point, cache, f"front[{s.profile}] points", jobs=jobs, progress=progress)
+    cells = study.run_cached(items, run_point, cache, f"front[{s.profile}]", jobs=jobs, progress=progress)
     return {p: cells[p] for p in points}
 
 

@@ -370,12 +370,6 @@ def _sweep_run(s, name: str, gate: bool, options: tuple, horizons: tuple) -> dic
     return out
 
 
-def _sweep_source_hash() -> str:
-    import hashlib
-    from pathlib import Path
-    return hashlib.sha256(Path(__file__).read_bytes()).hexdigest()[:16]
-
-
 def sppf_particle_sweep(data: SPPFData, particles, budget: int, gates=(True, False),
                         horizons=HORIZONS, cache=None, jobs: int | None = None, progress: bool = False) -> ParticleSweep:
     """Run the SPPF with each N of ``particles`` (the study's streams and gate; ``run``, so either
@@ -385,8 +379,6 @@ def sppf_particle_sweep(data: SPPFData, particles, budget: int, gates=(True, Fal
     their data from ``data.settings`` (the study's measurements and streams, as :func:`sppf_data` and
     :meth:`SPPFData.first` make them): an :class:`SPPFData` whose arrays were changed by hand is not
     what they run on."""
-    import hashlib
-    import json
     particles = tuple(particles)
     if not particles or not all(is_int(N) for N in particles):
         fail("particles", particles, "a non-empty sequence of integers >= 1")
@@ -404,11 +396,7 @@ def sppf_particle_sweep(data: SPPFData, particles, budget: int, gates=(True, Fal
     jobs_ += [(("srukf", gate, None), s, "srukf", gate, ()) for gate in gates]
     items = []
     for i, (what, sk, name, gate, opts) in enumerate(jobs_):
-        d = sk.as_dict()
-        d.pop("filters")
-        key = hashlib.sha256(json.dumps({"settings": d, "what": repr(what), "horizons": list(horizons),
-                                         "code": study.code_hash(), "experiments": _sweep_source_hash()},
-                                        sort_keys=True, default=repr).encode()).hexdigest()
+        key = study.work_key(sk, {"run": repr(what), "horizons": list(horizons)}, "sppf-sweep", __file__)
         path = cache / s.profile / f"sppf-sweep-{name}-{'if' if gate else 'noif'}-{key[:20]}.npz"
         items.append((what, f"sppf-sweep-{i}", (sk, name, gate, opts, tuple(horizons)), path, key))
     cells = study.run_cached(items, _sweep_run, cache, f"sppf sweep[{s.profile}]", jobs=jobs, progress=progress)

@@ -447,6 +447,18 @@ def default_cache() -> Path:
 
 
 # ---- cached pieces of work beyond the study's cells (the front's points, the SPPF sweep) ----------------
+def work_key(s: Settings, what, kind: str, *sources) -> str:
+    """Hash of a cached piece of work other than a cell: the settings (less the list of filters), what it
+    is, its kind, the code hash and the contents of ``sources``, the files outside the code hash whose
+    code computes it (e.g. the module's own ``__file__``)."""
+    d = s.as_dict()
+    d.pop("filters")
+    src = [hashlib.sha256(Path(f).read_bytes()).hexdigest()[:16] for f in sources]
+    blob = json.dumps({"settings": d, "what": what, "kind": kind, "code": code_hash(), "sources": src},
+                      sort_keys=True, default=repr)
+    return hashlib.sha256(blob.encode()).hexdigest()
+
+
 def run_cached(items, fn, cache: Path, label: str, jobs: int | None = None, progress: bool = False) -> dict:
     """``{item: arrays}`` for ``items`` = [(item, name, args, path, key)]: each loaded from its cache file
     ``path`` (when its ``key`` matches) or computed as ``fn(*args)`` (a module-level function returning a
@@ -467,10 +479,8 @@ def run_cached(items, fn, cache: Path, label: str, jobs: int | None = None, prog
                              save=partial(_store_cell, path, key))
                  for item, name, args, path, key in todo]
         executor, scheduler, jobs = engine.resolve_executor(None, None, jobs)
-        with engine.load_lock(cache).acquire(shared=True):
-            with engine.open_backend(executor, jobs, scheduler, tasks=len(tasks)) as backend:
-                prog = engine.Progress(len(tasks), label) if progress else None
-                out = engine.run_tasks(_computed, tasks, backend, prog)
+        out = _execute(tasks, _computed, cache, label, f"{len(tasks)} tasks", executor, scheduler, jobs, progress,
+                       engine.note if progress else (lambda message: None))
         if out.failures:
             raise engine.TasksFailed([(t.label, e) for t, e in out.failures], len(tasks), "tasks") from out.failures[0][1]
         cells.update(out.results)
@@ -521,6 +531,22 @@ def _from_cache(s: Settings, cache: Path, kind: str):
     return found, todo
 
 
+def _execute(tasks, fn, cache: Path, label: str, what: str, executor, scheduler, jobs, progress: bool, say):
+    """Run engine ``tasks`` with ``fn`` on the resolved backend, under the cache's shared load lock (a Tc
+    timing holds it exclusively): say what runs where, refuse workers on other code, show progress.
+    Returns the engine's Outcome; :func:`run_study` and :func:`run_cached` handle its failures."""
+    with engine.load_lock(cache).acquire(shared=True, on_wait=lambda: say(
+            f"{label}: waiting: another study on {cache} is timing Tc (it runs alone)")):
+        with engine.open_backend(executor, jobs, scheduler, tasks=len(tasks)) as backend:
+            say(f"{label}: {what} to compute; {backend.describe()}")
+            stale = backend.differ(code_hash)
+            if stale:
+                raise engine.BadSetting("scheduler", f"the workers {', '.join(stale)} run other paperkit "
+                                        f"code than this process ({code_hash()}): install this version there")
+            prog = engine.Progress(len(tasks), f"{label} {what.split()[-1]}") if progress else None
+            return engine.run_tasks(fn, tasks, backend, prog)
+
+
 def run_study(s: Settings, cache: Path | None = None, jobs: int | None = None, timing: bool = True,
               progress: bool = True, executor: str | None = None, scheduler: str | None = None) -> "Results":
     """Run (or load from the cache) every cell, then the timings; returns :class:`Results`.
@@ -550,16 +576,8 @@ def run_study(s: Settings, cache: Path | None = None, jobs: int | None = None, t
             tasks = [engine.Task(key=(n, g), label=_label(n, g), name=f"cell-{n}-{'if' if g else 'noif'}",
                                  args=(s, n, g), lock=p.with_suffix(".lock"), load=partial(load_cell, p, k),
                                  save=partial(_store_cell, p, k)) for n, g, p, k in todo]
-            with engine.load_lock(cache).acquire(shared=True, on_wait=lambda: say(
-                    f"study[{s.profile}]: waiting: another study on {cache} is timing Tc (it runs alone)")):
-                with engine.open_backend(executor, jobs, scheduler, tasks=len(tasks)) as backend:
-                    say(f"study[{s.profile}]: {len(tasks)} of {total} cells to compute; {backend.describe()}")
-                    stale = backend.differ(code_hash)
-                    if stale:
-                        raise engine.BadSetting("scheduler", f"the workers {', '.join(stale)} run other paperkit "
-                                                f"code than this process ({code_hash()}): install this version there")
-                    prog = engine.Progress(len(tasks), f"study[{s.profile}] cells") if progress else None
-                    out = engine.run_tasks(_compute_cell, tasks, backend, prog)
+            out = _execute(tasks, _compute_cell, cache, f"study[{s.profile}]", f"{len(tasks)} of {total} cells",
+                           executor, scheduler, jobs, progress, say)
             cells.update(out.results)
             counts.update(computed=out.computed, reused=out.reused)
             if out.failures:

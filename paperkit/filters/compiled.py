@@ -35,7 +35,7 @@ except ImportError:                       # pragma: no cover - numba is in the l
     AVAILABLE = False
 
 __all__ = ["AVAILABLE", "BACKENDS", "resolve_backend", "model_params", "warm", "ekf_run", "kernel_outputs",
-           "kernel_result", "logaddexp"]
+           "kernel_result", "logaddexp", "inv3", "quad3"]
 
 BACKENDS = ("auto", "numba", "numpy")
 
@@ -191,7 +191,7 @@ def wrap(a):
 
 @_jit
 def inv3(S, out):
-    """out = S⁻¹ for a 3×3 S by its adjugate; returns det(S)."""
+    """out = S⁻¹ for a 3×3 S by its adjugate; returns det(S). ``out`` may be ``S``: every entry is read first."""
     a00, a01, a02 = S[0, 0], S[0, 1], S[0, 2]
     a10, a11, a12 = S[1, 0], S[1, 1], S[1, 2]
     a20, a21, a22 = S[2, 0], S[2, 1], S[2, 2]
@@ -209,6 +209,16 @@ def inv3(S, out):
     out[1, 2] = (a02 * a10 - a00 * a12) / det
     out[2, 2] = (a00 * a11 - a01 * a10) / det
     return det
+
+
+@_jit
+def quad3(Si, nu):
+    """νᵀ S⁻¹ ν for a 3-vector ν and the inverse Si = S⁻¹ of :func:`inv3` (the gate's d²)."""
+    d2 = 0.0
+    for a in range(3):
+        for b in range(3):
+            d2 += nu[a] * Si[a, b] * nu[b]
+    return d2
 
 
 @_jit
@@ -296,10 +306,7 @@ def ekf_run(y, u, x0, P0, Q, Rm, p, gate, tau, hs, xs, Ps, pred, rejected, nis, 
                         S[i, j] = P[i, j] + Rm[i, j]
                 nu[2] = wrap(nu[2])
                 inv3(S, Si)
-                d2 = 0.0
-                for i in range(3):
-                    for j in range(3):
-                        d2 += nu[i] * Si[i, j] * nu[j]
+                d2 = quad3(Si, nu)
                 nis[r, k] = d2
                 if gate and not d2 <= tau:
                     rejected[r, k] = True

@@ -34,7 +34,7 @@ import numpy as np
 
 from ..generated import omni_robot_scalar as gen
 from . import compiled
-from .compiled import _jit, inv3, kernel_outputs, kernel_result, logaddexp, wrap
+from .compiled import _jit, inv3, kernel_outputs, kernel_result, logaddexp, quad3, wrap
 from .compiled_linalg import pairwise_sum, weighted_mean, weighted_moments
 from .compiled_random import TABLES, jit_inline, take
 
@@ -309,10 +309,7 @@ def pf_block(k0, k1, y, u, x0, p, L0T, LqT, qdiag, Linv, lconst, floor, log_floo
                         nu[a] = yk[a] - m[a]
                     nu[2] = wrap(nu[2])
                     inv3(S, Si)
-                    d2 = 0.0
-                    for a in range(3):
-                        for b in range(3):
-                            d2 += nu[a] * Si[a, b] * nu[b]
+                    d2 = quad3(Si, nu)
                     nis[r, k] = d2
                     if gate and not d2 <= tau:
                         accept = False

@@ -46,7 +46,7 @@ import math
 
 import numpy as np
 
-from .compiled import _jit, f_into, inv3, kernel_outputs, kernel_result, logaddexp, wrap
+from .compiled import _jit, f_into, inv3, kernel_outputs, kernel_result, logaddexp, quad3, wrap
 from .compiled_linalg import cholesky, cholupdate
 
 __all__ = ["ukf_run", "srukf_run", "sppf_block", "gmsppf_block", "gmm_fit1", "run_ukf", "run_srukf", "run_sppf",
@@ -211,30 +211,6 @@ def _log_floor(x):
     return logaddexp(x, _LOG_FLOOR)
 
 
-@_jit
-def _inv3_quad(S, nu):
-    """νᵀ S⁻¹ ν for a 3×3 S by its adjugate (the EKF kernel's inverse)."""
-    a00, a01, a02 = S[0, 0], S[0, 1], S[0, 2]
-    a10, a11, a12 = S[1, 0], S[1, 1], S[1, 2]
-    a20, a21, a22 = S[2, 0], S[2, 1], S[2, 2]
-    c00 = a11 * a22 - a12 * a21
-    c01 = a12 * a20 - a10 * a22
-    c02 = a10 * a21 - a11 * a20
-    det = a00 * c00 + a01 * c01 + a02 * c02
-    i00 = c00 / det
-    i10 = c01 / det
-    i20 = c02 / det
-    i01 = (a02 * a21 - a01 * a22) / det
-    i11 = (a00 * a22 - a02 * a20) / det
-    i21 = (a01 * a20 - a00 * a21) / det
-    i02 = (a01 * a12 - a02 * a11) / det
-    i12 = (a02 * a10 - a00 * a12) / det
-    i22 = (a00 * a11 - a01 * a10) / det
-    n0, n1, n2 = nu[0], nu[1], nu[2]
-    return (n0 * (i00 * n0 + i01 * n1 + i02 * n2) + n1 * (i10 * n0 + i11 * n1 + i12 * n2)
-            + n2 * (i20 * n0 + i21 * n1 + i22 * n2))
-
-
 # --------------------------------------------------------------------------------------- UKF
 @_jit
 def _ukf_time(xv, P, uu, p, gamma, wm, wc, Q, S0, Sv, pt, fo, Xs, xo, Po, mean_only):
@@ -323,10 +299,7 @@ def ukf_run(y, u, x0, P0, S0, Q, Rm, p, gamma, wm, wc, gate, tau, hs, xs, Ps, pr
                         for b in range(3):
                             Sy[a, b] = P[a, b] + Rm[a, b]
                     inv3(Sy, Si)
-                    d2 = 0.0
-                    for a in range(3):
-                        for b in range(3):
-                            d2 += nu[a] * Si[a, b] * nu[b]
+                    d2 = quad3(Si, nu)
                     nis[r, k] = d2
                     if gate and not d2 <= tau:
                         rejected[r, k] = True
@@ -755,7 +728,8 @@ def _bank_gate(wts, xm, Sm, XsP, tfail, sc, Wm, Wc, idx, Voff, Noff, Sr, Lc, Bc,
     nu[0] = y0 - yh[0]
     nu[1] = y1 - yh[1]
     nu[2] = wrap(y2 - yh[2])
-    return _inv3_quad(Smix, nu)
+    inv3(Smix, Smix)                 # in place: inv3 reads every entry before it writes (Smix is scratch)
+    return quad3(Smix, nu)
 
 
 @_jit
