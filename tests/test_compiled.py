@@ -7,6 +7,8 @@ frames and h-frame predictions, to ≤ 1e-10 relative to each array's scale.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -327,6 +329,35 @@ def test_kernel_options_equal_numpy(data, name, opts):
             _close(a.pred[h], b.pred[h], f"pred[{h}] (gate={gate})")
         np.testing.assert_array_equal(a.rejected, b.rejected)
         np.testing.assert_array_equal(a.resets, b.resets)
+
+
+def test_polynomial_exp():
+    """The mixture kernels' vectorizable exp is within 1 ulp of libm's over the whole range (2 ulp is
+    its documented bound; 1 is what it reaches), one unit of the last place where the result is
+    subnormal, and exact at the points the kernels rely on: exp(0) = 1 (the largest mixture term),
+    0 at −inf and below the subnormals, inf above the overflow, NaN kept. A lost term of the
+    polynomial fails the first check (the last, r¹³/13!, by 2 ulp; a lower one by far more)."""
+    from paperkit.filters import compiled_particle as cp
+    numba = pytest.importorskip("numba")
+    rng = np.random.default_rng(9)
+    x = np.concatenate([rng.uniform(-745, 709.7, 200_000), rng.uniform(-40, 5, 100_000),
+                        rng.uniform(-1e-3, 1e-3, 10_000), np.arange(-1074, 1024) * np.log(2)])
+
+    @numba.njit
+    def exp_all(x, out):
+        for i in range(x.shape[0]):
+            out[i] = cp.exp_poly(x[i])
+
+    got = np.empty_like(x)
+    exp_all(x, got)
+    ref = np.array([math.exp(v) for v in x])
+    normal = ref >= np.finfo(float).tiny
+    assert np.max(np.abs(got[normal] - ref[normal]) / np.spacing(ref[normal])) <= 1.0
+    assert np.max(np.abs(got[~normal] - ref[~normal])) <= 5e-324
+    special = np.array([0.0, -0.0, -np.inf, -745.2, -800.0, 709.8, 800.0, np.inf, np.nan])
+    out = np.empty_like(special)
+    exp_all(special, out)
+    np.testing.assert_array_equal(out, [1.0, 1.0, 0.0, 0.0, 0.0, np.inf, np.inf, np.inf, np.nan])
 
 
 def test_pf_polynomial_trig():

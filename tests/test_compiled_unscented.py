@@ -89,21 +89,39 @@ def test_sppf_options_equal_numpy(data, opts, gate):
     _equal(a, b)
 
 
-def test_sppf_draw_blocks_do_not_change_numbers(data, monkeypatch):
-    """The draws handed to the kernel per block of steps: blocks of 1, 7 and all steps give the same
-    numbers bit for bit (the kernel carries the bank from block to block)."""
+@pytest.mark.parametrize("name,opts", [("sppf", dict(particles=4)), ("gmsppf", dict(particles=30, components=2)),
+                                       ("gmsppf", dict(particles=30, components=2, em="weighted"))],
+                         ids=["sppf", "gmsppf", "gmsppf-weighted"])
+def test_particle_kernels_draw_the_streams_numbers(data, name, opts, monkeypatch):
+    """The SPPF and GMSPPF kernels draw the BatchRNG's numbers themselves (compiled_random) or have
+    them served from Python in blocks of 1, 7 or all steps (compiled_particle.GENERATE = False): the
+    runs are the same bit for bit, and the streams continue identically after every one of them (a
+    chunk of 1000 makes the buffers refill inside the kernel's steps, between one call's numbers
+    and the next's)."""
+    from paperkit.filters import compiled_particle
     from paperkit.filters import compiled_unscented as cu
     sim, y = data
-    runs = []
-    for steps in (None, 7, 1):
+    runs, rngs = [], []
+    per_step = opts["particles"] * 4
+    for generate, steps in ((True, None), (False, None), (False, 7), (False, 1)):
+        monkeypatch.setattr(compiled_particle, "GENERATE", generate)
         if steps:
-            monkeypatch.setattr(cu, "_DRAW_BLOCK", sim.runs * 4 * 7 * steps)
-        flt = pk.make_filter("sppf", MODEL, particles=4, gate=True, backend="numba")
-        runs.append(flt.run(y, sim.u, horizons=(1, 3), rng=BatchRNG([spawn_streams(2, r) for r in range(sim.runs)])))
+            monkeypatch.setattr(cu, "_DRAW_BLOCK", sim.runs * per_step * steps)
+        flt = pk.make_filter(name, MODEL, gate=True, **opts)
+        flt.backend = "numba"
+        rngs.append(BatchRNG([spawn_streams(2, r) for r in range(sim.runs)], chunk=1000))
+        runs.append(flt.run(y[:, :60], sim.u[:60], horizons=(1, 3), rng=rngs[-1]))
     for r in runs[1:]:
         np.testing.assert_array_equal(r.x, runs[0].x)
         np.testing.assert_array_equal(r.P, runs[0].P)
         np.testing.assert_array_equal(r.pred[3], runs[0].pred[3])
+    for _ in range(2):
+        normals = [g.standard_normal((700,)) for g in rngs]
+        uniforms = [g.random((300,)) for g in rngs]
+        for other in normals[1:]:
+            np.testing.assert_array_equal(other, normals[0])
+        for other in uniforms[1:]:
+            np.testing.assert_array_equal(other, uniforms[0])
 
 
 def test_without_covariance_and_horizons(data):

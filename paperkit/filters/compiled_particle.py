@@ -36,9 +36,10 @@ from ..generated import omni_robot_scalar as gen
 from . import compiled
 from .compiled import _jit, inv3, kernel_outputs, kernel_result, logaddexp, quad3, wrap
 from .compiled_linalg import pairwise_sum, weighted_mean, weighted_moments
-from .compiled_random import TABLES, jit_inline, take
+from .compiled_random import TABLES, jit_inline, streams, unserved
+from .compiled_random import take_or_serve as _take
 
-__all__ = ["SCHEMES", "plan", "pf_block", "run"]
+__all__ = ["SCHEMES", "plan", "pf_block", "run", "exp_poly", "sin_poly", "cos_poly"]
 
 #: resampling schemes the kernel implements (code passed to the kernel = position here)
 SCHEMES = ("residual", "stratified", "systematic")
@@ -96,6 +97,59 @@ def cos_poly(x):
     s, c, q = _trig_parts(x)
     v = s if q & 1 else c
     return -v if (q + 1) & 2 else v
+
+
+# exp as 2^k · exp(r), r = x − k ln 2 (Cody–Waite, ln 2 in two parts whose first has 21 trailing
+# zero bits, so k·LN2_HI is exact), exp(r) by Taylor to r¹³ on |r| ≤ ln 2 / 2 (remainder < 5e-18)
+# and 2^k applied as two powers of two built from their bits (k down to −1075 stays exact until
+# the result is subnormal): within 2 ulp of the correctly rounded value, exp(0) = 1 exactly, 0
+# below −745.2, inf above 709.8, NaN kept; branch-free, so a loop that calls it vectorizes (libm's
+# exp does not, and took a third of the GMSPPF kernel's time).
+_LOG2E = 1.4426950408889634
+_LN2_HI, _LN2_LO = 6.93147180369123816490e-01, 1.90821492927058770002e-10
+_E = tuple(1.0 / math.factorial(j) for j in range(14))
+
+if compiled.AVAILABLE:
+    from llvmlite import ir
+    from numba import types as nbtypes
+    from numba.extending import intrinsic
+
+    @intrinsic
+    def _pow2(typingctx, k):
+        """2.0**k for an int64 −1022 ≤ k ≤ 1023, from its exponent bits."""
+        def codegen(context, builder, signature, args):
+            bits = builder.shl(builder.add(args[0], ir.Constant(ir.IntType(64), 1023)),
+                               ir.Constant(ir.IntType(64), 52))
+            return builder.bitcast(bits, ir.DoubleType())
+        return nbtypes.float64(nbtypes.int64), codegen
+else:                                  # pragma: no cover - the kernels need numba
+    def _pow2(k):
+        return math.ldexp(1.0, int(k))
+
+
+@jit_inline
+def exp_poly(x):
+    """exp(x), vectorizable (see above)."""
+    xc = min(max(x, -746.0), 710.0)
+    k = np.rint(xc * _LOG2E)
+    r = (xc - k * _LN2_HI) - k * _LN2_LO
+    p = _E[12] + r * _E[13]
+    p = _E[11] + r * p
+    p = _E[10] + r * p
+    p = _E[9] + r * p
+    p = _E[8] + r * p
+    p = _E[7] + r * p
+    p = _E[6] + r * p
+    p = _E[5] + r * p
+    p = _E[4] + r * p
+    p = _E[3] + r * p
+    p = _E[2] + r * p
+    p = 1.0 + r * p
+    p = 1.0 + r * p
+    ki = np.int64(k)
+    k1 = ki >> 1
+    v = p * _pow2(k1) * _pow2(ki - k1)
+    return v if x == x else x
 
 
 def _with_poly_trig(fn):
@@ -208,15 +262,6 @@ def _counts(w, us, uo, scheme, counts, c):
 
 
 @_jit
-def _take(gen, buf, pos, end, count, chunk, st, normal):
-    """(offset, pos, end) of the next ``count`` numbers: drawn into the run's buffer when ``gen``
-    (compiled_random.take), else the next ones of the numbers served from Python."""
-    if gen:
-        return take(buf, pos, end, count, chunk, st, normal)
-    return pos, pos + count, end
-
-
-@_jit
 def pf_block(k0, k1, y, u, x0, p, L0T, LqT, qdiag, Linv, lconst, floor, log_floor, thr, scheme, gate, tau,
              Rm, hs, predict_noise, gen, st, nleft, uleft, chunk, nb, noff, ub, uoff, X, logw, w, xs, Ps,
              store_P, pred, rejected, nis):
@@ -269,14 +314,7 @@ def pf_block(k0, k1, y, u, x0, p, L0T, LqT, qdiag, Linv, lconst, floor, log_floo
         Xr[:, :] = X[r]
         lw = logw[r]
         wr = w[r]
-        if gen:
-            ns, us, sr = nbuf, ubuf, st[r]
-            npos, nend, upos, uend = 0, nleft.shape[1], 0, uleft.shape[1]
-            ns[:nend] = nleft[r]
-            us[:uend] = uleft[r]
-        else:
-            ns, us, sr = nb[r], ub[r], st[0]
-            npos, nend, upos, uend = noff, nb.shape[1], uoff, ub.shape[1]
+        ns, us, sr, npos, nend, upos, uend = streams(gen, r, st, nleft, uleft, nbuf, ubuf, nb, noff, ub, uoff)
         for k in range(k0, k1):
             if k == 0:
                 on, npos, nend = _take(gen, ns, npos, nend, nN, chunk, sr, True)
@@ -425,12 +463,8 @@ def pf_block(k0, k1, y, u, x0, p, L0T, LqT, qdiag, Linv, lconst, floor, log_floo
                             weighted_mean(dst, wr, n, m)
                             pred[ih, r, k] = m
         X[r] = Xr
-        if gen:                        # the buffers' unserved numbers (the same count on every run)
-            if r == 0:
-                nout = np.empty((R, nend - npos))
-                uout = np.empty((R, uend - upos))
-            nout[r] = ns[npos:nend]
-            uout[r] = us[upos:uend]
+        if gen:
+            nout, uout = unserved(r, R, ns, npos, nend, us, upos, uend, nout, uout)
     return nout, uout
 
 

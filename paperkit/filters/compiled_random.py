@@ -31,7 +31,8 @@ try:                                   # NumPy's ziggurat tables, as numba ships
 except ImportError:                    # pragma: no cover - part of numba >= 0.56
     TABLES = False
 
-__all__ = ["TABLES", "jit_inline", "next_uint64", "next_double", "standard_normal", "take"]
+__all__ = ["TABLES", "jit_inline", "next_uint64", "next_double", "standard_normal", "take", "take_or_serve", "streams",
+           "unserved"]
 
 
 def jit_inline(fn):
@@ -129,3 +130,44 @@ def take(buf, pos, end, count, chunk, st, normal):
                 buf[i] = next_double(st)
         pos, end = 0, left + need
     return pos, pos + count, end
+
+
+# ---- a kernel's draws, per run: generated here or served from Python ------------------------------
+# A sampling kernel takes ``gen, st, nleft, uleft, chunk, nb, noff, ub, uoff``: with ``gen`` it draws the
+# BatchRNG's numbers itself from the PCG64 states st (R, 4), continuing the buffers' unserved numbers
+# nleft, uleft (R, ·) (BatchRNG.export_pcg64) and returning the unserved ones at the end; else the
+# numbers of its steps are served from Python, nb[:, noff:] and ub[:, uoff:] in the order of its
+# calls (BatchRNG.draws), and it returns empty arrays.
+
+@_jit
+def streams(gen, r, st, nleft, uleft, nbuf, ubuf, nb, noff, ub, uoff):
+    """Run r's normals and uniforms with their positions: ``(ns, us, state, npos, nend, upos, uend)``;
+    with ``gen`` the buffers nbuf, ubuf (room for a refill, see :func:`take`) start with its unserved
+    numbers, else they are the served nb[r, noff:] and ub[r, uoff:]."""
+    if gen:
+        nend, uend = nleft.shape[1], uleft.shape[1]
+        nbuf[:nend] = nleft[r]
+        ubuf[:uend] = uleft[r]
+        return nbuf, ubuf, st[r], 0, nend, 0, uend
+    return nb[r], ub[r], st[0], noff, nb.shape[1], uoff, ub.shape[1]
+
+
+@_jit
+def take_or_serve(gen, buf, pos, end, count, chunk, st, normal):
+    """(offset, pos, end) of the next ``count`` numbers: drawn into the run's buffer when ``gen``
+    (:func:`take`), else the next ones of the numbers served from Python."""
+    if gen:
+        return take(buf, pos, end, count, chunk, st, normal)
+    return pos, pos + count, end
+
+
+@_jit
+def unserved(r, R, ns, npos, nend, us, upos, uend, nout, uout):
+    """Store run r's unserved numbers in (nout, uout) (R, ·), allocated at r = 0: every run has
+    drawn the same counts from buffers that started alike, so every run leaves as many."""
+    if r == 0:
+        nout = np.empty((R, nend - npos))
+        uout = np.empty((R, uend - upos))
+    nout[r] = ns[npos:nend]
+    uout[r] = us[upos:uend]
+    return nout, uout

@@ -17,12 +17,15 @@ the NumPy classes stay the tested reference and a compiled run equals them to ro
   merged where they repeat (the compact form, see the SR-UKF section below).
 * **SPPF** (:class:`~paperkit.filters.sppf.SPPF`): one SR-UKF per particle, the proposal sample,
   the three log densities with ReBEL's floors, residual resampling (stratified remainder), the
-  bank-moment gate. Its random numbers are drawn in Python, per block of steps, by the very calls
-  the NumPy filter makes on the same :class:`~paperkit.rng.BatchRNG` (same shapes, same order), and
-  handed to the kernel, so both backends consume the same stream.
+  bank-moment gate. Its random numbers are the NumPy filter's: the kernel draws them itself from
+  the runs' PCG64 streams, in the order of the NumPy filter's calls on the same
+  :class:`~paperkit.rng.BatchRNG` (:func:`sppf_plan`; :mod:`.compiled_random`, as the PF kernel
+  does), or, for generators other than PCG64, has them served from Python per block of steps, so
+  both backends consume the same stream.
 * **GMSPPF** (:class:`~paperkit.filters.gmsppf.GMSPPF`): a bank of SR-UKFs for the mixture's
   components, importance sampling from the posterior mixture, and the EM refit of gmm.py (k-means
-  start, floors, collapse resets) for one run at a time, with the same draws. Chosen by
+  start, floors, collapse resets) for one run at a time, with the same draws (:func:`gmsppf_plan`,
+  drawn as the SPPF's). Chosen by
   ``backend='auto'`` with the IF and at least 600 particles only: without the IF, accepted outliers
   make the refits amplify rounding differences (:data:`GMSPPF_NOT_COMPARABLE`), and with fewer
   particles singular refits do (:data:`GMSPPF_MIN_PARTICLES`).
@@ -37,7 +40,11 @@ allocated): the same factor as linalg.tria's QR to rounding.
 
 Performance notes. The helpers take whole arrays and an index (``xb, i`` for ``xb[i]``) and copy
 through small scratch arrays instead of passing array views: in numba each view costs an atomic
-reference-count increment and decrement, which took a fifth of the SPPF's time.
+reference-count increment and decrement, which took a fifth of the SPPF's time. The exps of the
+mixture densities (EM included) and of the weights' normalization are
+:func:`~paperkit.filters.compiled_particle.exp_poly`, in loops over the points alone: libm's exp
+does not vectorize and took a third of the GMSPPF kernel's time. It is within 1 ulp of libm's, as
+NumPy's own SIMD exp is, so the kernels still equal the NumPy filters to rounding.
 """
 
 from __future__ import annotations
@@ -48,6 +55,8 @@ import numpy as np
 
 from .compiled import _jit, f_into, inv3, kernel_outputs, kernel_result, logaddexp, quad3, wrap
 from .compiled_linalg import cholesky, cholupdate
+from .compiled_particle import exp_poly
+from .compiled_random import streams as _streams, take_or_serve as _take, unserved as _unserved
 
 __all__ = ["ukf_run", "srukf_run", "sppf_block", "gmsppf_block", "gmm_fit1", "run_ukf", "run_srukf", "run_sppf",
            "run_gmsppf", "ukf_unavailable", "srukf_unavailable", "sppf_unavailable", "gmsppf_unavailable"]
@@ -827,9 +836,10 @@ def _normalize_logw(lw, wn):
     dead = has_nan or not math.isfinite(mx)
     if dead:
         mx = 0.0
+    for i in range(N):                      # apart from the sum, so that the exps vectorize
+        wn[i] = 1.0 if dead else exp_poly(lw[i] - mx)
     s = 0.0
     for i in range(N):
-        wn[i] = 1.0 if dead else math.exp(lw[i] - mx)
         s += wn[i]
     for i in range(N):
         wn[i] = wn[i] / s
@@ -840,9 +850,9 @@ def _normalize_logw(lw, wn):
 
 # --------------------------------------------------------------------------------------- SPPF
 @_jit
-def _residual_ancestors(w, U, Nw, c, counts, anc):
-    """resampling.resample(w, ·, 'residual') of one run with its N uniforms U: ⌊N w_i⌋ copies, the
-    remainder stratified over the residual weights; anc (N,) sorted ancestors."""
+def _residual_ancestors(w, us, uo, Nw, c, counts, anc):
+    """resampling.resample(w, ·, 'residual') of one run with its N uniforms us[uo:uo + N]: ⌊N w_i⌋
+    copies, the remainder stratified over the residual weights; anc (N,) sorted ancestors."""
     N = w.shape[0]
     t = 0.0
     for i in range(N):
@@ -872,7 +882,7 @@ def _residual_ancestors(w, U, Nw, c, counts, anc):
             a = n_res * (c[i] / last)
             kk = int(a)
             F = kk
-            if kk < n_res and U[kk] < a - kk:
+            if kk < n_res and us[uo + kk] < a - kk:
                 F += 1
             counts[i] += F - Fprev
             Fprev = F
@@ -885,11 +895,14 @@ def _residual_ancestors(w, U, Nw, c, counts, anc):
 
 @_jit
 def sppf_block(k0, k1, y, u, p, sc, wm, Wm, Wc, idx, Voff, Noff, Sq, Sr, S0, P0, LinvT, lconst, LqinvT, qconst,
-               floor, carry_mean, thr, predict_noise, gate, tau, hs, eps, U, Xb, Sb, logw, w, resets, xs, Ps,
-               pred, rejected, nis, store_P):
+               floor, carry_mean, thr, predict_noise, gate, tau, hs, gen, st, nleft, uleft, chunk, nb, noff, ub, uoff,
+               Xb, Sb, logw, w, resets, xs, Ps, pred, rejected, nis, store_P):
     """Steps k0 … k1−1 of the SPPF on every run; the bank (Xb (R, N, n), Sb (R, N, n, n), logw, w,
-    resets) carries the state from one block to the next. eps (R, B, N, n) and U (R, B, N) are the
-    normals and uniforms of step k at k − k0 (drawn in Python, as SPPF.correct draws them)."""
+    resets) carries the state from one block to the next. The random numbers, in SPPF.correct's
+    order (per step k ≥ 1: ε (N, n), then the resampler's N uniforms): with ``gen``, drawn here from
+    the runs' PCG64 states st (R, 4) and buffers whose unserved numbers are nleft, uleft (R, ·)
+    (BatchRNG.export_pcg64; returns the buffers' unserved numbers, st updated); else served from
+    Python, nb[:, noff:] and ub[:, uoff:] in :func:`sppf_plan` order (returns empty arrays)."""
     R, K, _ = y.shape
     N, n = Xb.shape[1], Xb.shape[2]
     p_ = 3
@@ -937,6 +950,11 @@ def sppf_block(k0, k1, y, u, p, sc, wm, Wm, Wc, idx, Voff, Noff, Sq, Sr, S0, P0,
     cdf = np.empty(N)
     counts = np.empty(N, np.int64)
     anc = np.empty(N, np.int64)
+    nN = N * n
+    nbuf = np.empty(max(nleft.shape[1], nN - 1 + max(chunk, nN)) if gen else 0)
+    ubuf = np.empty(max(uleft.shape[1], N - 1 + max(chunk, N)) if gen else 0)
+    nout = np.empty((0, 0))
+    uout = np.empty((0, 0))
     for r in range(R):
         X = Xb[r]
         S = Sb[r]
@@ -944,13 +962,15 @@ def sppf_block(k0, k1, y, u, p, sc, wm, Wm, Wc, idx, Voff, Noff, Sq, Sr, S0, P0,
         wr = w[r]
         nres = resets[r]
         ready = False
+        ns, us, sr, npos, nend, upos, uend = _streams(gen, r, st, nleft, uleft, nbuf, ubuf, nb, noff, ub, uoff)
         for k in range(k0, k1):
-            jb = k - k0
             if k == 0:
                 for a in range(n):
                     est[a] = X[0, a]
                 Pe[:, :] = P0
             else:
+                on, npos, nend = _take(gen, ns, npos, nend, nN, chunk, sr, True)
+                uo, upos, uend = _take(gen, us, upos, uend, N, chunk, sr, False)
                 if not ready:
                     _load(u, r, k - 1, uu)
                     _bank_prior(X, S, uu, p, sc, wm, Sq, S0, pt, fo, XsP, Lw, Bw, v, xm, Sm, tfail)
@@ -975,7 +995,7 @@ def sppf_block(k0, k1, y, u, p, sc, wm, Wm, Wc, idx, Voff, Noff, Sq, Sr, S0, P0,
                         for a in range(n):
                             s = 0.0
                             for c in range(a + 1):
-                                s += Spr[i, a, c] * eps[r, jb, i, c]
+                                s += Spr[i, a, c] * ns[on + i * n + c]
                             xsm[i, a] = mp[i, a] + s
                         loglik = _loglik(y0 - xsm[i, 0], y1 - xsm[i, 1], y2 - xsm[i, 2], LinvT, lconst)
                         for a in range(n):
@@ -990,7 +1010,7 @@ def sppf_block(k0, k1, y, u, p, sc, wm, Wm, Wc, idx, Voff, Noff, Sq, Sr, S0, P0,
                         q = 0.0
                         pd = 1.0
                         for a in range(n):
-                            e = eps[r, jb, i, a]
+                            e = ns[on + i * n + a]
                             q += e * e
                             pd *= abs(Spr[i, a, a])
                         if 0.0 < pd < np.inf:
@@ -1017,7 +1037,7 @@ def sppf_block(k0, k1, y, u, p, sc, wm, Wm, Wc, idx, Voff, Noff, Sq, Sr, S0, P0,
                     for i in range(N):
                         q += wr[i] * wr[i]
                     if 1.0 / q < thr * N * (1.0 - 1e-9):
-                        _residual_ancestors(wr, U[r, jb], Nw, cdf, counts, anc)
+                        _residual_ancestors(wr, us, uo, Nw, cdf, counts, anc)
                         for i in range(N):
                             _cp1(Xc, anc[i], X, i)
                             _cp2(Spr, anc[i], S, i)
@@ -1051,6 +1071,9 @@ def sppf_block(k0, k1, y, u, p, sc, wm, Wm, Wc, idx, Voff, Noff, Sq, Sr, S0, P0,
                 _bank_ahead(r, k, K, H, hs, wr, xm, Sm, XsP, u, uu, p, sc, wm, Sq, S0, pt, fo, XsA, Lw, Bw, v, XA,
                             SA, XB, SB, acc, predict_noise, pred)
         resets[r] = nres
+        if gen:
+            nout, uout = _unserved(r, R, ns, npos, nend, us, upos, uend, nout, uout)
+    return nout, uout
 
 
 @_jit
@@ -1220,17 +1243,19 @@ def _mixture(XT, alpha, mu, S, floor, Sinv, lc, e, m, s, f):
         if not math.isfinite(mx):
             mx = 0.0
         m[i] = mx
-        fi = math.exp(logF - mx) if floor > 0.0 else 0.0
-        f[i] = fi
-        t = 0.0
-        for g in range(G):
-            dv = lc[g, i] - mx
-            ev = 1.0 if dv == 0.0 else math.exp(dv)       # exp(0) = 1 exactly: the largest term
+    # the exps in loops over the points alone, which vectorize (exp_poly; exp(0) = 1 exactly, the
+    # largest term); s sums the terms in the order of the components, as gmm.py does
+    for i in range(N):
+        f[i] = exp_poly(logF - m[i]) if floor > 0.0 else 0.0
+        s[i] = 0.0
+    for g in range(G):
+        ag = alpha[g]
+        for i in range(N):
+            ev = exp_poly(lc[g, i] - m[i])
             if floor > 0.0:
-                ev = ev + alpha[g] * fi
+                ev = ev + ag * f[i]
             e[g, i] = ev
-            t += ev
-        s[i] = t
+            s[i] += ev
 
 
 @_jit
@@ -1593,16 +1618,16 @@ def _kmeans_init(XT, w, G, Lp, mp, scale, check_cov, alpha, mu, S):
 
 @_jit
 def gmsppf_block(k0, k1, y, u, p, sc, wm, Wm, Wc, idx, Voff, Noff, Sq, Sr, S0, x0, L0, LinvT, lconst, floor,
-                 weighted, tol, max_iter, predict_noise, gate, tau, hs, eps0, Ub, eps, U2, Ab, Mb, Sb, resets, xs,
-                 Ps, pred, rejected, nis, store_P):
-    """Steps k0 … k1−1 of the GMSPPF on every run; the mixture (Ab (R, G), Mb (R, G, n),
-    Sb (R, G, n, n), resets) carries the state from block to block. Draws (Python, as the NumPy
-    filter makes them): eps0 (R, N, n) the initial particles (block k0 = 0), and per step k at
-    k − k0: Ub (R, B, N) and eps (R, B, N, n) of gmm_sample, U2 (R, B, N) of the resampler
-    (em='resample'). floor ≤ 0: no floors."""
+                 weighted, tol, max_iter, predict_noise, gate, tau, hs, N, gen, st, nleft, uleft, chunk, nb, noff, ub,
+                 uoff, Ab, Mb, Sb, resets, xs, Ps, pred, rejected, nis, store_P):
+    """Steps k0 … k1−1 of the GMSPPF with N particles on every run; the mixture (Ab (R, G),
+    Mb (R, G, n), Sb (R, G, n, n), resets) carries the state from block to block. The random
+    numbers, in the NumPy filter's order (:func:`gmsppf_plan`: at k = 0 the initial particles' N×n
+    normals; per step k ≥ 1 gmm_sample's N uniforms and N×n normals, then the resampler's N uniforms
+    with em='resample'): drawn here or served from Python as in :func:`sppf_block`. floor ≤ 0: no
+    floors."""
     R, K, _ = y.shape
     G, n = Mb.shape[1], Mb.shape[2]
-    N = eps.shape[2]
     p_ = 3
     H = 0
     for i in range(hs.shape[0]):
@@ -1658,25 +1683,39 @@ def gmsppf_block(k0, k1, y, u, p, sc, wm, Wm, Wc, idx, Voff, Noff, Sq, Sr, S0, x
     est = np.empty(n)
     Pe = np.empty((n, n))
     logN3 = 0.5 * p_ * _LOG2PI
+    nN = N * n
+    nbuf = np.empty(max(nleft.shape[1], nN - 1 + max(chunk, nN)) if gen else 0)
+    ubuf = np.empty(max(uleft.shape[1], N - 1 + max(chunk, N)) if gen else 0)
+    nout = np.empty((0, 0))
+    uout = np.empty((0, 0))
+    ug = np.empty(N)
     for r in range(R):
         alpha = Ab[r]
         mu = Mb[r]
         S = Sb[r]
         nres = resets[r]
         ready = False
+        ns, us, sr, npos, nend, upos, uend = _streams(gen, r, st, nleft, uleft, nbuf, ubuf, nb, noff, ub, uoff)
+        uo = 0
         for k in range(k0, k1):
-            jb = k - k0
             if k == 0:
                 # N particles from N(x0, P0) and a G-component EM fit from the k-means start
+                on, npos, nend = _take(gen, ns, npos, nend, nN, chunk, sr, True)
                 for i in range(N):
                     for a in range(n):
                         s = 0.0
                         for c in range(a + 1):
-                            s += eps0[r, i, c] * L0[a, c]
+                            s += ns[on + i * n + c] * L0[a, c]
                         XT[a, i] = x0[r, a] + s
                 gmm_fit1(XT, wn, False, G, apost, mp, Spr, False, tol, max_iter, True, floor, alpha, mu, S)
                 _mixture_moments(alpha, mu, S, est, Pe, store_P)
             else:
+                ou, upos, uend = _take(gen, us, upos, uend, N, chunk, sr, False)
+                for i in range(N):              # kept: the resampler's take below may refill the buffer
+                    ug[i] = us[ou + i]
+                on, npos, nend = _take(gen, ns, npos, nend, nN, chunk, sr, True)
+                if not weighted:
+                    uo, upos, uend = _take(gen, us, upos, uend, N, chunk, sr, False)
                 if not ready:
                     _load(u, r, k - 1, uu)
                     _bank_prior(mu, S, uu, p, sc, wm, Sq, S0, pt, fo, XsP, Lw, Bw, v, xm, Sm, tfail)
@@ -1714,7 +1753,7 @@ def gmsppf_block(k0, k1, y, u, p, sc, wm, Wm, Wc, idx, Voff, Noff, Sq, Sr, S0, x
                     for g in range(G):
                         cdf[g] = cdf[g] / t
                     for i in range(N):
-                        ui = Ub[r, jb, i]
+                        ui = ug[i]
                         lab = 0
                         for g in range(G):
                             if ui >= cdf[g]:
@@ -1723,7 +1762,7 @@ def gmsppf_block(k0, k1, y, u, p, sc, wm, Wm, Wc, idx, Voff, Noff, Sq, Sr, S0, x
                         for a in range(n):
                             s = 0.0
                             for c in range(a + 1):
-                                s += eps[r, jb, i, c] * Spr[lab, a, c]
+                                s += ns[on + i * n + c] * Spr[lab, a, c]
                             XT[a, i] = s + mp[lab, a]
                     for i in range(N):
                         ll = _loglik(y0 - XT[0, i], y1 - XT[1, i], y2 - XT[2, i], LinvT, lconst)
@@ -1741,7 +1780,7 @@ def gmsppf_block(k0, k1, y, u, p, sc, wm, Wm, Wc, idx, Voff, Noff, Sq, Sr, S0, x
                     if weighted:
                         gmm_fit1(XT, wn, True, G, apost, mp, Spr, True, tol, max_iter, True, floor, alpha, mu, S)
                     else:
-                        _residual_ancestors(wn, U2[r, jb], Nw, cdfN, counts, anc)
+                        _residual_ancestors(wn, us, uo, Nw, cdfN, counts, anc)
                         for i in range(N):
                             for a in range(n):
                                 XrT[a, i] = XT[a, anc[i]]
@@ -1768,6 +1807,9 @@ def gmsppf_block(k0, k1, y, u, p, sc, wm, Wm, Wc, idx, Voff, Noff, Sq, Sr, S0, x
                 _bank_ahead(r, k, K, H, hs, alpha, xm, Sm, XsP, u, uu, p, sc, wm, Sq, S0, pt, fo, XsA, Lw, Bw, v,
                             XA, SA, XB, SB, acc, predict_noise, pred)
         resets[r] = nres
+        if gen:
+            nout, uout = _unserved(r, R, ns, npos, nend, us, upos, uend, nout, uout)
+    return nout, uout
 
 
 @_jit
@@ -1848,8 +1890,41 @@ def sppf_unavailable(flt):
     return compiled.supports_model(flt.model)
 
 
-#: numbers per block of pre-drawn normals (R × steps × N × n): bounds the memory of the draws
+#: numbers per block of the draws served from Python (R × numbers of the block's steps): bounds their memory
 _DRAW_BLOCK = 1 << 20
+
+
+def sppf_plan(k0, k1, N, n):
+    """The BatchRNG calls of the SPPF's steps k0 … k1−1 as ``(kind, count)`` (0 normals, 1 uniforms):
+    SPPF.correct's ε (N, n), then the resampler's N uniforms, at every step k ≥ 1."""
+    return [c for k in range(max(k0, 1), k1) for c in ((0, N * n), (1, N))]
+
+
+def gmsppf_plan(k0, k1, N, n, resample):
+    """The BatchRNG calls of the GMSPPF's steps k0 … k1−1: GMSPPF.initialize's N×n normals at k = 0;
+    per step k ≥ 1, gmm_sample's N uniforms and N×n normals, then the resampler's N uniforms
+    (em='resample')."""
+    step = ((1, N), (0, N * n)) + (((1, N),) if resample else ())
+    return ([(0, N * n)] if k0 == 0 else []) + [c for k in range(max(k0, 1), k1) for c in step]
+
+
+def _draw_blocks(rng, K, per_step, plan):
+    """The draws of a kernel run: ``[(k0, k1, gen, streams, served)]``, one item with the runs' PCG64
+    streams when the kernel draws them itself (compiled_particle.GENERATE and PCG64 generators), else
+    blocks of steps whose numbers are served from Python, ``plan(k0, k1)`` in order."""
+    from . import compiled_particle
+    streams = rng.export_pcg64() if compiled_particle.GENERATE else None
+    none = np.empty((1, 0))
+    if streams is not None:
+        yield 0, K, True, streams, ((none, 0), (none, 0))
+        return
+    st = (np.zeros((1, 4), np.uint64), none, none, 0)
+    block = int(max(1, min(K, _DRAW_BLOCK // (rng.runs * per_step))))
+    for k0 in range(0, K, block):
+        k1 = min(K, k0 + block)
+        served = rng.draws(plan(k0, k1))
+        yield k0, k1, False, st, served
+        del served                                # the buffers may refill in place
 
 
 def run_sppf(flt, y, u, horizons, x0, rng, store_covariance):
@@ -1867,20 +1942,17 @@ def run_sppf(flt, y, u, horizons, x0, rng, store_covariance):
     y, u, x0 = _arg(y), _arg(u), _arg(x0)
     lik = flt._lik
     opts = flt.options
-    B = int(max(1, min(K, _DRAW_BLOCK // (R * N * (n + 1)))))
-    eps = np.empty((R, B, N, n))
-    U = np.empty((R, B, N))
     p = compiled.model_params(m)
-    for k0 in range(0, K, B):
-        k1 = min(K, k0 + B)
-        for k in range(max(k0, 1), k1):           # SPPF.correct: ε (N, n), then the resampler's N uniforms
-            eps[:, k - k0] = rng.standard_normal((N, n))
-            U[:, k - k0] = rng.random((N,))
-        sppf_block(k0, k1, y, u, p, *c, m.P0,
-                   np.ascontiguousarray(lik.Linv_T), float(lik.const), np.ascontiguousarray(flt._LqinvT),
-                   float(flt._qconst), bool(opts["floor"]), opts["carry"] == "mean",
-                   float(opts["resample_threshold"]), bool(opts["predict_noise"]), flt.gate, tau, hs, eps, U,
-                   X, S, logw, w, resets, xs, Ps, pred, rejected, nis, store_covariance)
+    for k0, k1, gen, (st, nleft, uleft, chunk), ((nb, noff), (ub, uoff)) in _draw_blocks(
+            rng, K, N * (n + 1), lambda k0, k1: sppf_plan(k0, k1, N, n)):
+        left = sppf_block(k0, k1, y, u, p, *c, m.P0,
+                          np.ascontiguousarray(lik.Linv_T), float(lik.const), np.ascontiguousarray(flt._LqinvT),
+                          float(flt._qconst), bool(opts["floor"]), opts["carry"] == "mean",
+                          float(opts["resample_threshold"]), bool(opts["predict_noise"]), flt.gate, tau, hs,
+                          gen, st, nleft, uleft, chunk, nb, noff, ub, uoff,
+                          X, S, logw, w, resets, xs, Ps, pred, rejected, nis, store_covariance)
+        if gen:
+            rng.import_pcg64(st, *left)
     return kernel_result(horizons, xs, Ps, pred, rejected, nis, resets, store_covariance)
 
 
@@ -1935,21 +2007,14 @@ def run_gmsppf(flt, y, u, horizons, x0, rng, store_covariance):
     lik = flt._lik
     opts = flt.options
     resample = opts["em"] == "resample"
-    B = int(max(1, min(K, _DRAW_BLOCK // (R * N * (n + 2)))))
-    eps0 = np.ascontiguousarray(rng.standard_normal((N, n)))       # GMSPPF.initialize
-    Ub = np.empty((R, B, N))
-    eps = np.empty((R, B, N, n))
-    U2 = np.empty((R, B, N) if resample else (R, 1, 1))
     p = compiled.model_params(m)
-    for k0 in range(0, K, B):
-        k1 = min(K, k0 + B)
-        for k in range(max(k0, 1), k1):           # GMSPPF.correct: gmm_sample's N uniforms and N×n
-            Ub[:, k - k0] = rng.random((N,))       # normals, then the resampler's N uniforms
-            eps[:, k - k0] = rng.standard_normal((N, n))
-            if resample:
-                U2[:, k - k0] = rng.random((N,))
-        gmsppf_block(k0, k1, y, u, p, *c, x0, np.ascontiguousarray(flt._L0T.T), np.ascontiguousarray(lik.Linv_T),
-                     float(lik.const), 1e-99 if opts["floor"] else 0.0, not resample, float(opts["em_tol"]),
-                     int(opts["em_iterations"]), bool(opts["predict_noise"]), flt.gate, tau, hs, eps0, Ub, eps, U2,
-                     A, M, S, resets, xs, Ps, pred, rejected, nis, store_covariance)
+    for k0, k1, gen, (st, nleft, uleft, chunk), ((nb, noff), (ub, uoff)) in _draw_blocks(
+            rng, K, N * (n + 2), lambda k0, k1: gmsppf_plan(k0, k1, N, n, resample)):
+        left = gmsppf_block(k0, k1, y, u, p, *c, x0, np.ascontiguousarray(flt._L0T.T),
+                            np.ascontiguousarray(lik.Linv_T), float(lik.const), 1e-99 if opts["floor"] else 0.0,
+                            not resample, float(opts["em_tol"]), int(opts["em_iterations"]),
+                            bool(opts["predict_noise"]), flt.gate, tau, hs, N, gen, st, nleft, uleft, chunk,
+                            nb, noff, ub, uoff, A, M, S, resets, xs, Ps, pred, rejected, nis, store_covariance)
+        if gen:
+            rng.import_pcg64(st, *left)
     return kernel_result(horizons, xs, Ps, pred, rejected, nis, resets, store_covariance)
