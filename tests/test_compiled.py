@@ -343,7 +343,7 @@ def test_polynomial_exp():
     x = np.concatenate([rng.uniform(-745, 709.7, 200_000), rng.uniform(-40, 5, 100_000),
                         rng.uniform(-1e-3, 1e-3, 10_000), np.arange(-1074, 1024) * np.log(2)])
 
-    @numba.njit
+    @numba.njit(error_model="numpy")             # as the kernels (a division check would not vectorize)
     def exp_all(x, out):
         for i in range(x.shape[0]):
             out[i] = cp.exp_poly(x[i])
@@ -358,6 +358,34 @@ def test_polynomial_exp():
     out = np.empty_like(special)
     exp_all(special, out)
     np.testing.assert_array_equal(out, [1.0, 1.0, 0.0, 0.0, 0.0, np.inf, np.inf, np.inf, np.nan])
+
+
+def test_polynomial_log():
+    """The mixture kernels' vectorizable log is within 1 ulp of libm's from the subnormals to the
+    largest float (the sums it takes in the kernels lie in [1, G + 1]), and −inf at 0, NaN below 0
+    and at NaN, inf at inf. A lost low-order term of its series fails the first check."""
+    from paperkit.filters import compiled_particle as cp
+    numba = pytest.importorskip("numba")
+    rng = np.random.default_rng(10)
+    x = np.concatenate([np.exp(rng.uniform(-744, 709, 200_000)), rng.uniform(1, 4, 100_000),
+                        1 + rng.uniform(-1e-6, 1e-6, 10_000), [5e-324, 1e-310, np.finfo(float).tiny, np.sqrt(2),
+                                                               np.finfo(float).max]])
+
+    @numba.njit(error_model="numpy")
+    def log_all(x, out):
+        for i in range(x.shape[0]):
+            out[i] = cp.log_poly(x[i])
+
+    got = np.empty_like(x)
+    log_all(x, got)
+    ref = np.array([math.log(v) for v in x])
+    nz = ref != 0.0
+    assert np.max(np.abs(got[nz] - ref[nz]) / np.spacing(np.abs(ref[nz]))) <= 1.0
+    assert np.all(got[~nz] == 0.0)
+    special = np.array([0.0, -0.0, -1.0, -np.inf, np.nan, np.inf])
+    out = np.empty_like(special)
+    log_all(special, out)
+    np.testing.assert_array_equal(out, [-np.inf, -np.inf, np.nan, np.nan, np.nan, np.inf])
 
 
 def test_pf_polynomial_trig():

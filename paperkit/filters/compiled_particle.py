@@ -39,7 +39,7 @@ from .compiled_linalg import pairwise_sum, weighted_mean, weighted_moments
 from .compiled_random import TABLES, jit_inline, streams, unserved
 from .compiled_random import take_or_serve as _take
 
-__all__ = ["SCHEMES", "plan", "pf_block", "run", "exp_poly", "sin_poly", "cos_poly"]
+__all__ = ["SCHEMES", "plan", "pf_block", "run", "exp_poly", "log_poly", "sin_poly", "cos_poly"]
 
 #: resampling schemes the kernel implements (code passed to the kernel = position here)
 SCHEMES = ("residual", "stratified", "systematic")
@@ -122,9 +122,29 @@ if compiled.AVAILABLE:
                                ir.Constant(ir.IntType(64), 52))
             return builder.bitcast(bits, ir.DoubleType())
         return nbtypes.float64(nbtypes.int64), codegen
+
+    @intrinsic
+    def _as_int(typingctx, x):
+        """The bits of a float64 as an int64."""
+        def codegen(context, builder, signature, args):
+            return builder.bitcast(args[0], ir.IntType(64))
+        return nbtypes.int64(nbtypes.float64), codegen
+
+    @intrinsic
+    def _as_float(typingctx, i):
+        """The float64 whose bits are the int64 i."""
+        def codegen(context, builder, signature, args):
+            return builder.bitcast(args[0], ir.DoubleType())
+        return nbtypes.float64(nbtypes.int64), codegen
 else:                                  # pragma: no cover - the kernels need numba
     def _pow2(k):
         return math.ldexp(1.0, int(k))
+
+    def _as_int(x):
+        return int(np.float64(x).view(np.int64))
+
+    def _as_float(i):
+        return float(np.int64(i).view(np.float64))
 
 
 @jit_inline
@@ -150,6 +170,53 @@ def exp_poly(x):
     k1 = ki >> 1
     v = p * _pow2(k1) * _pow2(ki - k1)
     return v if x == x else x
+
+
+# log as k ln 2 + log(1 + f), 1 + f the significand in [√½, √2) (from the bits; a subnormal x is
+# scaled by 2⁵² first), log(1 + f) = f − (f²/2 − s (f²/2 + R)) with s = f / (2 + f) and
+# R = Σ_j 2 s^(2j) / (2j + 1), j = 1 … 10 (fdlibm's form: f is exact and carries the result; the
+# series' remainder is < 1e-18 of it): within 1 ulp of libm's, −inf at 0, NaN below 0 and at NaN,
+# inf at inf; branch-free like exp_poly.
+_SQRT2 = 1.4142135623730951
+_L = tuple(2.0 / (2 * j + 1) for j in range(11))
+_MANT = 0x000FFFFFFFFFFFFF
+_ONE_BITS = 0x3FF0000000000000
+
+
+@jit_inline
+def log_poly(x):
+    """log(x), vectorizable (see above)."""
+    sub = x < 2.2250738585072014e-308
+    xs = x * 4503599627370496.0 if sub else x
+    b = _as_int(xs)
+    k = ((b >> 52) & 0x7FF) - (1075 if sub else 1023)
+    m = _as_float((b & _MANT) | _ONE_BITS)
+    big = m > _SQRT2
+    m = m * 0.5 if big else m
+    k = k + 1 if big else k
+    f = m - 1.0
+    s = f / (2.0 + f)
+    z = s * s
+    R = _L[9] + z * _L[10]
+    R = _L[8] + z * R
+    R = _L[7] + z * R
+    R = _L[6] + z * R
+    R = _L[5] + z * R
+    R = _L[4] + z * R
+    R = _L[3] + z * R
+    R = _L[2] + z * R
+    R = _L[1] + z * R
+    R = z * R
+    hfsq = 0.5 * f * f
+    dk = float(k)
+    v = dk * _LN2_HI - ((hfsq - (s * (hfsq + R) + dk * _LN2_LO)) - f)
+    if x == 0.0:
+        v = -np.inf
+    if not x >= 0.0:
+        v = np.nan
+    if x == np.inf:
+        v = x
+    return v
 
 
 def _with_poly_trig(fn):

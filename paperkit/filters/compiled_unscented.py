@@ -40,11 +40,12 @@ allocated): the same factor as linalg.tria's QR to rounding.
 
 Performance notes. The helpers take whole arrays and an index (``xb, i`` for ``xb[i]``) and copy
 through small scratch arrays instead of passing array views: in numba each view costs an atomic
-reference-count increment and decrement, which took a fifth of the SPPF's time. The exps of the
-mixture densities (EM included) and of the weights' normalization are
-:func:`~paperkit.filters.compiled_particle.exp_poly`, in loops over the points alone: libm's exp
-does not vectorize and took a third of the GMSPPF kernel's time. It is within 1 ulp of libm's, as
-NumPy's own SIMD exp is, so the kernels still equal the NumPy filters to rounding.
+reference-count increment and decrement, which took a fifth of the SPPF's time. The exps and logs of
+the mixture densities (EM included) and the exps of the weights' normalization are
+:func:`~paperkit.filters.compiled_particle.exp_poly` and ``log_poly``, in loops over the points
+alone: libm's do not vectorize, and took about 40% of the GMSPPF kernel's time. They are within
+1 ulp of libm's, as NumPy's own SIMD exp and log are, so the kernels still equal the NumPy filters
+to rounding.
 """
 
 from __future__ import annotations
@@ -55,7 +56,7 @@ import numpy as np
 
 from .compiled import _jit, f_into, inv3, kernel_outputs, kernel_result, logaddexp, quad3, wrap
 from .compiled_linalg import cholesky, cholupdate
-from .compiled_particle import exp_poly
+from .compiled_particle import exp_poly, log_poly
 from .compiled_random import streams as _streams, take_or_serve as _take, unserved as _unserved
 
 __all__ = ["ukf_run", "srukf_run", "sppf_block", "gmsppf_block", "gmm_fit1", "run_ukf", "run_srukf", "run_sppf",
@@ -1226,27 +1227,29 @@ def _mixture(XT, alpha, mu, S, floor, Sinv, lc, e, m, s, f):
         for i in range(N):
             lc[g, i] += la                          # joint = log α_g + log N_g
     logF = math.log(floor) if floor > 0.0 else 0.0
+    # every loop below runs over the points alone, so that it vectorizes (an inner loop over the G
+    # components does not): the largest term m (f marks a NaN term until it holds the floor's exp)
     for i in range(N):
-        mx = -np.inf
-        nan = False
-        for g in range(G):
+        m[i] = -np.inf
+        f[i] = 0.0
+    for g in range(G):
+        for i in range(N):
             v = lc[g, i]
             if math.isnan(v):
-                nan = True
-            elif v > mx:
-                mx = v
-        if nan:
-            mx = np.nan
-        if floor > 0.0 and not mx >= logF:         # np.maximum(m, log floor) (NaN stays NaN)
-            if not math.isnan(mx):
-                mx = logF
+                f[i] = 1.0
+            elif v > m[i]:
+                m[i] = v
+    # NaN, then np.maximum(m, log floor) (NaN stays NaN), then 0 where not finite; the exps are
+    # exp_poly's (exp(0) = 1 exactly: the largest term); s sums the terms in the components' order,
+    # as gmm.py does
+    for i in range(N):
+        mx = np.nan if f[i] != 0.0 else m[i]
+        if floor > 0.0 and not mx >= logF and not math.isnan(mx):
+            mx = logF
         if not math.isfinite(mx):
             mx = 0.0
         m[i] = mx
-    # the exps in loops over the points alone, which vectorize (exp_poly; exp(0) = 1 exactly, the
-    # largest term); s sums the terms in the order of the components, as gmm.py does
-    for i in range(N):
-        f[i] = exp_poly(logF - m[i]) if floor > 0.0 else 0.0
+        f[i] = exp_poly(logF - mx) if floor > 0.0 else 0.0
         s[i] = 0.0
     for g in range(G):
         ag = alpha[g]
@@ -1263,7 +1266,7 @@ def _gmm_logpdf(XT, alpha, mu, S, floor, Sinv, lc, e, m, s, f, out):
     """gmm.gmm_logpdf: out[i] = log Σ_g α_g (N_g(x_i) + floor)."""
     _mixture(XT, alpha, mu, S, floor, Sinv, lc, e, m, s, f)
     for i in range(XT.shape[1]):
-        out[i] = m[i] + math.log(s[i])
+        out[i] = m[i] + log_poly(s[i])
 
 
 @_jit
@@ -1483,32 +1486,39 @@ def gmm_fit1(XT, wts, weighted, G, a0, m0, S0, has_init, tol, max_iter, check_co
     f = np.empty(N)
     Sinv = np.empty((n, n))
     wr = np.empty((G, N))
+    tr = np.empty(N)
     mass = np.empty(G)
     mu_new = np.empty((G, n))
     Snew = np.empty((G, n, n))
     ll_old = -np.inf
     for it in range(max_iter):
         _mixture(XT, a_, m_, S_, floor, Sinv, lc, e, mm, s, f)
-        ll = 0.0
         for i in range(N):
             s[i] += f[i]                            # the evidence (+ floor)
-            ll += w[i] * (mm[i] + math.log(s[i]))
+            tr[i] = log_poly(s[i])                  # (apart from the sum, so that it vectorizes)
+        ll = 0.0
+        for i in range(N):
+            ll += w[i] * (mm[i] + tr[i])
         ll *= N
         if it > 0 and abs(ll - ll_old) < tol * abs(ll_old):
             break
         ll_old = ll
-        # responsibilities (+ floor, renormalized) and the M-step
-        for i in range(N):
-            if floor > 0.0:
-                t = 0.0
-                for g in range(G):
+        # responsibilities (+ floor, renormalized; loops over the points, which vectorize; tr sums
+        # over the components in their order) and the M-step
+        if floor > 0.0:
+            for i in range(N):
+                tr[i] = 0.0
+            for g in range(G):
+                for i in range(N):
                     rr = e[g, i] / s[i] + floor
                     wr[g, i] = rr
-                    t += rr
-                for g in range(G):
-                    wr[g, i] = wr[g, i] / t * w[i]
-            else:
-                for g in range(G):
+                    tr[i] += rr
+            for g in range(G):
+                for i in range(N):
+                    wr[g, i] = wr[g, i] / tr[i] * w[i]
+        else:
+            for g in range(G):
+                for i in range(N):
                     wr[g, i] = e[g, i] / s[i] * w[i]
         tm = 0.0
         for g in range(G):
