@@ -45,7 +45,8 @@ the mixture densities (EM included) and the exps of the weights' normalization a
 :func:`~paperkit.filters.compiled_particle.exp_poly` and ``log_poly``, in loops over the points
 alone: libm's do not vectorize, and took about 40% of the GMSPPF kernel's time. They are within
 1 ulp of libm's, as NumPy's own SIMD exp and log are, so the kernels still equal the NumPy filters
-to rounding.
+to rounding. The GMSPPF's weighted sums over the points (the EM's M-step, the estimate) may be
+reassociated (``_jit_sums``), so that they too vectorize: about 15% of the kernel's time.
 """
 
 from __future__ import annotations
@@ -54,6 +55,7 @@ import math
 
 import numpy as np
 
+from . import compiled
 from .compiled import _jit, f_into, inv3, kernel_outputs, kernel_result, logaddexp, quad3, wrap
 from .compiled_linalg import cholesky, cholupdate
 from .compiled_particle import exp_poly, log_poly
@@ -70,6 +72,16 @@ _LOGE2 = math.log(2.0)
 
 
 # --------------------------------------------------------------------------------------- helpers
+def _jit_sums(fn):
+    """_jit for the weighted sums over the points, with reassociation allowed (fastmath 'reassoc'):
+    LLVM then sums them in vector lanes, a different rounding order from a serial loop's, as NumPy's
+    own (pairwise, BLAS) sums are."""
+    if not compiled.AVAILABLE:
+        return fn
+    import numba
+    return numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"reassoc"})(fn)
+
+
 @_jit
 def tria_rows(A, S):
     """S = lower factor (non-negative diagonal) of A Aᵀ for A (n, m), m ≥ n, by Householder
@@ -1269,7 +1281,7 @@ def _gmm_logpdf(XT, alpha, mu, S, floor, Sinv, lc, e, m, s, f, out):
         out[i] = m[i] + log_poly(s[i])
 
 
-@_jit
+@_jit_sums
 def _wsums(XT, wr, g, out):
     """Σ_i wr[g, i] (returned) and out[g] = Σ_i wr[g, i] x_i, in one pass for n = 6."""
     n, N = XT.shape
@@ -1327,7 +1339,7 @@ def _wcov(XT, wr, g, mu, safe, P):
             P[b, a] = t / safe
 
 
-@_jit
+@_jit_sums
 def _wcov6(XT, w, m0, m1, m2, m3, m4, m5, safe, P):
     """_wcov for n = 6: the 21 sums in one pass over the points (independent accumulators instead
     of 21 passes, each a chain of dependent additions)."""
