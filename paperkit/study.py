@@ -300,6 +300,12 @@ def time_config(s: Settings, name: str, gate: bool, horizon: int, repeats: int |
     return time_configs(s, [(name, gate)], repeats)[(name, gate)][f"tc_{horizon}"]
 
 
+#: Tc's untimed refill run before each timed one: a whole run when the configuration's run takes
+#: less than this (seconds), else its first TC_REFILL_FRACTION of the steps (see time_configs)
+TC_REFILL_FULL_BELOW = 0.02
+TC_REFILL_FRACTION = 0.1
+
+
 def time_configs(s: Settings, configs, repeats: int | None = None, progress=None) -> dict:
     """Tc of every configuration and horizon: ``{(name, gate): {"tc_h": seconds (repeats,)}}``.
 
@@ -314,7 +320,12 @@ def time_configs(s: Settings, configs, repeats: int | None = None, progress=None
     (the EKF + IF's 1-frame Tc, the first of each round, read 0.92 ± 0.23 ms against 0.50 at 4 frames);
     an untimed run at the same horizon before every timed one still matters: with one per configuration
     and round instead, the EKF's median Tc read 3–8% higher (the runs at the three horizons touch
-    different arrays). The
+    different arrays). The untimed run is a whole one only for a configuration whose run takes less
+    than :data:`TC_REFILL_FULL_BELOW` (20 ms: the Gaussian filters); a longer one (the particle
+    filters) refills its caches with its first tenth of the steps: its cold-cache cost (well under a
+    millisecond) is far inside its timing noise. Measured, two alternating trials of the PF, SPPF +
+    IF and GMSPPF with and without the IF: every mean Tc within the other protocol's 95% interval
+    (−3% to +5%), in 42% less time. The
     time is the process's CPU time (the runs are single-threaded): on an idle machine it equals the
     wall time, and on a shared one it leaves out the time the process waited for a core, which
     otherwise adds a scheduler quantum (about 10 ms, 25× an EKF run) to some repeats.
@@ -332,20 +343,23 @@ def time_configs(s: Settings, configs, repeats: int | None = None, progress=None
     if len({f.backend for f in flts.values()}) > 1:      # Tc/Tc_min compares like with like
         flts = {c: build(c, "numpy") for c in configs}
 
-    def once(c, h, rep):
+    def once(c, h, rep, steps=None):
         rng = BatchRNG([spawn_streams(s.seed, FILTER_STREAM, filter_class(c[0]).stream, 99, rep)])
+        yy, uu = (y, u) if steps is None else (y[:, :steps], u[:, :steps])
         t0 = time.process_time()
-        flts[c].run(y, u, horizons=(h,), rng=rng, store_covariance=False)
+        flts[c].run(yy, uu, horizons=(h,), rng=rng, store_covariance=False)
         return time.process_time() - t0
 
     out = {c: {f"tc_{h}": np.empty(repeats) for h in s.horizons} for c in configs}
+    refill = {}
     for c in configs:
         for h in s.horizons:
-            once(c, h, repeats)                        # warm-up, not timed
+            long = once(c, h, repeats) >= TC_REFILL_FULL_BELOW      # warm-up, not timed
+            refill[c, h] = max(2, math.ceil(TC_REFILL_FRACTION * s.steps)) if long else None
     for rep in range(repeats):
         for c in configs:
             for h in s.horizons:
-                once(c, h, rep)                        # caches refilled after the previous configuration
+                once(c, h, rep, refill[c, h])          # caches refilled after the previous configuration
                 out[c][f"tc_{h}"][rep] = once(c, h, rep)
         if progress:
             progress.show(rep + 1, last=f"round {rep + 1}")

@@ -1,5 +1,6 @@
 """The study runner (paperkit.study): cache, resume, stale and corrupted files, input checks, a cheap slice."""
 
+import math
 import shutil
 import warnings
 
@@ -193,6 +194,38 @@ def test_code_hash_leaves_out_the_presentation():
     assert not [f for f in files if f.startswith("presentation/") or f in ("claims.py", "paper.py")]
     from paperkit.presentation import tables
     assert tables.__file__.endswith("paperkit/presentation/tables.py")
+
+
+@pytest.mark.parametrize("threshold", [0.0, np.inf], ids=["every run long", "every run short"])
+def test_tc_refill_runs(monkeypatch, threshold):
+    """Every timed Tc run is a whole run, and follows an untimed refill run of the same configuration
+    and horizon: a whole one when the configuration's warm-up run took less than
+    TC_REFILL_FULL_BELOW, else its first tenth of the steps; the warm-up is a whole run. Would catch
+    a timed prefix, a refill dropped, or the threshold read the wrong way round."""
+    calls = []
+    real = st.make_filter
+
+    def recording(name, *args, **kwargs):
+        flt = real(name, *args, **kwargs)
+        run = flt.run
+
+        def rec(y, u, **kw):
+            calls.append((name, kw["horizons"], y.shape[1]))
+            return run(y, u, **kw)
+        flt.run = rec
+        return flt
+
+    monkeypatch.setattr(st, "make_filter", recording)
+    monkeypatch.setattr(st, "TC_REFILL_FULL_BELOW", threshold)
+    s = st.settings_for("smoke", filters=("ekf",))
+    st.time_configs(s, [("ekf", True)], repeats=2)
+    K, tenth = s.steps, math.ceil(st.TC_REFILL_FRACTION * s.steps)
+    refill = tenth if threshold == 0.0 else K
+    want = [("ekf", (h,), K) for h in s.horizons]
+    for _ in range(2):
+        for h in s.horizons:
+            want += [("ekf", (h,), refill), ("ekf", (h,), K)]
+    assert calls[-len(want):] == want and tenth < K
 
 
 @pytest.mark.skipif(not compiled.AVAILABLE, reason="numba is not installed")
