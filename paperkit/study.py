@@ -304,6 +304,8 @@ def time_config(s: Settings, name: str, gate: bool, horizon: int, repeats: int |
 #: less than this (seconds), else its first TC_REFILL_FRACTION of the steps (see time_configs)
 TC_REFILL_FULL_BELOW = 0.02
 TC_REFILL_FRACTION = 0.1
+#: a short configuration's Tc in each round: the median of this many runs after its refill
+TC_SHORT_RUNS = 5
 
 
 def time_configs(s: Settings, configs, repeats: int | None = None, progress=None) -> dict:
@@ -325,7 +327,12 @@ def time_configs(s: Settings, configs, repeats: int | None = None, progress=None
     filters) refills its caches with its first tenth of the steps: its cold-cache cost (well under a
     millisecond) is far inside its timing noise. Measured, two alternating trials of the PF, SPPF +
     IF and GMSPPF with and without the IF: every mean Tc within the other protocol's 95% interval
-    (−3% to +5%), in 42% less time. The
+    (−3% to +5%), in 42% less time. A short configuration's sample in each round is the median of
+    :data:`TC_SHORT_RUNS` runs after its refill: a run of half a millisecond is the one a
+    scheduler's or another tenant's interruption can double (the EKF + IF's 1-frame Tc read
+    0.58 ± 0.18 ms in one study against 0.46 ± 0.10 in the one before), and the median of five
+    leaves out up to two such runs per round; the rounds stay the independent samples of the
+    interval. The
     time is the process's CPU time (the runs are single-threaded): on an idle machine it equals the
     wall time, and on a shared one it leaves out the time the process waited for a core, which
     otherwise adds a scheduler quantum (about 10 ms, 25× an EKF run) to some repeats.
@@ -360,7 +367,10 @@ def time_configs(s: Settings, configs, repeats: int | None = None, progress=None
         for c in configs:
             for h in s.horizons:
                 once(c, h, rep, refill[c, h])          # caches refilled after the previous configuration
-                out[c][f"tc_{h}"][rep] = once(c, h, rep)
+                if refill[c, h] is None:               # a short run: the median of a few, back to back
+                    out[c][f"tc_{h}"][rep] = np.median([once(c, h, rep) for _ in range(TC_SHORT_RUNS)])
+                else:
+                    out[c][f"tc_{h}"][rep] = once(c, h, rep)
         if progress:
             progress.show(rep + 1, last=f"round {rep + 1}")
     for c in configs:

@@ -220,12 +220,42 @@ def test_tc_refill_runs(monkeypatch, threshold):
     s = st.settings_for("smoke", filters=("ekf",))
     st.time_configs(s, [("ekf", True)], repeats=2)
     K, tenth = s.steps, math.ceil(st.TC_REFILL_FRACTION * s.steps)
-    refill = tenth if threshold == 0.0 else K
+    refill, timed = (tenth, 1) if threshold == 0.0 else (K, st.TC_SHORT_RUNS)
     want = [("ekf", (h,), K) for h in s.horizons]
     for _ in range(2):
         for h in s.horizons:
-            want += [("ekf", (h,), refill), ("ekf", (h,), K)]
+            want += [("ekf", (h,), refill)] + [("ekf", (h,), K)] * timed
     assert calls[-len(want):] == want and tenth < K
+
+
+def test_tc_of_a_short_run_is_the_median_of_its_runs_in_each_round(monkeypatch):
+    """A short configuration's Tc sample of a round is the median of its TC_SHORT_RUNS timed runs, so
+    that interrupted runs (here 100× as long, one and then two of the five) do not move it.
+    The clock is scripted: each run takes the next duration of the list."""
+    durations = iter([0.001] * 3                                   # the warm-ups (3 horizons)
+                     + [0.001, 0.001, 0.002, 0.1, 0.001, 0.001] * 3    # round 1: refill, then 5 runs
+                     + [0.001, 0.003, 0.1, 0.002, 0.002, 0.1] * 3)     # round 2
+    clock = [0.0]
+    real = st.make_filter
+
+    def scripted(name, *args, **kwargs):
+        flt = real(name, *args, **kwargs)
+
+        def run(y, u, **kw):
+            clock[0] += next(durations)
+        flt.run = run
+        return flt
+
+    class FakeTime:
+        process_time = staticmethod(lambda: clock[0])
+        perf_counter = staticmethod(lambda: clock[0])
+
+    monkeypatch.setattr(st, "make_filter", scripted)
+    monkeypatch.setattr(st, "time", FakeTime)
+    s = st.settings_for("smoke", filters=("ekf",))
+    out = st.time_configs(s, [("ekf", True)], repeats=2)
+    for h in s.horizons:
+        np.testing.assert_allclose(out[("ekf", True)][f"tc_{h}"], [0.001, 0.003])   # means: 0.0212, 0.0414
 
 
 @pytest.mark.skipif(not compiled.AVAILABLE, reason="numba is not installed")
