@@ -331,6 +331,23 @@ def test_kernel_options_equal_numpy(data, name, opts):
         np.testing.assert_array_equal(a.resets, b.resets)
 
 
+def _elementwise(fn):
+    """fn applied to every element of a float array in compiled code, as the kernels call it
+    (error_model='numpy', as theirs: a division check would not vectorize)."""
+    numba = pytest.importorskip("numba")
+
+    @numba.njit(error_model="numpy")
+    def apply(x, out):
+        for i in range(x.shape[0]):
+            out[i] = fn(x[i])
+
+    def call(x):
+        out = np.empty_like(x)
+        apply(x, out)
+        return out
+    return call
+
+
 def test_polynomial_exp():
     """The mixture kernels' vectorizable exp is within 1 ulp of libm's over the whole range (2 ulp is
     its documented bound; 1 is what it reaches), one unit of the last place where the result is
@@ -338,26 +355,18 @@ def test_polynomial_exp():
     0 at −inf and below the subnormals, inf above the overflow, NaN kept. A lost term of the
     polynomial fails the first check (the last, r¹³/13!, by 2 ulp; a lower one by far more)."""
     from paperkit.filters import compiled_particle as cp
-    numba = pytest.importorskip("numba")
     rng = np.random.default_rng(9)
     x = np.concatenate([rng.uniform(-745, 709.7, 200_000), rng.uniform(-40, 5, 100_000),
                         rng.uniform(-1e-3, 1e-3, 10_000), np.arange(-1074, 1024) * np.log(2)])
 
-    @numba.njit(error_model="numpy")             # as the kernels (a division check would not vectorize)
-    def exp_all(x, out):
-        for i in range(x.shape[0]):
-            out[i] = cp.exp_poly(x[i])
-
-    got = np.empty_like(x)
-    exp_all(x, got)
+    exp_all = _elementwise(cp.exp_poly)
+    got = exp_all(x)
     ref = np.array([math.exp(v) for v in x])
     normal = ref >= np.finfo(float).tiny
     assert np.max(np.abs(got[normal] - ref[normal]) / np.spacing(ref[normal])) <= 1.0
     assert np.max(np.abs(got[~normal] - ref[~normal])) <= 5e-324
     special = np.array([0.0, -0.0, -np.inf, -745.2, -800.0, 709.8, 800.0, np.inf, np.nan])
-    out = np.empty_like(special)
-    exp_all(special, out)
-    np.testing.assert_array_equal(out, [1.0, 1.0, 0.0, 0.0, 0.0, np.inf, np.inf, np.inf, np.nan])
+    np.testing.assert_array_equal(exp_all(special), [1.0, 1.0, 0.0, 0.0, 0.0, np.inf, np.inf, np.inf, np.nan])
 
 
 def test_polynomial_log():
@@ -365,27 +374,19 @@ def test_polynomial_log():
     largest float (the sums it takes in the kernels lie in [1, G + 1]), and −inf at 0, NaN below 0
     and at NaN, inf at inf. A lost low-order term of its series fails the first check."""
     from paperkit.filters import compiled_particle as cp
-    numba = pytest.importorskip("numba")
     rng = np.random.default_rng(10)
     x = np.concatenate([np.exp(rng.uniform(-744, 709, 200_000)), rng.uniform(1, 4, 100_000),
                         1 + rng.uniform(-1e-6, 1e-6, 10_000), [5e-324, 1e-310, np.finfo(float).tiny, np.sqrt(2),
                                                                np.finfo(float).max]])
 
-    @numba.njit(error_model="numpy")
-    def log_all(x, out):
-        for i in range(x.shape[0]):
-            out[i] = cp.log_poly(x[i])
-
-    got = np.empty_like(x)
-    log_all(x, got)
+    log_all = _elementwise(cp.log_poly)
+    got = log_all(x)
     ref = np.array([math.log(v) for v in x])
     nz = ref != 0.0
     assert np.max(np.abs(got[nz] - ref[nz]) / np.spacing(np.abs(ref[nz]))) <= 1.0
     assert np.all(got[~nz] == 0.0)
     special = np.array([0.0, -0.0, -1.0, -np.inf, np.nan, np.inf])
-    out = np.empty_like(special)
-    log_all(special, out)
-    np.testing.assert_array_equal(out, [-np.inf, -np.inf, np.nan, np.nan, np.nan, np.inf])
+    np.testing.assert_array_equal(log_all(special), [-np.inf, -np.inf, np.nan, np.nan, np.nan, np.inf])
 
 
 def test_pf_polynomial_trig():

@@ -39,7 +39,7 @@ from .compiled_linalg import pairwise_sum, weighted_mean, weighted_moments
 from .compiled_random import TABLES, jit_inline, streams, unserved
 from .compiled_random import take_or_serve as _take
 
-__all__ = ["SCHEMES", "plan", "pf_block", "run", "exp_poly", "log_poly", "sin_poly", "cos_poly"]
+__all__ = ["SCHEMES", "plan", "pf_block", "run", "draw_blocks", "exp_poly", "log_poly", "sin_poly", "cos_poly"]
 
 #: resampling schemes the kernel implements (code passed to the kernel = position here)
 SCHEMES = ("residual", "stratified", "systematic")
@@ -535,6 +535,27 @@ def pf_block(k0, k1, y, u, x0, p, L0T, LqT, qdiag, Linv, lconst, floor, log_floo
     return nout, uout
 
 
+def draw_blocks(rng, K, per_step, plan, block_draws):
+    """The draws of a sampling kernel's run over K steps: ``[(k0, k1, own, streams, served)]``. One
+    item, steps 0 … K, with the runs' PCG64 streams (BatchRNG.export_pcg64) when the kernel draws the
+    numbers itself (GENERATE and PCG64 generators); else blocks of steps of about ``block_draws``
+    numbers per run (``per_step`` per step) whose numbers BatchRNG.draws serves, ``plan(k0, k1)`` in
+    order. The caller passes ``own, *streams, *served[0], *served[1]`` to the kernel and, with
+    ``own``, hands the unserved numbers it returns back to ``rng.import_pcg64``."""
+    streams = rng.export_pcg64() if GENERATE else None
+    none = np.empty((1, 0))
+    if streams is not None:
+        yield 0, K, True, streams, ((none, 0), (none, 0))
+        return
+    st = (np.zeros((1, 4), np.uint64), none, none, 0)
+    block = int(max(1, min(K, block_draws // (rng.runs * per_step))))
+    for k0 in range(0, K, block):
+        k1 = min(K, k0 + block)
+        served = rng.draws(plan(k0, k1))
+        yield k0, k1, False, st, served
+        del served                                # the buffers may refill in place
+
+
 def run(flt, y, u, horizons, x0, rng, store_covariance):
     """PF._run_compiled: the whole run of the PF ``flt`` (its options and precomputed factors) in the
     kernel; ``(x, P or None, pred, rejected, nis, resets)``."""
@@ -553,19 +574,10 @@ def run(flt, y, u, horizons, x0, rng, store_covariance):
              flt.options["resample_threshold"] * N * (1.0 - 1e-9), SCHEMES.index(scheme), flt.gate,
              tau, np.ascontiguousarray(m.R), hs, noise)
     out = (X, logw, w, xs, Ps, store_covariance, pred, rejected, nis)
-    streams = rng.export_pcg64() if GENERATE else None
-    if streams is not None:                 # the kernel draws the BatchRNG's numbers itself
-        st, nleft, uleft, chunk = streams
-        none = np.empty((1, 0))
-        nleft, uleft = pf_block(0, K, y, u, *fixed, True, st, nleft, uleft, chunk, none, 0, none, 0, *out)
-        rng.import_pcg64(st, nleft, uleft)
-    else:                                   # served from Python, a block of steps at a time
-        st, none = np.zeros((1, 4), np.uint64), np.empty((R, 0))
-        per_step = N * n * (1 + (H if noise else 0)) + N
-        block = max(1, BLOCK_DRAWS // (R * per_step))
-        for k0 in range(0, K, block):
-            k1 = min(K, k0 + block)
-            (nb, noff), (ub, uoff) = rng.draws(plan(k0, k1, N, n, K, H, noise, scheme))
-            pf_block(k0, k1, y, u, *fixed, False, st, none, none, 0, nb, noff, ub, uoff, *out)
-            del nb, ub                       # the buffers may refill in place
+    per_step = N * n * (1 + (H if noise else 0)) + N
+    for k0, k1, own, (st, nleft, uleft, chunk), ((nb, noff), (ub, uoff)) in draw_blocks(
+            rng, K, per_step, lambda k0, k1: plan(k0, k1, N, n, K, H, noise, scheme), BLOCK_DRAWS):
+        left = pf_block(k0, k1, y, u, *fixed, own, st, nleft, uleft, chunk, nb, noff, ub, uoff, *out)
+        if own:
+            rng.import_pcg64(st, *left)
     return kernel_result(horizons, xs, Ps, pred, rejected, nis, resets, store_covariance)

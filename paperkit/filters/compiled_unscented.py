@@ -58,7 +58,7 @@ import numpy as np
 from . import compiled
 from .compiled import _jit, f_into, inv3, kernel_outputs, kernel_result, logaddexp, quad3, wrap
 from .compiled_linalg import cholesky, cholupdate
-from .compiled_particle import exp_poly, log_poly
+from .compiled_particle import draw_blocks, exp_poly, log_poly
 from .compiled_random import streams as _streams, take_or_serve as _take, unserved as _unserved
 
 __all__ = ["ukf_run", "srukf_run", "sppf_block", "gmsppf_block", "gmm_fit1", "run_ukf", "run_srukf", "run_sppf",
@@ -1930,25 +1930,6 @@ def gmsppf_plan(k0, k1, N, n, resample):
     return ([(0, N * n)] if k0 == 0 else []) + [c for k in range(max(k0, 1), k1) for c in step]
 
 
-def _draw_blocks(rng, K, per_step, plan):
-    """The draws of a kernel run: ``[(k0, k1, gen, streams, served)]``, one item with the runs' PCG64
-    streams when the kernel draws them itself (compiled_particle.GENERATE and PCG64 generators), else
-    blocks of steps whose numbers are served from Python, ``plan(k0, k1)`` in order."""
-    from . import compiled_particle
-    streams = rng.export_pcg64() if compiled_particle.GENERATE else None
-    none = np.empty((1, 0))
-    if streams is not None:
-        yield 0, K, True, streams, ((none, 0), (none, 0))
-        return
-    st = (np.zeros((1, 4), np.uint64), none, none, 0)
-    block = int(max(1, min(K, _DRAW_BLOCK // (rng.runs * per_step))))
-    for k0 in range(0, K, block):
-        k1 = min(K, k0 + block)
-        served = rng.draws(plan(k0, k1))
-        yield k0, k1, False, st, served
-        del served                                # the buffers may refill in place
-
-
 def run_sppf(flt, y, u, horizons, x0, rng, store_covariance):
     from . import compiled
     m = flt.model
@@ -1965,15 +1946,15 @@ def run_sppf(flt, y, u, horizons, x0, rng, store_covariance):
     lik = flt._lik
     opts = flt.options
     p = compiled.model_params(m)
-    for k0, k1, gen, (st, nleft, uleft, chunk), ((nb, noff), (ub, uoff)) in _draw_blocks(
-            rng, K, N * (n + 1), lambda k0, k1: sppf_plan(k0, k1, N, n)):
+    for k0, k1, own, (st, nleft, uleft, chunk), ((nb, noff), (ub, uoff)) in draw_blocks(
+            rng, K, N * (n + 1), lambda k0, k1: sppf_plan(k0, k1, N, n), _DRAW_BLOCK):
         left = sppf_block(k0, k1, y, u, p, *c, m.P0,
                           np.ascontiguousarray(lik.Linv_T), float(lik.const), np.ascontiguousarray(flt._LqinvT),
                           float(flt._qconst), bool(opts["floor"]), opts["carry"] == "mean",
                           float(opts["resample_threshold"]), bool(opts["predict_noise"]), flt.gate, tau, hs,
-                          gen, st, nleft, uleft, chunk, nb, noff, ub, uoff,
+                          own, st, nleft, uleft, chunk, nb, noff, ub, uoff,
                           X, S, logw, w, resets, xs, Ps, pred, rejected, nis, store_covariance)
-        if gen:
+        if own:
             rng.import_pcg64(st, *left)
     return kernel_result(horizons, xs, Ps, pred, rejected, nis, resets, store_covariance)
 
@@ -2030,13 +2011,13 @@ def run_gmsppf(flt, y, u, horizons, x0, rng, store_covariance):
     opts = flt.options
     resample = opts["em"] == "resample"
     p = compiled.model_params(m)
-    for k0, k1, gen, (st, nleft, uleft, chunk), ((nb, noff), (ub, uoff)) in _draw_blocks(
-            rng, K, N * (n + 2), lambda k0, k1: gmsppf_plan(k0, k1, N, n, resample)):
+    for k0, k1, own, (st, nleft, uleft, chunk), ((nb, noff), (ub, uoff)) in draw_blocks(
+            rng, K, N * (n + 2), lambda k0, k1: gmsppf_plan(k0, k1, N, n, resample), _DRAW_BLOCK):
         left = gmsppf_block(k0, k1, y, u, p, *c, x0, np.ascontiguousarray(flt._L0T.T),
                             np.ascontiguousarray(lik.Linv_T), float(lik.const), 1e-99 if opts["floor"] else 0.0,
                             not resample, float(opts["em_tol"]), int(opts["em_iterations"]),
-                            bool(opts["predict_noise"]), flt.gate, tau, hs, N, gen, st, nleft, uleft, chunk,
+                            bool(opts["predict_noise"]), flt.gate, tau, hs, N, own, st, nleft, uleft, chunk,
                             nb, noff, ub, uoff, A, M, S, resets, xs, Ps, pred, rejected, nis, store_covariance)
-        if gen:
+        if own:
             rng.import_pcg64(st, *left)
     return kernel_result(horizons, xs, Ps, pred, rejected, nis, resets, store_covariance)
