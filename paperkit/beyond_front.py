@@ -222,7 +222,8 @@ def time_points(s: study.Settings, points, repeats: int, steps: int) -> dict:
     times, interleaved (every point once per round, after one untimed warm-up run each), predicting
     :data:`HORIZON` frames ahead: {"seconds": {point: (repeats,)}, "backend": str, "steps": int}.
     As the study's Tc (:func:`paperkit.study.time_configs`): every point on one backend (compiled when
-    every point has a kernel, the GMSPPF's timing kernel included, else NumPy), the process's CPU time."""
+    every point has a kernel, the GMSPPF's timing kernel included, else NumPy), on its clock
+    (:func:`paperkit.study.run_seconds`)."""
     if not is_int(repeats):
         fail("repeats", repeats, "an integer >= 1")
     if not is_int(steps, 2):
@@ -243,9 +244,7 @@ def time_points(s: study.Settings, points, repeats: int, steps: int) -> dict:
 
     def once(p, rep):
         rng = BatchRNG([spawn_streams(s.seed, study.FILTER_STREAM, filter_class(p.name).stream, 99, rep)])
-        t0 = time.process_time()
-        flts[p].run(y, u, horizons=(HORIZON,), rng=rng, store_covariance=False)
-        return time.process_time() - t0
+        return study.run_seconds(flts[p], y, u, (HORIZON,), rng)
 
     out = {p: np.empty(repeats) for p in points}
     for p in points:

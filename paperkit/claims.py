@@ -207,8 +207,8 @@ def sppf_if_best_8(results, predictions=None) -> dict:
 def ekf_if_tradeoff(results, predictions=None) -> dict:
     """Per horizon two conditions: EKF + IF within the three lowest position RMSE of the w/IF column
     (paper: 2nd/2nd/3rd; ranks with ties by the 95% intervals, :func:`paperkit.presentation.tables.ranks`)
-    and the fastest of the w/IF column (no configuration's Tc interval wholly below its own). Reproduced
-    if all hold, partly if some, else not reproduced."""
+    and the fastest of the w/IF column (tied with its fastest: its Tc/Tc_min interval, paired by timing
+    round, reaches 1). Reproduced if all hold, partly if some, else not reproduced."""
     rk = "/".join(paper.TABLES[h]["ekf"]["pos_if"].rank for h in (1, 4, 8))
     says = f"EKF + IF position rank {rk} at 1/4/8 frames, Tc/Tcmin = {_V(1, 'ekf', 'tc_if'):g} (fastest)"
     hs = [h for h in (1, 4, 8) if h in results.settings.horizons]
@@ -222,9 +222,10 @@ def ekf_if_tradeoff(results, predictions=None) -> dict:
         summ = {k: _pos(results, *k, h) for k in gated}
         rk = ranks({k: v[0] for k, v in summ.items()}, 4, cis={k: v[1] for k, v in summ.items()})[("ekf", True)] or ">c"
         tied_at = sum(1 for k in gated if k != ("ekf", True) and not differs(summ[k], summ[("ekf", True)]))
-        timed = {k: results.tc_interval(*k, h) for k in gated if k in results.timings}
-        tcs = {k: (m, (hi - lo) / 2) for k, (m, lo, hi) in timed.items()}
-        fastest, fast_tied = best_group(tcs)
+        ratio = {k: results.tc_ratio_interval(*k, h) for k in gated if k in results.timings}    # Tc/Tc_min
+        fastest = min(ratio, key=lambda k: ratio[k][0])
+        fast_tied = sorted((k for k, (r, lo, _) in ratio.items() if (lo <= 1 if np.isfinite(lo) else r <= 1)),
+                           key=lambda k: (k != fastest, ratio[k][0]))
         is_fast = ("ekf", True) in fast_tied
         nums[f"pos_rank_{h}"], nums[f"fastest_{h}"] = rk, _cfg(*fastest)
         nums[f"pos_tied_{h}"], nums[f"fastest_tied_{h}"] = tied_at, [_cfg(*k) for k in fast_tied]
@@ -286,8 +287,8 @@ def pf_5x_ekf_if(results, predictions=None) -> dict:
     PF_RATIO_PARTLY, else not reproduced; not testable at this resolution when the interval spans both
     sides of a boundary. Beside it: the batched ratio (µs per run-step of the study's cells, R runs at
     once), which the paper's claim is not about, and the columns the paper's tables mix: table 1's
-    Tc/Tcmin of the PF is against the EKF *without* the IF (the wo/IF column's Tc_min)."""
-    from .study import tc_ratio_ci
+    Tc/Tcmin of the PF is against the EKF *without* the IF (the wo/IF column's Tc_min). The ratios
+    are paired by timing round (:meth:`paperkit.study.Results.tc_pair`)."""
     text = _T("pf_over_ekf_if_per_period")
     table = _V(1, "pf", "tc")
     says = (f"Tc(PF)/Tc(EKF + IF) ≈ {text:g} (text, §6); table 1's {table:.3f} is Tc(PF)/Tc(EKF) without the IF "
@@ -297,10 +298,10 @@ def pf_5x_ekf_if(results, predictions=None) -> dict:
         return _untestable(why, says)
     nums = {}
     for h in results.settings.horizons:
-        r, lo, hi = tc_ratio_ci(results.tc_samples("pf", False, h), results.tc_samples("ekf", True, h))
+        r, lo, hi = results.tc_pair(("pf", False), ("ekf", True), h)
         nums[f"ratio_{h}"], nums[f"ratio_ci_{h}"] = r, (lo, hi)
     if ("ekf", False) in results.timings:
-        nums["ratio_noif_1"] = _tc(results, "pf", False, 1) / _tc(results, "ekf", False, 1)
+        nums["ratio_noif_1"] = results.tc_pair(("pf", False), ("ekf", False), 1)[0]
     cells = results.cells
     if all("elapsed" in cells[k] and "runs_total" in cells[k] for k in (("pf", False), ("ekf", True))):
         nums["batched_ratio"] = (results.batched_us_per_run_step("pf", False)
@@ -329,8 +330,8 @@ def pf_5x_ekf_if(results, predictions=None) -> dict:
 
 def sppf_gmsppf_costliest(results, predictions=None) -> dict:
     """In each Tc column (w/IF, wo/IF) at each horizon, are the GMSPPF and SPPF the two costliest
-    filters, with both Tc intervals (95%, over the timing repeats) wholly above the third's? A column
-    whose order the intervals do not resolve (the two costliest not apart from the third) is not
+    filters, each above the third beyond the timing noise (its Tc ratio to the third's, paired by timing
+    round, with a 95% interval wholly above 1)? A column whose order the intervals do not resolve is not
     testable at this resolution and left out; not testable when no column is resolved. Reproduced if
     in every resolved column, partly if in some or if one of them is the costliest in every column,
     else not reproduced."""
@@ -346,9 +347,8 @@ def sppf_gmsppf_costliest(results, predictions=None) -> dict:
     for h in results.settings.horizons:
         for gate in (True, False):
             keys = [k for k in results.timings if k[1] == gate]
-            order = sorted(keys, key=lambda k: -_tc(results, *k, h))
-            iv = {k: results.tc_interval(*k, h) for k in order[:3]}
-            ok = len(order) < 3 or all(not np.isfinite(iv[k][1]) or iv[k][1] > iv[order[2]][2] for k in order[:2])
+            order = sorted(keys, key=lambda k: -results.tc_ratio(*k, h))
+            ok = len(order) < 3 or all(results.tc_apart(k, order[2], h) for k in order[:2])
             cols += 1
             is_top2 = {k[0] for k in order[:2]} == {"sppf", "gmsppf"}
             top1 += order[0][0] in ("sppf", "gmsppf")
@@ -369,12 +369,11 @@ def sppf_gmsppf_costliest(results, predictions=None) -> dict:
 
 def _overhead(results, name, paper_pct: dict, says: str) -> dict:
     """IF overhead Tc(w/IF)/Tc(wo/IF) − 1 per horizon, with its 95% interval over the timing repeats
-    (:func:`paperkit.study.tc_ratio_ci`), against the paper's percentage. A horizon whose interval
-    contains 0 and is wider than the paper's effect is *not testable at this resolution*; the
-    others agree if 0 < ours ≤ 2 × paper. Not testable when no horizon is resolved; reproduced if
+    (:meth:`paperkit.study.Results.tc_pair`, paired by timing round), against the paper's percentage.
+    A horizon whose interval contains 0 and is wider than the paper's effect is *not testable at this
+    resolution*; the others agree if 0 < ours ≤ 2 × paper. Not testable when no horizon is resolved; reproduced if
     every resolved horizon agrees; partly if some agree or every overhead is below 25% (the IF is
     cheap, the size differs); else not reproduced."""
-    from .study import tc_ratio_ci
     why = _need(results, [(name, True), (name, False)], timing=True)
     if why:
         return _untestable(why, says)
@@ -382,7 +381,7 @@ def _overhead(results, name, paper_pct: dict, says: str) -> dict:
     hs = results.settings.horizons
     parts = []
     for h in hs:
-        r, lo, hi = tc_ratio_ci(results.tc_samples(name, True, h), results.tc_samples(name, False, h))
+        r, lo, hi = results.tc_pair((name, True), (name, False), h)
         o, olo, ohi = 100 * (r - 1), 100 * (lo - 1), 100 * (hi - 1)
         nums[f"overhead_pct_{h}"], nums[f"overhead_ci_{h}"] = o, (olo, ohi)
         p = paper_pct.get(h, paper_pct.get(None))

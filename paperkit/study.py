@@ -23,6 +23,7 @@ with nothing else running; the batched throughput of the cells is kept beside it
 from __future__ import annotations
 
 import dataclasses
+import gc
 import hashlib
 import json
 import math
@@ -300,6 +301,25 @@ def time_config(s: Settings, name: str, gate: bool, horizon: int, repeats: int |
     return time_configs(s, [(name, gate)], repeats)[(name, gate)][f"tc_{horizon}"]
 
 
+def run_seconds(flt, y, u, horizons, rng) -> float:
+    """CPU seconds of one ``flt.run`` in the calling thread, with Python's garbage collector paused (as
+    :mod:`timeit` does): Tc's clock. A run is single-threaded, so this thread's time is the run's; the
+    process's CPU time also counts its other threads, and in a notebook ipykernel's output thread
+    sends each progress line while the next runs are timed (measured in a kernel under papermill: up
+    to 0.34 ms, most of an EKF run's 0.4 ms, added to runs just after a progress line). On an idle
+    machine it equals the wall time; on a shared one it leaves out the time spent waiting for a core,
+    which would add a scheduler quantum (about 10 ms, 25× an EKF run) to some repeats."""
+    paused = gc.isenabled()
+    gc.disable()
+    try:
+        t0 = time.thread_time()
+        flt.run(y, u, horizons=horizons, rng=rng, store_covariance=False)
+        return time.thread_time() - t0
+    finally:
+        if paused:
+            gc.enable()
+
+
 #: Tc's untimed refill run before each timed one: a whole run when the configuration's run takes
 #: less than this (seconds), else its first TC_REFILL_FRACTION of the steps (see time_configs)
 TC_REFILL_FULL_BELOW = 0.02
@@ -333,9 +353,7 @@ def time_configs(s: Settings, configs, repeats: int | None = None, progress=None
     0.58 ± 0.18 ms in one study against 0.46 ± 0.10 in the one before), and the median of five
     leaves out up to two such runs per round; the rounds stay the independent samples of the
     interval. The
-    time is the process's CPU time (the runs are single-threaded): on an idle machine it equals the
-    wall time, and on a shared one it leaves out the time the process waited for a core, which
-    otherwise adds a scheduler quantum (about 10 ms, 25× an EKF run) to some repeats.
+    clock is :func:`run_seconds`: the runs' own thread's CPU time, the garbage collector paused.
     """
     repeats = max(1, int(s.timing_repeats if repeats is None else repeats))
     model, y, u, _, _ = stacked_data(dataclasses.replace(s, runs=1, trajectories=(s.trajectories[0],)))
@@ -353,9 +371,7 @@ def time_configs(s: Settings, configs, repeats: int | None = None, progress=None
     def once(c, h, rep, steps=None):
         rng = BatchRNG([spawn_streams(s.seed, FILTER_STREAM, filter_class(c[0]).stream, 99, rep)])
         yy, uu = (y, u) if steps is None else (y[:, :steps], u[:, :steps])
-        t0 = time.process_time()
-        flts[c].run(yy, uu, horizons=(h,), rng=rng, store_covariance=False)
-        return time.process_time() - t0
+        return run_seconds(flts[c], yy, uu, (h,), rng)
 
     out = {c: {f"tc_{h}": np.empty(repeats) for h in s.horizons} for c in configs}
     refill = {}
@@ -726,33 +742,63 @@ class Results:
         return self.tc_ratio_interval(name, gate, horizon)[0]
 
     def tc_ratio_interval(self, name: str, gate: bool, horizon: int, confidence: float = 0.95) -> tuple:
-        """(ratio, lower, upper): Tc / Tc_min of the column with a 95% interval. Tc_min is the
-        column's fastest mean; the interval is the delta method on log(ratio) with both means'
-        standard errors (exactly 1 for the fastest itself; NaN bounds with one repeat)."""
+        """(ratio, lower, upper): Tc / Tc_min of the column with a 95% interval, paired by timing round
+        (:func:`tc_ratio_ci`: the ratio of the geometric means of the repeats). Tc_min is the column's
+        fastest by that measure, so every ratio is at least 1, exactly 1 for the fastest itself; NaN
+        bounds with one repeat."""
         if (name, gate) not in self.timings:
             return (float("nan"),) * 3
         col = [k for k in self.timings if k[1] == gate]
-        fastest = min(col, key=lambda k: self.tc_seconds(*k, horizon))
+        fastest = min(col, key=lambda k: np.mean(np.log(self.tc_samples(*k, horizon))))
         return tc_ratio_ci(self.tc_samples(name, gate, horizon), self.tc_samples(*fastest, horizon), confidence,
                            same=(name, gate) == fastest)
+
+    def tc_pair(self, a: tuple, b: tuple, horizon: int, confidence: float = 0.95) -> tuple:
+        """(ratio, lower, upper) of Tc(a)/Tc(b) for configurations a, b = (name, gate), paired by timing
+        round (:func:`tc_ratio_ci`)."""
+        if a not in self.timings or b not in self.timings:
+            return (float("nan"),) * 3
+        return tc_ratio_ci(self.tc_samples(*a, horizon), self.tc_samples(*b, horizon), confidence, same=a == b)
+
+    def tc_apart(self, a: tuple, b: tuple, horizon: int) -> bool:
+        """Is Tc(a) above Tc(b) beyond the timing noise (the paired ratio's 95% interval above 1)? With
+        one repeat (no interval) the means decide."""
+        r, lo, _ = self.tc_pair(a, b, horizon)
+        return bool(lo > 1 if np.isfinite(lo) else r > 1)
 
     def batched_us_per_run_step(self, name: str, gate: bool) -> float:
         c = self.cells[(name, gate)]
         return float(1e6 * c["elapsed"] / (c["runs_total"] * (self.settings.steps - 1)))
 
 
-def tc_ratio_ci(a, b, confidence: float = 0.95, same: bool = False) -> tuple:
-    """(mean(a)/mean(b), lower, upper): the ratio of two mean times with a delta-method interval on
-    the log scale, se² = s_a²/(n_a ā²) + s_b²/(n_b b̄²), Student t with min(n_a, n_b) − 1 degrees of
-    freedom. ``same``: a and b are one measurement (ratio 1, no interval to speak of)."""
+def tc_ratio_ci(a, b, confidence: float = 0.95, same: bool = False, paired: bool = True) -> tuple:
+    """(ratio, lower, upper) of two configurations' times with a 95% (``confidence``) interval.
+
+    ``paired`` (the default: every Tc and every timing of the front is measured in interleaved rounds,
+    one sample of each configuration per round): a[i] and b[i] were timed in the same round, so the
+    ratio is exp(mean ln(a_i/b_i)) with a t-interval (n − 1 degrees of freedom) on the per-round log
+    ratios. A change of the machine's load between rounds moves both samples of a round alike and
+    cancels in their ratio: on the study's Tc under load, the EKF's 4-frame IF overhead read
+    +1% [−23, +32] unpaired and +0% [−5, +6] paired, on the same samples. Unpaired: mean(a)/mean(b)
+    with the delta method on the log scale, se² = s_a²/(n_a ā²) + s_b²/(n_b b̄²), Student t with
+    min(n_a, n_b) − 1 degrees of freedom. ``same``: a and b are one measurement (ratio 1)."""
     from scipy import stats
     a, b = np.atleast_1d(np.asarray(a, float)), np.atleast_1d(np.asarray(b, float))
-    r = float(a.mean() / b.mean())
     if same:
         return 1.0, 1.0, 1.0
+    if paired and a.size != b.size:
+        raise ValueError(f"paired=True needs one sample of each per round: got {a.size} and {b.size} samples "
+                         "(pass paired=False for independent samples)")
     n = min(a.size, b.size)
+    if paired:
+        d = np.log(a) - np.log(b)
+        r = float(math.exp(d.mean()))
+        se = float(d.std(ddof=1) / math.sqrt(n)) if n > 1 else math.nan
+    else:
+        r = float(a.mean() / b.mean())
+        se = math.sqrt(a.var(ddof=1) / (a.size * a.mean() ** 2) + b.var(ddof=1) / (b.size * b.mean() ** 2)) \
+            if n > 1 else math.nan
     if n < 2:
         return r, float("nan"), float("nan")
-    se = math.sqrt(a.var(ddof=1) / (a.size * a.mean() ** 2) + b.var(ddof=1) / (b.size * b.mean() ** 2))
     t = stats.t.ppf(0.5 + confidence / 2, n - 1)
     return r, r * math.exp(-t * se), r * math.exp(t * se)

@@ -75,8 +75,10 @@ class CommittedResults:
         return self._get(name, gate, horizon, what)
 
     def tc_ratio_interval(self, name, gate, horizon, confidence=0.95):
+        # the interval is r·exp(±w) (study.tc_ratio_ci) and the table stores half its width, r·sinh(w)
         r, half = self._get(name, gate, horizon, "tc")
-        return r, r - half, r + half
+        w = math.asinh(half / r)
+        return r, r * math.exp(-w), r * math.exp(w)
 
     def tc_ratio(self, name, gate, horizon):
         return self._get(name, gate, horizon, "tc")[0]

@@ -2,6 +2,7 @@
 
 import math
 import shutil
+import time
 import warnings
 
 import numpy as np
@@ -171,20 +172,38 @@ def test_results_helpers(settings, tmp_path):
 
 
 def test_tc_ratio_interval_by_hand():
-    """The Tc ratio's interval is the delta method on log(ratio): computed by hand for 3 repeats each,
-    the interval contains the ratio, shrinks with more repeats, and is exactly 1 for the same config."""
+    """The Tc ratio's interval, computed by hand for 3 repeats each. Unpaired: the delta method on
+    log(ratio of the means). Paired (the default: one sample of each per timing round): a t-interval
+    on the rounds' log ratios, so a load that moves both samples of a round cancels (here every round
+    is 2.0 apart: a zero-width interval, where the unpaired one is wide). Both contain the ratio,
+    shrink with more repeats, are exactly 1 for the same config and refuse unequal rounds."""
     import math
     from scipy import stats
     a, b = np.array([1.0, 1.2, 0.8]), np.array([0.5, 0.55, 0.45])
-    r, lo, hi = st.tc_ratio_ci(a, b)
-    se = math.sqrt(0.04 / (3 * 1.0) + 0.0025 / (3 * 0.25))
     t = stats.t.ppf(0.975, 2)
+    r, lo, hi = st.tc_ratio_ci(a, b, paired=False)
+    se = math.sqrt(0.04 / (3 * 1.0) + 0.0025 / (3 * 0.25))
     assert r == pytest.approx(2.0)
     assert lo == pytest.approx(2 * math.exp(-t * se)) and hi == pytest.approx(2 * math.exp(t * se))
+    r2, lo2, hi2 = st.tc_ratio_ci(np.tile(a, 10), np.tile(b, 10), paired=False)
+    assert lo < lo2 < r2 < hi2 < hi
+    d = np.log(a / b)                                  # the rounds' log ratios
+    r, lo, hi = st.tc_ratio_ci(a, b)
+    se = d.std(ddof=1) / math.sqrt(3)
+    assert r == pytest.approx(math.exp(d.mean()))
+    assert lo == pytest.approx(r * math.exp(-t * se)) and hi == pytest.approx(r * math.exp(t * se))
+    assert lo < r < hi
     r2, lo2, hi2 = st.tc_ratio_ci(np.tile(a, 10), np.tile(b, 10))
     assert lo < lo2 < r2 < hi2 < hi
-    assert st.tc_ratio_ci(a, a, same=True) == (1.0, 1.0, 1.0)
-    assert np.isnan(st.tc_ratio_ci(a[:1], b[:1])[1])
+    load = np.array([1.0, 1.5, 0.7])                   # the machine's load, per round
+    r, lo, hi = st.tc_ratio_ci(2 * load, load)
+    assert r == pytest.approx(2.0) and hi - lo < 1e-12
+    assert st.tc_ratio_ci(2 * load, load, paired=False)[1] < 1.5
+    for paired in (True, False):
+        assert st.tc_ratio_ci(a, a, same=True, paired=paired) == (1.0, 1.0, 1.0)
+        assert np.isnan(st.tc_ratio_ci(a[:1], b[:1], paired=paired)[1])
+    with pytest.raises(ValueError, match="paired=True needs one sample of each per round: got 3 and 2"):
+        st.tc_ratio_ci(a, b[:2])
 
 
 def test_code_hash_leaves_out_the_presentation():
@@ -247,7 +266,7 @@ def test_tc_of_a_short_run_is_the_median_of_its_runs_in_each_round(monkeypatch):
         return flt
 
     class FakeTime:
-        process_time = staticmethod(lambda: clock[0])
+        thread_time = staticmethod(lambda: clock[0])
         perf_counter = staticmethod(lambda: clock[0])
 
     monkeypatch.setattr(st, "make_filter", scripted)
@@ -273,3 +292,32 @@ def test_tc_times_every_configuration_on_one_backend_the_gmsppf_kernel_included(
     monkeypatch.setenv("PAPERKIT_BACKEND", "numpy")
     out = st.time_configs(s, cf, repeats=1)
     assert {str(out[c]["backend"]) for c in cf} == {"numpy"}
+
+
+def test_tc_clock_counts_the_runs_own_thread_with_the_collector_paused():
+    """run_seconds (Tc's clock) counts the CPU time of the thread that runs the filter, not the process's
+    other threads (in a notebook, ipykernel's output thread sending a progress line): here the run waits
+    for a thread that burns 50 ms of CPU, which the process's CPU time counts and Tc must not; and the
+    garbage collector is paused during the run only. Would catch the clock going back to process_time
+    or the collector staying off."""
+    import gc
+    import threading
+
+    def burn():
+        t0 = time.thread_time()
+        while time.thread_time() - t0 < 0.05:
+            pass
+
+    seen = {}
+
+    class Flt:
+        def run(self, y, u, **kw):
+            seen["gc"] = gc.isenabled()
+            t = threading.Thread(target=burn)
+            t.start()
+            t.join()
+
+    p0 = time.process_time()
+    tc = st.run_seconds(Flt(), None, None, (1,), None)
+    assert time.process_time() - p0 >= 0.05 and tc < 0.02, tc
+    assert seen["gc"] is False and gc.isenabled()
