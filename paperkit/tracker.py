@@ -71,13 +71,16 @@ class Tracker:
     seed : int or BatchRNG
         The filters that sample draw from one stream per track (``spawn_streams(seed, i)``).
     **options
-        The filter's options (``pk.describe(name)``).
+        The filter's options (``pk.describe(name)``). With ``backend='auto'`` (the default) the EKF's
+        frames and the EKF's and DD1's predictions run compiled where a kernel exists for the model
+        (about a microsecond per track instead of the NumPy step's interpreter overhead), the same
+        numbers to rounding; ``backend='numpy'`` keeps them on NumPy.
     """
 
     def __init__(self, name, model: StateSpaceModel, robots: int = 1, gate: bool = True, horizons=(4,),
                  x0=None, seed=0, **options):
         self.robots = check_int("robots", robots)
-        self.filter = filter_class(name)(model, gate=gate, backend="numpy", **options)
+        self.filter = filter_class(name)(model, gate=gate, **options)
         self.model = model
         self.horizons = check_horizons(horizons)
         if x0 is not None:

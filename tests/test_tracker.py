@@ -7,6 +7,7 @@ import pytest
 
 import paperkit as pk
 from paperkit import filters, study
+from paperkit.filters import compiled
 from paperkit.params import NoiseParams
 from paperkit.rng import BatchRNG, spawn_streams
 
@@ -48,6 +49,8 @@ def test_frame_by_frame_equals_run(sim, name, gate, extra=None):
             np.testing.assert_array_equal(out.accepted, np.isfinite(y[:, k]).all(-1) & ~ref.rejected[:, k])
             np.testing.assert_allclose(out.nis, ref.nis[:, k], rtol=1e-12, equal_nan=True)
     assert out.frame == K - 1 and cls.name == name
+    if name in ("ekf", "dd1") and compiled.AVAILABLE and not extra:
+        assert trk.filter.backend == "numba", "the tracker's EKF and DD1 no longer run their frames compiled"
 
 
 @pytest.mark.parametrize("name", ["ekf", "srukf"])

@@ -300,12 +300,30 @@ class Filter:
 
     def _f_iterated(self, x: np.ndarray, inputs: list[np.ndarray]):
         """The means x pushed through the noise-free f with each input in turn: predict_mean_ahead
-        for a filter whose predicted mean is f of its mean (the EKF, DD1)."""
+        for a filter whose predicted mean is f of its mean (the EKF, DD1). On the compiled backend
+        one call of :func:`.compiled.f_iterated` (a tracker's frame), the same numbers to rounding."""
+        if self.backend == "numba" and inputs:
+            from . import compiled
+            n, m = self.model.n, self.model.m
+            X = np.array(x, dtype=float).reshape(-1, n)
+            U = np.empty((len(inputs),) + x.shape[:-1] + (m,))
+            for j, u in enumerate(inputs):
+                U[j] = u                                  # broadcast over the runs
+            out = np.empty((len(inputs),) + X.shape)
+            compiled.f_iterated(X, U.reshape(len(inputs), -1, m), self._params(), out)
+            return list(out.reshape((len(inputs),) + x.shape))
         out = []
         for u in inputs:
             x = self.model.f(x, u)
             out.append(x)
         return out
+
+    def _params(self) -> np.ndarray:
+        """The model's parameters as the compiled kernels read them (kept from the first call)."""
+        if getattr(self, "_kernel_params", None) is None:
+            from . import compiled
+            self._kernel_params = compiled.model_params(self.model)
+        return self._kernel_params
 
     def innovation_distance(self, nu: np.ndarray, S: np.ndarray, aux) -> np.ndarray:
         """νᵀ S⁻¹ ν (R,) (the NIS and the IF's d_M); a filter that already holds S⁻¹ may override this."""

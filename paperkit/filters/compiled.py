@@ -34,8 +34,8 @@ except ImportError:                       # pragma: no cover - numba is in the l
     numba = None
     AVAILABLE = False
 
-__all__ = ["AVAILABLE", "BACKENDS", "resolve_backend", "model_params", "warm", "ekf_run", "kernel_outputs",
-           "kernel_result", "logaddexp", "inv3", "quad3"]
+__all__ = ["AVAILABLE", "BACKENDS", "resolve_backend", "model_params", "warm", "ekf_run", "ekf_advance", "f_iterated",
+           "kernel_outputs", "kernel_result", "logaddexp", "inv3", "quad3"]
 
 BACKENDS = ("auto", "numba", "numpy")
 
@@ -72,10 +72,23 @@ if AVAILABLE and not os.environ.get("NUMBA_CACHE_DIR"):
     _drop_stale_caches()
 
 
-def _jit(fn):
+def _jit(fn=None, *, inline: bool = False, reassoc: bool = False):
+    """The kernels' ``numba.njit``: cached on disk, without the GIL, NumPy's error model (a division by
+    zero gives inf or NaN, as in the NumPy filters). ``inline``: inlined into its callers by numba, for
+    small functions called per number or per point, where a call would pass its arrays with two atomic
+    reference-count updates each. ``reassoc``: fastmath 'reassoc', so that LLVM may sum in vector
+    lanes, a different rounding order from a serial loop's, as NumPy's own (pairwise, BLAS) sums are.
+    ``_jit(inline=True)`` returns the decorator. Without numba: ``fn`` itself."""
+    if fn is None:
+        return lambda f: _jit(f, inline=inline, reassoc=reassoc)
     if not AVAILABLE:
         return fn
-    return numba.njit(cache=True, nogil=True, error_model="numpy")(fn)
+    flags = dict(cache=True, nogil=True, error_model="numpy")
+    if inline:
+        flags["inline"] = "always"
+    if reassoc:
+        flags["fastmath"] = {"reassoc"}
+    return numba.njit(**flags)(fn)
 
 
 def supports_model(model) -> str | None:
@@ -262,6 +275,46 @@ def _ahead_f(x, u, k, H, hs, pred, r, p, xa, tmp):
                 pred[i, r, k, :] = xa
 
 
+@_jit(inline=True)
+def _ekf_step(x, P, uk, yk, Q, Rm, p, gate, tau, xp, F, FP, S, Si, G, nu):
+    """One frame of the EKF with the IF, in place on x (6,) and P (6, 6): the time update with uk, then
+    the gate and the measurement update with yk, skipped when yk has a NaN. Returns (νᵀS⁻¹ν, refused):
+    NaN without a measurement; refused when the gate rejects it."""
+    n = x.shape[0]
+    # time update: x⁻ = f(x, u), P⁻ = F P Fᵀ + Q
+    f_and_F_into(x, uk, p, xp, F)
+    x[:] = xp
+    mm(F, P, FP)
+    mmT(FP, F, P)
+    P += Q
+    if not (math.isfinite(yk[0]) and math.isfinite(yk[1]) and math.isfinite(yk[2])):
+        return math.nan, False
+    for i in range(3):
+        nu[i] = yk[i] - x[i]
+        for j in range(3):
+            S[i, j] = P[i, j] + Rm[i, j]
+    nu[2] = wrap(nu[2])
+    inv3(S, Si)
+    d2 = quad3(Si, nu)
+    if gate and not d2 <= tau:
+        return d2, True
+    # K = P Hᵀ S⁻¹, x += K ν, P −= K H P, symmetrized
+    for i in range(n):
+        for j in range(3):
+            G[i, j] = P[i, 0] * Si[0, j] + P[i, 1] * Si[1, j] + P[i, 2] * Si[2, j]
+        x[i] += G[i, 0] * nu[0] + G[i, 1] * nu[1] + G[i, 2] * nu[2]
+    for i in range(n):
+        for j in range(n):
+            FP[i, j] = G[i, 0] * P[0, j] + G[i, 1] * P[1, j] + G[i, 2] * P[2, j]
+    P -= FP
+    for i in range(n):
+        for j in range(i + 1, n):
+            v = 0.5 * (P[i, j] + P[j, i])
+            P[i, j] = v
+            P[j, i] = v
+    return d2, False
+
+
 @_jit
 def ekf_run(y, u, x0, P0, Q, Rm, p, gate, tau, hs, xs, Ps, pred, rejected, nis, store_P):
     """The EKF (paper Algorithm 1, eq. MESE) with the IF on every run: y (R, K, 3), u (R, K, 3),
@@ -292,44 +345,56 @@ def ekf_run(y, u, x0, P0, Q, Rm, p, gate, tau, hs, xs, Ps, pred, rejected, nis, 
         if H:
             _ahead_f(x, u[r], 0, H, hs, pred, r, p, xa, tmp)
         for k in range(1, K):
-            # time update: x⁻ = f(x, u), P⁻ = F P Fᵀ + Q
-            f_and_F_into(x, u[r, k - 1], p, xp, F)
-            x[:] = xp
-            mm(F, P, FP)
-            mmT(FP, F, P)
-            P += Q
-            yk = y[r, k]
-            if math.isfinite(yk[0]) and math.isfinite(yk[1]) and math.isfinite(yk[2]):
-                for i in range(3):
-                    nu[i] = yk[i] - x[i]
-                    for j in range(3):
-                        S[i, j] = P[i, j] + Rm[i, j]
-                nu[2] = wrap(nu[2])
-                inv3(S, Si)
-                d2 = quad3(Si, nu)
+            d2, refused = _ekf_step(x, P, u[r, k - 1], y[r, k], Q, Rm, p, gate, tau, xp, F, FP, S, Si, G, nu)
+            if not math.isnan(d2):
                 nis[r, k] = d2
-                if gate and not d2 <= tau:
-                    rejected[r, k] = True
-                else:
-                    # K = P Hᵀ S⁻¹, x += K ν, P −= K H P, symmetrized
-                    for i in range(n):
-                        for j in range(3):
-                            G[i, j] = P[i, 0] * Si[0, j] + P[i, 1] * Si[1, j] + P[i, 2] * Si[2, j]
-                        x[i] += G[i, 0] * nu[0] + G[i, 1] * nu[1] + G[i, 2] * nu[2]
-                    for i in range(n):
-                        for j in range(n):
-                            FP[i, j] = G[i, 0] * P[0, j] + G[i, 1] * P[1, j] + G[i, 2] * P[2, j]
-                    P -= FP
-                    for i in range(n):
-                        for j in range(i + 1, n):
-                            s = 0.5 * (P[i, j] + P[j, i])
-                            P[i, j] = s
-                            P[j, i] = s
+            rejected[r, k] = refused
             xs[r, k] = x
             if store_P:
                 Ps[r, k] = P
             if H:
                 _ahead_f(x, u[r], k, H, hs, pred, r, p, xa, tmp)
+
+
+@_jit
+def ekf_advance(x, P, y, u, Q, Rm, p, gate, tau, d2):
+    """One frame of every track, in place on x (R, 6) and P (R, 6, 6) (:meth:`Filter.advance`, for a
+    tracker): the time update with u (R, 3), the IF and the measurement update with y (R, 3), NaN rows
+    not seen. Writes d2 (R,) (NaN without a measurement); returns the refused (R,) bool."""
+    R, n = x.shape
+    xr = np.empty(n)
+    Pr = np.empty((n, n))
+    xp = np.empty(n)
+    F = np.empty((n, n))
+    FP = np.empty((n, n))
+    S = np.empty((3, 3))
+    Si = np.empty((3, 3))
+    G = np.empty((n, 3))
+    nu = np.empty(3)
+    refused = np.zeros(R, np.bool_)
+    for r in range(R):
+        xr[:] = x[r]
+        Pr[:, :] = P[r]
+        d2[r], refused[r] = _ekf_step(xr, Pr, u[r], y[r], Q, Rm, p, gate, tau, xp, F, FP, S, Si, G, nu)
+        x[r] = xr
+        P[r] = Pr
+    return refused
+
+
+@_jit
+def f_iterated(x, inputs, p, out):
+    """out[j] = f applied j + 1 times from x (R, 6) with inputs[0], …, inputs[j] (H, R, 3): the
+    noise-free h-step means (:meth:`Filter._f_iterated`)."""
+    H, R, _ = inputs.shape
+    n = x.shape[1]
+    xa = np.empty(n)
+    tmp = np.empty(n)
+    for r in range(R):
+        xa[:] = x[r]
+        for j in range(H):
+            f_into(xa, inputs[j, r], p, tmp)
+            xa[:] = tmp
+            out[j, r] = xa
 
 
 def _warm_filter(name: str) -> None:

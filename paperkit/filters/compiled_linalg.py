@@ -12,16 +12,12 @@ import math
 
 import numpy as np
 
-from .compiled import AVAILABLE, _jit
+from .compiled import _jit
 
 
-def _jit_reassoc(fn):
-    """_jit, with the sums in ``fn`` free to be reordered (so they run in SIMD lanes): for weighted
-    moments over many points, whose NumPy reference (BLAS) has no fixed summation order either."""
-    if not AVAILABLE:
-        return fn
-    import numba
-    return numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"reassoc"})(fn)
+#: :func:`~.compiled._jit` with the sums free to be reordered (SIMD lanes): for weighted moments over
+#: many points, whose NumPy reference (BLAS) has no fixed summation order either
+_jit_reassoc = _jit(reassoc=True)
 
 __all__ = ["cholesky", "cholupdate", "tria", "tria_into", "solve_lower", "solve_upper_T", "chol_inverse",
            "pairwise_sum", "weighted_mean", "weighted_moments"]

@@ -35,13 +35,8 @@ __all__ = ["TABLES", "jit_inline", "next_uint64", "next_double", "standard_norma
            "unserved"]
 
 
-def jit_inline(fn):
-    """_jit, inlined into its callers by numba: for small functions called per number or per point,
-    where a call would pass its arrays with two atomic reference-count updates each."""
-    if not AVAILABLE:
-        return fn
-    import numba
-    return numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")(fn)
+#: :func:`~.compiled._jit` inlined into its callers
+jit_inline = _jit(inline=True)
 
 _M_HI = np.uint64(2549297995355413924)         # PCG64's multiplier, 0x2360ED051FC65DA4_4385DF649FCCF645
 _M_LO = np.uint64(4865540595714422341)

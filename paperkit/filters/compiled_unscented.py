@@ -55,7 +55,6 @@ import math
 
 import numpy as np
 
-from . import compiled
 from .compiled import _jit, f_into, inv3, kernel_outputs, kernel_result, logaddexp, quad3, wrap
 from .compiled_linalg import cholesky, cholupdate
 from .compiled_particle import draw_blocks, exp_poly, log_poly
@@ -72,14 +71,8 @@ _LOGE2 = math.log(2.0)
 
 
 # --------------------------------------------------------------------------------------- helpers
-def _jit_sums(fn):
-    """_jit for the weighted sums over the points, with reassociation allowed (fastmath 'reassoc'):
-    LLVM then sums them in vector lanes, a different rounding order from a serial loop's, as NumPy's
-    own (pairwise, BLAS) sums are."""
-    if not compiled.AVAILABLE:
-        return fn
-    import numba
-    return numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"reassoc"})(fn)
+#: :func:`~.compiled._jit` with reassociation, for the weighted sums over the points
+_jit_sums = _jit(reassoc=True)
 
 
 @_jit

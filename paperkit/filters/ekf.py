@@ -120,6 +120,24 @@ class EKF(Filter):
                          tau, hs, xs, Ps, pred, rejected, nis, store_covariance)
         return compiled.kernel_result(horizons, xs, Ps, pred, rejected, nis, resets, store_covariance)
 
+    def advance(self, state, y, u, have=None, gate_state=None):
+        """:meth:`Filter.advance`; on the compiled backend one call of :func:`.compiled.ekf_advance` for
+        every track (a tracker's frame: the NumPy step costs some 60 µs of interpreter overhead, the
+        kernel about a microsecond), the same numbers to rounding. The νᵀS⁻¹ν of a track without a
+        measurement (meaningless) is NaN there, 0 on NumPy."""
+        if self.backend != "numba":
+            return super().advance(state, y, u, have, gate_state)
+        from . import compiled
+        m = self.model
+        y = np.array(y, dtype=float) if have is None else np.where(np.asarray(have)[:, None], y, np.nan)
+        x, P = np.array(state.x, dtype=float), np.array(state.P, dtype=float)
+        d2 = np.empty(x.shape[0])
+        tau = np.inf if self.threshold is None else float(self.threshold)
+        refused = compiled.ekf_advance(x, P, y, np.require(u, float, ("C", "W")), m.Q, m.R, self._params(),
+                                       self.gate, tau, d2)
+        accept = np.isfinite(y).all(axis=1) & ~refused
+        return GaussianState(x=x, P=P, resets=state.resets), accept, d2
+
     def mean(self, st):
         return st.x
 
