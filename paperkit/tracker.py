@@ -94,6 +94,9 @@ class Tracker:
             self._seed = check_seed("seed", seed)
             self._rng = BatchRNG([spawn_streams(self._seed, i) for i in range(self.robots)])
         self._restarts = 0
+        self._streak = np.zeros(self.robots, int)       # consecutive rejections (reacquire_after)
+        #: (R,) restarts of each track after ``reacquire_after`` consecutive rejections
+        self.reacquired = np.zeros(self.robots, int)
         self._state = None
         self._gate_state = None
         self._started = np.zeros(self.robots, bool)
@@ -140,8 +143,11 @@ class Tracker:
             if u is None:
                 raise ValueError("u: the inputs applied since the last frame are required after the first frame")
             u = self._inputs(u)
-            self._state, accepted, d2 = flt.advance(self._state, y, u, None if have.all() else have,
-                                                    self._gate_state)
+            seen = None if have.all() else have
+            self._state, accepted, d2 = flt.advance(self._state, y, u, seen, self._gate_state)
+            if flt.reacquire_after is not None:         # as run(): restart a track its gate locked out
+                self._state = flt._reacquire(self._state, y, seen, accepted, self._streak, self.reacquired,
+                                             self._rng if flt.uses_rng else None)
             nis = np.full(self.robots, np.nan) if d2 is None else np.where(have, d2, np.nan)
             accepted = accepted & self._started
         self.frame += 1
@@ -221,6 +227,7 @@ class Tracker:
         one = self.filter.initialize(self.model.x0(y[None]), rng)
         _splice(self._state, one, i, self.robots)
         self._started[i] = True
+        self._streak[i] = 0
 
     def drop(self, i: int) -> None:
         """Stop track i: its outputs are NaN until :meth:`reset` or a new sighting starts it again."""
@@ -228,6 +235,7 @@ class Tracker:
         if i >= self.robots:
             raise ValueError(f"i={i} is not allowed: expected a track index in [0, {self.robots})")
         self._started[i] = False
+        self._streak[i] = 0
 
 
 def _splice(state, one, i, R):

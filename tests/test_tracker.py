@@ -145,3 +145,24 @@ def test_tracker_figure_draws_each_prediction_from_its_estimate(sim):
         np.testing.assert_allclose(np.column_stack([q.U, q.V]), rep.pred[4][i, ks, :2] - rep.x[i, ks, :2])
     assert [ln.get_ydata()[0] for ln in fig.axes[1].get_lines() if ln.get_label().startswith("frame budget")] == \
         [pytest.approx(1e3 * MODEL.T)]
+
+
+@pytest.mark.parametrize("name", ["ekf", "ukf", "pf"])
+def test_tracker_reacquires_a_locked_out_track_as_run_does(name):
+    """reacquire_after=n restarts a track after n consecutive rejections, frame by frame as in run():
+    with frame 0 at 1e6 m every gated track is locked out, and is restarted at frame 3; the estimates,
+    the gate's decisions and the restart counts equal run()'s (same streams for the PF). Would catch a
+    tracker that ignores the option (it then rejects every later frame)."""
+    model = pk.omni_robot(noise=NoiseParams(outlier_prob=0.0))
+    s = pk.simulate(model, 2, runs=3, seed=2, steps=60)
+    y = s.y.copy()
+    y[:, 0, :2] = 1e6
+    opts = study.filter_options(name, SMOKE)
+    streams = lambda: BatchRNG([spawn_streams(2, r) for r in range(3)])     # noqa: E731
+    ref = pk.make_filter(name, model, gate=True, reacquire_after=3, **opts).run(y, s.u, horizons=(), rng=streams())
+    trk = pk.Tracker(name, model, robots=3, gate=True, horizons=(), reacquire_after=3, seed=streams(), **opts)
+    rep = trk.replay(y, s.u)
+    assert np.all(ref.reacquired == 1)
+    np.testing.assert_array_equal(trk.reacquired, ref.reacquired)
+    np.testing.assert_array_equal(rep.accepted[:, 1:], ~ref.rejected[:, 1:])
+    np.testing.assert_allclose(rep.x, ref.x, rtol=0, atol=1e-10)
