@@ -398,7 +398,8 @@ def f_iterated(x, inputs, p, out):
 
 
 def _warm_filter(name: str) -> None:
-    """Compile (or load) the kernels of filter ``name``, with and without the IF, on a tiny problem."""
+    """Compile (or load) the kernels of filter ``name``, with and without the IF, on a tiny problem:
+    its run and, through a tracker's frames, its per-frame kernels (the EKF's advance, f iterated)."""
     import paperkit as pk
     from . import filter_class
     from ..rng import BatchRNG, spawn_streams
@@ -406,9 +407,11 @@ def _warm_filter(name: str) -> None:
     sim = pk.simulate(model, 2, runs=1, seed=0, steps=12)
     cls = filter_class(name)
     for gate in (False, True):
-        flt = cls(model, gate=gate, **({"particles": 4} if "particles" in cls.OPTIONS else {}))
+        opts = {"particles": 4} if "particles" in cls.OPTIONS else {}
+        flt = cls(model, gate=gate, **opts)
         if flt.backend == "numba":
             flt.run(sim.y, sim.u, horizons=(1, 2), rng=BatchRNG([spawn_streams(0, 0)]) if cls.uses_rng else None)
+            pk.Tracker(name, model, robots=1, gate=gate, horizons=(2,), **opts).replay(sim.y[:, :3], sim.u[:3])
 
 
 def warm(jobs: int | None = None) -> float:
