@@ -80,7 +80,12 @@ class Tracker:
     def __init__(self, name, model: StateSpaceModel, robots: int = 1, gate: bool = True, horizons=(4,),
                  x0=None, seed=0, **options):
         self.robots = check_int("robots", robots)
-        self.filter = filter_class(name)(model, gate=gate, **options)
+        cls = filter_class(name)
+        n = options.pop("reacquire_after", None)
+        # the restarts are the tracker's loop (as run()'s): its filter is built without them, so that
+        # reacquire_after, which run()'s kernels lack, does not keep the frames on NumPy
+        self.reacquire_after = cls(model, gate=gate, reacquire_after=n, **options).reacquire_after
+        self.filter = cls(model, gate=gate, **options)
         self.model = model
         self.horizons = check_horizons(horizons)
         if x0 is not None:
@@ -145,9 +150,9 @@ class Tracker:
             u = self._inputs(u)
             seen = None if have.all() else have
             self._state, accepted, d2 = flt.advance(self._state, y, u, seen, self._gate_state)
-            if flt.reacquire_after is not None:         # as run(): restart a track its gate locked out
+            if self.reacquire_after is not None:        # as run(): restart a track its gate locked out
                 self._state = flt._reacquire(self._state, y, seen, accepted, self._streak, self.reacquired,
-                                             self._rng if flt.uses_rng else None)
+                                             self._rng if flt.uses_rng else None, self.reacquire_after)
             nis = np.full(self.robots, np.nan) if d2 is None else np.where(have, d2, np.nan)
             accepted = accepted & self._started
         self.frame += 1

@@ -84,7 +84,8 @@ def test_unseen_robot_starts_when_first_seen_and_reset_drop():
 
 @pytest.mark.parametrize("kwargs, match", [
     (dict(robots=0), "robots=0"), (dict(robots=2.5), "robots=2.5"), (dict(horizons=(0,)), r"horizons=\(0,\)"),
-    (dict(horizons="4"), "horizons="), (dict(x0=np.zeros((2, 6))), "x0"), (dict(seed=-1), "seed=-1")])
+    (dict(horizons="4"), "horizons="), (dict(x0=np.zeros((2, 6))), "x0"), (dict(seed=-1), "seed=-1"),
+    (dict(reacquire_after=0), "reacquire_after=0"), (dict(reacquire_after=3, gate=False), "reacquire_after=3")])
 def test_bad_arguments(kwargs, match):
     """Bad tracker arguments raise ValueError naming them."""
     with pytest.raises(ValueError, match=match):
@@ -163,6 +164,8 @@ def test_tracker_reacquires_a_locked_out_track_as_run_does(name):
     trk = pk.Tracker(name, model, robots=3, gate=True, horizons=(), reacquire_after=3, seed=streams(), **opts)
     rep = trk.replay(y, s.u)
     assert np.all(ref.reacquired == 1)
+    if name == "ekf" and compiled.AVAILABLE:
+        assert trk.filter.backend == "numba", "reacquire_after keeps the tracker's EKF frames on NumPy"
     np.testing.assert_array_equal(trk.reacquired, ref.reacquired)
     np.testing.assert_array_equal(rep.accepted[:, 1:], ~ref.rejected[:, 1:])
     np.testing.assert_allclose(rep.x, ref.x, rtol=0, atol=1e-10)

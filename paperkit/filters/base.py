@@ -452,12 +452,13 @@ class Filter:
                 a[idx] = b
         return state
 
-    def _reacquire(self, state, y, have, accept, streak, reacquired, rng):
+    def _reacquire(self, state, y, have, accept, streak, reacquired, rng, n=None):
         """reacquire_after: count consecutive rejections per run (a missing frame neither breaks nor
-        extends a streak) and restart the runs that reach n from this frame's measurement."""
+        extends a streak) and restart the runs that reach n (default ``reacquire_after``) from this
+        frame's measurement."""
         measured = np.ones(streak.shape, bool) if have is None else have
         streak[:] = np.where(measured & ~accept, streak + 1, np.where(measured, 0, streak))
-        hit = streak >= self.reacquire_after
+        hit = streak >= (self.reacquire_after if n is None else n)
         if hit.any():
             state = self.reinitialize(state, hit, y, rng)
             streak[hit] = 0
