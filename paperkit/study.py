@@ -309,6 +309,8 @@ def run_seconds(flt, y, u, horizons, rng) -> float:
     to 0.34 ms, most of an EKF run's 0.4 ms, added to runs just after a progress line). On an idle
     machine it equals the wall time; on a shared one it leaves out the time spent waiting for a core,
     which would add a scheduler quantum (about 10 ms, 25× an EKF run) to some repeats."""
+    # (a NumPy filter's run is single-threaded only with one BLAS thread, as the Makefile sets; the
+    # compiled kernels, on which Tc runs wherever they exist, use no threads)
     paused = gc.isenabled()
     gc.disable()
     try:
@@ -789,6 +791,9 @@ def tc_ratio_ci(a, b, confidence: float = 0.95, same: bool = False, paired: bool
     if paired and a.size != b.size:
         raise ValueError(f"paired=True needs one sample of each per round: got {a.size} and {b.size} samples "
                          "(pass paired=False for independent samples)")
+    if paired and not (np.all(a > 0) and np.all(b > 0)):
+        raise ValueError(f"the times must be > 0 for a ratio: got the smallest {float(min(a.min(), b.min()))!r} s "
+                         "(a clock too coarse to resolve one run?)")
     n = min(a.size, b.size)
     if paired:
         d = np.log(a) - np.log(b)

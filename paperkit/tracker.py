@@ -84,7 +84,8 @@ class Tracker:
         n = options.pop("reacquire_after", None)
         # the restarts are the tracker's loop (as run()'s): its filter is built without them, so that
         # reacquire_after, which run()'s kernels lack, does not keep the frames on NumPy
-        self.reacquire_after = cls(model, gate=gate, reacquire_after=n, **options).reacquire_after
+        self.reacquire_after = cls(model, gate=gate, reacquire_after=n,           # checks n as the filter does
+                                   **{**options, "backend": "numpy"}).reacquire_after
         self.filter = cls(model, gate=gate, **options)
         self.model = model
         self.horizons = check_horizons(horizons)
@@ -151,8 +152,9 @@ class Tracker:
             seen = None if have.all() else have
             self._state, accepted, d2 = flt.advance(self._state, y, u, seen, self._gate_state)
             if self.reacquire_after is not None:        # as run(): restart a track its gate locked out
-                self._state = flt._reacquire(self._state, y, seen, accepted, self._streak, self.reacquired,
-                                             self._rng if flt.uses_rng else None, self.reacquire_after)
+                self._state = flt._reacquire(self._state, y, have & self._started, accepted, self._streak,
+                                             self.reacquired, self._rng if flt.uses_rng else None,
+                                             self.reacquire_after)   # a track not started yet has no streak
             nis = np.full(self.robots, np.nan) if d2 is None else np.where(have, d2, np.nan)
             accepted = accepted & self._started
         self.frame += 1

@@ -417,3 +417,20 @@ def test_pf_polynomial_trig():
     for r in range(2):
         _close(a.x[r], b.x[r], f"x run {r}")
         _close(a.pred[2][r], b.pred[2][r], f"pred run {r}")
+
+
+@pytest.mark.parametrize("name", ["ekf", "dd1"])
+@pytest.mark.parametrize("ahead", ["hold", "zero"])
+def test_f_iterated_kernel_equals_numpy_on_the_batched_predictions(data, name, ahead):
+    """The compiled f iterated (the EKF's and DD1's h-step means, batched over every step at once when
+    run() predicts with ahead_inputs other than 'known', states (R, K, n)) gives the NumPy f's
+    predictions. Would catch a wrong reshape of the (R, K) batch or of the inputs."""
+    sim, y = data
+    out = {}
+    for backend in ("numpy", "numba"):
+        flt = pk.make_filter(name, MODEL, gate=True, **_opts(name))
+        flt.backend = backend
+        out[backend] = flt.run(y, sim.u, horizons=(1, 4, 8), ahead_inputs=ahead)
+    for h in (1, 4, 8):
+        np.testing.assert_allclose(out["numba"].pred[h], out["numpy"].pred[h], rtol=1e-12, atol=1e-12, equal_nan=True)
+        assert np.isfinite(out["numba"].pred[h]).any()

@@ -321,3 +321,23 @@ def test_tc_clock_counts_the_runs_own_thread_with_the_collector_paused():
     tc = st.run_seconds(Flt(), None, None, (1,), None)
     assert time.process_time() - p0 >= 0.05 and tc < 0.02, tc
     assert seen["gc"] is False and gc.isenabled()
+
+
+def test_tc_min_is_the_fastest_by_the_paired_measure():
+    """Tc/Tc_min is paired by timing round, so Tc_min is the column's fastest by the geometric mean of
+    its repeats: here A has the lower arithmetic mean (one slow round of B) but the higher geometric
+    mean, and every ratio of the column is >= 1, exactly 1 for B. Would catch Tc_min chosen by the
+    arithmetic mean (A's ratio would then be 1 and B's below 1). Times of 0 (a clock too coarse for a
+    run) are refused."""
+    s = st.settings_for("smoke", filters=("ekf", "ukf"))
+    a = np.array([1.0, 1.1, 0.9, 1.0])                 # ekf: arithmetic 1.0, geometric 0.997
+    b = np.array([0.5, 0.5, 0.5, 3.2])                 # ukf: arithmetic 1.175 > 1.0, geometric 0.795 < 1.0
+    timings = {(n, g): {f"tc_{h}": t for h in s.horizons} for n, t in (("ekf", a), ("ukf", b)) for g in (True, False)}
+    res = st.Results(settings=s, cells={}, timings=timings)
+    for g in (True, False):
+        assert res.tc_ratio_interval("ukf", g, 1) == (1.0, 1.0, 1.0)
+        r, lo, hi = res.tc_ratio_interval("ekf", g, 1)
+        assert r == pytest.approx(math.exp(np.mean(np.log(a / b)))) and r > 1 and lo < r < hi
+        assert res.tc_seconds("ekf", g, 1) < res.tc_seconds("ukf", g, 1)
+    with pytest.raises(ValueError, match=r"the times must be > 0 for a ratio: got the smallest 0\.0 s"):
+        st.tc_ratio_ci(np.array([0.0, 1.0]), np.array([1.0, 1.0]))

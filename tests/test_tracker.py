@@ -169,3 +169,18 @@ def test_tracker_reacquires_a_locked_out_track_as_run_does(name):
     np.testing.assert_array_equal(trk.reacquired, ref.reacquired)
     np.testing.assert_array_equal(rep.accepted[:, 1:], ~ref.rejected[:, 1:])
     np.testing.assert_allclose(rep.x, ref.x, rtol=0, atol=1e-10)
+
+
+def test_tracker_restart_count_leaves_out_tracks_not_started():
+    """A robot first seen at frame 5 is started there, not 'reacquired': with reacquire_after=1 and no
+    lock-out, no track counts a restart (would catch the gate's refusal of a track's placeholder
+    state, before its first sighting starts it, counted as one); backend='numba' with
+    reacquire_after is allowed (the tracker's restarts need no kernel)."""
+    model = pk.omni_robot(noise=NoiseParams(outlier_prob=0.0))
+    s = pk.simulate(model, 2, runs=2, seed=3, steps=30)
+    y = s.y.copy()
+    y[1, :5] = np.nan
+    backend = "numba" if compiled.AVAILABLE else "numpy"
+    trk = pk.Tracker("ekf", model, robots=2, gate=True, horizons=(), reacquire_after=1, backend=backend)
+    rep = trk.replay(y, s.u)
+    assert np.array_equal(trk.reacquired, [0, 0]) and rep.accepted[1, 5:].all()

@@ -391,7 +391,9 @@ def gate_table(results) -> list[dict]:
 def timing_table(results) -> list[dict]:
     """Per configuration: Tc/Tc_min with its 95% interval and Tc [ms] per horizon (one run over a
     whole trajectory, the paper's definition), the batched µs per run-step (the study's cells), and
-    the backend the timings ran on."""
+    the backend the timings ran on. Tc [ms] is the mean of the repeats ± its 95% interval; Tc/Tc_min
+    is paired by timing round (the ratio of the geometric means, :meth:`Results.tc_ratio_interval`),
+    so it is not the quotient of two Tc [ms] cells."""
     H = results.settings.horizons
     rows = []
     for n, gate in results.settings.configs():
