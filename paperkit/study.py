@@ -354,8 +354,11 @@ def time_configs(s: Settings, configs, repeats: int | None = None, progress=None
     scheduler's or another tenant's interruption can double (the EKF + IF's 1-frame Tc read
     0.58 ± 0.18 ms in one study against 0.46 ± 0.10 in the one before), and the median of five
     leaves out up to two such runs per round; the rounds stay the independent samples of the
-    interval. The
-    clock is :func:`run_seconds`: the runs' own thread's CPU time, the garbage collector paused.
+    interval. A filter's short configurations (with and without the IF) alternate run by run, so
+    that a burst of another tenant's load, a few milliseconds long, falls on both alike and cancels
+    in the IF's overhead, a ratio of two runs a few percent apart (timed back to back instead, five
+    runs of one and then five of the other, the EKF's 1-frame overhead read +22% [+9, +36] under
+    load, where it read +3% on a quiet machine). The clock is :func:`run_seconds`: the runs' own thread's CPU time, the garbage collector paused.
     """
     repeats = max(1, int(s.timing_repeats if repeats is None else repeats))
     model, y, u, _, _ = stacked_data(dataclasses.replace(s, runs=1, trajectories=(s.trajectories[0],)))
@@ -381,14 +384,24 @@ def time_configs(s: Settings, configs, repeats: int | None = None, progress=None
         for h in s.horizons:
             long = once(c, h, repeats) >= TC_REFILL_FULL_BELOW      # warm-up, not timed
             refill[c, h] = max(2, math.ceil(TC_REFILL_FRACTION * s.steps)) if long else None
+    groups = {}                                        # a filter's configurations (with and without the IF)
+    for c in configs:
+        groups.setdefault(c[0], []).append(c)
     for rep in range(repeats):
-        for c in configs:
+        for group in groups.values():
             for h in s.horizons:
-                once(c, h, rep, refill[c, h])          # caches refilled after the previous configuration
-                if refill[c, h] is None:               # a short run: the median of a few, back to back
-                    out[c][f"tc_{h}"][rep] = np.median([once(c, h, rep) for _ in range(TC_SHORT_RUNS)])
-                else:
-                    out[c][f"tc_{h}"][rep] = once(c, h, rep)
+                short = [c for c in group if refill[c, h] is None]
+                for c in group:
+                    once(c, h, rep, refill[c, h])      # caches refilled after the previous configuration
+                    if refill[c, h] is not None:
+                        out[c][f"tc_{h}"][rep] = once(c, h, rep)
+                # short runs: the median of a few, the filter's configurations alternating run by run
+                runs = {c: [] for c in short}
+                for _ in range(TC_SHORT_RUNS):
+                    for c in short:
+                        runs[c].append(once(c, h, rep))
+                for c in short:
+                    out[c][f"tc_{h}"][rep] = np.median(runs[c])
         if progress:
             progress.show(rep + 1, last=f"round {rep + 1}")
     for c in configs:

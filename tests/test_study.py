@@ -247,6 +247,33 @@ def test_tc_refill_runs(monkeypatch, threshold):
     assert calls[-len(want):] == want and tenth < K
 
 
+def test_tc_alternates_a_filters_short_configurations(monkeypatch):
+    """A filter's short configurations (with and without the IF) are timed alternately, run by run,
+    after a refill of each, at each horizon in turn (so that a burst of load falls on both). Would
+    catch five runs of one before five of the other."""
+    calls = []
+    real = st.make_filter
+
+    def recording(name, *args, **kwargs):
+        flt = real(name, *args, **kwargs)
+        run, gate = flt.run, kwargs["gate"]
+
+        def rec(y, u, **kw):
+            calls.append((name, gate, kw["horizons"][0], y.shape[1]))
+            return run(y, u, **kw)
+        flt.run = rec
+        return flt
+
+    monkeypatch.setattr(st, "make_filter", recording)
+    s = st.settings_for("smoke", filters=("ekf",))
+    st.time_configs(s, [("ekf", True), ("ekf", False)], repeats=1)
+    K = s.steps
+    want = [("ekf", g, h, K) for g in (True, False) for h in s.horizons]          # the warm-ups
+    for h in s.horizons:
+        want += [("ekf", True, h, K), ("ekf", False, h, K)] * (1 + st.TC_SHORT_RUNS)
+    assert calls == want
+
+
 def test_tc_of_a_short_run_is_the_median_of_its_runs_in_each_round(monkeypatch):
     """A short configuration's Tc sample of a round is the median of its TC_SHORT_RUNS timed runs, so
     that interrupted runs (here 100× as long, one and then two of the five) do not move it.
