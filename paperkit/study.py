@@ -358,7 +358,12 @@ def time_configs(s: Settings, configs, repeats: int | None = None, progress=None
     that a burst of another tenant's load, a few milliseconds long, falls on both alike and cancels
     in the IF's overhead, a ratio of two runs a few percent apart (timed back to back instead, five
     runs of one and then five of the other, the EKF's 1-frame overhead read +22% [+9, +36] under
-    load, where it read +3% on a quiet machine). The clock is :func:`run_seconds`: the runs' own thread's CPU time, the garbage collector paused.
+    load, where it read +3% on a quiet machine). Each round times the costliest filters first, so
+    that the short runs come seconds after the previous round's progress line: in a notebook as big
+    as the study's (figures in its outputs) the first configuration after it read high (the EKF +
+    IF's 1-frame Tc, first of each round: its IF overhead +15% [+9, +20] in one of two trials, and
+    +17% [+8, +26] in the report, where with the costliest first it read −1% [−2, 0] and −0% [−4, +3],
+    and the first short filter, the UKF, +1% and −1%). The clock is :func:`run_seconds`: the runs' own thread's CPU time, the garbage collector paused.
     """
     repeats = max(1, int(s.timing_repeats if repeats is None else repeats))
     model, y, u, _, _ = stacked_data(dataclasses.replace(s, runs=1, trajectories=(s.trajectories[0],)))
@@ -384,8 +389,8 @@ def time_configs(s: Settings, configs, repeats: int | None = None, progress=None
         for h in s.horizons:
             long = once(c, h, repeats) >= TC_REFILL_FULL_BELOW      # warm-up, not timed
             refill[c, h] = max(2, math.ceil(TC_REFILL_FRACTION * s.steps)) if long else None
-    groups = {}                                        # a filter's configurations (with and without the IF)
-    for c in configs:
+    groups = {}                                        # a filter's configurations (with and without the IF),
+    for c in sorted(configs, key=lambda c: -filter_class(c[0]).cost):       # the costliest filters first
         groups.setdefault(c[0], []).append(c)
     for rep in range(repeats):
         for group in groups.values():

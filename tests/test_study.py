@@ -249,8 +249,9 @@ def test_tc_refill_runs(monkeypatch, threshold):
 
 def test_tc_alternates_a_filters_short_configurations(monkeypatch):
     """A filter's short configurations (with and without the IF) are timed alternately, run by run,
-    after a refill of each, at each horizon in turn (so that a burst of load falls on both). Would
-    catch five runs of one before five of the other."""
+    after a refill of each, at each horizon in turn (so that a burst of load falls on both), and each
+    round times the costliest filters first (the UKF before the EKF, whatever the order given). Would
+    catch five runs of one before five of the other, or the given order kept."""
     calls = []
     real = st.make_filter
 
@@ -265,10 +266,12 @@ def test_tc_alternates_a_filters_short_configurations(monkeypatch):
         return flt
 
     monkeypatch.setattr(st, "make_filter", recording)
-    s = st.settings_for("smoke", filters=("ekf",))
-    st.time_configs(s, [("ekf", True), ("ekf", False)], repeats=1)
+    s = st.settings_for("smoke", filters=("ekf", "ukf"))
+    st.time_configs(s, [("ekf", True), ("ekf", False), ("ukf", True)], repeats=1)
     K = s.steps
-    want = [("ekf", g, h, K) for g in (True, False) for h in s.horizons]          # the warm-ups
+    want = [(n, g, h, K) for n, g in (("ekf", True), ("ekf", False), ("ukf", True)) for h in s.horizons]  # warm-ups
+    for h in s.horizons:
+        want += [("ukf", True, h, K)] * (1 + st.TC_SHORT_RUNS)
     for h in s.horizons:
         want += [("ekf", True, h, K), ("ekf", False, h, K)] * (1 + st.TC_SHORT_RUNS)
     assert calls == want
