@@ -356,6 +356,9 @@ class _Dask:
         return False                    # the scheduler already retried a dead worker's task
 
     def abort(self, futs):
+        import logging
+        # the comms closing now is expected: distributed would log each one at INFO with a traceback
+        logging.getLogger("distributed").setLevel(logging.ERROR)
         try:
             self.client.cancel(list(futs), force=True)
         except Exception:               # noqa: BLE001 -- leaving anyway
