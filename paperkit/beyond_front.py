@@ -420,7 +420,7 @@ class Front:
         """The fastest point timed with ``p`` (same timing group, hence the same backend): Tc_min."""
         group = self.timing["group"][p]
         timed = [q for q in self.timing["seconds"] if self.timing["group"][q] == group]
-        return min(timed, key=lambda q: np.mean(np.log(self.seconds(q))))   # the paired ratios' measure
+        return min(timed, key=lambda q: study.tc_log_mean(self.seconds(q)))
 
     def tc_ratio(self, p: Point, ref: Point | None = None) -> tuple:
         """(Tc/Tc_ref, lower, upper): against ``ref`` (default the fastest point timed with ``p``, the

@@ -769,7 +769,7 @@ class Results:
         if (name, gate) not in self.timings:
             return (float("nan"),) * 3
         col = [k for k in self.timings if k[1] == gate]
-        fastest = min(col, key=lambda k: np.mean(np.log(self.tc_samples(*k, horizon))))
+        fastest = min(col, key=lambda k: tc_log_mean(self.tc_samples(*k, horizon)))
         return tc_ratio_ci(self.tc_samples(name, gate, horizon), self.tc_samples(*fastest, horizon), confidence,
                            same=(name, gate) == fastest)
 
@@ -789,6 +789,12 @@ class Results:
     def batched_us_per_run_step(self, name: str, gate: bool) -> float:
         c = self.cells[(name, gate)]
         return float(1e6 * c["elapsed"] / (c["runs_total"] * (self.settings.steps - 1)))
+
+
+def tc_log_mean(samples) -> float:
+    """mean(ln t) of timing samples: the measure the paired ratios compare (:func:`tc_ratio_ci`), by
+    which a column's fastest configuration is chosen."""
+    return float(np.mean(np.log(np.asarray(samples, float))))
 
 
 def tc_ratio_ci(a, b, confidence: float = 0.95, same: bool = False, paired: bool = True) -> tuple:

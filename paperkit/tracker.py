@@ -84,9 +84,8 @@ class Tracker:
         n = options.pop("reacquire_after", None)
         # the restarts are the tracker's loop (as run()'s): its filter is built without them, so that
         # reacquire_after, which run()'s kernels lack, does not keep the frames on NumPy
-        self.reacquire_after = cls(model, gate=gate, reacquire_after=n,           # checks n as the filter does
-                                   **{**options, "backend": "numpy"}).reacquire_after
         self.filter = cls(model, gate=gate, **options)
+        self.reacquire_after = cls.check_reacquire(n, gate)
         self.model = model
         self.horizons = check_horizons(horizons)
         if x0 is not None:

@@ -207,10 +207,7 @@ class Filter:
                     fail(key, value, "None when gate=False (τ is the gate's threshold; pass gate=True)")
         # the gate's τ is checked in gating.gate_threshold alone (the one place its allowed values live)
         self.threshold = gating.gate_threshold(model.p, gate_probability, gate_threshold) if gate else None
-        if reacquire_after is not None and not (is_int(reacquire_after) and gate):
-            raise ValueError(f"{self.name}: reacquire_after={reacquire_after!r} is not allowed: expected None or an "
-                             "integer >= 1, with gate=True (it undoes a lock-out of the gate)")
-        self.reacquire_after = None if reacquire_after is None else int(reacquire_after)
+        self.reacquire_after = self.check_reacquire(reacquire_after, gate)
         self.auto_gate = isinstance(self.threshold, str)     # 'auto' (gate=True was checked above)
         self._check_robust(robust_update, robust_dof)
         self._configure()
@@ -221,6 +218,14 @@ class Filter:
         if reason is None and self.robust_update is not None:
             reason = "robust_update runs on NumPy"
         self.backend = compiled.resolve_backend(self, backend, reason)
+
+    @classmethod
+    def check_reacquire(cls, reacquire_after, gate: bool) -> int | None:
+        """``reacquire_after`` checked (None, or an integer >= 1 with the gate) and as an int."""
+        if reacquire_after is not None and not (is_int(reacquire_after) and gate):
+            raise ValueError(f"{cls.name}: reacquire_after={reacquire_after!r} is not allowed: expected None or an "
+                             "integer >= 1, with gate=True (it undoes a lock-out of the gate)")
+        return None if reacquire_after is None else int(reacquire_after)
 
     def _check_robust(self, robust_update, robust_dof):
         if not (robust_update is None or (isinstance(robust_update, str) and robust_update in gating.ROBUST_UPDATES)):

@@ -315,6 +315,13 @@ def _ekf_step(x, P, uk, yk, Q, Rm, p, gate, tau, xp, F, FP, S, Si, G, nu):
     return d2, False
 
 
+@_jit(inline=True)
+def _ekf_scratch(n):
+    """The scratch arrays of _ekf_step: xp, F, FP, S, Si, G, nu."""
+    return (np.empty(n), np.empty((n, n)), np.empty((n, n)), np.empty((3, 3)), np.empty((3, 3)),
+            np.empty((n, 3)), np.empty(3))
+
+
 @_jit
 def ekf_run(y, u, x0, P0, Q, Rm, p, gate, tau, hs, xs, Ps, pred, rejected, nis, store_P):
     """The EKF (paper Algorithm 1, eq. MESE) with the IF on every run: y (R, K, 3), u (R, K, 3),
@@ -326,14 +333,8 @@ def ekf_run(y, u, x0, P0, Q, Rm, p, gate, tau, hs, xs, Ps, pred, rejected, nis, 
     for i in range(hs.shape[0]):
         H = max(H, hs[i])
     x = np.empty(n)
-    xp = np.empty(n)
     P = np.empty((n, n))
-    F = np.empty((n, n))
-    FP = np.empty((n, n))
-    S = np.empty((3, 3))
-    Si = np.empty((3, 3))
-    G = np.empty((n, 3))
-    nu = np.empty(3)
+    xp, F, FP, S, Si, G, nu = _ekf_scratch(n)
     xa = np.empty(n)
     tmp = np.empty(n)
     for r in range(R):
@@ -364,13 +365,7 @@ def ekf_advance(x, P, y, u, Q, Rm, p, gate, tau, d2):
     R, n = x.shape
     xr = np.empty(n)
     Pr = np.empty((n, n))
-    xp = np.empty(n)
-    F = np.empty((n, n))
-    FP = np.empty((n, n))
-    S = np.empty((3, 3))
-    Si = np.empty((3, 3))
-    G = np.empty((n, 3))
-    nu = np.empty(3)
+    xp, F, FP, S, Si, G, nu = _ekf_scratch(n)
     refused = np.zeros(R, np.bool_)
     for r in range(R):
         xr[:] = x[r]
