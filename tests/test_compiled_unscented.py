@@ -302,39 +302,41 @@ def test_gmm_fit1_equals_gmm_fit(floor):
     _close(gmm.gmm_logpdf(X, a, m, S, floor=floor)[0], lp, "log density", tol=1e-13)
 
 
-def test_gmsppf_kernel_is_chosen_with_the_if_and_600_particles_only(monkeypatch):
-    """'auto' runs the GMSPPF kernel with the IF and at least 600 particles, and NumPy without the IF
-    (GMSPPF_NOT_COMPARABLE) or with fewer particles (GMSPPF_FEW_PARTICLES); backend='numba' says why;
-    Tc still times the kernel (timing_backend)."""
+def test_gmsppf_kernel_is_chosen_from_600_particles_on(monkeypatch):
+    """'auto' runs the GMSPPF kernel from 600 particles on, with and without the IF, and NumPy with fewer
+    (GMSPPF_FEW_PARTICLES); backend='numba' there says why; Tc still times the kernel (timing_backend)."""
     from paperkit.filters import compiled_unscented as cu
     monkeypatch.delenv("PAPERKIT_BACKEND", raising=False)
     assert pk.make_filter("gmsppf", MODEL, gate=True).backend == "numba"
-    assert pk.make_filter("gmsppf", MODEL, gate=True, particles=599).backend == "numpy"
-    assert pk.make_filter("gmsppf", MODEL).backend == "numpy"
-    for kw in (dict(), dict(gate=True, particles=100)):
+    assert pk.make_filter("gmsppf", MODEL).backend == "numba"
+    assert pk.make_filter("gmsppf", MODEL, backend="numba").backend == "numba"
+    for kw in (dict(particles=599), dict(gate=True, particles=599)):
+        assert pk.make_filter("gmsppf", MODEL, **kw).backend == "numpy"
         assert pk.make_filter("gmsppf", MODEL, **kw).timing_backend() == "numba"
-    with pytest.raises(ValueError, match="without the IF the GMSPPF kernel does not equal the NumPy filter"):
-        pk.make_filter("gmsppf", MODEL, backend="numba")
     with pytest.raises(ValueError, match="with fewer than 600 particles"):
         pk.make_filter("gmsppf", MODEL, gate=True, particles=100, backend="numba")
     assert cu.gmsppf_unavailable(pk.make_filter("gmsppf", MODEL, resampling="systematic")).startswith("the kernel resamples")
 
 
-def test_gmsppf_without_the_if_parts_after_an_accepted_outlier(data):
-    """Why the kernel is not chosen without the IF: on the same draws the two implementations agree
-    to rounding until an outlier is accepted, and part after it. Would fail if that stopped being
-    true (then GMSPPF_NOT_COMPARABLE is stale and the kernel should be chosen)."""
+def test_gmsppf_without_the_if_parts_from_numpy_as_numpy_parts_from_itself(data):
+    """Why the kernel is chosen without the IF although its runs do not equal NumPy's to 1e-10 there
+    (GMSPPF_ROUNDING): on the same draws the kernel equals NumPy to 1e-10 until an outlier is accepted,
+    and parts after it; and NumPy's own run, on measurements moved by one ulp (x (1 + 2^-52)), parts
+    from NumPy's as far. Would fail if the kernel parted before an accepted outlier (a bug, not rounding)
+    or if NumPy stopped parting from itself (then the kernel's parting would be its own)."""
     sim, y = data
     res = {}
-    for backend in ("numpy", "numba"):
+    rng = lambda: BatchRNG([spawn_streams(6, r) for r in range(3)])
+    for backend, scale in (("numpy", 1.0), ("numba", 1.0), ("ulp", 1 + 2.0 ** -52)):
         flt = pk.make_filter("gmsppf", MODEL, backend="numpy")
-        flt.backend = backend
-        res[backend] = flt.run(y[:, :120], sim.u[:120], horizons=(),
-                               rng=BatchRNG([spawn_streams(6, r) for r in range(3)]))
+        flt.backend = "numba" if backend == "numba" else "numpy"
+        res[backend] = flt.run(y[:, :120] * scale, sim.u[:120], horizons=(), rng=rng()).x
     first_outlier = int(np.argmax(sim.outlier[:, :120].any(axis=0)))
-    a, b = res["numba"].x, res["numpy"].x
+    a, b, c = res["numba"], res["numpy"], res["ulp"]
     _close(a[:, :first_outlier], b[:, :first_outlier], "x before the first outlier")
-    assert np.nanmax(np.abs(a - b)) > 1e-6, "the runs no longer part: choose the kernel without the IF too"
+    kernel, itself = np.nanmax(np.abs(a - b)), np.nanmax(np.abs(c - b))
+    assert itself > 1e-6, "NumPy no longer parts from itself: GMSPPF_ROUNDING is stale"
+    assert kernel < 10 * itself, (kernel, itself)      # here 7.0 against 37
 
 
 @pytest.mark.parametrize("opts", [dict(particles=600), dict(particles=100, components=1),

@@ -26,9 +26,9 @@ the NumPy classes stay the tested reference and a compiled run equals them to ro
   components, importance sampling from the posterior mixture, and the EM refit of gmm.py (k-means
   start, floors, collapse resets) for one run at a time, with the same draws (:func:`gmsppf_plan`,
   drawn as the SPPF's). Chosen by
-  ``backend='auto'`` with the IF and at least 600 particles only: without the IF, accepted outliers
-  make the refits amplify rounding differences (:data:`GMSPPF_NOT_COMPARABLE`), and with fewer
-  particles singular refits do (:data:`GMSPPF_MIN_PARTICLES`).
+  ``backend='auto'`` from 600 particles on (:data:`GMSPPF_MIN_PARTICLES`). Without the IF its runs
+  part from NumPy's after an accepted outlier, as NumPy's own runs part when the measurements change
+  by one ulp (:data:`GMSPPF_ROUNDING`): the algorithm, not the kernel, amplifies rounding there.
 
 The h-frame predictions are those of the NumPy ``run()``: from each posterior, the filter's own
 time update iterated h times (the UKF's and SR-UKF's full predict, the SPPF's bank of SR-UKF time
@@ -1953,28 +1953,31 @@ def run_sppf(flt, y, u, horizons, x0, rng, store_covariance):
 
 
 # --------------------------------------------------------------------------------------- GMSPPF (Python)
-#: Why the GMSPPF kernel is not chosen without the IF: there, accepted outliers collapse the
-#: resampled particles onto copies of a few, and the EM refits that follow are so ill-conditioned
-#: that rounding differences grow by orders of magnitude per step (measured on the study's data: from
-#: 1e-14 to 1e-10 within two steps of an accepted outlier, to O(1) a few outliers later), so the two
-#: implementations' runs part; on the study's 120 runs the cells' mean RMSEs then differ by less than
-#: 0.1 of their 95% half-widths, but not to 1e-10, the test every kernel meets (tests/test_compiled.py).
-#: ``flt.backend = "numba"`` after construction runs the kernel anyway (Tc and the benchmarks time the
-#: algorithm on it).
-GMSPPF_NOT_COMPARABLE = ("without the IF the GMSPPF kernel does not equal the NumPy filter to 1e-10: after an "
-                         "accepted outlier its EM refits amplify rounding differences "
-                         "(compiled_unscented.GMSPPF_NOT_COMPARABLE)")
+#: Why the GMSPPF kernel is chosen without the IF although its runs there do not equal NumPy's to
+#: 1e-10. After an accepted outlier the resampled particles are copies of a few and the EM refits that
+#: follow are so ill-conditioned that rounding differences grow by orders of magnitude per step (from
+#: 1e-14 to 1e-10 within two steps of an accepted outlier, to O(1) a few outliers later). The NumPy
+#: filter does the same to itself: measured on the study's 120 runs (paper profile), with every
+#: measurement multiplied by 1 + 2^-52, 80-85% of its runs part from the unperturbed ones (per-run RMSE
+#: up to 37% apart) and the cells' mean RMSEs move by up to 0.10 of their 95% half-widths; the kernel
+#: against NumPy: 86-90% of the runs, up to 37%, up to 0.09 half-widths. So without the IF a run's
+#: numbers are set by its rounding, the kernel's as much as NumPy's (whose exp and log, and so its
+#: runs, differ between CPUs too), and only statistics over runs are the algorithm's. The kernel is
+#: held to NumPy to 1e-10 wherever rounding is not amplified: up to the first accepted outlier, and
+#: with the IF (tests/test_compiled_unscented.py).
+GMSPPF_ROUNDING = ("without the IF the GMSPPF's runs part after an accepted outlier at rounding level, NumPy's "
+                   "from themselves as much as the kernel's from NumPy's (compiled_unscented.GMSPPF_ROUNDING)")
 
-#: With the IF the kernel is chosen from the paper's 600 particles on: there it equals the NumPy filter
-#: on every one of the study's 120 runs (largest difference 2.7e-11) and on the tests' data. With fewer
+#: The kernel is chosen from the paper's 600 particles on: with the IF it equals the NumPy filter on
+#: every one of the study's 120 runs (largest difference 2.7e-11) and on the tests' data. With fewer
 #: particles, refits meet singular components even with the IF and runs part the same way (measured:
-#: 6% at 100 particles and 3 components on tests/test_compiled.py's data).
+#: 6% at 100 particles and 3 components on tests/test_compiled.py's data); there NumPy stays the default.
 GMSPPF_MIN_PARTICLES = 600
 GMSPPF_FEW_PARTICLES = (f"with fewer than {GMSPPF_MIN_PARTICLES} particles the GMSPPF kernel does not equal the NumPy "
                         "filter to 1e-10 even with the IF: its EM refits meet singular components "
                         "(compiled_unscented.GMSPPF_MIN_PARTICLES)")
 #: the reasons that keep the kernel out of the results only for comparability (Tc still times it)
-GMSPPF_COMPARABILITY = (GMSPPF_NOT_COMPARABLE, GMSPPF_FEW_PARTICLES)
+GMSPPF_COMPARABILITY = (GMSPPF_FEW_PARTICLES,)
 
 
 def gmsppf_unavailable(flt):
@@ -1984,8 +1987,6 @@ def gmsppf_unavailable(flt):
     unsupported = compiled.supports_model(flt.model)
     if unsupported:
         return unsupported
-    if not flt.gate:
-        return GMSPPF_NOT_COMPARABLE
     return GMSPPF_FEW_PARTICLES if flt.options["particles"] < GMSPPF_MIN_PARTICLES else None
 
 

@@ -31,11 +31,14 @@ and EM.
 **Horizon predictions**: the mixture mean after h SR-UKF time updates of every component
 (``predict_noise=True``), or of the component means pushed through the noise-free f (``False``).
 
-**Backend**: with the IF and at least the paper's 600 particles, ``backend="auto"`` runs the compiled
-kernel; otherwise NumPy. After an accepted outlier (no IF) the resampled particles are copies of a
-few, the EM refits are ill-conditioned and rounding differences grow, so the two implementations'
-runs part (the kernel's as valid, but not equal to 1e-10); with few particles singular refits do the
-same even with the IF (:data:`~paperkit.filters.compiled_unscented.GMSPPF_COMPARABILITY`).
+**Backend**: with at least the paper's 600 particles, ``backend="auto"`` runs the compiled kernel;
+otherwise NumPy, since with few particles singular refits amplify rounding differences even with the
+IF and the two implementations' runs part
+(:data:`~paperkit.filters.compiled_unscented.GMSPPF_COMPARABILITY`). Without the IF, after an accepted
+outlier, the resampled particles are copies of a few, the EM refits are ill-conditioned and a run's
+numbers are set by its rounding: the kernel's runs part from NumPy's there, but no more than NumPy's
+part from themselves when the measurements move by one ulp
+(:data:`~paperkit.filters.compiled_unscented.GMSPPF_ROUNDING`).
 """
 
 from __future__ import annotations
@@ -170,8 +173,8 @@ class GMSPPF(SRUKFBank):
 
     def timing_backend(self):
         """The kernel also where it is kept out of the results only because its runs part from NumPy's
-        at rounding level (compiled_unscented.GMSPPF_COMPARABILITY: without the IF, or with few
-        particles): the same algorithm, so its time is the algorithm's cost."""
+        at rounding level (compiled_unscented.GMSPPF_COMPARABILITY: with few particles): the same
+        algorithm, so its time is the algorithm's cost."""
         from . import compiled, compiled_unscented
         if self.backend == "numpy" and self.compiled_unavailable() in compiled_unscented.GMSPPF_COMPARABILITY:
             return compiled.resolve_backend(self, "auto", None)      # NumPy still under PAPERKIT_BACKEND=numpy
