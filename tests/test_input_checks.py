@@ -42,8 +42,27 @@ def started():
     return t
 
 
+def advance(name="ekf", backend="auto", have=None, row=None, gate=False):
+    """One Filter.advance frame of two runs after initialization, y's ``row`` made NaN."""
+    flt = pk.make_filter(name, M, gate=gate, backend=backend, **SMALL.get(name, {}))
+    st = flt.initialize(np.tile(M.x0(Y[0, 0]), (2, 1)), BatchRNG([spawn_streams(3, r) for r in range(2)]))
+    y = Y[:, 1].copy()
+    if row is not None:
+        y[row] = np.nan
+    return flt.advance(st, y, np.zeros((2, 3)), have)
+
+
 X0 = np.zeros(6)
 CASES = [
+    # ---- Filter.advance: have=None promises a measurement for every run ------------------------------------
+    *[(f"advance {f} ({b}): NaN row with have=None", lambda f=f, b=b, g=g: advance(f, b, row=1, gate=g), ValueError,
+       r"y: rows \[1\] are not finite, but have=None says every run has a measurement")
+      for f, b, g in (("ekf", "numba", False), ("ekf", "numpy", False), ("ekf", "numpy", True), ("ukf", "auto", True),
+                      ("pf", "auto", False))],
+    ("advance: have of 3 runs", lambda: advance(have=np.ones(3, bool)), ValueError,
+     r"have=array\(\[ True,  True,  True\]\) is not allowed: expected None or a boolean array of shape \(2,\)"),
+    ("advance (numba): have as 0/1", lambda: advance(backend="numba", have=np.array([1, 0])), ValueError,
+     r"have=.* is not allowed: expected None or a boolean array of shape \(2,\)"),
     # ---- Filter.run: the inputs u and x0 ----------------------------------------------------------------
     *[(f"{f}: NaN in u", lambda f=f: run(f, u=_set(U, (3, 1), np.nan)), ValueError,
        r"u: expected finite values, got nan at index \(3, 1\)") for f in ("ekf", "ukf", "pf", "sppf", "gmsppf")],

@@ -389,6 +389,7 @@ class Filter:
         if self.auto_gate and gate_state is None:
             raise ValueError(f"{self.name}: gate_state is required with gate_threshold='auto': expected "
                              "flt.new_gate_state(runs), kept from frame to frame")
+        have = check_have(y, have)
         state = self.predict(state, u)
         gate_on, R = self.gate, y.shape[0]
         if gate_on or self.wants_moments():
@@ -587,6 +588,22 @@ def _ahead_u(u, k, j, mode):
         return np.zeros(u.shape[:1] + np.shape(k) + u.shape[2:])
     prev = u[:, np.maximum(k - 1, 0)] if isinstance(k, np.ndarray) else u[:, max(k - 1, 0)]
     return np.where(np.reshape(k, (1,) + np.shape(k) + (1,)) > 0, prev, 0.0)
+
+
+def check_have(y, have):
+    """:meth:`Filter.advance`'s ``have``, checked against the frame's y (R, p): None (every run has a
+    measurement, so every row of y must be finite) or a boolean array (R,). ValueError otherwise,
+    before the frame changes anything."""
+    if have is None:
+        if not np.isfinite(y).all():
+            rows = np.flatnonzero(~np.isfinite(y).all(axis=-1))
+            raise ValueError(f"y: rows {rows[:5].tolist()} are not finite, but have=None says every run has a "
+                             "measurement: pass have, a boolean array (R,) that is False for the runs without one")
+        return None
+    h = np.asarray(have)
+    if h.dtype != bool or h.shape != y.shape[:1]:
+        fail("have", have, f"None or a boolean array of shape ({y.shape[0]},), one entry per run")
+    return h
 
 
 def _every(R: int) -> np.ndarray:

@@ -128,8 +128,10 @@ class EKF(Filter):
         if self.backend != "numba":
             return super().advance(state, y, u, have, gate_state)
         from . import compiled
+        from .base import check_have
         m = self.model
-        y = np.array(y, dtype=float) if have is None else np.where(np.asarray(have)[:, None], y, np.nan)
+        have = check_have(y, have)
+        y = np.array(y, dtype=float) if have is None else np.where(have[:, None], y, np.nan)
         x, P = np.array(state.x, dtype=float), np.array(state.P, dtype=float)
         d2 = np.empty(x.shape[0])
         tau = np.inf if self.threshold is None else float(self.threshold)
