@@ -456,7 +456,8 @@ def pf_block(k0, k1, y, u, x0, p, L0T, LqT, qdiag, Linv, lconst, floor, log_floo
                         q *= -0.5
                         q += lconst
                         logl[i] = q
-                        ai = lw[i] + q
+                    for i in range(N):                    # the shift, apart, so that the loop above vectorizes
+                        ai = lw[i] + logl[i]
                         if floor:
                             bi = lw[i] + log_floor
                             if not ai >= bi:
@@ -465,16 +466,12 @@ def pf_block(k0, k1, y, u, x0, p, L0T, LqT, qdiag, Linv, lconst, floor, log_floo
                             cmax = ai if cmax == cmax else cmax   # max: NaN wins
                     if not math.isfinite(cmax):
                         cmax = 0.0
-                    eb = 0.0
-                    lwb = np.nan
-                    for i in range(N):
-                        ei = math.exp(lw[i] + logl[i] - cmax)
-                        if floor:
-                            if lw[i] != lwb:              # equal log-weights (after a resample): one exp
-                                lwb = lw[i]
-                                eb = math.exp(lwb + log_floor - cmax)
-                            ei += eb
-                        e[i] = ei
+                    if floor:                             # branch-free loops of exp_poly: they vectorize
+                        for i in range(N):
+                            e[i] = exp_poly(lw[i] + logl[i] - cmax) + exp_poly(lw[i] + log_floor - cmax)
+                    else:
+                        for i in range(N):
+                            e[i] = exp_poly(lw[i] + logl[i] - cmax)
                     s = pairwise_sum(e, 0, N)
                     alive = s > 0
                     for i in range(N):
