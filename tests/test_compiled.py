@@ -27,11 +27,17 @@ pytestmark = pytest.mark.skipif(not compiled.AVAILABLE, reason="numba is not ins
 
 
 def _opts(name):
-    return study.filter_options(name, SMOKE)
+    """The smoke profile's options; the GMSPPF's with one component: its 100 particles for 3 components
+    meet singular refits, where its runs part from NumPy's as NumPy's from themselves (tested in
+    tests/test_compiled_unscented.py with the paper's 600, compiled_unscented.GMSPPF_ROUNDING)."""
+    return {**study.filter_options(name, SMOKE), **({"components": 1} if name == "gmsppf" else {})}
 
 
+#: every configuration with a kernel, less the GMSPPF without the IF: after an accepted outlier its runs
+#: part from NumPy's as NumPy's from themselves, which tests/test_compiled_unscented.py checks instead
 COMPILED = [(n, g) for n in filters.registered() for g in (False, True)
-            if pk.make_filter(n, MODEL, gate=g, **_opts(n)).compiled_unavailable() is None]
+            if pk.make_filter(n, MODEL, gate=g, **_opts(n)).compiled_unavailable() is None
+            and (n, g) != ("gmsppf", False)]
 
 
 def test_scalar_code_is_fresh():

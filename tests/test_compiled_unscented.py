@@ -302,41 +302,52 @@ def test_gmm_fit1_equals_gmm_fit(floor):
     _close(gmm.gmm_logpdf(X, a, m, S, floor=floor)[0], lp, "log density", tol=1e-13)
 
 
-def test_gmsppf_kernel_is_chosen_from_600_particles_on(monkeypatch):
-    """'auto' runs the GMSPPF kernel from 600 particles on, with and without the IF, and NumPy with fewer
-    (GMSPPF_FEW_PARTICLES); backend='numba' there says why; Tc still times the kernel (timing_backend)."""
+def test_gmsppf_kernel_is_the_default(monkeypatch):
+    """'auto' runs the GMSPPF kernel with and without the IF and with any number of particles (where its
+    runs part from NumPy's, NumPy's part as much from themselves: the next test); NumPy for a resampler
+    the kernel does not have, with the reason under backend='numba'."""
     from paperkit.filters import compiled_unscented as cu
     monkeypatch.delenv("PAPERKIT_BACKEND", raising=False)
-    assert pk.make_filter("gmsppf", MODEL, gate=True).backend == "numba"
-    assert pk.make_filter("gmsppf", MODEL).backend == "numba"
+    for kw in (dict(gate=True), dict(), dict(particles=100), dict(gate=True, particles=20, components=2)):
+        assert pk.make_filter("gmsppf", MODEL, **kw).backend == "numba", kw
     assert pk.make_filter("gmsppf", MODEL, backend="numba").backend == "numba"
-    for kw in (dict(particles=599), dict(gate=True, particles=599)):
-        assert pk.make_filter("gmsppf", MODEL, **kw).backend == "numpy"
-        assert pk.make_filter("gmsppf", MODEL, **kw).timing_backend() == "numba"
-    with pytest.raises(ValueError, match="with fewer than 600 particles"):
-        pk.make_filter("gmsppf", MODEL, gate=True, particles=100, backend="numba")
+    assert pk.make_filter("gmsppf", MODEL, resampling="systematic").backend == "numpy"
     assert cu.gmsppf_unavailable(pk.make_filter("gmsppf", MODEL, resampling="systematic")).startswith("the kernel resamples")
+    with pytest.raises(ValueError, match="the kernel resamples with 'residual'"):
+        pk.make_filter("gmsppf", MODEL, resampling="systematic", backend="numba")
 
 
-def test_gmsppf_without_the_if_parts_from_numpy_as_numpy_parts_from_itself(data):
-    """Why the kernel is chosen without the IF although its runs do not equal NumPy's to 1e-10 there
-    (GMSPPF_ROUNDING): on the same draws the kernel equals NumPy to 1e-10 until an outlier is accepted,
-    and parts after it; and NumPy's own run, on measurements moved by one ulp (x (1 + 2^-52)), parts
-    from NumPy's as far. Would fail if the kernel parted before an accepted outlier (a bug, not rounding)
-    or if NumPy stopped parting from itself (then the kernel's parting would be its own)."""
+@pytest.mark.parametrize("case", ["no IF, 600 particles", "IF, 100 particles"])
+def test_gmsppf_parts_from_numpy_only_as_numpy_parts_from_itself(data, case):
+    """Why the kernel is the default although its runs do not always equal NumPy's to 1e-10
+    (GMSPPF_ROUNDING): on the same draws, without the IF the kernel equals NumPy to 1e-10 until an
+    outlier is accepted, and with 100 particles (3 components) until a refit; it parts after, and
+    NumPy's own run, on measurements moved by one ulp (x (1 + 2^-52)), parts from NumPy's as far. Would
+    fail if the kernel parted well before NumPy parts from itself (a bug, not rounding), or if NumPy
+    stopped parting from itself (then the kernel's parting would be its own)."""
     sim, y = data
+    kw = dict() if case.startswith("no IF") else dict(gate=True, particles=100)
     res = {}
     rng = lambda: BatchRNG([spawn_streams(6, r) for r in range(3)])
     for backend, scale in (("numpy", 1.0), ("numba", 1.0), ("ulp", 1 + 2.0 ** -52)):
-        flt = pk.make_filter("gmsppf", MODEL, backend="numpy")
+        flt = pk.make_filter("gmsppf", MODEL, backend="numpy", **kw)
         flt.backend = "numba" if backend == "numba" else "numpy"
         res[backend] = flt.run(y[:, :120] * scale, sim.u[:120], horizons=(), rng=rng()).x
-    first_outlier = int(np.argmax(sim.outlier[:, :120].any(axis=0)))
     a, b, c = res["numba"], res["numpy"], res["ulp"]
-    _close(a[:, :first_outlier], b[:, :first_outlier], "x before the first outlier")
-    kernel, itself = np.nanmax(np.abs(a - b)), np.nanmax(np.abs(c - b))
-    assert itself > 1e-6, "NumPy no longer parts from itself: GMSPPF_ROUNDING is stale"
-    assert kernel < 10 * itself, (kernel, itself)      # here 7.0 against 37
+    scale = 1 + np.abs(np.nan_to_num(b)).max(axis=-1)
+
+    def parts(z):          # the first step at which each run is 1e-9 apart from NumPy's (120: never)
+        apart = np.abs(np.nan_to_num(z - b, nan=1.0)).max(axis=-1) > 1e-9 * scale
+        return np.where(apart.any(axis=1), apart.argmax(axis=1), 120)
+    kernel, itself = parts(a), parts(c)
+    if case.startswith("no IF"):
+        first_outlier = int(np.argmax(sim.outlier[:, :120].any(axis=0)))
+        _close(a[:, :first_outlier], b[:, :first_outlier], "x before the first outlier")
+    assert (itself < 120).any(), f"NumPy no longer parts from itself: GMSPPF_ROUNDING is stale ({itself})"
+    # the kernel parts where NumPy parts from itself (the same ill-conditioned step), never well before
+    assert (kernel < 120).any() and np.all(kernel >= itself - 10), (kernel, itself)
+    size = lambda z: np.nanmax(np.abs(z - b))
+    assert size(a) < 10 * size(c), (size(a), size(c))
 
 
 @pytest.mark.parametrize("opts", [dict(particles=600), dict(particles=100, components=1),

@@ -69,7 +69,7 @@ def test_horizon_predictions_iterate_time_updates_and_leave_the_filter_unchanged
     """h-step means equal h SR-UKF time updates of the recorded state; horizons do not change x.
     The oracle steps the NumPy filter, so the GMSPPF runs on NumPy: with 60 particles its EM refits
     meet singular components, and the kernel's run parts from NumPy's at rounding level (see
-    compiled_unscented.GMSPPF_FEW_PARTICLES); its horizons are checked against NumPy's where the
+    compiled_unscented.GMSPPF_ROUNDING); its horizons are checked against NumPy's where the
     two agree (tests/test_compiled_unscented.py)."""
     m = pk.omni_robot()
     sim = pk.simulate(m, 2, runs=2, seed=8, steps=14)

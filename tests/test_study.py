@@ -309,8 +309,8 @@ def test_tc_of_a_short_run_is_the_median_of_its_runs_in_each_round(monkeypatch):
 
 @pytest.mark.skipif(not compiled.AVAILABLE, reason="numba is not installed")
 def test_tc_times_every_configuration_on_one_backend_the_gmsppf_kernel_included(monkeypatch):
-    """Tc/Tc_min compares like with like: with numba every configuration, the GMSPPF included (its kernel is
-    kept out of the results but is the same algorithm), is timed compiled; with PAPERKIT_BACKEND=numpy all on
+    """Tc/Tc_min compares like with like: with numba every configuration, the GMSPPF included, is
+    timed compiled; with PAPERKIT_BACKEND=numpy all on
     NumPy. Would catch the GMSPPF falling back to NumPy alone (a ratio measuring the interpreter) or the timing
     mixing backends."""
     monkeypatch.delenv("PAPERKIT_BACKEND", raising=False)

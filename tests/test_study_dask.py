@@ -164,8 +164,10 @@ def _run_in_thread(**kwargs):
     return t, box
 
 
-def test_dead_pool_worker_has_its_task_retried(pool_cells, tmp_path):
-    """kill -9 of a pool worker: the broken pool is replaced, its cells are resubmitted, the study finishes."""
+def test_dead_pool_worker_has_its_task_retried(tmp_path, monkeypatch):
+    """kill -9 of a pool worker: the broken pool is replaced, its cells are resubmitted, the study finishes,
+    with the cells of an undisturbed run."""
+    monkeypatch.setenv("PAPERKIT_BACKEND", "numpy")     # the GMSPPF's NumPy cell: long enough to be killed in
     before = {p.pid for p in psutil.Process().children()}
     s = st.settings_for("smoke", filters=("gmsppf", "ekf"))
     t, box = _run_in_thread(s=s, cache=tmp_path, jobs=2, executor="pool")
@@ -182,4 +184,5 @@ def test_dead_pool_worker_has_its_task_retried(pool_cells, tmp_path):
     t.join(120)
     assert "exc" not in box, box.get("exc")
     assert box["res"].counts["computed"] == 4
-    _same_as_pool(box["res"].cells, pool_cells)
+    ref = st.run_study(s, cache=tmp_path / "undisturbed", jobs=1, timing=False, progress=False)
+    _same_as_pool(box["res"].cells, ref.cells)

@@ -252,7 +252,8 @@ class Filter:
 
     def timing_backend(self) -> str:
         """The backend on which Tc times this filter (built with ``backend="auto"``): its own. A filter
-        whose kernel computes the same algorithm but is kept out of the results overrides it."""
+        whose kernel computes the same algorithm but is kept out of the results would override it (none
+        of the ten does)."""
         return self.backend
 
     def _run_compiled(self, y, u, horizons, x0, rng, store_covariance):

@@ -25,10 +25,10 @@ the NumPy classes stay the tested reference and a compiled run equals them to ro
 * **GMSPPF** (:class:`~paperkit.filters.gmsppf.GMSPPF`): a bank of SR-UKFs for the mixture's
   components, importance sampling from the posterior mixture, and the EM refit of gmm.py (k-means
   start, floors, collapse resets) for one run at a time, with the same draws (:func:`gmsppf_plan`,
-  drawn as the SPPF's). Chosen by
-  ``backend='auto'`` from 600 particles on (:data:`GMSPPF_MIN_PARTICLES`). Without the IF its runs
-  part from NumPy's after an accepted outlier, as NumPy's own runs part when the measurements change
-  by one ulp (:data:`GMSPPF_ROUNDING`): the algorithm, not the kernel, amplifies rounding there.
+  drawn as the SPPF's). Without the IF (after an accepted outlier) or with few particles and several
+  components (a singular refit) its runs part from NumPy's, as NumPy's own runs part when the
+  measurements change by one ulp (:data:`GMSPPF_ROUNDING`): the algorithm, not the kernel, amplifies
+  rounding there.
 
 The h-frame predictions are those of the NumPy ``run()``: from each posterior, the filter's own
 time update iterated h times (the UKF's and SR-UKF's full predict, the SPPF's bank of SR-UKF time
@@ -1953,31 +1953,27 @@ def run_sppf(flt, y, u, horizons, x0, rng, store_covariance):
 
 
 # --------------------------------------------------------------------------------------- GMSPPF (Python)
-#: Why the GMSPPF kernel is chosen without the IF although its runs there do not equal NumPy's to
-#: 1e-10. After an accepted outlier the resampled particles are copies of a few and the EM refits that
-#: follow are so ill-conditioned that rounding differences grow by orders of magnitude per step (from
-#: 1e-14 to 1e-10 within two steps of an accepted outlier, to O(1) a few outliers later). The NumPy
-#: filter does the same to itself: measured on the study's 120 runs (paper profile), with every
-#: measurement multiplied by 1 + 2^-52, 80-85% of its runs part from the unperturbed ones (per-run RMSE
-#: up to 37% apart) and the cells' mean RMSEs move by up to 0.10 of their 95% half-widths; the kernel
-#: against NumPy: 86-90% of the runs, up to 37%, up to 0.09 half-widths. So without the IF a run's
-#: numbers are set by its rounding, the kernel's as much as NumPy's (whose exp and log, and so its
-#: runs, differ between CPUs too), and only statistics over runs are the algorithm's. The kernel is
-#: held to NumPy to 1e-10 wherever rounding is not amplified: up to the first accepted outlier, and
-#: with the IF (tests/test_compiled_unscented.py).
-GMSPPF_ROUNDING = ("without the IF the GMSPPF's runs part after an accepted outlier at rounding level, NumPy's "
-                   "from themselves as much as the kernel's from NumPy's (compiled_unscented.GMSPPF_ROUNDING)")
-
-#: The kernel is chosen from the paper's 600 particles on: with the IF it equals the NumPy filter on
-#: every one of the study's 120 runs (largest difference 2.7e-11) and on the tests' data. With fewer
-#: particles, refits meet singular components even with the IF and runs part the same way (measured:
-#: 6% at 100 particles and 3 components on tests/test_compiled.py's data); there NumPy stays the default.
-GMSPPF_MIN_PARTICLES = 600
-GMSPPF_FEW_PARTICLES = (f"with fewer than {GMSPPF_MIN_PARTICLES} particles the GMSPPF kernel does not equal the NumPy "
-                        "filter to 1e-10 even with the IF: its EM refits meet singular components "
-                        "(compiled_unscented.GMSPPF_MIN_PARTICLES)")
-#: the reasons that keep the kernel out of the results only for comparability (Tc still times it)
-GMSPPF_COMPARABILITY = (GMSPPF_FEW_PARTICLES,)
+#: Why the GMSPPF kernel is the default although its runs do not always equal NumPy's to 1e-10. Two
+#: cases amplify rounding: after an accepted outlier (no IF) the resampled particles are copies of a
+#: few and the EM refits that follow are so ill-conditioned that rounding differences grow by orders
+#: of magnitude per step (from 1e-14 to 1e-10 within two steps, to O(1) a few outliers later); and with
+#: few particles for several components a refit meets a singular component, with the IF too. The NumPy
+#: filter does the same to itself. Measured with every measurement multiplied by 1 + 2^-52:
+#: - without the IF, on the study's 120 runs (paper profile), 80-85% of NumPy's runs part from the
+#:   unperturbed ones (per-run RMSE up to 37% apart) and the cells' mean RMSEs move by up to 0.10 of
+#:   their 95% half-widths; the kernel against NumPy: 86-90% of the runs, up to 37%, up to 0.09;
+#: - with the IF, 100 particles and 3 components, on 2 runs of each of the study's trajectories:
+#:   every run parts (from step 6 to 62), the 4-frame RMSE up to 2% apart, in NumPy against itself as
+#:   in the kernel against NumPy; with 100 particles and 1 component, or 300 and 3 (the front's
+#:   points), no run parts (largest difference 6e-15).
+#: There a run's numbers are set by its rounding, the kernel's as much as NumPy's (whose exp and log,
+#: and so its runs, differ between CPUs too), and only statistics over runs are the algorithm's. The
+#: kernel is held to NumPy to 1e-10 wherever rounding is not amplified: up to the first accepted
+#: outlier, and with the IF and the paper's 600 particles (on every one of the study's 120 runs: largest
+#: difference 2.7e-11) (tests/test_compiled_unscented.py).
+GMSPPF_ROUNDING = ("the GMSPPF's runs part at rounding level after an accepted outlier (no IF) or a singular refit "
+                   "(few particles), NumPy's from themselves as much as the kernel's from NumPy's "
+                   "(compiled_unscented.GMSPPF_ROUNDING)")
 
 
 def gmsppf_unavailable(flt):
@@ -1985,9 +1981,7 @@ def gmsppf_unavailable(flt):
     if flt.options["em"] == "resample" and flt.options["resampling"] != "residual":
         return f"the kernel resamples with 'residual' (the default), not {flt.options['resampling']!r}"
     unsupported = compiled.supports_model(flt.model)
-    if unsupported:
-        return unsupported
-    return GMSPPF_FEW_PARTICLES if flt.options["particles"] < GMSPPF_MIN_PARTICLES else None
+    return unsupported
 
 
 def run_gmsppf(flt, y, u, horizons, x0, rng, store_covariance):

@@ -31,13 +31,12 @@ and EM.
 **Horizon predictions**: the mixture mean after h SR-UKF time updates of every component
 (``predict_noise=True``), or of the component means pushed through the noise-free f (``False``).
 
-**Backend**: with at least the paper's 600 particles, ``backend="auto"`` runs the compiled kernel;
-otherwise NumPy, since with few particles singular refits amplify rounding differences even with the
-IF and the two implementations' runs part
-(:data:`~paperkit.filters.compiled_unscented.GMSPPF_COMPARABILITY`). Without the IF, after an accepted
-outlier, the resampled particles are copies of a few, the EM refits are ill-conditioned and a run's
-numbers are set by its rounding: the kernel's runs part from NumPy's there, but no more than NumPy's
-part from themselves when the measurements move by one ulp
+**Backend**: ``backend="auto"`` runs the compiled kernel (with ReBEL's residual resampling). Its
+runs equal NumPy's to rounding, except where the algorithm itself amplifies rounding: without the
+IF after an accepted outlier (the resampled particles are copies of a few and the EM refits are
+ill-conditioned), and with few particles for several components (a singular refit). There a run's
+numbers are set by its rounding: the kernel's runs part from NumPy's, but no more than NumPy's part
+from themselves when the measurements move by one ulp
 (:data:`~paperkit.filters.compiled_unscented.GMSPPF_ROUNDING`).
 """
 
@@ -170,15 +169,6 @@ class GMSPPF(SRUKFBank):
     def compiled_unavailable(self):
         from . import compiled_unscented
         return compiled_unscented.gmsppf_unavailable(self)
-
-    def timing_backend(self):
-        """The kernel also where it is kept out of the results only because its runs part from NumPy's
-        at rounding level (compiled_unscented.GMSPPF_COMPARABILITY: with few particles): the same
-        algorithm, so its time is the algorithm's cost."""
-        from . import compiled, compiled_unscented
-        if self.backend == "numpy" and self.compiled_unavailable() in compiled_unscented.GMSPPF_COMPARABILITY:
-            return compiled.resolve_backend(self, "auto", None)      # NumPy still under PAPERKIT_BACKEND=numpy
-        return self.backend
 
     def _run_compiled(self, y, u, horizons, x0, rng, store_covariance):
         from . import compiled_unscented
