@@ -222,7 +222,7 @@ def time_points(s: study.Settings, points, repeats: int, steps: int) -> dict:
     times, interleaved (every point once per round, after one untimed warm-up run each), predicting
     :data:`HORIZON` frames ahead: {"seconds": {point: (repeats,)}, "backend": str, "steps": int}.
     As the study's Tc (:func:`paperkit.study.time_configs`): every point on one backend (compiled when
-    every point has a kernel, the GMSPPF's timing kernel included, else NumPy), on its clock
+    every point has a kernel, else NumPy), on its clock
     (:func:`paperkit.study.run_seconds`)."""
     if not is_int(repeats):
         fail("repeats", repeats, "an integer >= 1")
@@ -238,7 +238,7 @@ def time_points(s: study.Settings, points, repeats: int, steps: int) -> dict:
 
     flts = {p: build(p) for p in points}
     for f in flts.values():
-        f.backend = f.timing_backend()       # as the study's Tc (the GMSPPF on its kernel)
+        f.backend = f.timing_backend()       # as the study's Tc
     if len({f.backend for f in flts.values()}) > 1:
         flts = {p: build(p, "numpy") for p in points}
 

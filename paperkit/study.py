@@ -334,7 +334,7 @@ def time_configs(s: Settings, configs, repeats: int | None = None, progress=None
     """Tc of every configuration and horizon: ``{(name, gate): {"tc_h": seconds (repeats,)}}``.
 
     One run over the study's first trajectory, as the paper defines Tc, on one backend for every
-    configuration: compiled when every filter has a kernel (the GMSPPF's included, see
+    configuration: compiled when every filter has a kernel (its
     :meth:`~paperkit.filters.base.Filter.timing_backend`), else NumPy (a ratio of a compiled to a
     NumPy run would measure the interpreter, not the algorithms). Each (configuration, horizon) runs once untimed
     (compilation, caches), then the repeats are interleaved — every configuration once per round —
