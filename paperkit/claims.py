@@ -275,7 +275,7 @@ def if_improves_gaussian(results, predictions=None) -> dict:
     reason = (f"{better} of {total} (filter, horizon) pairs are lower with the IF, {signif} significantly"
               + (f"; not lower: {', '.join(worse)}" if worse else "")
               + (f"; not run: {', '.join(missing)}" if missing else "") + ".")
-    return _out(verdict, f"mean change of position RMSE with the IF: "
+    return _out(verdict, "mean change of position RMSE with the IF: "
                 + ", ".join(f"{k} {v:+.4f}" for k, v in shown[:6]) + (" …" if len(shown) > 6 else ""),
                 reason, nums, says)
 
@@ -538,7 +538,7 @@ def sppf_gmsppf_heading(results, predictions=None) -> dict:
     return _out(verdict, f"heading worse by an effect of the paper's order in {w} of {n} pairs w/IF "
                 f"({small[True]} more significant but small), {counts[False][0]} of {counts[False][1]} wo/IF; "
                 f"our ratios {min(rr):.3f}–{max(rr):.3f}× against the paper's {min(pr):.1f}–{max(pr):.1f}×",
-                f"counted (particle filter, Gaussian filter, horizon) pairs with the IF"
+                "counted (particle filter, Gaussian filter, horizon) pairs with the IF"
                 + ("" if full else " among the filters present")
                 + f"; a pair holds when the intervals are apart and our ratio reaches {MIN_EFFECT_RATIO:g} and the "
                 f"paper's ratio to the power {EFFECT_SHARE:g}.",

@@ -82,7 +82,7 @@ def test_batch_fit_equals_single_fits():
 
 def test_collapsed_component_is_reset():
     """A cluster of identical particles (as after resampling) gives no NaN and a finite PD factor."""
-    R, G, n, N = 2, 3, 3, 600
+    R, G, n = 2, 3, 3
     g = np.random.default_rng(5)
     X = np.concatenate([g.normal(0, 1, (R, 250, n)),
                         np.broadcast_to(np.array([20.0, 0, 0]), (R, 100, n)),   # 100 copies

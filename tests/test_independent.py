@@ -16,7 +16,7 @@ from scipy import stats
 
 import paperkit as pk
 from paperkit import metrics
-from paperkit.filters import REGISTRY, gating
+from paperkit.filters import REGISTRY
 from paperkit.filters.bank import SRUKFBank, mixture_moments
 from paperkit.filters.ukf import SRUKFState
 from paperkit.rng import BatchRNG, spawn_streams

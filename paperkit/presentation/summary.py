@@ -22,7 +22,7 @@ from typing import Sequence
 import numpy as np
 
 from .. import paper
-from .report_html import Figure, Section, Table, Text
+from .report_html import Section, Table, Text
 
 __all__ = ["bottom_line", "tied_filters", "claim_phrase", "atlas_sections", "sensitivity_section",
            "consistency_table", "consistency_section", "trajectories_table", "optional_sections", "load_tables",
@@ -126,7 +126,6 @@ def bottom_line(results, claim_rows: Sequence[dict], atlas_rows: Sequence[dict] 
                 closest: str | None = None, replication_verdict: str | None = None) -> str:
     """The report's first paragraphs: what reproduces, what does not, why, and the closest reading —
     every number from ``results``, the claims' rows and the atlas's rows (:meth:`paperkit.atlas.Atlas.rows`)."""
-    by = _by_id(claim_rows)
     counts = {v: sum(c["verdict"] == v for c in claim_rows) for v in ("reproduced", "partly", "not reproduced",
                                                                         "not testable")}
     good = [claim_phrase(c, results) for c in claim_rows if c["verdict"] == "reproduced"]
