@@ -56,9 +56,12 @@ X0 = np.zeros(6)
 CASES = [
     # ---- Filter.advance: have=None promises a measurement for every run ------------------------------------
     *[(f"advance {f} ({b}): NaN row with have=None", lambda f=f, b=b, g=g: advance(f, b, row=1, gate=g), ValueError,
-       r"y: rows \[1\] are not finite, but have=None says every run has a measurement")
+       r"y: 1 row\(s\) not finite \(\[1\]\), but have=None says every run has a measurement")
       for f, b, g in (("ekf", "numba", False), ("ekf", "numpy", False), ("ekf", "numpy", True), ("ukf", "auto", True),
                       ("pf", "auto", False))],
+    *[(f"advance ekf ({b}): have marks a NaN row", lambda b=b: advance(backend=b, have=np.array([True, True]), row=0),
+       ValueError, r"y: 1 row\(s\) not finite \(\[0\]\), but have marks them as having a measurement")
+      for b in ("numba", "numpy")],
     ("advance: have of 3 runs", lambda: advance(have=np.ones(3, bool)), ValueError,
      r"have=array\(\[ True,  True,  True\]\) is not allowed: expected None or a boolean array of shape \(2,\)"),
     ("advance (numba): have as 0/1", lambda: advance(backend="numba", have=np.array([1, 0])), ValueError,

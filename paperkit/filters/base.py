@@ -382,7 +382,8 @@ class Filter:
     def advance(self, state, y, u, have=None, gate_state=None):
         """One frame of the loop: the time update with the input u (R, m), the gate and the measurement
         update with y (R, p). ``have`` (R,) marks the runs that have a measurement (None: all; the
-        others only predict, and their rows of y are ignored). Returns ``(state, accept (R,),
+        others only predict, and their rows of y are ignored); a run it marks must have a finite row of
+        y (ValueError otherwise, before the frame). Returns ``(state, accept (R,),
         d2 (R,) or None)``: which measurements were used, and νᵀS⁻¹ν (None when the filter needed no
         moments); d2 of a run without a measurement is meaningless. ``gate_state``: the
         :meth:`new_gate_state` of the runs, required with ``gate_threshold='auto'`` (it decides with the
@@ -593,17 +594,22 @@ def _ahead_u(u, k, j, mode):
 
 def check_have(y, have):
     """:meth:`Filter.advance`'s ``have``, checked against the frame's y (R, p): None (every run has a
-    measurement, so every row of y must be finite) or a boolean array (R,). ValueError otherwise,
-    before the frame changes anything."""
-    if have is None:
-        if not np.isfinite(y).all():
-            rows = np.flatnonzero(~np.isfinite(y).all(axis=-1))
-            raise ValueError(f"y: rows {rows[:5].tolist()} are not finite, but have=None says every run has a "
-                             "measurement: pass have, a boolean array (R,) that is False for the runs without one")
-        return None
-    h = np.asarray(have)
-    if h.dtype != bool or h.shape != y.shape[:1]:
-        fail("have", have, f"None or a boolean array of shape ({y.shape[0]},), one entry per run")
+    measurement) or a boolean array (R,); the rows of y of the runs it marks must be finite. ValueError
+    otherwise, before the frame changes anything."""
+    h = None
+    if have is not None:
+        h = np.asarray(have)
+        if h.dtype != bool or h.shape != y.shape[:1]:
+            fail("have", have, f"None or a boolean array of shape ({y.shape[0]},), one entry per run")
+    bad = ~np.isfinite(y).all(axis=-1)
+    if h is not None:
+        bad &= h
+    if bad.any():
+        rows = np.flatnonzero(bad)
+        said = "have=None says every run has" if h is None else "have marks them as having"
+        raise ValueError(f"y: {rows.size} row(s) not finite ({rows[:5].tolist()}{' …' if rows.size > 5 else ''}), "
+                         f"but {said} a measurement: pass have, a boolean array (R,) that is False for the "
+                         "runs without one")
     return h
 
 

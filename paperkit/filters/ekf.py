@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .base import Filter, Option
+from .base import Filter, Option, check_have
 from .linalg import inv_small, symmetrize
 
 __all__ = ["EKF"]
@@ -128,7 +128,6 @@ class EKF(Filter):
         if self.backend != "numba":
             return super().advance(state, y, u, have, gate_state)
         from . import compiled
-        from .base import check_have
         m = self.model
         have = check_have(y, have)
         y = np.array(y, dtype=float) if have is None else np.where(have[:, None], y, np.nan)
