@@ -200,7 +200,8 @@ def main(argv=None) -> int:
                 try:
                     flt = pk.make_filter(name, model, gate=gate, backend=backend)
                 except ValueError:
-                    # no kernel for the results; timed on one anyway where the study's Tc is (the GMSPPF)
+                    # no kernel for the results; timed on one anyway where the study's Tc is (a filter
+                    # whose timing_backend differs from its backend: none of the ten today)
                     flt = pk.make_filter(name, model, gate=gate)
                     if flt.timing_backend() != backend:
                         continue

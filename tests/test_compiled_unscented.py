@@ -317,23 +317,33 @@ def test_gmsppf_kernel_is_the_default(monkeypatch):
         pk.make_filter("gmsppf", MODEL, resampling="systematic", backend="numba")
 
 
+@pytest.fixture(scope="module")
+def late_outliers():
+    """3 runs, 120 steps, 2% outliers, the first of each run late (steps 49, 79, 46: 10 in all)."""
+    sim = pk.simulate(MODEL, 3, runs=3, seed=23, steps=120, noise=NoiseParams(outlier_prob=0.02))
+    first = [int(np.argmax(o)) for o in sim.outlier]
+    assert first == [49, 79, 46], first
+    return sim, first
+
+
 @pytest.mark.parametrize("case", ["no IF, 600 particles", "IF, 100 particles"])
-def test_gmsppf_parts_from_numpy_only_as_numpy_parts_from_itself(data, case):
+def test_gmsppf_parts_from_numpy_only_as_numpy_parts_from_itself(late_outliers, case):
     """Why the kernel is the default although its runs do not always equal NumPy's to 1e-10
-    (GMSPPF_ROUNDING): on the same draws, without the IF the kernel equals NumPy to 1e-10 until an
-    outlier is accepted, and with 100 particles (3 components) until a refit; it parts after, and
-    NumPy's own run, on measurements moved by one ulp (x (1 + 2^-52)), parts from NumPy's as far. Would
-    fail if the kernel parted well before NumPy parts from itself (a bug, not rounding), or if NumPy
+    (GMSPPF_ROUNDING). On the same draws, without the IF the kernel equals NumPy to 1e-10 (x, P, the
+    horizons, the NIS) in each run until its first outlier is accepted, and parts after it; and NumPy's
+    own run, on measurements moved by one ulp (x (1 + 2^-52)), parts from NumPy's as far. With 100
+    particles for 3 components (a singular refit, with the IF) both part too. Would fail if the kernel
+    parted well before NumPy parts from itself, or before an outlier (a bug, not rounding), or if NumPy
     stopped parting from itself (then the kernel's parting would be its own)."""
-    sim, y = data
+    sim, first = late_outliers
     kw = dict() if case.startswith("no IF") else dict(gate=True, particles=100)
     res = {}
     rng = lambda: BatchRNG([spawn_streams(6, r) for r in range(3)])
     for backend, scale in (("numpy", 1.0), ("numba", 1.0), ("ulp", 1 + 2.0 ** -52)):
         flt = pk.make_filter("gmsppf", MODEL, backend="numpy", **kw)
         flt.backend = "numba" if backend == "numba" else "numpy"
-        res[backend] = flt.run(y[:, :120] * scale, sim.u[:120], horizons=(), rng=rng()).x
-    a, b, c = res["numba"], res["numpy"], res["ulp"]
+        res[backend] = flt.run(sim.y * scale, sim.u, horizons=(1, 4), rng=rng())
+    a, b, c = res["numba"].x, res["numpy"].x, res["ulp"].x
     scale = 1 + np.abs(np.nan_to_num(b)).max(axis=-1)
 
     def parts(z):          # the first step at which each run is 1e-9 apart from NumPy's (120: never)
@@ -341,12 +351,16 @@ def test_gmsppf_parts_from_numpy_only_as_numpy_parts_from_itself(data, case):
         return np.where(apart.any(axis=1), apart.argmax(axis=1), 120)
     kernel, itself = parts(a), parts(c)
     if case.startswith("no IF"):
-        first_outlier = int(np.argmax(sim.outlier[:, :120].any(axis=0)))
-        _close(a[:, :first_outlier], b[:, :first_outlier], "x before the first outlier")
+        for r, k in enumerate(first):
+            for what in ("x", "P", "nis"):
+                _close(getattr(res["numba"], what)[r, :k], getattr(res["numpy"], what)[r, :k], f"run {r} {what}")
+            for h in (1, 4):
+                _close(res["numba"].pred[h][r, :k - h], res["numpy"].pred[h][r, :k - h], f"run {r} pred[{h}]")
+        assert np.all(kernel >= first), (kernel, first)
     assert (itself < 120).any(), f"NumPy no longer parts from itself: GMSPPF_ROUNDING is stale ({itself})"
     # the kernel parts where NumPy parts from itself (the same ill-conditioned step), never well before
     assert (kernel < 120).any() and np.all(kernel >= itself - 10), (kernel, itself)
-    size = lambda z: np.nanmax(np.abs(z - b))
+    size = lambda z: np.abs(np.nan_to_num(z - b, nan=np.inf)).max()
     assert size(a) < 10 * size(c), (size(a), size(c))
 
 

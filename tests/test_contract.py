@@ -221,7 +221,9 @@ def test_nan_frame_means_predict_only(sim, name, backend):
     opts = small(name)
     if name == "gmsppf" and backend == "numba":
         # the smoke profile's 100 particles for 3 components meet singular refits, where the kernel's
-        # runs part from NumPy's as NumPy's from themselves (compiled_unscented.GMSPPF_ROUNDING)
+        # runs part from NumPy's as NumPy's from themselves (compiled_unscented.GMSPPF_ROUNDING); with
+        # one component the runs agree to 1e-13 on this data, though without the IF an accepted outlier
+        # could still part them (the parting test in tests/test_compiled_unscented.py covers that)
         opts["components"] = 1
     flt = pk.make_filter(name, MODEL, backend=backend, **opts)
     res = flt.run(y, sim.u, horizons=(), rng=rng_for(cls, sim.runs))

@@ -167,7 +167,7 @@ def _run_in_thread(**kwargs):
 def test_dead_pool_worker_has_its_task_retried(tmp_path, monkeypatch):
     """kill -9 of a pool worker: the broken pool is replaced, its cells are resubmitted, the study finishes,
     with the cells of an undisturbed run."""
-    monkeypatch.setenv("PAPERKIT_BACKEND", "numpy")     # the GMSPPF's NumPy cell: long enough to be killed in
+    monkeypatch.setenv("PAPERKIT_BACKEND", "numpy")     # the GMSPPF's NumPy cell: long enough to kill a worker in
     before = {p.pid for p in psutil.Process().children()}
     s = st.settings_for("smoke", filters=("gmsppf", "ekf"))
     t, box = _run_in_thread(s=s, cache=tmp_path, jobs=2, executor="pool")

@@ -6,7 +6,9 @@ Each kernel is the filter's step written once, for ONE run, as textbook code on 
 through its scalar generated code (:mod:`paperkit.generated.omni_robot_scalar`, printed by sympy
 from the same derivation as the NumPy functions), so a kernel exists for the omni robot model; any
 other model runs on the NumPy implementation, which stays the tested reference: a compiled run
-equals it to rounding (``tests/test_compiled.py``, ≤ 1e-10 relative).
+equals it to rounding (``tests/test_compiled.py``, ≤ 1e-10 relative), except the GMSPPF's where the
+algorithm amplifies rounding, as NumPy's runs do from themselves
+(:data:`~paperkit.filters.compiled_unscented.GMSPPF_ROUNDING`).
 
 Filters choose with ``backend=``: ``"auto"`` (default: compiled where a kernel exists for the
 model and options, else NumPy), ``"numba"`` (compiled, or a ValueError saying why not) or
@@ -132,6 +134,13 @@ def _probe(model) -> bool:
         return False
     return (fx.shape == (6,) and Fx.shape == (6, 6) and np.allclose(fx, f_ref, rtol=1e-12, atol=1e-14)
             and np.allclose(Fx, F_ref, rtol=1e-12, atol=1e-14))
+
+
+def default_backend() -> str:
+    """What ``backend="auto"`` means in this process for a filter whose kernel can run: 'numba', or
+    'numpy' without numba or under ``PAPERKIT_BACKEND=numpy``. The study's cache keys record it, since
+    the GMSPPF's runs on the two backends part where the algorithm amplifies rounding."""
+    return "numpy" if not AVAILABLE or os.environ.get("PAPERKIT_BACKEND", "auto") == "numpy" else "numba"
 
 
 def resolve_backend(flt, backend: str, reason: str | None) -> str:

@@ -3,7 +3,8 @@ r"""Compiled kernels (numba) of the unscented family: UKF, SR-UKF, SPPF and GMSP
 The design is that of :mod:`paperkit.filters.compiled`: each kernel is the filter's step for ONE
 run, written as plain loops on small arrays, inside the loops over runs (outer) and time (inner);
 the NumPy classes stay the tested reference and a compiled run equals them to rounding
-(``tests/test_compiled.py``). What each kernel computes, in the NumPy code's terms:
+(``tests/test_compiled.py``), except the GMSPPF's where the algorithm amplifies rounding
+(:data:`GMSPPF_ROUNDING`). What each kernel computes, in the NumPy code's terms:
 
 * **UKF** (:class:`~paperkit.filters.ukf.UKF`, its default fast path, either form): the 2n+1
   distinct state points x, x ± γ S[:, i] (S = chol(P), a failed factorization resets to P0 and is
@@ -45,7 +46,7 @@ the mixture densities (EM included) and the exps of the weights' normalization a
 :func:`~paperkit.filters.compiled_particle.exp_poly` and ``log_poly``, in loops over the points
 alone: libm's do not vectorize, and took about 40% of the GMSPPF kernel's time. They are within
 1 ulp of libm's, as NumPy's own SIMD exp and log are, so the kernels still equal the NumPy filters
-to rounding. The GMSPPF's weighted sums over the points (the EM's M-step, the estimate) may be
+to rounding (where rounding is not amplified: :data:`GMSPPF_ROUNDING`). The GMSPPF's weighted sums over the points (the EM's M-step, the estimate) may be
 reassociated (``_jit_sums``), so that they too vectorize: about 15% of the kernel's time.
 """
 

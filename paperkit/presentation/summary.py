@@ -36,9 +36,6 @@ FACTOR_NEAR = 1.5
 MEASUREMENT_DIM = 3
 
 
-def _by_id(claim_rows: Sequence[dict]) -> dict:
-    return {c["id"]: c for c in claim_rows}
-
 
 def tied_filters(results, horizon: int, gate: bool = True, what: str = "pos") -> list[str]:
     """The filters tied for the lowest ``what`` RMSE at ``horizon`` among the configurations with
