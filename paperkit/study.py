@@ -39,7 +39,7 @@ import numpy as np
 from . import engine
 from . import metrics
 from . import filters as _filters
-from .filters import filter_class, make_filter
+from .filters import compiled, filter_class, make_filter
 from .model import omni_robot
 from .params import NoiseParams, RobotParams, StudyParams
 from .rng import BatchRNG, spawn_streams
@@ -225,13 +225,15 @@ def code_hash() -> str:
 
 def cell_key(s: Settings, name: str, gate: bool, kind: str = "rmse") -> str:
     """Hash of what determines one cell: the settings (less the list of filters, which does not change
-    a cell's numbers, since every filter has its own streams), the configuration and the code."""
+    a cell's numbers, since every filter has its own streams), the configuration, the code and the
+    backend 'auto' means here (:func:`~paperkit.filters.compiled.default_backend`: the GMSPPF's runs on
+    the two part where its algorithm amplifies rounding)."""
     d = s.as_dict()
     d.pop("filters")
     if kind != "timing":
         d.pop("timing_repeats")
     blob = json.dumps({"settings": d, "filter": name, "gate": gate, "kind": kind,
-                       "code": code_hash()}, sort_keys=True, default=repr)
+                       "code": code_hash(), "backend": compiled.default_backend()}, sort_keys=True, default=repr)
     return hashlib.sha256(blob.encode()).hexdigest()
 
 
@@ -345,7 +347,11 @@ def time_configs(s: Settings, configs, repeats: int | None = None, progress=None
     an untimed run at the same horizon before every timed one still matters: with one per configuration
     and round instead, the EKF's median Tc read 3–8% higher (the runs at the three horizons touch
     different arrays). The untimed run is a whole one only for a configuration whose run takes less
-    than :data:`TC_REFILL_FULL_BELOW` (20 ms: the Gaussian filters); a longer one (the particle
+    than :data:`TC_REFILL_FULL_BELOW` (20 ms: the Gaussian filters), as its warm-up run says; that run
+    follows a prefix run, since a kernel's first call in a process loads it from numba's cache (the
+    EKF's took 160-240 ms, the UKF's 30 ms, where a run takes 0.5 and 1 ms: without the prefix the
+    first configuration of each kernel at the first horizon, the EKF + IF's at 1 frame, was taken
+    for a long one and timed once per round instead of by the median of five); a longer one (the particle
     filters) refills its caches with its first tenth of the steps: its cold-cache cost (well under a
     millisecond) is far inside its timing noise. Measured, two alternating trials of the PF, SPPF +
     IF and GMSPPF with and without the IF: every mean Tc within the other protocol's 95% interval
@@ -385,10 +391,12 @@ def time_configs(s: Settings, configs, repeats: int | None = None, progress=None
 
     out = {c: {f"tc_{h}": np.empty(repeats) for h in s.horizons} for c in configs}
     refill = {}
+    prefix = max(2, math.ceil(TC_REFILL_FRACTION * s.steps))
     for c in configs:
         for h in s.horizons:
-            long = once(c, h, repeats) >= TC_REFILL_FULL_BELOW      # warm-up, not timed
-            refill[c, h] = max(2, math.ceil(TC_REFILL_FRACTION * s.steps)) if long else None
+            once(c, h, repeats, prefix)        # the first call in this process loads (or compiles) the kernel
+            long = once(c, h, repeats) >= TC_REFILL_FULL_BELOW      # warm-up, not timed: short or long
+            refill[c, h] = prefix if long else None
     groups = {}                                        # a filter's configurations (with and without the IF),
     for c in sorted(configs, key=lambda c: -filter_class(c[0]).cost):       # the costliest filters first
         groups.setdefault(c[0], []).append(c)
@@ -509,13 +517,14 @@ def default_cache() -> Path:
 # ---- cached pieces of work beyond the study's cells (the front's points, the SPPF sweep) ----------------
 def work_key(s: Settings, what, kind: str, *sources) -> str:
     """Hash of a cached piece of work other than a cell: the settings (less the list of filters), what it
-    is, its kind, the code hash and the contents of ``sources``, the files outside the code hash whose
-    code computes it (e.g. the module's own ``__file__``)."""
+    is, its kind, the code hash, the backend 'auto' means here (as :func:`cell_key`) and the contents
+    of ``sources``, the files outside the code hash whose code computes it (e.g. the module's own
+    ``__file__``)."""
     d = s.as_dict()
     d.pop("filters")
     src = [hashlib.sha256(Path(f).read_bytes()).hexdigest()[:16] for f in sources]
-    blob = json.dumps({"settings": d, "what": what, "kind": kind, "code": code_hash(), "sources": src},
-                      sort_keys=True, default=repr)
+    blob = json.dumps({"settings": d, "what": what, "kind": kind, "code": code_hash(), "sources": src,
+                       "backend": compiled.default_backend()}, sort_keys=True, default=repr)
     return hashlib.sha256(blob.encode()).hexdigest()
 
 

@@ -219,8 +219,9 @@ def test_code_hash_leaves_out_the_presentation():
 def test_tc_refill_runs(monkeypatch, threshold):
     """Every timed Tc run is a whole run, and follows an untimed refill run of the same configuration
     and horizon: a whole one when the configuration's warm-up run took less than
-    TC_REFILL_FULL_BELOW, else its first tenth of the steps; the warm-up is a whole run. Would catch
-    a timed prefix, a refill dropped, or the threshold read the wrong way round."""
+    TC_REFILL_FULL_BELOW, else its first tenth of the steps; the warm-up is a whole run after a run of
+    that tenth (the kernel's first call). Would catch a timed prefix, a refill dropped, or the
+    threshold read the wrong way round."""
     calls = []
     real = st.make_filter
 
@@ -240,7 +241,7 @@ def test_tc_refill_runs(monkeypatch, threshold):
     st.time_configs(s, [("ekf", True)], repeats=2)
     K, tenth = s.steps, math.ceil(st.TC_REFILL_FRACTION * s.steps)
     refill, timed = (tenth, 1) if threshold == 0.0 else (K, st.TC_SHORT_RUNS)
-    want = [("ekf", (h,), K) for h in s.horizons]
+    want = [w for h in s.horizons for w in (("ekf", (h,), tenth), ("ekf", (h,), K))]
     for _ in range(2):
         for h in s.horizons:
             want += [("ekf", (h,), refill)] + [("ekf", (h,), K)] * timed
@@ -268,8 +269,9 @@ def test_tc_alternates_a_filters_short_configurations(monkeypatch):
     monkeypatch.setattr(st, "make_filter", recording)
     s = st.settings_for("smoke", filters=("ekf", "ukf"))
     st.time_configs(s, [("ekf", True), ("ekf", False), ("ukf", True)], repeats=1)
-    K = s.steps
-    want = [(n, g, h, K) for n, g in (("ekf", True), ("ekf", False), ("ukf", True)) for h in s.horizons]  # warm-ups
+    K, tenth = s.steps, math.ceil(st.TC_REFILL_FRACTION * s.steps)
+    want = [(n, g, h, k) for n, g in (("ekf", True), ("ekf", False), ("ukf", True)) for h in s.horizons
+            for k in (tenth, K)]                                                  # a first call, a warm-up
     for h in s.horizons:
         want += [("ukf", True, h, K)] * (1 + st.TC_SHORT_RUNS)
     for h in s.horizons:
@@ -281,7 +283,7 @@ def test_tc_of_a_short_run_is_the_median_of_its_runs_in_each_round(monkeypatch):
     """A short configuration's Tc sample of a round is the median of its TC_SHORT_RUNS timed runs, so
     that interrupted runs (here 100× as long, one and then two of the five) do not move it.
     The clock is scripted: each run takes the next duration of the list."""
-    durations = iter([0.001] * 3                                   # the warm-ups (3 horizons)
+    durations = iter([0.001] * 6                                   # a first call and a warm-up (3 horizons)
                      + [0.001, 0.001, 0.002, 0.1, 0.001, 0.001] * 3    # round 1: refill, then 5 runs
                      + [0.001, 0.003, 0.1, 0.002, 0.002, 0.1] * 3)     # round 2
     clock = [0.0]
@@ -305,6 +307,42 @@ def test_tc_of_a_short_run_is_the_median_of_its_runs_in_each_round(monkeypatch):
     out = st.time_configs(s, [("ekf", True)], repeats=2)
     for h in s.horizons:
         np.testing.assert_allclose(out[("ekf", True)][f"tc_{h}"], [0.001, 0.003])   # means: 0.0212, 0.0414
+
+
+def test_tc_classifies_a_run_after_the_kernels_first_call(monkeypatch):
+    """The first call of a kernel in a process loads it from numba's cache (the EKF's took 160-240 ms
+    against a run's 0.5 ms): it must not make a short configuration long. Scripted clock: each
+    (configuration, horizon)'s first run takes 0.5 s, every other 1 ms; every round must then refill
+    with a whole run and time the median of TC_SHORT_RUNS. Would catch the warm-up run classifying
+    the configuration with the load in it (the EKF + IF's 1-frame Tc was timed as a long one)."""
+    calls, seen = [], set()
+    real = st.make_filter
+
+    def scripted(name, *args, **kwargs):
+        flt = real(name, *args, **kwargs)
+
+        def run(y, u, **kw):
+            key = (name, kwargs["gate"], kw["horizons"][0])
+            calls.append(y.shape[1])
+            clock[0] += 0.001 if key in seen else 0.5
+            seen.add(key)
+        flt.run = run
+        return flt
+
+    clock = [0.0]
+
+    class FakeTime:
+        thread_time = staticmethod(lambda: clock[0])
+        perf_counter = staticmethod(lambda: clock[0])
+
+    monkeypatch.setattr(st, "make_filter", scripted)
+    monkeypatch.setattr(st, "time", FakeTime)
+    s = st.settings_for("smoke", filters=("ekf",))
+    out = st.time_configs(s, [("ekf", True)], repeats=2)
+    H = len(s.horizons)
+    assert calls[2 * H:] == [s.steps] * (2 * H * (1 + st.TC_SHORT_RUNS))     # whole refills, 5 timed runs
+    for h in s.horizons:
+        np.testing.assert_allclose(out[("ekf", True)][f"tc_{h}"], [0.001, 0.001])
 
 
 @pytest.mark.skipif(not compiled.AVAILABLE, reason="numba is not installed")
