@@ -371,7 +371,8 @@ def _overhead(results, name, paper_pct: dict, says: str) -> dict:
     """IF overhead Tc(w/IF)/Tc(wo/IF) − 1 per horizon, with its 95% interval over the timing repeats
     (:meth:`paperkit.study.Results.tc_pair`, paired by timing round), against the paper's percentage.
     A horizon whose interval contains 0 and is wider than the paper's effect is *not testable at this
-    resolution*; the others agree if 0 < ours ≤ 2 × paper. Not testable when no horizon is resolved; reproduced if
+    resolution*; the others agree if the overhead is of the paper's size, paper / 2 ≤ ours ≤ 2 × paper (a
+    resolved +0.7% against the paper's 8.9% does not). Not testable when no horizon is resolved; reproduced if
     every resolved horizon agrees; partly if some agree or every overhead is below 25% (the IF is
     cheap, the size differs); else not reproduced."""
     why = _need(results, [(name, True), (name, False)], timing=True)
@@ -390,15 +391,15 @@ def _overhead(results, name, paper_pct: dict, says: str) -> dict:
         if unresolved:
             continue
         resolved += 1
-        agree += p is not None and 0 < o <= 2 * p
+        agree += p is not None and p / 2 <= o <= 2 * p
         small += o < 25
     if not resolved:
         return _out("not testable", "; ".join(parts), "not testable at this resolution: at every horizon the 95% "
                     "interval of the overhead contains 0 and is wider than the paper's effect", nums, says)
     verdict = "reproduced" if agree == resolved else "partly" if (agree or small == resolved) else "not reproduced"
     return _out(verdict, "; ".join(parts),
-                f"{resolved} of {len(hs)} horizons resolved by the timing repeats; of those, {agree} within (0, 2× the "
-                f"paper's] and {small} below 25%.", nums, says)
+                f"{resolved} of {len(hs)} horizons resolved by the timing repeats; of those, {agree} within a factor 2 "
+                f"of the paper's and {small} below 25%.", nums, says)
 
 
 def if_overhead_ekf(results, predictions=None) -> dict:

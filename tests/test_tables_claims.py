@@ -253,7 +253,9 @@ def test_markdown_has_headline_table_and_links(pages):
 
 def test_if_overhead_inside_the_timing_noise_is_not_testable():
     """With repeated Tc whose noise (±20%) swamps the paper's 5–9% IF overhead, the EKF overhead claim is
-    'not testable' at this resolution; with tight repeats (±0.1%) and an overhead of +6% it is reproduced."""
+    'not testable' at this resolution; with tight repeats (±0.1%) and an overhead of +6% it is reproduced,
+    and with +1% (resolved, but a ninth of the paper's 8.9%) only partly: the effect must be of the size
+    claimed. Would catch any positive overhead counted as the paper's."""
     rng = np.random.default_rng(1)
 
     def results(noise, extra):
@@ -265,6 +267,8 @@ def test_if_overhead_inside_the_timing_noise_is_not_testable():
     assert noisy["verdict"] == "not testable" and "resolution" in noisy["reason"]
     tight = claims.if_overhead_ekf(results(0.001, 0.06))
     assert tight["verdict"] == "reproduced", tight
+    cheap = claims.if_overhead_ekf(results(0.001, 0.01))
+    assert cheap["verdict"] == "partly" and "0 within a factor 2" in cheap["reason"], cheap
 
 
 # ---- the statistical rules: ties, effect sizes, timings, smoothness ------------------------------
