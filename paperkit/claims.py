@@ -372,7 +372,7 @@ def _overhead(results, name, paper_pct: dict, says: str) -> dict:
     (:meth:`paperkit.study.Results.tc_pair`, paired by timing round), against the paper's percentage.
     A horizon whose interval contains 0 and is wider than the paper's effect is *not testable at this
     resolution*; the others agree if the overhead is of the paper's size, paper / 2 ≤ ours ≤ 2 × paper (a
-    resolved +0.7% against the paper's 8.9% does not). Not testable when no horizon is resolved; reproduced if
+    resolved overhead a tenth of the paper's does not). Not testable when no horizon is resolved; reproduced if
     every resolved horizon agrees; partly if some agree or every overhead is below 25% (the IF is
     cheap, the size differs); else not reproduced."""
     why = _need(results, [(name, True), (name, False)], timing=True)
