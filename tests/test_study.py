@@ -279,13 +279,9 @@ def test_tc_alternates_a_filters_short_configurations(monkeypatch):
     assert calls == want
 
 
-def test_tc_of_a_short_run_is_the_median_of_its_runs_in_each_round(monkeypatch):
-    """A short configuration's Tc sample of a round is the median of its TC_SHORT_RUNS timed runs, so
-    that interrupted runs (here 100× as long, one and then two of the five) do not move it.
-    The clock is scripted: each run takes the next duration of the list."""
-    durations = iter([0.001] * 6                                   # a first call and a warm-up (3 horizons)
-                     + [0.001, 0.001, 0.002, 0.1, 0.001, 0.001] * 3    # round 1: refill, then 5 runs
-                     + [0.001, 0.003, 0.1, 0.002, 0.002, 0.1] * 3)     # round 2
+def _scripted_clock(monkeypatch, duration):
+    """Tc's filters run nothing and its clock is scripted: each run advances it by
+    ``duration(name, gate, y, run_kwargs)`` seconds."""
     clock = [0.0]
     real = st.make_filter
 
@@ -293,7 +289,7 @@ def test_tc_of_a_short_run_is_the_median_of_its_runs_in_each_round(monkeypatch):
         flt = real(name, *args, **kwargs)
 
         def run(y, u, **kw):
-            clock[0] += next(durations)
+            clock[0] += duration(name, kwargs["gate"], y, kw)
         flt.run = run
         return flt
 
@@ -303,6 +299,16 @@ def test_tc_of_a_short_run_is_the_median_of_its_runs_in_each_round(monkeypatch):
 
     monkeypatch.setattr(st, "make_filter", scripted)
     monkeypatch.setattr(st, "time", FakeTime)
+
+
+def test_tc_of_a_short_run_is_the_median_of_its_runs_in_each_round(monkeypatch):
+    """A short configuration's Tc sample of a round is the median of its TC_SHORT_RUNS timed runs, so
+    that interrupted runs (here 100× as long, one and then two of the five) do not move it.
+    The clock is scripted: each run takes the next duration of the list."""
+    durations = iter([0.001] * 6                                   # a first call and a warm-up (3 horizons)
+                     + [0.001, 0.001, 0.002, 0.1, 0.001, 0.001] * 3    # round 1: refill, then 5 runs
+                     + [0.001, 0.003, 0.1, 0.002, 0.002, 0.1] * 3)     # round 2
+    _scripted_clock(monkeypatch, lambda name, gate, y, kw: next(durations))
     s = st.settings_for("smoke", filters=("ekf",))
     out = st.time_configs(s, [("ekf", True)], repeats=2)
     for h in s.horizons:
@@ -316,27 +322,14 @@ def test_tc_classifies_a_run_after_the_kernels_first_call(monkeypatch):
     with a whole run and time the median of TC_SHORT_RUNS. Would catch the warm-up run classifying
     the configuration with the load in it (the EKF + IF's 1-frame Tc was timed as a long one)."""
     calls, seen = [], set()
-    real = st.make_filter
 
-    def scripted(name, *args, **kwargs):
-        flt = real(name, *args, **kwargs)
-
-        def run(y, u, **kw):
-            key = (name, kwargs["gate"], kw["horizons"][0])
-            calls.append(y.shape[1])
-            clock[0] += 0.001 if key in seen else 0.5
-            seen.add(key)
-        flt.run = run
-        return flt
-
-    clock = [0.0]
-
-    class FakeTime:
-        thread_time = staticmethod(lambda: clock[0])
-        perf_counter = staticmethod(lambda: clock[0])
-
-    monkeypatch.setattr(st, "make_filter", scripted)
-    monkeypatch.setattr(st, "time", FakeTime)
+    def duration(name, gate, y, kw):
+        key = (name, gate, kw["horizons"][0])
+        calls.append(y.shape[1])
+        first = key not in seen
+        seen.add(key)
+        return 0.5 if first else 0.001
+    _scripted_clock(monkeypatch, duration)
     s = st.settings_for("smoke", filters=("ekf",))
     out = st.time_configs(s, [("ekf", True)], repeats=2)
     H = len(s.horizons)
