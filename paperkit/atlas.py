@@ -170,24 +170,23 @@ class Atlas:
 def run_atlas(profile: str = "smoke", readings=None, cache: Path | None = None, jobs: int | None = None,
               progress: bool = True, **engine) -> Atlas:
     """Run the study's configurations under each reading (names of :data:`READINGS`, default all) on
-    the study's engine and cache. The Tc timings are measured once, under the default reading, and
-    shared by every reading (the cost of a filter does not depend on the reading's data)."""
+    the study's engine and cache, every reading's cells in one queue (:func:`study.run_studies`). The
+    Tc timings are measured once, under the default reading, after the cells, and shared by every
+    reading (the cost of a filter does not depend on the reading's data)."""
     names = list(READINGS) if readings is None else list(readings)
     unknown = [n for n in names if n not in READINGS]
     if unknown:
         raise ValueError(f"readings: unknown {unknown[0]!r}; expected names from {', '.join(READINGS)}")
     if "default" not in names:
         names.insert(0, "default")
-    out = {}
-    timings = None
-    for name in names:
-        s = settings_of(profile, READINGS[name])
-        res = study.run_study(s, cache=cache, jobs=jobs, timing=name == "default", progress=progress, **engine)
-        if name == "default":
-            timings = res.timings
-        else:
-            res.timings = {c: t for c, t in (timings or {}).items() if c in res.cells}
-        out[name] = res
+    studies = [settings_of(profile, READINGS[name]) for name in names]
+    found = study.run_studies(studies, cache=cache, jobs=jobs, progress=progress, label=f"atlas[{profile}]", **engine)
+    out = dict(zip(names, found))
+    # Tc once, under the default reading, after every reading's cells (it is timed alone; its cells load)
+    out["default"] = study.run_study(out["default"].settings, cache=cache, jobs=jobs, progress=progress, **engine)
+    for name, res in out.items():
+        if name != "default":
+            res.timings = {c: t for c, t in out["default"].timings.items() if c in res.cells}
     return Atlas(profile=profile, results=out, readings={n: READINGS[n] for n in names})
 
 
@@ -276,15 +275,15 @@ def replicate(profile: str = "smoke", replications: int = 50, filters=None, cach
               jobs: int | None = None, progress: bool = True, **engine) -> Replication:
     """Repeat the study ``replications`` times, each filter on measurements of its own (no common random
     numbers; replication i uses the study's seed + i), for ``filters`` (default: the Gaussian ones),
-    and collect the spread statistics the paper's tables show (:func:`paper_spread`)."""
+    every replication's cells in one queue (:func:`study.run_studies`), and collect the spread statistics the paper's tables show (:func:`paper_spread`)."""
     if isinstance(replications, bool) or not isinstance(replications, (int, np.integer)) or replications < 2:
         raise ValueError(f"replications={replications!r} is not allowed: expected an integer >= 2")
     filters = tuple(registered("gaussian") if filters is None else filters)
     base = study.settings_for(profile, filters=filters, crn=False)
+    studies = [dataclasses.replace(base, seed=base.seed + i) for i in range(replications)]
     stats = []
-    for i in range(replications):
-        s = dataclasses.replace(base, seed=base.seed + i)
-        res = study.run_study(s, cache=cache, jobs=jobs, timing=False, progress=progress, **engine)
+    for s, res in zip(studies, study.run_studies(studies, cache=cache, jobs=jobs, progress=progress,
+                                                 label=f"replications[{profile}]", **engine)):
         means = {(n, g, h): res.summary(n, g, h)[0] for n, g in s.configs() for h in s.horizons}
         stats.append(_spread(means, filters))
     return Replication(filters=filters, stats=stats, paper=paper_spread(filters), settings=base)

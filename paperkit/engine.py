@@ -478,6 +478,7 @@ class Outcome:
     results: dict = field(default_factory=dict)   # task.key -> value
     computed: int = 0                               # here
     reused: int = 0                                 # stored meanwhile by another process
+    reused_keys: set = field(default_factory=set)   # their task keys
     failures: list = field(default_factory=list)  # [(task, exception)]
     retried: int = 0
 
@@ -533,6 +534,7 @@ def run_tasks(fn, tasks: list, backend, progress: Progress | None = None, retrie
                 if stored is not None:
                     lock.release()
                     out.results[t.key], out.reused = stored, out.reused + 1
+                    out.reused_keys.add(t.key)
                     show(t.label)
                     continue
                 if backend.kind == "serial":

@@ -45,7 +45,7 @@ from .params import NoiseParams, RobotParams, StudyParams
 from .rng import BatchRNG, spawn_streams
 from .simulation import simulate
 
-__all__ = ["PROFILES", "CONFIGS", "configs", "Settings", "settings_for", "run_cell", "run_study", "Results",
+__all__ = ["PROFILES", "CONFIGS", "configs", "Settings", "settings_for", "run_cell", "run_study", "run_studies", "Results",
            "code_hash", "check_cache", "FILTER_STREAM", "SENSITIVITY_FILTERS", "sensitivity_variants",
            "sensitivity", "time_configs", "run_timings", "tc_ratio_ci"]
 
@@ -616,6 +616,58 @@ def _execute(tasks, fn, cache: Path, label: str, what: str, executor, scheduler,
             return engine.run_tasks(fn, tasks, backend, prog)
 
 
+def _compute_cells(studies, cache: Path, label: str, executor, scheduler, jobs, progress: bool, say):
+    """The cells of every study in ``studies`` (loaded, or computed on one backend): a list of
+    ``{(name, gate): arrays}`` and one of counts, in the order of ``studies``. The cells still to
+    compute form one queue, the costliest first, so that the workers stay busy across studies (one
+    study at a time leaves a worker idle while the other finishes its last cell, and starts the
+    workers again); a cell two studies share (the same cache file) is computed once. Ctrl-C raises
+    :class:`engine.Interrupted` with ``.cells``, what each study has; failures raise
+    :class:`engine.TasksFailed` after every other cell has finished."""
+    found, todo = [], {}
+    for i, s in enumerate(studies):
+        cells, missing = _from_cache(s, cache, "rmse")
+        found.append(cells)
+        for n, g, p, k in missing:
+            todo.setdefault(p, (s, n, g, p, k, []))[5].append(i)
+    counts = [{"loaded": len(c), "computed": 0, "reused": 0} for c in found]
+    if not todo:
+        return found, counts
+    for folder in {p.parent for p in todo}:
+        _check_writable(folder)
+    order = sorted(todo.values(), key=lambda t: -filter_class(t[1]).cost)   # slowest first, for a balanced pool
+    many = len(studies) > 1
+    tasks = [engine.Task(key=p, label=(f"{_label(n, g)} ({i[0] + 1})" if many else _label(n, g)),
+                         name=f"cell-{n}-{'if' if g else 'noif'}", args=(s, n, g), lock=p.with_suffix(".lock"),
+                         load=partial(load_cell, p, k), save=partial(_store_cell, p, k))
+             for s, n, g, p, k, i in order]
+    total = sum(len(s.configs()) for s in studies)
+
+    def spread(outcome):
+        for s, n, g, p, k, idx in order:
+            if p in outcome.results:
+                for i in idx:
+                    found[i][(n, g)] = outcome.results[p]
+
+    try:
+        out = _execute(tasks, _compute_cell, cache, label, f"{len(tasks)} of {total} cells", executor, scheduler,
+                       jobs, progress, say)
+    except KeyboardInterrupt as exc:
+        if hasattr(exc, "outcome"):
+            spread(exc.outcome)
+        exc.cells = found
+        raise
+    spread(out)
+    for s, n, g, p, k, idx in order:
+        if p in out.results:
+            counts[idx[0]]["computed" if p not in out.reused_keys else "reused"] += 1
+            for i in idx[1:]:
+                counts[i]["reused"] += 1
+    if out.failures:
+        raise engine.TasksFailed([(t.label, e) for t, e in out.failures], total) from out.failures[0][1]
+    return found, counts
+
+
 def run_study(s: Settings, cache: Path | None = None, jobs: int | None = None, timing: bool = True,
               progress: bool = True, executor: str | None = None, scheduler: str | None = None) -> "Results":
     """Run (or load from the cache) every cell, then the timings; returns :class:`Results`.
@@ -633,34 +685,48 @@ def run_study(s: Settings, cache: Path | None = None, jobs: int | None = None, t
     cache = check_cache(cache)
     t_start = time.perf_counter()
     total = len(s.configs())
-    cells, todo = _from_cache(s, cache, "rmse")
-    counts = {"loaded": len(cells), "computed": 0, "reused": 0}
     timings = {}
     say = engine.note if progress else (lambda message: None)
     timing_phase = False
+    cells = {}
     try:
-        if todo:
-            _check_writable(cache / s.profile)
-            todo.sort(key=lambda t: -filter_class(t[0]).cost)      # slowest first, for a balanced pool
-            tasks = [engine.Task(key=(n, g), label=_label(n, g), name=f"cell-{n}-{'if' if g else 'noif'}",
-                                 args=(s, n, g), lock=p.with_suffix(".lock"), load=partial(load_cell, p, k),
-                                 save=partial(_store_cell, p, k)) for n, g, p, k in todo]
-            out = _execute(tasks, _compute_cell, cache, f"study[{s.profile}]", f"{len(tasks)} of {total} cells",
-                           executor, scheduler, jobs, progress, say)
-            cells.update(out.results)
-            counts.update(computed=out.computed, reused=out.reused)
-            if out.failures:
-                raise engine.TasksFailed([(t.label, e) for t, e in out.failures], total) from out.failures[0][1]
+        (cells,), (counts,) = _compute_cells([s], cache, f"study[{s.profile}]", executor, scheduler, jobs,
+                                             progress, say)
         if timing:
             timing_phase = True
             timings.update(run_timings(s, cache, progress, say))
     except KeyboardInterrupt as exc:
-        if isinstance(exc, engine.Interrupted) and hasattr(exc, "outcome"):
-            cells.update(exc.outcome.results)
+        if hasattr(exc, "cells"):
+            cells = exc.cells[0]
         timed = f", {len(timings)} of {total} timings" if timing_phase else ""
         raise engine.Interrupted(f"interrupted: {len(cells)} of {total} cells cached{timed}; "
                                  "rerun to resume") from None
     return Results(settings=s, cells=cells, timings=timings, wall=time.perf_counter() - t_start, counts=counts)
+
+
+def run_studies(studies, cache: Path | None = None, jobs: int | None = None, progress: bool = True,
+                executor: str | None = None, scheduler: str | None = None, label: str = "studies") -> list:
+    """:func:`run_study` without the timings for each of ``studies`` (a list of :class:`Settings`), their
+    cells on one backend in one queue (:func:`_compute_cells`): the atlas's readings, its replications
+    and the sensitivity sweep. Returns one :class:`Results` per study, in order (``wall`` is the whole
+    call's). Arguments, interrupts and failures as :func:`run_study`."""
+    studies = list(studies) if isinstance(studies, (list, tuple)) else [studies]
+    bad = [x for x in studies if not isinstance(x, Settings)]
+    if not studies or bad:
+        raise ValueError(f"studies={bad[0] if bad else studies!r} is not allowed: expected a non-empty list of "
+                         "study.Settings")
+    executor, scheduler, jobs = engine.resolve_executor(executor, scheduler, jobs)
+    cache = check_cache(cache)
+    t_start = time.perf_counter()
+    say = engine.note if progress else (lambda message: None)
+    total = sum(len(s.configs()) for s in studies)
+    try:
+        found, counts = _compute_cells(studies, cache, label, executor, scheduler, jobs, progress, say)
+    except KeyboardInterrupt as exc:
+        done = sum(len(c) for c in getattr(exc, "cells", []))
+        raise engine.Interrupted(f"interrupted: {done} of {total} cells cached; rerun to resume") from None
+    wall = time.perf_counter() - t_start
+    return [Results(settings=s, cells=c, timings={}, wall=wall, counts=n) for s, c, n in zip(studies, found, counts)]
 
 
 def _timing_file(cache: Path, s: Settings) -> tuple[Path, str]:
@@ -719,13 +785,14 @@ def sensitivity(profile: str, filters=SENSITIVITY_FILTERS, jobs: int | None = No
     the timings: {label: Results}. A filter run only without the IF (``paper_gate`` False) ignores the
     gate, so it is run at the study's gate quantile only (its other cells would repeat those)."""
     gate = StudyParams().if_probability
-    out = {}
+    labels, studies = [], []
     for label, q_mode, p_out, q in sensitivity_variants():
         names = tuple(n for n in filters if q == gate or filter_class(n).paper_gate)
         s = settings_for(profile, filters=names, noise=NoiseParams(q_mode=q_mode, outlier_prob=p_out))
-        s = dataclasses.replace(s, gate_probability=q)
-        out[label] = run_study(s, cache=cache, jobs=jobs, timing=False, progress=False)
-    return out
+        labels.append(label)
+        studies.append(dataclasses.replace(s, gate_probability=q))
+    return dict(zip(labels, run_studies(studies, cache=cache, jobs=jobs, progress=False,
+                                        label=f"sensitivity[{profile}]")))
 
 
 # ---- results --------------------------------------------------------------------------------

@@ -113,11 +113,11 @@ def test_sensitivity_sweep_and_table(monkeypatch):
     the table ranks each variant's configurations and leaves the PF's cell empty where it was not run."""
     seen = []
 
-    def fake_run_study(s, **kw):
-        seen.append(s)
-        scale = 2.0 if s.noise.q_mode == "literal" else 1.0
-        return study_results(lambda n, g, h: scale * good_pos(n, g, h), filters=s.filters)
-    monkeypatch.setattr(st, "run_study", fake_run_study)
+    def fake_run_studies(studies, **kw):
+        seen.extend(studies)
+        return [study_results(lambda n, g, h, s=s: (2.0 if s.noise.q_mode == "literal" else 1.0) * good_pos(n, g, h),
+                              filters=s.filters) for s in studies]
+    monkeypatch.setattr(st, "run_studies", fake_run_studies)
     sweep = st.sensitivity("smoke", filters=("ekf", "pf"))
     variants = st.sensitivity_variants()
     assert list(sweep) == [v[0] for v in variants] and len(seen) == len(variants) == 8

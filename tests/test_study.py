@@ -1,5 +1,6 @@
 """The study runner (paperkit.study): cache, resume, stale and corrupted files, input checks, a cheap slice."""
 
+import dataclasses
 import math
 import shutil
 import time
@@ -118,6 +119,36 @@ def test_interrupted_run_keeps_finished_cells(settings, tmp_path, monkeypatch):
     res = st.run_study(settings, cache=tmp_path, jobs=1, timing=False, progress=False)
     assert sorted(calls) == [("ekf", False), ("ekf", True)]
     assert set(res.cells) == set(settings.configs())
+
+
+def test_run_studies_equals_run_study_and_computes_a_shared_cell_once(settings, tmp_path, monkeypatch):
+    """run_studies (the atlas's and the sensitivity sweep's queue) gives each study the arrays run_study
+    gives it, computes a cell two studies share once (counted as reused by the second), and a rerun
+    loads everything."""
+    other = dataclasses.replace(settings, seed=settings.seed + 1)
+    ekf_only = dataclasses.replace(settings, filters=("ekf",))     # its cells are the first study's
+    calls = _counting(monkeypatch)
+    got = st.run_studies([settings, other, ekf_only], cache=tmp_path / "batch", jobs=1, progress=False)
+    assert sorted(calls) == sorted(settings.configs() + other.configs())
+    assert [r.counts for r in got] == [{"loaded": 0, "computed": 4, "reused": 0},
+                                       {"loaded": 0, "computed": 4, "reused": 0},
+                                       {"loaded": 0, "computed": 0, "reused": 2}]
+    for s, res in zip((settings, other, ekf_only), got):
+        alone = st.run_study(s, cache=tmp_path / f"alone{s.seed}{len(s.filters)}", jobs=1, timing=False,
+                             progress=False)
+        assert res.settings == s and set(res.cells) == set(s.configs()) and res.timings == {}
+        for cfg in s.configs():
+            _same(res.cells[cfg], alone.cells[cfg], skip=("elapsed",))
+    monkeypatch.setattr(st, "run_cell", _refuse)
+    again = st.run_studies([settings, other], cache=tmp_path / "batch", jobs=1, progress=False)
+    assert [r.counts["loaded"] for r in again] == [4, 4]
+
+
+@pytest.mark.parametrize("studies", [[], ["smoke"], None], ids=["empty", "not settings", "none"])
+def test_run_studies_checks_its_list(studies, monkeypatch):
+    monkeypatch.setattr(st, "run_cell", _refuse)
+    with pytest.raises(ValueError, match="studies=.*expected a non-empty list of study.Settings"):
+        st.run_studies(studies, progress=False)
 
 
 @pytest.mark.parametrize("kwargs,match", [
