@@ -178,11 +178,7 @@ def run_point(s: study.Settings, p: Point) -> dict:
     def build():
         return make_filter(p.name, model, gate=p.gate, gate_probability=s.gate_probability if p.gate else None, **opts)
 
-    # untimed warm-up on a few frames of one run, on a stream of its own: the first run in a process
-    # loads the compiled kernel, which the batched time must not count
-    warm = BatchRNG([spawn_streams(s.seed, study.FILTER_STREAM, filter_class(p.name).stream, 98, 0)])
-    k = min(y.shape[1], max(s.horizons, default=0) + 2)
-    build().run(y[:1, :k], u[:1, :k], horizons=s.horizons, rng=warm, store_covariance=False, ahead_inputs=s.ahead_inputs)
+    study.warm_up(build, s, p.name, y, u)
     flt = build()
     t0 = time.perf_counter()
     res = flt.run(y, u, horizons=s.horizons, rng=study.filter_rng(s, p.name), store_covariance=False,
@@ -204,15 +200,30 @@ def _point_file(cache: Path, s: study.Settings, p: Point) -> tuple[Path, str]:
     return cache / s.profile / f"front-{p.name}-{key[:20]}.npz", key
 
 
+_NONE = object()
+
+
 def run_points(s: study.Settings, points, cache: Path | None = None, jobs: int | None = None,
                progress: bool = False) -> dict:
     """{point: arrays of :func:`run_point`}, each loaded from the study's cache or computed there (in a
-    process pool of ``jobs`` workers, default one per core), slowest first."""
+    process pool of ``jobs`` workers, default one per core), slowest first; a point with the study's
+    runs and options (the Gaussian points, the PF at the study's N) is the study's cell
+    (:func:`study.run_study`)."""
     cache = study.check_cache(cache)
     points = list(points)
-    slowest = sorted(points, key=lambda p: -filter_class(p.name).cost * p.option("particles", 1) * (p.runs or s.runs))
+    # a point with the study's options and runs is a cell of the study (run_point is run_cell's code path
+    # on the same data and streams): it is the study's cell, loaded from the cache the study filled
+    as_cells = [p for p in points if p.runs is None and all(
+        study.filter_options(p.name, s).get(k, _NONE) == v for k, v in p.options)]
+    rest = [p for p in points if p not in as_cells]
+    slowest = sorted(rest, key=lambda p: -filter_class(p.name).cost * p.option("particles", 1) * (p.runs or s.runs))
     items = [(p, f"front-{p.name}-{i}", (s, p)) + _point_file(cache, s, p) for i, p in enumerate(slowest)]
     cells = study.run_cached(items, run_point, cache, f"front[{s.profile}]", jobs=jobs, progress=progress)
+    if as_cells:
+        names = tuple(dict.fromkeys(p.name for p in as_cells))
+        res = study.run_study(dataclasses.replace(s, filters=names), cache=cache, jobs=jobs, timing=False,
+                              progress=progress)
+        cells.update({p: res.cells[(p.name, p.gate)] for p in as_cells})
     return {p: cells[p] for p in points}
 
 

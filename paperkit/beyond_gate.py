@@ -173,9 +173,10 @@ class GateStudy:
 
 
 def run_gate_study(profile: str = "smoke", name: str = "ekf", models=tuple(OUTLIER_MODELS), rates=None,
-                   quantiles=None, progress=None) -> GateStudy:
+                   quantiles=None, progress: bool = False, cache=None) -> GateStudy:
     """The gate study of ``profile``: every configuration of :func:`gate_labels` on every outlier model
-    and rate (sizes from ``study.PROFILES[profile]``, keys ``gate_*``)."""
+    and rate (sizes from ``study.PROFILES[profile]``, keys ``gate_*``), each (model, rate) a task of the
+    study's engine, kept in the study's ``cache`` (default :func:`paperkit.study.default_cache`)."""
     if profile not in study.PROFILES:
         raise ValueError(f"profile={profile!r} is not allowed: expected one of {', '.join(study.PROFILES)}")
     p = study.PROFILES[profile]
@@ -187,15 +188,53 @@ def run_gate_study(profile: str = "smoke", name: str = "ekf", models=tuple(OUTLI
     quantiles = tuple(p["gate_fixed_quantiles"] if quantiles is None else quantiles)
     gates = gate_labels(quantiles)
     gs = GateStudy(profile=profile, filter=name, models=models, rates=rates, gates=gates)
-    for m in models:
-        for r in rates:
-            s = gate_settings(profile, m, r)
-            data = study.stacked_data(s)
-            for g in gates:
-                gs.cells[(m, r, g)] = run_cell(s, g, name, data, m)
-            if progress:
-                progress(m, r)
+    groups = [((m, r), gate_settings(profile, m, r), tuple((name, g) for g in gates), m) for m in models for r in rates]
+    for (m, r), cells in _run_groups(groups, f"gate study[{profile}]", progress, cache).items():
+        gs.cells.update({(m, r, g): c for (_, g), c in cells.items()})
     return gs
+
+
+# ---- the cells on the study's engine and cache ----------------------------------------------------
+_SCALARS = ("out_rejected", "outliers", "in_rejected", "inliers", "backend")
+
+
+def _cells_task(s: study.Settings, configs, model_name: str) -> dict:
+    """The cells of ``configs`` ((filter, gate), ...) on the data of ``s``, as arrays (an engine task)."""
+    data = study.stacked_data(s)
+    out = {}
+    for i, (name, gate) in enumerate(configs):
+        c = run_cell(s, gate, name, data, model_name)
+        out.update({f"{i}|{f}": np.array(getattr(c, f)) for f in _SCALARS})
+        out.update({f"{i}|pos_{h}": v for h, v in c.pos.items()})
+        out[f"{i}|lockouts"] = c.lockouts
+        if c.tau is not None:
+            out[f"{i}|tau"] = c.tau
+    return out
+
+
+def _cells_of(data: dict, s: study.Settings, configs, model_name: str) -> dict:
+    out = {}
+    for i, (name, gate) in enumerate(configs):
+        v = lambda f: data[f"{i}|{f}"]      # noqa: E731
+        out[(name, gate)] = Cell(model=model_name, rate=s.noise.outlier_prob, gate=gate,
+                                 out_rejected=float(v("out_rejected")), outliers=int(v("outliers")),
+                                 in_rejected=float(v("in_rejected")), inliers=int(v("inliers")),
+                                 pos={h: v(f"pos_{h}") for h in s.horizons}, lockouts=v("lockouts"),
+                                 tau=data.get(f"{i}|tau"), backend=str(v("backend")))
+    return out
+
+
+def _run_groups(groups, label: str, progress: bool = False, cache=None) -> dict:
+    """``{tag: {(filter, gate): Cell}}`` for ``groups`` = [(tag, settings, configs, model name)]: each
+    group (the configurations sharing one data set) one task of the study's engine, one process per
+    core, loaded from the study's cache when it holds it (``progress``: the engine's status line)."""
+    cache = study.check_cache(cache)
+    items = []
+    for i, (tag, s, configs, model_name) in enumerate(groups):
+        key = study.work_key(s, {"configs": repr(configs), "model": model_name}, "gate", __file__)
+        items.append((tag, f"gate-{i}", (s, configs, model_name), cache / s.profile / f"gate-{key[:20]}.npz", key))
+    data = study.run_cached(items, _cells_task, cache, label, progress=progress)
+    return {tag: _cells_of(data[tag], s, configs, model_name) for tag, s, configs, model_name in groups}
 
 
 def fixed_tau(q: float, p: int = 3) -> float:
@@ -209,7 +248,7 @@ CHECK_GATES = (0.999, "auto", "student-t")
 
 
 def run_filters_check(profile: str = "smoke", model: str = "local 0.03 m", rate: float = 0.1,
-                      names=None) -> dict:
+                      names=None, cache=None) -> dict:
     """Every Gaussian filter (``names``; default the registry's) with :data:`CHECK_GATES` on one outlier model
     and rate, where the configurations differ (sizes: ``gate_check_runs`` runs of the profile's first gate
     trajectory): ``{(name, gate): Cell}``. Shows whether the EKF's verdicts carry over to the other filters."""
@@ -219,5 +258,5 @@ def run_filters_check(profile: str = "smoke", model: str = "local 0.03 m", rate:
     s = gate_settings(profile, model, rate)
     s = study.settings_for(profile, noise=s.noise, runs=p["gate_check_runs"], trajectories=(p["gate_trajectories"][0],),
                            steps=p["gate_steps"])
-    data = study.stacked_data(s)
-    return {(n, g): run_cell(s, g, n, data, model) for n in names for g in CHECK_GATES}
+    groups = [("check", s, tuple((n, g) for n in names for g in CHECK_GATES), model)]
+    return _run_groups(groups, f"gate check[{profile}]", cache=cache)["check"]

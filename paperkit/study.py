@@ -270,18 +270,32 @@ def filter_rng(s: Settings, name: str) -> BatchRNG:
 
 
 # ---- one cell -------------------------------------------------------------------------------
+def warm_up(build, s: Settings, name: str, y, u) -> None:
+    """An untimed run of a filter from ``build()`` on a few frames of the first run, on a stream of its
+    own: a kernel's first call in a process loads it from numba's cache (the EKF's took 160–240 ms
+    where its batched run of the study takes 65 ms), which a cell's batched time must not count."""
+    rng = BatchRNG([spawn_streams(s.seed, FILTER_STREAM, filter_class(name).stream, 98, 0)])
+    k = min(y.shape[1], max(s.horizons, default=0) + 2)
+    build().run(y[:1, :k], u[:1, :k], horizons=s.horizons, rng=rng, store_covariance=False,
+                ahead_inputs=s.ahead_inputs)
+
+
 def run_cell(s: Settings, name: str, gate: bool) -> dict:
     """RMSE of one configuration on every (trajectory, run): arrays with one row per run."""
     model, y, u, x_true, outlier = stacked_data(s, name)
     if s.filter_inputs == "none":
         u = np.zeros_like(u)                       # the filter knows the free dynamics only
-    flt = make_filter(name, model, gate=gate, gate_probability=s.gate_probability if gate else None,
-                      **filter_options(name, s))
+    def build():
+        return make_filter(name, model, gate=gate, gate_probability=s.gate_probability if gate else None,
+                           **filter_options(name, s))
+
+    warm_up(build, s, name, y, u)
+    flt = build()
     t0 = time.perf_counter()
     res = flt.run(y, u, horizons=s.horizons, rng=filter_rng(s, name), store_covariance=False,
                   ahead_inputs=s.ahead_inputs)
     elapsed = time.perf_counter() - t0
-    out = {"elapsed": np.array(elapsed), "runs_total": np.array(y.shape[0]),
+    out = {"elapsed": np.array(elapsed), "runs_total": np.array(y.shape[0]), "backend": np.array(flt.backend),
            "rejected": res.rejected.mean(axis=1), "resets": res.resets.astype(float),
            "lockouts": res.lockouts.astype(float),
            "outliers_rejected": np.array(res.rejected[outlier].mean() if outlier.any() else np.nan),

@@ -7,7 +7,7 @@ import pytest
 from scipy import stats
 
 import paperkit as pk
-from paperkit import beyond_gate, filters
+from paperkit import beyond_gate, filters, study
 from paperkit.filters import gating
 from paperkit.params import NoiseParams
 
@@ -193,16 +193,40 @@ def test_wilson_interval_contains_the_proportion():
     assert beyond_gate.wilson(0, 50)[0] == pytest.approx(0.0, abs=1e-12)
 
 
-def test_gate_study_small_run_and_bad_input():
+def test_gate_study_small_run_and_bad_input(tmp_path):
     """The gate study runs every configuration on the data of one (model, rate); against relocations the
     automatic gate matches the best fixed quantile; an unknown outlier model or profile raises ValueError
     naming it before anything runs."""
-    gs = beyond_gate.run_gate_study("smoke", models=("uniform",), rates=(0.3,))
+    gs = beyond_gate.run_gate_study("smoke", models=("uniform",), rates=(0.3,), cache=tmp_path)
     assert len(gs.cells) == len(gs.gates) and gs.gates[0] == "none" and "auto" in gs.gates
     v = gs.verdict("uniform", 0.3)
     assert v["matches"] and v["auto"].outliers_rejected > 0.99
     assert np.isnan(gs.cells[("uniform", 0.3, "student-t")].outliers_rejected)
     with pytest.raises(ValueError, match="'ring' is not allowed"):
-        beyond_gate.run_gate_study("smoke", models=("ring",))
+        beyond_gate.run_gate_study("smoke", models=("ring",), cache=tmp_path)
     with pytest.raises(ValueError, match="profile='huge' is not allowed"):
         beyond_gate.run_gate_study("huge")
+
+
+def test_gate_study_cells_are_run_cell_through_the_cache(tmp_path, monkeypatch):
+    """The gate study's cells, computed as engine tasks and stored in the cache, are run_cell's own
+    (every field), and a rerun loads them without running a filter."""
+    gs = beyond_gate.run_gate_study("smoke", models=("local 0.03 m",), rates=(0.3,), cache=tmp_path)
+    s = beyond_gate.gate_settings("smoke", "local 0.03 m", 0.3)
+    data = study.stacked_data(s)
+    for g in gs.gates:
+        want = beyond_gate.run_cell(s, g, "ekf", data, "local 0.03 m")
+        got = gs.cells[("local 0.03 m", 0.3, g)]
+        for f in ("model", "rate", "gate", "outliers", "inliers", "backend"):
+            assert getattr(got, f) == getattr(want, f), f
+        np.testing.assert_equal([got.out_rejected, got.in_rejected], [want.out_rejected, want.in_rejected])
+        np.testing.assert_array_equal(got.lockouts, want.lockouts)
+        assert (got.tau is None) == (want.tau is None) and (g == "auto") == (got.tau is not None)
+        if got.tau is not None:
+            np.testing.assert_array_equal(got.tau, want.tau)
+        for h in s.horizons:
+            np.testing.assert_array_equal(got.pos[h], want.pos[h])
+    monkeypatch.setattr(beyond_gate, "run_cell", lambda *a, **k: pytest.fail("recomputed a cached cell"))
+    again = beyond_gate.run_gate_study("smoke", models=("local 0.03 m",), rates=(0.3,), cache=tmp_path)
+    np.testing.assert_array_equal(again.cells[("local 0.03 m", 0.3, "auto")].pos[1],
+                                  gs.cells[("local 0.03 m", 0.3, "auto")].pos[1])

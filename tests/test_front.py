@@ -109,6 +109,26 @@ def test_run_point_is_the_study_cell():
             np.testing.assert_array_equal(pt[f"pos_{h}"], cell[f"pos_{h}"])
 
 
+def test_run_points_takes_the_study_cells_for_the_points_that_are_cells(tmp_path, monkeypatch):
+    """run_points loads a point with the study's runs and options (a Gaussian point, the PF at the
+    study's N) from the study's cells and runs only the others through run_point."""
+    s = _tiny()
+    n = study.filter_options("pf", s)["particles"]
+    cellish = [bf.Point("ekf", gate=True, group="gaussian"), bf.Point("pf", options=(("particles", n),))]
+    others = [bf.Point("pf", options=(("particles", n + 1),)), bf.Point("pf", options=(("particles", n),), runs=1)]
+    ran = []
+    real = bf.run_point
+    monkeypatch.setattr(bf, "run_point", lambda s_, p: ran.append(p) or real(s_, p))
+    got = bf.run_points(s, cellish + others, cache=tmp_path, jobs=1)
+    assert sorted(map(repr, ran)) == sorted(map(repr, others))
+    res = study.run_study(dataclasses.replace(s, filters=("ekf", "pf")), cache=tmp_path, jobs=1, timing=False,
+                          progress=False)
+    assert res.counts["computed"] == 0 and res.counts["loaded"] == len(res.settings.configs())
+    for p in cellish:
+        np.testing.assert_array_equal(got[p]["pos_4"], res.cells[(p.name, p.gate)]["pos_4"])
+        assert str(got[p]["backend"]) == str(res.cells[(p.name, p.gate)]["backend"])
+
+
 def test_fewer_runs_are_the_first_runs():
     """A point on fewer runs per trajectory runs the first runs of each trajectory, so the reference's
     per-run RMSE on those runs (Front.on_runs_of) is the reference run on them; Front.common puts it
