@@ -145,8 +145,9 @@ def _posterior(x, S, nu, G, Syx, rest, upper, M, L, xo, So):
 
 
 @_jit
-def _cd_time_update(x, S, u, p, h, w0, wi, c1, c2, hSvT, pt, F, M, xo, So):
-    """CDKF time update (cdkf._time_update): xo, So = x̂⁻, S⁻ from x, S (lower); M is scratch."""
+def _cd_time_update(x, S, u, p, h, w0, wi, c1, c2, hSvT, pt, F, M, xo, So, mean_only):
+    """CDKF time update (cdkf._time_update): xo, So = x̂⁻, S⁻ from x, S (lower), or xo alone if
+    mean_only (the last h-frame step, whose factor nothing uses); M is scratch."""
     n = x.shape[0]
     _points_f(x, S, h, u, p, pt, F)
     # augmented set (ReBEL order): X0 = F0, X⁺ = (F[1..n], F0 + h Sv), X⁻ = (F[n+1..2n], F0 − h Sv)
@@ -162,6 +163,8 @@ def _cd_time_update(x, S, u, p, h, w0, wi, c1, c2, hSvT, pt, F, M, xo, So):
         for l in range(n):
             s += wi * (f0 - hSvT[l, i])
         xo[i] = s
+        if mean_only:
+            continue
         for l in range(2 * n):
             if l < n:
                 xp, xm = F[1 + l, i], F[1 + n + l, i]
@@ -169,7 +172,8 @@ def _cd_time_update(x, S, u, p, h, w0, wi, c1, c2, hSvT, pt, F, M, xo, So):
                 xp, xm = f0 + hSvT[l - n, i], f0 - hSvT[l - n, i]
             M[i, l] = c1 * (xp - xm)
             M[i, 2 * n + l] = c2 * (xp + xm - 2.0 * f0)
-    tria_into(M, So)
+    if not mean_only:
+        tria_into(M, So)
 
 
 @_jit
@@ -271,6 +275,9 @@ def cd_run(y, u, x0, P0, S0, hSvT, hSwT, h, p, sqrt_form, gate, tau, hs, xs, Ps,
     xa = np.empty(n)
     Sa = np.empty((n, n))
     Pa = np.empty((n, n))
+    x1 = np.empty(n)               # the first h-frame step: the next time update, computed already
+    S1 = np.empty((n, n))
+    P1 = np.empty((n, n))
     for r in range(R):
         x[:] = x0[r]
         if sqrt_form:
@@ -278,18 +285,27 @@ def cd_run(y, u, x0, P0, S0, hSvT, hSwT, h, p, sqrt_form, gate, tau, hs, xs, Ps,
         else:
             P[:, :] = P0
         res = 0
+        have1 = False
+        res1 = 0
         for k in range(K):
             if k:
-                # time update
-                if not sqrt_form:
-                    if not (_finite(P) and cholesky(P, S)):        # cholesky_or_reset
-                        S[:, :] = S0
-                        res += 1
-                _cd_time_update(x, S, u[r, k - 1], p, h, w0, wi, c1, c2, hSvT, pt, F, M, xn, Sn)
-                x[:] = xn
-                res += _keep_factor(Sn, S, S0)
-                if not sqrt_form:
-                    _outer(S, P, True)
+                # time update (the first h-frame step of step k − 1 is the same computation, bit for bit)
+                if have1:
+                    x[:] = x1
+                    S[:, :] = S1
+                    if not sqrt_form:
+                        P[:, :] = P1
+                    res += res1
+                else:
+                    if not sqrt_form:
+                        if not (_finite(P) and cholesky(P, S)):        # cholesky_or_reset
+                            S[:, :] = S0
+                            res += 1
+                    _cd_time_update(x, S, u[r, k - 1], p, h, w0, wi, c1, c2, hSvT, pt, F, M, xn, Sn, False)
+                    x[:] = xn
+                    res += _keep_factor(Sn, S, S0)
+                    if not sqrt_form:
+                        _outer(S, P, True)
                 # measurement update
                 _cd_moments(x, S, h, wi, c1, c2, hSwT, yh, C, rest, CD, Sy)
                 have, d2 = _innovation(y[r, k], yh, Sy, nu, t)
@@ -318,21 +334,34 @@ def cd_run(y, u, x0, P0, S0, hSvT, hSwT, h, p, sqrt_form, gate, tau, hs, xs, Ps,
                     Sa[:, :] = S
                 else:
                     Pa[:, :] = P
+                have1 = False
                 for j in range(1, nh + 1):
+                    r1 = 0
                     if not sqrt_form and not (_finite(Pa) and cholesky(Pa, Sa)):
                         Sa[:, :] = S0
-                    _cd_time_update(xa, Sa, u[r, k + j - 1], p, h, w0, wi, c1, c2, hSvT, pt, F, M, xn, Sn)
+                        r1 = 1
+                    last = j == nh and j > 1        # the first step is the next prior: in full
+                    _cd_time_update(xa, Sa, u[r, k + j - 1], p, h, w0, wi, c1, c2, hSvT, pt, F, M, xn, Sn, last)
                     xa[:] = xn
-                    _keep_factor(Sn, Sa, S0)
-                    if not sqrt_form:
-                        _outer(Sa, Pa, True)
+                    if not last:
+                        r1 += _keep_factor(Sn, Sa, S0)
+                        if not sqrt_form:
+                            _outer(Sa, Pa, True)
+                    if j == 1:
+                        x1[:] = xa
+                        S1[:, :] = Sa
+                        if not sqrt_form:
+                            P1[:, :] = Pa
+                        res1 = r1
+                        have1 = True
                     _record_ahead(pred, hs, r, k, j, xa)
         resets[r] = res
 
 
 @_jit
-def _dd_time_update(x, S, u, p, h, h2, c1, c2, Sv, second, upper, pt, F, M, L, xo, So):
-    """DD1/DD2 time update (divided_difference.predict): xo = x̄, So = S̄ (before the guard)."""
+def _dd_time_update(x, S, u, p, h, h2, c1, c2, Sv, second, upper, pt, F, M, L, xo, So, mean_only):
+    """DD1/DD2 time update (divided_difference.predict): xo = x̄, So = S̄ (before the guard), or xo
+    alone if mean_only (DD2's last h-frame step, whose factor nothing uses)."""
     n = x.shape[0]
     _points_f(x, S, h, u, p, pt, F)
     a0 = (h2 - n - n) / h2
@@ -348,7 +377,8 @@ def _dd_time_update(x, S, u, p, h, h2, c1, c2, Sv, second, upper, pt, F, M, L, x
                 M[ri, 2 * n + j] = c2 * (fp + fm - 2.0 * f0)
                 sm += fp + fm
         xo[i] = a0 * f0 + sm / (2 * h2) + n * (2.0 * f0) / (2 * h2) if second else f0
-    _tri(M, upper, L, So)
+    if not mean_only:
+        _tri(M, upper, L, So)
 
 
 @_jit
@@ -418,15 +448,25 @@ def dd_run(y, u, x0, S0, Sv, Sw, h, p, second, upper, linear, gate, tau, hs, xs,
     z = np.empty(pm)
     xa = np.empty(n)
     Sa = np.empty((n, n))
+    x1 = np.empty(n)               # DD2's first h-frame step: the next time update, computed already
+    S1 = np.empty((n, n))
     for r in range(R):
         x[:] = x0[r]
         S[:, :] = S0
         res = 0
+        have1 = False
+        res1 = 0
         for k in range(K):
             if k:
-                _dd_time_update(x, S, u[r, k - 1], p, h, h2, c1, c2, Sv, second, upper, pt, F, M, L, xn, Sn)
-                x[:] = xn
-                res += _keep_factor(Sn, S, S0)
+                if have1:                       # bit for bit the computation below
+                    x[:] = x1
+                    S[:, :] = S1
+                    res += res1
+                else:
+                    _dd_time_update(x, S, u[r, k - 1], p, h, h2, c1, c2, Sv, second, upper, pt, F, M, L, xn, Sn,
+                                    False)
+                    x[:] = xn
+                    res += _keep_factor(Sn, S, S0)
                 _dd_moments(x, S, h, h2, c1, c2, Sw, second, linear, yh, Syx, CD, Sy)
                 for a in range(pm):
                     for l in range(nrest):
@@ -450,12 +490,20 @@ def dd_run(y, u, x0, S0, Sv, Sw, h, p, second, upper, linear, gate, tau, hs, xs,
                 nh = min(k + H, K - 1) - k
                 xa[:] = x
                 Sa[:, :] = S
+                have1 = False
                 for j in range(1, nh + 1):
                     if second:                  # the full time update iterated
+                        last = j == nh and j > 1        # the first step is the next prior: in full
                         _dd_time_update(xa, Sa, u[r, k + j - 1], p, h, h2, c1, c2, Sv, second, upper, pt, F, M,
-                                        L, xn, Sn)
+                                        L, xn, Sn, last)
                         xa[:] = xn
-                        _keep_factor(Sn, Sa, S0)
+                        if not last:
+                            r1 = _keep_factor(Sn, Sa, S0)
+                            if j == 1:
+                                x1[:] = xa
+                                S1[:, :] = Sa
+                                res1 = r1
+                                have1 = True
                     else:                       # DD1: f iterated on the mean
                         f_into(xa, u[r, k + j - 1], p, tmp)
                         xa[:] = tmp
