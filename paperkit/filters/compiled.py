@@ -153,9 +153,7 @@ def resolve_backend(flt, backend: str, reason: str | None) -> str:
         if reason:
             raise ValueError(f"{flt.name}: backend='numba' is not available: {reason}")
         return "numba"
-    if reason or os.environ.get("PAPERKIT_BACKEND", "auto") == "numpy":
-        return "numpy"
-    return "numba"
+    return "numpy" if reason else default_backend()
 
 
 def model_params(model) -> np.ndarray:
