@@ -31,8 +31,8 @@ most: the largest N, the SPPF, the GMSPPF and the variants run on fewer runs per
 runs of each trajectory, so their comparisons use the same runs of the reference), and one run's time
 is taken over the first ``front_timing_steps`` frames of the study's first trajectory, in CPU time, on
 one backend for every point of a timing group (compiled when every point has a kernel, else NumPy, as
-the study's Tc): the front's points form one group, the resampling/floor variants another (two of the
-schemes have no kernel, so the variants are timed on NumPy).
+the study's Tc): the front's points form one group, the resampling/floor variants another (their
+table compares them with each other; every scheme has a kernel, so both groups are timed compiled).
 """
 
 from __future__ import annotations
@@ -503,8 +503,8 @@ def run_front(profile: str = "smoke", reading: str = "default", groups=("pf", "s
     if timing is None:
         z = study.PROFILES[profile]
         s0 = atlas.settings_of(profile, atlas.READINGS["default"], filters=registered())
-        # every group, whatever ``groups``: one timing serves every call. The variants are timed apart:
-        # two of their schemes have no kernel, and one backend per timing would put the front on NumPy
+        # every group, whatever ``groups``: one timing serves every call; the variants, compared with
+        # each other, are a timing group of their own
         timing = shared_timing(s0, [front_points(profile, ("pf", "sppf", "gmsppf")) + gaussian_points(),
                                     front_points(profile, ("variant",))],
                                z["front_timing_repeats"], min(z["front_timing_steps"], s0.steps), cache=cache)

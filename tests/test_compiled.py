@@ -199,7 +199,8 @@ def test_compiled_linalg_equals_the_numpy_helpers():
 
 # ------------------------------------------------------------------ the PF: options, random numbers
 PF_OPTIONS = [dict(floor=False), dict(resample_threshold=0.5), dict(resampling="stratified"),
-              dict(resampling="systematic"), dict(predict_noise=False)]
+              dict(resampling="systematic"), dict(resampling="multinomial"), dict(resampling="residual_multinomial"),
+              dict(predict_noise=False)]
 
 
 @pytest.mark.parametrize("opts", PF_OPTIONS, ids=lambda o: ",".join(f"{k}={v}" for k, v in o.items()))
@@ -233,10 +234,38 @@ def test_pf_kernel_options_equal_numpy(data, opts, monkeypatch):
             np.testing.assert_array_equal(uniforms[0], other)
 
 
-def test_pf_kernel_names_its_limits():
-    with pytest.raises(ValueError, match="backend='numba' is not available: the kernel resamples with"):
-        pk.make_filter("pf", MODEL, resampling="multinomial", backend="numba")
-    assert pk.make_filter("pf", MODEL, resampling="residual_multinomial").backend == "numpy"
+def test_pf_kernel_resamples_with_every_scheme():
+    """Every scheme of resampling.SCHEMES has a kernel, so 'auto' compiles the PF whatever its scheme."""
+    from paperkit.filters import compiled_particle, resampling
+    assert set(compiled_particle.SCHEMES) == set(resampling.SCHEMES)
+    for scheme in resampling.SCHEMES:
+        assert pk.make_filter("pf", MODEL, resampling=scheme).backend == "numba"
+
+
+def test_pf_kernel_multinomial_counts_are_numpys_on_ties_and_zero_weights():
+    """The kernel's multinomial and residual-multinomial offspring counts equal resampling.resample's on
+    weights with zeros (equal cumulative weights) and positions exactly on a cumulative weight."""
+    from paperkit.filters import compiled_particle as cp, resampling
+
+    class Fixed:                      # a BatchRNG stand-in serving fixed uniforms
+        runs = 1
+
+        def __init__(self, u):
+            self.u = np.asarray(u, float)[None, :]
+
+        def random(self, shape):
+            return self.u[:, :shape[0]]
+
+    w = np.array([0.25, 0.0, 0.25, 0.0, 0.5])
+    cases = [[0.0, 0.25, 0.5, 0.25, 0.999], [0.1, 0.3, 0.6, 0.7, 0.75], [0.5, 0.5, 0.5, 0.5, 0.5]]
+    w2 = np.array([0.31, 0.07, 0.0, 0.22, 0.4])
+    for ww in (w, w2):
+        for u in cases:
+            for code, scheme in ((3, "multinomial"), (4, "residual_multinomial")):
+                want = np.bincount(resampling.resample(ww[None, :], Fixed(u), scheme)[0], minlength=5)
+                counts, c = np.zeros(5, np.int64), np.empty(5)
+                cp._counts(ww.copy(), np.asarray(u, float), 0, code, counts, c)
+                np.testing.assert_array_equal(counts, want, err_msg=f"{scheme} {ww} {u}")
 
 
 def test_compiled_random_is_numpys_stream():

@@ -3,9 +3,9 @@ r"""Compiled kernel of the SIR particle filter (:class:`paperkit.filters.particl
 The kernel runs the PF's steps on ONE run at a time, particle by particle: the time update
 :math:`x^{(i)} = f(x^{(i)}, u) + v^{(i)}`, the moment-matched predictive distribution of every
 measured frame (its NIS, and the Improbability Filter when gated), the floored likelihood and the
-weights normalized as the NumPy filter does, residual (stratified remainder), stratified or
-systematic resampling when :math:`N_{eff} <` threshold·N, the weighted mean and covariance, and the
-h-frame predictions that propagate the cloud (with process noise when ``predict_noise``).
+weights normalized as the NumPy filter does, resampling by any scheme of :mod:`.resampling` when
+:math:`N_{eff} <` threshold·N, the weighted mean and covariance, and the h-frame predictions
+that propagate the cloud (with process noise when ``predict_noise``).
 
 **Random numbers.** The NumPy filter draws from a :class:`paperkit.rng.BatchRNG`, whose per-run
 generators refill their normal and uniform buffers at moments that are part of the stream's
@@ -42,7 +42,7 @@ from .compiled_random import take_or_serve as _take
 __all__ = ["SCHEMES", "plan", "pf_block", "run", "draw_blocks", "exp_poly", "log_poly", "sin_poly", "cos_poly"]
 
 #: resampling schemes the kernel implements (code passed to the kernel = position here)
-SCHEMES = ("residual", "stratified", "systematic")
+SCHEMES = ("residual", "stratified", "systematic", "multinomial", "residual_multinomial")
 
 #: True: the kernel draws the BatchRNG's numbers itself (compiled_random), when its generators are
 #: PCG64; False: they are served from Python (BatchRNG.draws), BLOCK_DRAWS (runs × numbers) per call
@@ -278,13 +278,31 @@ def _propagate(X, u, p, LqT, qdiag, ns, off, x, tmp, out):
                 out[j, i] += s
 
 
+@jit_inline
+def _add_drawn(C, us, uo, m, counts):
+    """counts[i] += #{j < m : C[i−1] ≤ us[uo + j] < C[i]}: the ancestors of m i.i.d. positions in the
+    cumulative weights C (resampling._merge_ancestors: #{i : C_i ≤ u}, found by bisection)."""
+    N = C.shape[0]
+    for j in range(m):
+        v = us[uo + j]
+        lo, hi = 0, N
+        while lo < hi:
+            mid = (lo + hi) >> 1
+            if C[mid] <= v:
+                lo = mid + 1
+            else:
+                hi = mid
+        if lo < N:
+            counts[lo] += 1
+
+
 @_jit
 def _counts(w, us, uo, scheme, counts, c):
-    """Offspring counts of resampling.ancestors_flat (residual / stratified / systematic) for the
-    normalized weights w (renormalized here, as there) and the uniforms us[uo:]."""
+    """Offspring counts of resampling.ancestors_flat (SCHEMES[scheme]) for the normalized weights w
+    (renormalized here, as there) and the uniforms us[uo:]."""
     N = w.shape[0]
     tot = pairwise_sum(w, 0, N)
-    if scheme == 0:                                   # residual, stratified remainder
+    if scheme == 0 or scheme == 4:                    # residual: stratified or multinomial remainder
         m = N
         for i in range(N):
             nw = N * (w[i] if tot == 1.0 else w[i] / tot)     # (w / 1.0 is w: skip the division)
@@ -298,6 +316,11 @@ def _counts(w, us, uo, scheme, counts, c):
                 acc += c[i]
                 c[i] = acc
             last = c[N - 1] if c[N - 1] > 0 else 1.0
+            if scheme == 4:
+                for i in range(N):
+                    c[i] = c[i] / last
+                _add_drawn(c, us, uo, m, counts)
+                return
             F0 = 0
             mf = float(m)
             for i in range(N):
@@ -314,6 +337,12 @@ def _counts(w, us, uo, scheme, counts, c):
             acc += w[i] if tot == 1.0 else w[i] / tot
             c[i] = acc
         last = c[N - 1] if c[N - 1] > 0 else 1.0
+        if scheme == 3:                               # multinomial: N i.i.d. positions
+            for i in range(N):
+                c[i] = c[i] / last
+                counts[i] = 0
+            _add_drawn(c, us, uo, N, counts)
+            return
         F0 = 0
         for i in range(N):
             a = N * (c[i] / last)
