@@ -183,7 +183,8 @@ def run_atlas(profile: str = "smoke", readings=None, cache: Path | None = None, 
     found = study.run_studies(studies, cache=cache, jobs=jobs, progress=progress, label=f"atlas[{profile}]", **engine)
     out = dict(zip(names, found))
     # Tc once, under the default reading, after every reading's cells (it is timed alone; its cells load)
-    out["default"] = study.run_study(out["default"].settings, cache=cache, jobs=jobs, progress=progress, **engine)
+    out["default"].timings = study.run_study(out["default"].settings, cache=cache, jobs=jobs, progress=progress,
+                                             **engine).timings
     for name, res in out.items():
         if name != "default":
             res.timings = {c: t for c, t in out["default"].timings.items() if c in res.cells}

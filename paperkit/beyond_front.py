@@ -213,7 +213,7 @@ def run_points(s: study.Settings, points, cache: Path | None = None, jobs: int |
     points = list(points)
     # a point with the study's options and runs is a cell of the study (run_point is run_cell's code path
     # on the same data and streams): it is the study's cell, loaded from the cache the study filled
-    as_cells = [p for p in points if p.runs is None and all(
+    as_cells = [p for p in points if p.runs is None and (p.name, p.gate) in study.configs((p.name,)) and all(
         study.filter_options(p.name, s).get(k, _NONE) == v for k, v in p.options)]
     rest = [p for p in points if p not in as_cells]
     slowest = sorted(rest, key=lambda p: -filter_class(p.name).cost * p.option("particles", 1) * (p.runs or s.runs))

@@ -638,24 +638,7 @@ def _compute_cells(studies, cache: Path, label: str, executor, scheduler, jobs, 
     workers again); a cell two studies share (the same cache file) is computed once. Ctrl-C raises
     :class:`engine.Interrupted` with ``.cells``, what each study has; failures raise
     :class:`engine.TasksFailed` after every other cell has finished."""
-    found, todo = [], {}
-    for i, s in enumerate(studies):
-        cells, missing = _from_cache(s, cache, "rmse")
-        found.append(cells)
-        for n, g, p, k in missing:
-            todo.setdefault(p, (s, n, g, p, k, []))[5].append(i)
-    counts = [{"loaded": len(c), "computed": 0, "reused": 0} for c in found]
-    if not todo:
-        return found, counts
-    for folder in {p.parent for p in todo}:
-        _check_writable(folder)
-    order = sorted(todo.values(), key=lambda t: -filter_class(t[1]).cost)   # slowest first, for a balanced pool
-    many = len(studies) > 1
-    tasks = [engine.Task(key=p, label=(f"{_label(n, g)} ({i[0] + 1})" if many else _label(n, g)),
-                         name=f"cell-{n}-{'if' if g else 'noif'}", args=(s, n, g), lock=p.with_suffix(".lock"),
-                         load=partial(load_cell, p, k), save=partial(_store_cell, p, k))
-             for s, n, g, p, k, i in order]
-    total = sum(len(s.configs()) for s in studies)
+    found, todo, order = [], {}, []
 
     def spread(outcome):
         for s, n, g, p, k, idx in order:
@@ -664,12 +647,29 @@ def _compute_cells(studies, cache: Path, label: str, executor, scheduler, jobs, 
                     found[i][(n, g)] = outcome.results[p]
 
     try:
+        for i, s in enumerate(studies):
+            cells, missing = _from_cache(s, cache, "rmse")
+            found.append(cells)
+            for n, g, p, k in missing:
+                todo.setdefault(p, (s, n, g, p, k, []))[5].append(i)
+        counts = [{"loaded": len(c), "computed": 0, "reused": 0} for c in found]
+        if not todo:
+            return found, counts
+        for folder in {p.parent for p in todo}:
+            _check_writable(folder)
+        order = sorted(todo.values(), key=lambda t: -filter_class(t[1]).cost)   # slowest first, for a balanced pool
+        many = len(studies) > 1
+        tasks = [engine.Task(key=p, label=(f"{_label(n, g)} ({i[0] + 1})" if many else _label(n, g)),
+                             name=f"cell-{n}-{'if' if g else 'noif'}", args=(s, n, g), lock=p.with_suffix(".lock"),
+                             load=partial(load_cell, p, k), save=partial(_store_cell, p, k))
+                 for s, n, g, p, k, i in order]
+        total = sum(len(s.configs()) for s in studies)
         out = _execute(tasks, _compute_cell, cache, label, f"{len(tasks)} of {total} cells", executor, scheduler,
                        jobs, progress, say)
-    except KeyboardInterrupt as exc:
+    except KeyboardInterrupt as exc:       # while loading or computing: what each study has so far
         if hasattr(exc, "outcome"):
             spread(exc.outcome)
-        exc.cells = found
+        exc.cells = found + [{} for _ in range(len(studies) - len(found))]
         raise
     spread(out)
     for s, n, g, p, k, idx in order:

@@ -115,7 +115,8 @@ def test_run_points_takes_the_study_cells_for_the_points_that_are_cells(tmp_path
     s = _tiny()
     n = study.filter_options("pf", s)["particles"]
     cellish = [bf.Point("ekf", gate=True, group="gaussian"), bf.Point("pf", options=(("particles", n),))]
-    others = [bf.Point("pf", options=(("particles", n + 1),)), bf.Point("pf", options=(("particles", n),), runs=1)]
+    others = [bf.Point("pf", options=(("particles", n + 1),)), bf.Point("pf", options=(("particles", n),), runs=1),
+              bf.Point("pf", gate=True, options=(("particles", n),))]     # the study runs no PF + IF
     ran = []
     real = bf.run_point
     monkeypatch.setattr(bf, "run_point", lambda s_, p: ran.append(p) or real(s_, p))

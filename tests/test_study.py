@@ -144,6 +144,21 @@ def test_run_studies_equals_run_study_and_computes_a_shared_cell_once(settings, 
     assert [r.counts["loaded"] for r in again] == [4, 4]
 
 
+def test_run_studies_interrupted_while_loading_counts_what_it_has(settings, tmp_path, monkeypatch):
+    """Ctrl-C while run_studies reads the cache (before any cell runs) reports the cells it had loaded."""
+    other = dataclasses.replace(settings, seed=settings.seed + 1)
+    st.run_study(settings, cache=tmp_path, jobs=1, timing=False, progress=False)
+    real = st._from_cache
+
+    def stop_at_the_second(s, cache, kind):
+        if s == other:
+            raise KeyboardInterrupt
+        return real(s, cache, kind)
+    monkeypatch.setattr(st, "_from_cache", stop_at_the_second)
+    with pytest.raises(pk.engine.Interrupted, match="interrupted: 4 of 8 cells cached"):
+        st.run_studies([settings, other], cache=tmp_path, jobs=1, progress=False)
+
+
 @pytest.mark.parametrize("studies", [[], ["smoke"], None], ids=["empty", "not settings", "none"])
 def test_run_studies_checks_its_list(studies, monkeypatch):
     monkeypatch.setattr(st, "run_cell", _refuse)
