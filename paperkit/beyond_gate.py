@@ -173,10 +173,11 @@ class GateStudy:
 
 
 def run_gate_study(profile: str = "smoke", name: str = "ekf", models=tuple(OUTLIER_MODELS), rates=None,
-                   quantiles=None, progress: bool = False, cache=None) -> GateStudy:
+                   quantiles=None, progress: bool = False, cache=None, jobs: int | None = None) -> GateStudy:
     """The gate study of ``profile``: every configuration of :func:`gate_labels` on every outlier model
     and rate (sizes from ``study.PROFILES[profile]``, keys ``gate_*``), each (model, rate) a task of the
-    study's engine, kept in the study's ``cache`` (default :func:`paperkit.study.default_cache`)."""
+    study's engine (``jobs`` processes, default one per core), kept in the study's ``cache`` (default
+    :func:`paperkit.study.default_cache`); ``progress`` shows the engine's status line."""
     if profile not in study.PROFILES:
         raise ValueError(f"profile={profile!r} is not allowed: expected one of {', '.join(study.PROFILES)}")
     p = study.PROFILES[profile]
@@ -189,7 +190,7 @@ def run_gate_study(profile: str = "smoke", name: str = "ekf", models=tuple(OUTLI
     gates = gate_labels(quantiles)
     gs = GateStudy(profile=profile, filter=name, models=models, rates=rates, gates=gates)
     groups = [((m, r), gate_settings(profile, m, r), tuple((name, g) for g in gates), m) for m in models for r in rates]
-    for (m, r), cells in _run_groups(groups, f"gate study[{profile}]", progress, cache).items():
+    for (m, r), cells in _run_groups(groups, f"gate study[{profile}]", progress, cache, jobs).items():
         gs.cells.update({(m, r, g): c for (_, g), c in cells.items()})
     return gs
 
@@ -224,7 +225,7 @@ def _cells_of(data: dict, s: study.Settings, configs, model_name: str) -> dict:
     return out
 
 
-def _run_groups(groups, label: str, progress: bool = False, cache=None) -> dict:
+def _run_groups(groups, label: str, progress: bool = False, cache=None, jobs: int | None = None) -> dict:
     """``{tag: {(filter, gate): Cell}}`` for ``groups`` = [(tag, settings, configs, model name)]: each
     group (the configurations sharing one data set) one task of the study's engine, one process per
     core, loaded from the study's cache when it holds it (``progress``: the engine's status line)."""
@@ -233,7 +234,7 @@ def _run_groups(groups, label: str, progress: bool = False, cache=None) -> dict:
     for i, (tag, s, configs, model_name) in enumerate(groups):
         key = study.work_key(s, {"configs": repr(configs), "model": model_name}, "gate", __file__)
         items.append((tag, f"gate-{i}", (s, configs, model_name), cache / s.profile / f"gate-{key[:20]}.npz", key))
-    data = study.run_cached(items, _cells_task, cache, label, progress=progress)
+    data = study.run_cached(items, _cells_task, cache, label, jobs=jobs, progress=progress)
     return {tag: _cells_of(data[tag], s, configs, model_name) for tag, s, configs, model_name in groups}
 
 
@@ -248,7 +249,7 @@ CHECK_GATES = (0.999, "auto", "student-t")
 
 
 def run_filters_check(profile: str = "smoke", model: str = "local 0.03 m", rate: float = 0.1,
-                      names=None, cache=None) -> dict:
+                      names=None, cache=None, jobs: int | None = None) -> dict:
     """Every Gaussian filter (``names``; default the registry's) with :data:`CHECK_GATES` on one outlier model
     and rate, where the configurations differ (sizes: ``gate_check_runs`` runs of the profile's first gate
     trajectory): ``{(name, gate): Cell}``. Shows whether the EKF's verdicts carry over to the other filters."""
@@ -259,4 +260,4 @@ def run_filters_check(profile: str = "smoke", model: str = "local 0.03 m", rate:
     s = study.settings_for(profile, noise=s.noise, runs=p["gate_check_runs"], trajectories=(p["gate_trajectories"][0],),
                            steps=p["gate_steps"])
     groups = [("check", s, tuple((n, g) for n in names for g in CHECK_GATES), model)]
-    return _run_groups(groups, f"gate check[{profile}]", cache=cache)["check"]
+    return _run_groups(groups, f"gate check[{profile}]", cache=cache, jobs=jobs)["check"]

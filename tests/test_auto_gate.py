@@ -211,7 +211,7 @@ def test_gate_study_small_run_and_bad_input(tmp_path):
 def test_gate_study_cells_are_run_cell_through_the_cache(tmp_path, monkeypatch):
     """The gate study's cells, computed as engine tasks and stored in the cache, are run_cell's own
     (every field), and a rerun loads them without running a filter."""
-    gs = beyond_gate.run_gate_study("smoke", models=("local 0.03 m",), rates=(0.3,), cache=tmp_path)
+    gs = beyond_gate.run_gate_study("smoke", models=("local 0.03 m",), rates=(0.3,), cache=tmp_path, jobs=1)
     s = beyond_gate.gate_settings("smoke", "local 0.03 m", 0.3)
     data = study.stacked_data(s)
     for g in gs.gates:
