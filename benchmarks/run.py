@@ -199,13 +199,8 @@ def main(argv=None) -> int:
             for backend in ("numpy", "numba"):
                 try:
                     flt = pk.make_filter(name, model, gate=gate, backend=backend)
-                except ValueError:
-                    # no kernel for the results; timed on one anyway where the study's Tc is (a filter
-                    # whose timing_backend differs from its backend: none of the ten today)
-                    flt = pk.make_filter(name, model, gate=gate)
-                    if flt.timing_backend() != backend:
-                        continue
-                    flt.backend = backend
+                except ValueError:           # no kernel for this configuration: NumPy's row only
+                    continue
                 R_big = args.batch if not (slow and args.quick and backend == "numpy") else max(1, args.batch // 6)
                 flt.run(sim.y[:1, :20], sim.u[:20], horizons=())              # compile / warm up
                 r1 = _median_time(lambda: flt.run(sim.y[:1], sim.u, horizons=()), 2 if slow and backend == "numpy" else rep)

@@ -247,11 +247,7 @@ def time_points(s: study.Settings, points, repeats: int, steps: int) -> dict:
         return make_filter(p.name, model, gate=p.gate, gate_probability=s.gate_probability if p.gate else None,
                            backend=backend, **opts)
 
-    flts = {p: build(p) for p in points}
-    for f in flts.values():
-        f.backend = f.timing_backend()       # as the study's Tc
-    if len({f.backend for f in flts.values()}) > 1:
-        flts = {p: build(p, "numpy") for p in points}
+    flts = study.one_backend(build, points)       # as the study's Tc
 
     def once(p, rep):
         rng = BatchRNG([spawn_streams(s.seed, study.FILTER_STREAM, filter_class(p.name).stream, 99, rep)])

@@ -346,13 +346,21 @@ TC_REFILL_FRACTION = 0.1
 TC_SHORT_RUNS = 5
 
 
+def one_backend(build, items) -> dict:
+    """``{item: build(item)}`` on one backend, for a timing that compares them: their default (compiled
+    where every one has a kernel), else NumPy for all (a ratio of a compiled to a NumPy run would
+    measure the interpreter, not the algorithms); ``build(item, backend="auto")``."""
+    flts = {i: build(i) for i in items}
+    if len({f.backend for f in flts.values()}) > 1:
+        flts = {i: build(i, "numpy") for i in items}
+    return flts
+
+
 def time_configs(s: Settings, configs, repeats: int | None = None, progress=None) -> dict:
     """Tc of every configuration and horizon: ``{(name, gate): {"tc_h": seconds (repeats,)}}``.
 
     One run over the study's first trajectory, as the paper defines Tc, on one backend for every
-    configuration: compiled when every filter has a kernel (its
-    :meth:`~paperkit.filters.base.Filter.timing_backend`), else NumPy (a ratio of a compiled to a
-    NumPy run would measure the interpreter, not the algorithms). Each (configuration, horizon) runs once untimed
+    configuration (:func:`one_backend`). Each (configuration, horizon) runs once untimed
     (compilation, caches), then the repeats are interleaved — every configuration once per round —
     so that a change of the machine's load during the measurement falls on all of them alike; each
     timed run follows an untimed one of the same configuration, since the first run after another
@@ -392,11 +400,7 @@ def time_configs(s: Settings, configs, repeats: int | None = None, progress=None
         return make_filter(c[0], model, gate=c[1], gate_probability=s.gate_probability if c[1] else None,
                            backend=backend, **filter_options(c[0], s))
 
-    flts = {c: build(c) for c in configs}
-    for f in flts.values():
-        f.backend = f.timing_backend()
-    if len({f.backend for f in flts.values()}) > 1:      # Tc/Tc_min compares like with like
-        flts = {c: build(c, "numpy") for c in configs}
+    flts = one_backend(build, configs)
 
     def once(c, h, rep, steps=None):
         rng = BatchRNG([spawn_streams(s.seed, FILTER_STREAM, filter_class(c[0]).stream, 99, rep)])
@@ -669,6 +673,12 @@ def _compute_cells(studies, cache: Path, label: str, executor, scheduler, jobs, 
     except KeyboardInterrupt as exc:       # while loading or computing: what each study has so far
         if hasattr(exc, "outcome"):
             spread(exc.outcome)
+        for s, n, g, p, k, idx in order:   # a cell stored just as Ctrl-C came is in the cache, not the outcome
+            if (n, g) not in found[idx[0]]:
+                data = load_cell(p, k)
+                if data is not None:
+                    for i in idx:
+                        found[i][(n, g)] = data
         exc.cells = found + [{} for _ in range(len(studies) - len(found))]
         raise
     spread(out)
@@ -698,24 +708,17 @@ def run_study(s: Settings, cache: Path | None = None, jobs: int | None = None, t
     executor, scheduler, jobs = engine.resolve_executor(executor, scheduler, jobs)
     cache = check_cache(cache)
     t_start = time.perf_counter()
-    total = len(s.configs())
-    timings = {}
     say = engine.note if progress else (lambda message: None)
-    timing_phase = False
-    cells = {}
-    try:
-        (cells,), (counts,) = _compute_cells([s], cache, f"study[{s.profile}]", executor, scheduler, jobs,
-                                             progress, say)
-        if timing:
-            timing_phase = True
-            timings.update(run_timings(s, cache, progress, say))
-    except KeyboardInterrupt as exc:
-        if hasattr(exc, "cells"):
-            cells = exc.cells[0]
-        timed = f", {len(timings)} of {total} timings" if timing_phase else ""
-        raise engine.Interrupted(f"interrupted: {len(cells)} of {total} cells cached{timed}; "
-                                 "rerun to resume") from None
-    return Results(settings=s, cells=cells, timings=timings, wall=time.perf_counter() - t_start, counts=counts)
+    res, = _studies([s], cache, f"study[{s.profile}]", executor, scheduler, jobs, progress, say)
+    if timing:
+        try:
+            res.timings = run_timings(s, cache, progress, say)
+        except KeyboardInterrupt:
+            total = len(s.configs())
+            raise engine.Interrupted(f"interrupted: {len(res.cells)} of {total} cells cached, 0 of {total} timings; "
+                                     "rerun to resume") from None
+    res.wall = time.perf_counter() - t_start
+    return res
 
 
 def run_studies(studies, cache: Path | None = None, jobs: int | None = None, progress: bool = True,
@@ -730,14 +733,19 @@ def run_studies(studies, cache: Path | None = None, jobs: int | None = None, pro
         raise ValueError(f"studies={bad[0] if bad else studies!r} is not allowed: expected a non-empty list of "
                          "study.Settings")
     executor, scheduler, jobs = engine.resolve_executor(executor, scheduler, jobs)
-    cache = check_cache(cache)
+    return _studies(studies, check_cache(cache), label, executor, scheduler, jobs, progress,
+                    engine.note if progress else (lambda message: None))
+
+
+def _studies(studies, cache: Path, label: str, executor, scheduler, jobs, progress: bool, say) -> list:
+    """The :class:`Results` (cells, no timings) of ``studies`` on checked arguments; Ctrl-C raises
+    :class:`engine.Interrupted` saying how many cells are cached."""
     t_start = time.perf_counter()
-    say = engine.note if progress else (lambda message: None)
-    total = sum(len(s.configs()) for s in studies)
     try:
         found, counts = _compute_cells(studies, cache, label, executor, scheduler, jobs, progress, say)
     except KeyboardInterrupt as exc:
         done = sum(len(c) for c in getattr(exc, "cells", []))
+        total = sum(len(s.configs()) for s in studies)
         raise engine.Interrupted(f"interrupted: {done} of {total} cells cached; rerun to resume") from None
     wall = time.perf_counter() - t_start
     return [Results(settings=s, cells=c, timings={}, wall=wall, counts=n) for s, c, n in zip(studies, found, counts)]

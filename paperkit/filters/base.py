@@ -250,12 +250,6 @@ class Filter:
         :meth:`_run_compiled`). The default: it has no compiled kernel."""
         return f"{self.name} has no compiled kernel"
 
-    def timing_backend(self) -> str:
-        """The backend on which Tc times this filter (built with ``backend="auto"``): its own. A filter
-        whose kernel computes the same algorithm but is kept out of the results would override it (none
-        of the ten does)."""
-        return self.backend
-
     def _run_compiled(self, y, u, horizons, x0, rng, store_covariance):
         """The whole run in compiled code: ``(x, P or None, pred {h: array}, rejected, nis, resets)``."""
         raise self._missing("_run_compiled")
@@ -391,7 +385,10 @@ class Filter:
         if self.auto_gate and gate_state is None:
             raise ValueError(f"{self.name}: gate_state is required with gate_threshold='auto': expected "
                              "flt.new_gate_state(runs), kept from frame to frame")
-        have = check_have(y, have)
+        return self._advance(state, y, u, check_have(y, have), gate_state)
+
+    def _advance(self, state, y, u, have, gate_state):
+        """:meth:`advance` on checked arguments (``run()`` builds ``have`` from y's finite rows itself)."""
         state = self.predict(state, u)
         gate_on, R = self.gate, y.shape[0]
         if gate_on or self.wants_moments():
@@ -541,7 +538,7 @@ class Filter:
             have = None if complete[k] else have_all[:, k]      # None: all runs measured
             if thresholds is not None:
                 thresholds[:, k] = gate_state.threshold()
-            state, accept, d2 = self.advance(state, y[:, k], u[:, k - 1], have, gate_state)
+            state, accept, d2 = self._advance(state, y[:, k], u[:, k - 1], have, gate_state)
             if self.reacquire_after is not None:
                 state = self._reacquire(state, y[:, k], have, accept, streak, reacquired, rng)
             if d2 is not None:

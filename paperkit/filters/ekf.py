@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .base import Filter, Option, check_have
+from .base import Filter, Option
 from .linalg import inv_small, symmetrize
 
 __all__ = ["EKF"]
@@ -120,16 +120,15 @@ class EKF(Filter):
                          tau, hs, xs, Ps, pred, rejected, nis, store_covariance)
         return compiled.kernel_result(horizons, xs, Ps, pred, rejected, nis, resets, store_covariance)
 
-    def advance(self, state, y, u, have=None, gate_state=None):
-        """:meth:`Filter.advance`; on the compiled backend one call of :func:`.compiled.ekf_advance` for
+    def _advance(self, state, y, u, have, gate_state):
+        """:meth:`Filter.advance`'s frame; on the compiled backend one call of :func:`.compiled.ekf_advance` for
         every track (a tracker's frame: the NumPy step costs some 60 µs of interpreter overhead, the
         kernel about a microsecond), the same numbers to rounding. The νᵀS⁻¹ν of a track without a
         measurement (meaningless) is NaN there, 0 on NumPy."""
         if self.backend != "numba":
-            return super().advance(state, y, u, have, gate_state)
+            return super()._advance(state, y, u, have, gate_state)
         from . import compiled
         m = self.model
-        have = check_have(y, have)
         y = np.array(y, dtype=float) if have is None else np.where(have[:, None], y, np.nan)
         x, P = np.array(state.x, dtype=float), np.array(state.P, dtype=float)
         d2 = np.empty(x.shape[0])
