@@ -307,6 +307,14 @@ class _Pool:
         return f"process pool, {self.workers} worker{'s' if self.workers > 1 else ''}"
 
 
+def _not_the_cancel_race(record) -> bool:
+    """A logging filter: False for the NameError that distributed's ``sync()`` raises when Ctrl-C lands
+    before the future it waits on exists (its cancel callback reads the unassigned ``future``, and
+    tornado logs that with a traceback). Harmless, since the study is leaving; any other record passes."""
+    exc = record.exc_info[1] if record.exc_info else None
+    return not (isinstance(exc, NameError) and "'future'" in str(exc))
+
+
 class _Dask:
     kind = "dask"
 
@@ -314,6 +322,9 @@ class _Dask:
         import logging
 
         import distributed
+        tornado_log = logging.getLogger("tornado.application")
+        if _not_the_cancel_race not in tornado_log.filters:
+            tornado_log.addFilter(_not_the_cancel_race)
         self.scheduler, self.cap, self.cluster = scheduler, None, None
         if scheduler is None:
             # this machine only: scheduler, workers and dashboard on the loopback interface

@@ -186,3 +186,25 @@ def test_dead_pool_worker_has_its_task_retried(tmp_path, monkeypatch):
     assert box["res"].counts["computed"] == 4
     ref = st.run_study(s, cache=tmp_path / "undisturbed", jobs=1, timing=False, progress=False)
     _same_as_pool(box["res"].cells, ref.cells)
+
+
+def test_the_cancel_race_of_distributed_is_not_logged_and_other_errors_are():
+    """The filter the Dask backend puts on tornado's logger drops only the NameError of distributed's
+    sync() cancel callback (a Ctrl-C before its future exists: the dask Ctrl-C test saw its traceback
+    once in a fresh clone); every other record still passes."""
+    import logging
+
+    from paperkit.engine import _not_the_cancel_race
+
+    def record(exc):
+        try:
+            raise exc
+        except Exception:
+            import sys
+            return logging.LogRecord("tornado.application", logging.ERROR, __file__, 1, "Exception in callback",
+                                     None, sys.exc_info())
+    race = NameError("cannot access free variable 'future' where it is not associated with a value in enclosing scope")
+    assert not _not_the_cancel_race(record(race))
+    assert _not_the_cancel_race(record(NameError("name 'x' is not defined")))
+    assert _not_the_cancel_race(record(RuntimeError("'future' lost")))
+    assert _not_the_cancel_race(logging.LogRecord("t", logging.ERROR, __file__, 1, "plain", None, None))
