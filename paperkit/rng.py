@@ -92,6 +92,39 @@ class BatchRNG:
         sub._uniform = _Buffer(sub.generators, lambda g, out: g.random(out=out), 1)
         return sub
 
+    def split(self, blocks) -> list:
+        """One BatchRNG per block ``(a, b)`` of runs (contiguous, in order, covering every run), for
+        blocks run apart (:func:`paperkit.filters.threads.run_in_threads`): each holds its runs'
+        generators (the same objects) and a copy of their buffered numbers, with this chunk, so its
+        runs draw what they would draw here. :meth:`join` takes their buffers back."""
+        blocks = [(int(a), int(b)) for a, b in blocks]
+        if [a for a, _ in blocks] != [0] + [b for _, b in blocks[:-1]] or blocks[-1][1] != self.runs:
+            raise ValueError(f"blocks: expected contiguous (a, b) covering runs 0 … {self.runs - 1}, got {blocks}")
+        parts = []
+        for a, b in blocks:
+            sub = BatchRNG.__new__(BatchRNG)
+            sub.generators = self.generators[a:b]
+            for kind in ("_normal", "_uniform"):
+                mine = getattr(self, kind)
+                buf = _Buffer(sub.generators, mine._draw, mine._chunk)
+                buf._buf = mine._buf[a:b, mine._pos:mine._end].copy()
+                buf._pos, buf._end = 0, buf._buf.shape[1]
+                setattr(sub, kind, buf)
+            parts.append(sub)
+        return parts
+
+    def join(self, parts) -> None:
+        """Continue from the BatchRNGs of :meth:`split` after their runs drew: their unserved numbers
+        become this one's (every block served as many of each kind, as runs in lockstep do)."""
+        for kind in ("_normal", "_uniform"):
+            left = [getattr(p, kind)._buf[:, getattr(p, kind)._pos:getattr(p, kind)._end] for p in parts]
+            if len({a.shape[1] for a in left}) > 1:
+                raise RuntimeError(f"BatchRNG.join: the blocks left {[a.shape[1] for a in left]} unserved "
+                                   f"{kind[1:]} numbers: their runs did not draw in lockstep")
+            mine = getattr(self, kind)
+            mine._buf = np.concatenate(left, axis=0)
+            mine._pos, mine._end = 0, mine._buf.shape[1]
+
     def standard_normal(self, shape=()) -> np.ndarray:
         shape = tuple(np.atleast_1d(shape)) if np.ndim(shape) else ((shape,) if shape != () else ())
         count = int(np.prod(shape, dtype=int))

@@ -502,9 +502,12 @@ def save_cell(path: Path, key: str, data: dict) -> None:
 
 def _computed(fn, args):
     """``(code hash, fn(*args))`` where it runs (this process, a pool worker, a Dask worker), stored by
-    :func:`_store_cell`, which refuses a worker on other code."""
+    :func:`_store_cell`, which refuses a worker on other code. On one thread: the engine runs one task
+    per core, and a cell's batched time (:meth:`Results.batched_us_per_run_step`) is one core's."""
     import warnings
-    with warnings.catch_warnings():
+
+    from .filters import threads
+    with warnings.catch_warnings(), threads.one_thread():
         warnings.simplefilter("ignore", RuntimeWarning)
         return code_hash(), fn(*args)
 

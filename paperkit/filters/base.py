@@ -17,7 +17,7 @@ import numpy as np
 
 from ..model import StateSpaceModel
 from ..validation import array_shape, check_bool, check_horizons, check_seed, fail, finite, is_int, is_real, real_array
-from . import gating
+from . import gating, threads
 from .linalg import wrap_angle
 
 __all__ = ["Filter", "FilterResult", "Option"]
@@ -481,6 +481,10 @@ class Filter:
         ``ahead_inputs``: the inputs of the h-frame predictions from frame k: ``"known"`` (default,
         u_k … u_(k+h−1), as the paper's simulation knows them), ``"hold"`` (the last applied input
         u_(k−1) held; zero at k = 0) or ``"zero"``.
+
+        A compiled run of several runs splits them into blocks, one per thread
+        (:func:`paperkit.filters.threads.threads`: every core unless set); the numbers do not depend
+        on it.
         """
         if not (isinstance(ahead_inputs, str) and ahead_inputs in ("known", "hold", "zero")):
             fail("ahead_inputs", ahead_inputs, "'known', 'hold' or 'zero'")
@@ -496,8 +500,11 @@ class Filter:
             # writeable C arrays: numba types a read-only array (u broadcast for R = 1) or a strided one
             # apart, and compiles (and caches) the kernel once more for each
             y, u = (np.require(a, float, ("C", "W")) for a in (y, u))
-            xs, Ps, pred, rejected, nis, resets = self._run_compiled(y, u, horizons, np.array(x0, dtype=float),
-                                                                    rng, store_covariance)
+            x0 = np.array(x0, dtype=float)
+            # the runs in blocks, one per thread (threads.threads(): every core, one in an engine task)
+            xs, Ps, pred, rejected, nis, resets = threads.run_in_threads(
+                lambda a, b, rng_ab: self._run_compiled(y[a:b], u[a:b], horizons, x0[a:b], rng_ab, store_covariance),
+                R, rng if self.uses_rng else None)
             return FilterResult(name=self.name, gate=self.gate, threshold=self.threshold, x=xs, P=Ps, pred=pred,
                                 rejected=rejected, missing=~np.isfinite(y).all(axis=-1), nis=nis,
                                 resets=resets, elapsed=time.perf_counter() - t0, options=dict(self.options),
