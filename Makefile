@@ -48,9 +48,11 @@ done; if [ -n "$$failed" ]; then echo "notebooks that failed:$$failed"; exit 1; 
 endef
 
 # the library tests in one process and the notebooks beside them in another (this machine has 2
-# cores; a test process is single-threaded): the notebooks' log is printed when both have ended. The
+# cores; a test process is single-threaded: PAPERKIT_THREADS=1 keeps a compiled run() on many runs on
+# one thread, and tests/test_threads.py sets the threads it tests): the notebooks' log is printed when both have ended. The
 # notebooks run in a process group of their own (set -m), which the trap stops as a whole on Ctrl-C
 # or an error (stopping only the running pytest would let the loop start the next notebook)
+test: export PAPERKIT_THREADS := 1
 test: $(STAMP)  ## run every test: the library, and beside it the notebooks under nbval (smoke profile)
 	@out=$$(mktemp -d); log=$$out/notebooks.log; \
 	  set -m; ( $(call run_notebooks,$$out) ) > $$log 2>&1 & nbjob=$$!; set +m; \

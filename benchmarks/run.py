@@ -2,10 +2,10 @@
 against baselines measured in the same run (FilterPy's EKF and UKF, a hand-written NumPy PF).
 
 Times are medians over repeats of the process's CPU time, in µs per run-step (one filter step of one Monte Carlo run);
-ratios are against the baselines of *this* run, since the machine is shared and noisy. A compiled
-batch also runs on every core (its runs in blocks, one per thread: paperkit's default for a call on
-many runs), timed by the wall clock, against the baselines' wall time. No assertion is made: this is
-a measurement, not a test.
+ratios are against the baselines of *this* run, since the machine is shared and noisy. The goals are
+judged per core. A compiled batch also runs on every core (its runs in blocks, one per thread:
+paperkit's default for a call on many runs), timed by the wall clock against the baselines' wall time
+on their one core, and printed beside. No assertion is made: this is a measurement, not a test.
 
     python benchmarks/run.py [--quick] [--filters ekf,ukf] [--batch 120] [--json out.json]
 """
@@ -231,17 +231,17 @@ def main(argv=None) -> int:
     goals = []
 
     def goal(what, ours, baseline, target, threaded=None):
-        """``threaded``: (our wall µs on every core, the baseline's wall µs) for a batch, or None; the
-        goal is judged on it where given (what a call on many runs gives), the per-core ratio beside it."""
+        """The goal is judged per core (ours and the baseline each on one core, CPU time): the
+        implementations compared, not the machine's cores. ``threaded``: (our wall µs on every core, the
+        baseline's wall µs, on its one core) for a batch, or None: what a call on many runs gives, beside it."""
         if ours is None:
             return
         ratio = baseline / ours
-        row = {"what": what, "ours_us": ours, "baseline_us": baseline, "ratio_one_core": ratio, "ratio": ratio,
-               "goal": target}
+        row = {"what": what, "ours_us": ours, "baseline_us": baseline, "ratio": ratio, "goal": target,
+               "met": ratio >= target}
         if threaded is not None and threaded[0] is not None:
             row.update(threads=T, ours_wall_us=threaded[0], baseline_wall_us=threaded[1],
-                       ratio=threaded[1] / threaded[0])
-        row["met"] = row["ratio"] >= target
+                       ratio_all_cores=threaded[1] / threaded[0])
         goals.append(row)
 
     def wall(n, gate=False):
@@ -268,11 +268,11 @@ def main(argv=None) -> int:
     study_wall = _study_wall("paper") if args.study else None
     print("\ngoals (ratios against baselines of this run):")
     for g in goals:
-        on = (f"; {g['ratio_one_core']:.1f}x on one core" if "threads" in g else "")
+        on = (f"; {g['ratio_all_cores']:.1f}x on {T} threads" if "threads" in g else "")
         print(f"  {g['what']:62s} {g['ratio']:7.1f}x  (goal >= {g['goal']}x: {'met' if g['met'] else 'NOT met'}"
               f"{on})")
     if any("threads" in g for g in goals):
-        print(f"  (a batch's ratio: its wall time on {T} threads against the baseline's; a NumPy filter runs on one)")
+        print(f"  (goals per core; on {T} threads: a batch's wall time on every core against the baseline's on its one)")
     if study_wall is not None:
         print(f"  {'full paper-scale study from an empty cache, wall time':62s} {study_wall:7.1f} s  (goal <= 60 s)")
     if args.json:

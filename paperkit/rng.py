@@ -14,6 +14,7 @@ seed and on the sequence of calls, never on the batch it was run in.
 
 from __future__ import annotations
 
+import copy
 import sys
 
 import numpy as np
@@ -95,15 +96,18 @@ class BatchRNG:
     def split(self, blocks) -> list:
         """One BatchRNG per block ``(a, b)`` of runs (contiguous, in order, covering every run), for
         blocks run apart (:func:`paperkit.filters.threads.run_in_threads`): each holds its runs'
-        generators (the same objects) and a copy of their buffered numbers, with this chunk, so its
-        runs draw what they would draw here. :meth:`join` takes their buffers back."""
+        generators' copies and a copy of their buffered numbers, with this chunk, so its runs draw
+        what they would draw here, and this one is untouched until :meth:`join` takes their
+        generators' states and buffers back (a block that fails leaves it as it was)."""
         blocks = [(int(a), int(b)) for a, b in blocks]
-        if [a for a, _ in blocks] != [0] + [b for _, b in blocks[:-1]] or blocks[-1][1] != self.runs:
-            raise ValueError(f"blocks: expected contiguous (a, b) covering runs 0 … {self.runs - 1}, got {blocks}")
+        if (not blocks or [a for a, _ in blocks] != [0] + [b for _, b in blocks[:-1]]
+                or blocks[-1][1] != self.runs or any(b <= a for a, b in blocks)):
+            raise ValueError(f"blocks: expected contiguous non-empty (a, b) covering runs 0 … {self.runs - 1}, "
+                             f"got {blocks}")
         parts = []
         for a, b in blocks:
             sub = BatchRNG.__new__(BatchRNG)
-            sub.generators = self.generators[a:b]
+            sub.generators = [copy.deepcopy(g) for g in self.generators[a:b]]
             for kind in ("_normal", "_uniform"):
                 mine = getattr(self, kind)
                 buf = _Buffer(sub.generators, mine._draw, mine._chunk)
@@ -114,8 +118,12 @@ class BatchRNG:
         return parts
 
     def join(self, parts) -> None:
-        """Continue from the BatchRNGs of :meth:`split` after their runs drew: their unserved numbers
-        become this one's (every block served as many of each kind, as runs in lockstep do)."""
+        """Continue from the BatchRNGs of :meth:`split` after their runs drew: their generators' states
+        and unserved numbers become this one's (every block served as many of each kind, as runs in
+        lockstep do)."""
+        if sum(p.runs for p in parts) != self.runs:
+            raise ValueError(f"parts: expected the BatchRNGs of split() on these {self.runs} runs, got "
+                             f"{sum(p.runs for p in parts)} runs")
         for kind in ("_normal", "_uniform"):
             left = [getattr(p, kind)._buf[:, getattr(p, kind)._pos:getattr(p, kind)._end] for p in parts]
             if len({a.shape[1] for a in left}) > 1:
@@ -124,6 +132,8 @@ class BatchRNG:
             mine = getattr(self, kind)
             mine._buf = np.concatenate(left, axis=0)
             mine._pos, mine._end = 0, mine._buf.shape[1]
+        for g, done in zip(self.generators, (g for p in parts for g in p.generators)):
+            g.bit_generator.state = done.bit_generator.state
 
     def standard_normal(self, shape=()) -> np.ndarray:
         shape = tuple(np.atleast_1d(shape)) if np.ndim(shape) else ((shape,) if shape != () else ())

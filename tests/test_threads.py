@@ -45,26 +45,73 @@ def _rng(R):
     return BatchRNG([spawn_streams(7, 1, r) for r in range(R)], chunk=1 << 12)
 
 
-@pytest.mark.parametrize("name,gate", KERNELS)
-def test_threads_give_the_numbers_of_one_call(name, gate, restore_threads):
-    """x, P, every prediction, rejections, NIS and resets of 5 runs are bit-identical on 1 thread and on
-    3 (blocks of 2, 2 and 1 runs), and the runs' streams end in the same state (their next draws equal)."""
+def _same_on_1_and_3_threads(name, gate, horizons=(1, 4), store_covariance=True, rng_of=None):
+    """x, P, every prediction, rejections, NIS and resets of 5 runs, bit-identical on 1 thread and on 3
+    (blocks of 2, 2 and 1 runs), and the runs' streams left in the same state (their next draws equal)."""
     y, u = _data()
     out = {}
     for t in (1, 3):
         threads.set_threads(t)
         flt = pk.make_filter(name, MODEL, gate=gate, **study.filter_options(name, SMOKE))
         assert flt.backend == "numba"
-        rng = _rng(y.shape[0])
-        res = flt.run(y, u, horizons=(1, 4), rng=rng)
+        rng = (rng_of or _rng)(y.shape[0])
+        res = flt.run(y, u, horizons=horizons, rng=rng, store_covariance=store_covariance)
         out[t] = (res, rng.standard_normal(3), rng.random(2))
     (a, an, au), (b, bn, bu) = out[1], out[3]
     for field in ("x", "P", "rejected", "nis", "resets"):
         np.testing.assert_array_equal(getattr(a, field), getattr(b, field), err_msg=field)
-    for h in (1, 4):
+    assert sorted(a.pred) == sorted(b.pred) == sorted(horizons)
+    for h in horizons:
         np.testing.assert_array_equal(a.pred[h], b.pred[h], err_msg=f"pred[{h}]")
     np.testing.assert_array_equal(an, bn)
     np.testing.assert_array_equal(au, bu)
+
+
+@pytest.mark.parametrize("name,gate", KERNELS)
+def test_threads_give_the_numbers_of_one_call(name, gate, restore_threads):
+    """Every kernel, with and without the IF: the same numbers and streams on 1 and 3 threads."""
+    _same_on_1_and_3_threads(name, gate)
+
+
+SAMPLING = [n for n in filters.registered() if filters.filter_class(n).uses_rng]
+
+
+@pytest.mark.parametrize("name", SAMPLING)
+def test_threads_with_the_draws_served_from_python(name, restore_threads, monkeypatch):
+    """The sampling filters with their numbers served by BatchRNG.draws in blocks of steps (GENERATE off:
+    what generators other than PCG64 get), whose block length depends on the runs in the call."""
+    from paperkit.filters import compiled_particle
+    monkeypatch.setattr(compiled_particle, "GENERATE", False)
+    _same_on_1_and_3_threads(name, True)
+
+
+@pytest.mark.parametrize("name", ["pf", "ukf"])
+def test_threads_without_predictions_or_covariances(name, restore_threads):
+    _same_on_1_and_3_threads(name, False, horizons=(), store_covariance=False)
+
+
+def test_threads_with_streams_of_a_subset(restore_threads):
+    """An rng made by BatchRNG.subset (buffers of one number) splits and joins like any other."""
+    _same_on_1_and_3_threads("pf", True, rng_of=lambda R: _rng(R + 3).subset(np.arange(1, R + 1)))
+
+
+def test_a_failed_run_leaves_the_streams_untouched(restore_threads):
+    """When a block fails, the runs' generators and buffers are where they were before the call: the
+    blocks draw from copies, which only a complete run hands back."""
+    threads.set_threads(2)
+    rng, ref = _rng(4), _rng(4)
+    for r in (rng, ref):
+        r.standard_normal(10)
+
+    def run(a, b, part):
+        part.standard_normal(5000)          # past the buffered numbers: the generators draw
+        if a:
+            raise FloatingPointError("late block")
+        return (np.zeros((b - a, 2, 1)), None, {}, np.zeros((b - a, 2)), np.zeros((b - a, 2)), np.zeros(b - a))
+
+    with pytest.raises(FloatingPointError):
+        threads.run_in_threads(run, 4, rng)
+    np.testing.assert_array_equal(rng.standard_normal(5000), ref.standard_normal(5000))
 
 
 def test_run_blocks_cover_the_runs_in_order(restore_threads):
@@ -108,17 +155,19 @@ def test_split_and_join_continue_the_streams():
 
 def test_split_refuses_blocks_that_do_not_cover_the_runs():
     rng = _rng(4)
-    for bad in ([(0, 2), (3, 4)], [(0, 2)], [(1, 4)], [(0, 2), (2, 5)]):
+    for bad in ([(0, 2), (3, 4)], [(0, 2)], [(1, 4)], [(0, 2), (2, 5)], [(0, 3), (3, 2), (2, 4)], [(0, 0), (0, 4)], []):
         with pytest.raises(ValueError, match="blocks: expected contiguous"):
             rng.split(bad)
 
 
-def test_join_refuses_blocks_out_of_lockstep():
+def test_join_refuses_blocks_out_of_lockstep_or_of_other_runs():
     rng = _rng(4)
     parts = rng.split([(0, 2), (2, 4)])
     parts[0].standard_normal(3)
     with pytest.raises(RuntimeError, match="did not draw in lockstep"):
         rng.join(parts)
+    with pytest.raises(ValueError, match="parts: expected the BatchRNGs"):
+        rng.join(rng.split([(0, 2), (2, 4)])[:1])
 
 
 def test_thread_settings_are_checked(monkeypatch, restore_threads):

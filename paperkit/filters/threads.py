@@ -83,9 +83,10 @@ def run_in_threads(run, R: int, rng=None):
     """``run(a, b, rng_ab)`` (a kernel's whole run on runs a … b−1, returning the tuple of
     ``Filter._run_compiled``: x, P or None, pred {h: array}, rejected, nis, resets) on the blocks of
     :func:`run_blocks`, one per thread (the kernels release the GIL), the results joined along the runs.
-    ``rng``: the runs' :class:`~paperkit.rng.BatchRNG`, split by block and joined back afterwards, so
-    that it ends where one call on every run would leave it. The first block runs in this thread; a
-    Ctrl-C here stops waiting for the others (they are daemon threads and end with their block)."""
+    ``rng``: the runs' :class:`~paperkit.rng.BatchRNG`, split by block (the blocks draw from copies)
+    and joined back when every block has ended, so that it ends where one call on every run would
+    leave it. The first block runs in this thread. On an error or a Ctrl-C the call leaves at once,
+    ``rng`` as it was before the call; the other blocks are daemon threads and end with their block."""
     blocks = run_blocks(R)
     if len(blocks) == 1:
         return run(0, R, rng)
@@ -95,14 +96,14 @@ def run_in_threads(run, R: int, rng=None):
     def work(i):
         try:
             out[i] = run(*blocks[i], rngs[i])
-        except BaseException as exc:     # noqa: BLE001 -- raised again in the calling thread
+        except Exception as exc:         # noqa: BLE001 -- raised again in the calling thread
             errors[i] = exc
 
     workers = [threading.Thread(target=work, args=(i,), daemon=True, name=f"paperkit-runs-{i}")
                for i in range(1, len(blocks))]
     for t in workers:
         t.start()
-    work(0)
+    out[0] = run(*blocks[0], rngs[0])    # an error or a Ctrl-C here leaves at once
     for t in workers:
         while t.is_alive():
             t.join(0.05)
