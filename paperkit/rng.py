@@ -161,7 +161,7 @@ class BatchRNG:
             st[r] = (s["state"] >> 64, s["state"] & mask, s["inc"] >> 64, s["inc"] & mask)
         n, u = self._normal, self._uniform
         assert n._chunk == u._chunk
-        return st, n._buf[:, n._pos:n._end].copy(), u._buf[:, u._pos:u._end].copy(), n._chunk
+        return st, n._buf[:, n._pos:n._end], u._buf[:, u._pos:u._end], n._chunk     # read, not written, by a kernel
 
     def import_pcg64(self, states, normals, uniforms):
         """Continue from a kernel's :meth:`export_pcg64` result: the generators' states (runs, 4) and the

@@ -49,8 +49,8 @@ def test_frame_by_frame_equals_run(sim, name, gate, extra=None):
             np.testing.assert_array_equal(out.accepted, np.isfinite(y[:, k]).all(-1) & ~ref.rejected[:, k])
             np.testing.assert_allclose(out.nis, ref.nis[:, k], rtol=1e-12, equal_nan=True)
     assert out.frame == K - 1 and cls.name == name
-    if name in ("ekf", "dd1") and compiled.AVAILABLE and not extra:
-        assert trk.filter.backend == "numba", "the tracker's EKF and DD1 no longer run their frames compiled"
+    if name in ("ekf", "dd1", "pf") and compiled.AVAILABLE and not extra:
+        assert trk.filter.backend == "numba", "the tracker's EKF, DD1 and PF no longer run their frames compiled"
 
 
 @pytest.mark.parametrize("name", ["ekf", "srukf"])
@@ -59,6 +59,62 @@ def test_frame_by_frame_equals_run_with_the_automatic_gate(sim, name):
     still gives run()'s numbers and gate decisions (would catch a tracker that drops or shares the
     per-run gate state)."""
     test_frame_by_frame_equals_run(sim, name, True, extra={"gate_threshold": "auto"})
+
+
+@pytest.mark.skipif(not compiled.AVAILABLE, reason="numba is not installed")
+@pytest.mark.parametrize("gate", [False, True])
+def test_pf_frames_run_in_the_kernel_with_numpys_numbers(sim, gate, monkeypatch):
+    """The PF tracker's frames and predictions run in the kernel (compiled_particle.advance and ahead,
+    every frame) and give the NumPy frames' numbers on the same streams, a new track and a drop
+    included; with generators the kernel cannot draw from (GENERATE off) the NumPy frames run."""
+    from paperkit.filters import compiled_particle as cp
+    s, y = sim
+    R, K = s.runs, y.shape[1]
+    calls = []
+    for name in ("advance", "ahead"):
+        real = getattr(cp, name)
+        monkeypatch.setattr(cp, name, lambda *a, _real=real, _name=name: calls.append(_name) or _real(*a))
+
+    def replay(backend, generate=True):
+        monkeypatch.setattr(cp, "GENERATE", generate)
+        trk = pk.Tracker("pf", MODEL, robots=R, gate=gate, horizons=(1, 3), backend=backend, particles=60,
+                         seed=BatchRNG([spawn_streams(4, r) for r in range(R)]))
+        yy = y.copy()
+        yy[2, :6] = np.nan                               # robot 2 is first seen at frame 6
+        outs = []
+        for k in range(K):
+            if k == 30:
+                trk.drop(1)
+            outs.append(trk.update(yy[:, k], None if k == 0 else np.broadcast_to(s.u[k - 1], (R, 3))))
+        return outs
+
+    ref = replay("numpy")
+    assert not calls
+    got = replay("auto")
+    assert calls.count("advance") == K - 1 and calls.count("ahead") == K, calls[:6]
+    fallback = replay("auto", generate=False)
+    for a, b, c in zip(ref, got, fallback):
+        for out in (b, c):
+            np.testing.assert_allclose(out.x, a.x, rtol=0, atol=1e-12, equal_nan=True)
+            for h in (1, 3):
+                np.testing.assert_allclose(out.pred[h], a.pred[h], rtol=0, atol=1e-12, equal_nan=True)
+            np.testing.assert_array_equal(out.accepted, a.accepted)
+            np.testing.assert_allclose(out.nis, a.nis, rtol=1e-12, equal_nan=True)
+
+
+@pytest.mark.skipif(not compiled.AVAILABLE, reason="numba is not installed")
+@pytest.mark.parametrize("ahead_inputs", ["hold", "zero"])
+def test_pf_run_with_held_or_zero_inputs_equals_numpy(sim, ahead_inputs):
+    """run() with held or zero future inputs steps the loop frame by frame (the kernel's frames on the
+    compiled backend): the NumPy filter's numbers."""
+    s, y = sim
+    res = {b: pk.make_filter("pf", MODEL, gate=True, backend=b, particles=60).run(
+        y, s.u, horizons=(1, 3), rng=BatchRNG([spawn_streams(6, r) for r in range(s.runs)]), ahead_inputs=ahead_inputs)
+        for b in ("numpy", "numba")}
+    np.testing.assert_allclose(res["numba"].x, res["numpy"].x, rtol=0, atol=1e-12)
+    for h in (1, 3):
+        np.testing.assert_allclose(res["numba"].pred[h], res["numpy"].pred[h], rtol=0, atol=1e-12, equal_nan=True)
+    np.testing.assert_array_equal(res["numba"].rejected, res["numpy"].rejected)
 
 
 def test_unseen_robot_starts_when_first_seen_and_reset_drop():

@@ -585,7 +585,6 @@ def draw_blocks(rng, K, per_step, plan, block_draws):
 def run(flt, y, u, horizons, x0, rng, store_covariance):
     """PF._run_compiled: the whole run of the PF ``flt`` (its options and precomputed factors) in the
     kernel; ``(x, P or None, pred, rejected, nis, resets)``."""
-    from .particle import LOG_FLOOR
     m = flt.model
     R, K, _ = y.shape
     N, n = flt.N, m.n
@@ -594,11 +593,7 @@ def run(flt, y, u, horizons, x0, rng, store_covariance):
     hs, xs, Ps, pred, rejected, nis, resets, tau = kernel_outputs(flt, y, horizons, store_covariance)
     X, logw, w = np.empty((R, n, N)), np.empty((R, N)), np.empty((R, N))
     y, u, x0 = np.ascontiguousarray(y), np.ascontiguousarray(u), np.ascontiguousarray(x0)
-    fixed = (x0, tuple(compiled.model_params(m).tolist()), np.ascontiguousarray(flt._L0T),
-             np.ascontiguousarray(flt._LqT), flt._q_diag is not None, np.ascontiguousarray(flt._lik.Linv_T.T),
-             float(flt._lik.const), bool(flt.options["floor"]), LOG_FLOOR,
-             flt.options["resample_threshold"] * N * (1.0 - 1e-9), SCHEMES.index(scheme), flt.gate,
-             tau, np.ascontiguousarray(m.R), hs, noise)
+    fixed = _fixed(flt, x0, hs, tau)
     out = (X, logw, w, xs, Ps, store_covariance, pred, rejected, nis)
     per_step = N * n * (1 + (H if noise else 0)) + N
     for k0, k1, own, (st, nleft, uleft, chunk), ((nb, noff), (ub, uoff)) in draw_blocks(
@@ -607,3 +602,100 @@ def run(flt, y, u, horizons, x0, rng, store_covariance):
         if own:
             rng.import_pcg64(st, *left)
     return kernel_result(horizons, xs, Ps, pred, rejected, nis, resets, store_covariance)
+
+
+# ---------------------------------------------------------------------------------- a tracker's frames
+@_jit
+def pf_ahead(X, w, ua, p, LqT, qdiag, predict_noise, st, nleft, uleft, chunk, out):
+    """The means of the clouds X (R, n, N) (weights w (R, N)) moved 1 … H frames ahead with the inputs
+    ua (H, R, m), into out (H, R, n): PF.predict_mean_ahead, the process noise (with ``predict_noise``)
+    drawn from the runs' PCG64 streams st and buffers nleft, uleft (R, ·) as pf_block draws it;
+    returns the buffers' unserved numbers."""
+    R, n, N = X.shape
+    H = ua.shape[0]
+    nN = N * n
+    x = np.empty(n)
+    tmp = np.empty(n)
+    m = np.empty(n)
+    Xa = np.empty((n, N))
+    Xb = np.empty((n, N))
+    nbuf = np.empty(max(nleft.shape[1], nN - 1 + max(chunk, nN)))
+    ubuf = np.empty(max(uleft.shape[1], 1))
+    none = np.empty((1, 0))
+    nout = np.empty((0, 0))
+    uout = np.empty((0, 0))
+    for r in range(R):
+        ns, us, sr, npos, nend, upos, uend = streams(True, r, st, nleft, uleft, nbuf, ubuf, none, 0, none, 0)
+        Xa[:, :] = X[r]
+        src = Xa
+        for j in range(H):
+            dst = Xb if src is Xa else Xa
+            if predict_noise:
+                on, npos, nend = _take(True, ns, npos, nend, nN, chunk, sr, True)
+                _propagate(src, ua[j, r], p, LqT, qdiag, ns, on, x, tmp, dst)
+            else:
+                _f_cloud(src, ua[j, r], p, x, tmp, dst)
+            src = dst
+            weighted_mean(dst, w[r], n, m)
+            out[j, r] = m
+        nout, uout = unserved(r, R, ns, npos, nend, us, upos, uend, nout, uout)
+    return nout, uout
+
+
+def _fixed(flt, x0, hs, tau):
+    """pf_block's constant arguments for the PF ``flt`` (see :func:`run`)."""
+    from .particle import LOG_FLOOR
+    m, N = flt.model, flt.N
+    return (x0, tuple(compiled.model_params(m).tolist()), np.ascontiguousarray(flt._L0T),
+            np.ascontiguousarray(flt._LqT), flt._q_diag is not None, np.ascontiguousarray(flt._lik.Linv_T.T),
+            float(flt._lik.const), bool(flt.options["floor"]), LOG_FLOOR,
+            flt.options["resample_threshold"] * N * (1.0 - 1e-9), SCHEMES.index(flt.options["resampling"]),
+            flt.gate, tau, np.ascontiguousarray(m.R), hs, bool(flt.options["predict_noise"]))
+
+
+def advance(flt, st, y, u, have):
+    """PF._advance of a tracker's frame in the kernel (one step of pf_block on a two-frame window: the
+    time update with u (R, m), the gate and the update with y (R, p), the rows ``have`` marks False
+    not seen); ``(state, accept, d2)`` as the NumPy frame, or None when the runs' generators are not
+    PCG64 (the kernel draws their streams itself) and the NumPy frame must run."""
+    from .particle import _components, _particles
+    streams_ = st.rng.export_pcg64() if GENERATE else None
+    if streams_ is None:
+        return None
+    s, nleft, uleft, chunk = streams_
+    R, N, n = st.particles.shape
+    yw = np.full((R, 2, 3), np.nan)
+    yw[:, 1] = y if have is None else np.where(have[:, None], y, np.nan)
+    uw = np.zeros((R, 2, u.shape[1]))
+    uw[:, 0] = u
+    X = np.ascontiguousarray(_components(st.particles).transpose(1, 0, 2))       # (R, n, N)
+    logw, w = st.logw.copy(), st.w.copy()
+    hs, xs, Ps, pred, rejected, nis, _, tau = kernel_outputs(flt, yw, (), False)
+    none = np.empty((1, 0))
+    left = pf_block(1, 2, yw, uw, *_fixed(flt, np.zeros((R, n)), hs, tau), True, s, nleft, uleft, chunk,
+                    none, 0, none, 0, X, logw, w, xs, Ps, False, pred, rejected, nis)
+    st.rng.import_pcg64(s, *left)
+    measured = np.isfinite(yw[:, 1]).all(axis=1)
+    Xc = np.ascontiguousarray(X.transpose(1, 0, 2))                               # (n, R, N)
+    state = type(st)(particles=_particles(Xc), logw=logw, w=w, rng=st.rng, resets=st.resets)
+    return state, measured & ~rejected[:, 1], nis[:, 1]
+
+
+def ahead(flt, st, inputs):
+    """PF.predict_mean_ahead in the kernel (:func:`pf_ahead`): ``[x̂ (R, n)]`` per input of ``inputs``
+    (each (R, m)), or None when the runs' generators are not PCG64."""
+    from .particle import _components
+    if not inputs:
+        return []
+    streams_ = st.rng.export_pcg64() if GENERATE else None
+    if streams_ is None:
+        return None
+    s, nleft, uleft, chunk = streams_
+    R, N, n = st.particles.shape
+    X = np.ascontiguousarray(_components(st.particles).transpose(1, 0, 2))
+    out = np.empty((len(inputs), R, n))
+    left = pf_ahead(X, np.ascontiguousarray(st.w), np.ascontiguousarray(np.stack(inputs), dtype=float),
+                    tuple(compiled.model_params(flt.model).tolist()), np.ascontiguousarray(flt._LqT),
+                    flt._q_diag is not None, bool(flt.options["predict_noise"]), s, nleft, uleft, chunk, out)
+    st.rng.import_pcg64(s, *left)
+    return list(out)

@@ -338,7 +338,22 @@ class PF(Filter):
         from . import compiled_particle
         return compiled_particle.run(self, y, u, horizons, x0, rng, store_covariance)
 
+    def _advance(self, state, y, u, have, gate_state):
+        """One frame (a tracker's, or run()'s loop with held or zero future inputs): in the kernel
+        (compiled_particle.advance, one step of run()'s) on the compiled backend, else on NumPy."""
+        if self.backend == "numba":
+            from . import compiled_particle
+            out = compiled_particle.advance(self, state, y, u, have)
+            if out is not None:
+                return out
+        return super()._advance(state, y, u, have, gate_state)
+
     def predict_mean_ahead(self, st, inputs):
+        if self.backend == "numba":
+            from . import compiled_particle
+            out = compiled_particle.ahead(self, st, inputs)
+            if out is not None:
+                return out
         noise = self.options["predict_noise"]
         out, Xc = [], _components(st.particles)
         for u in inputs:
