@@ -3,7 +3,8 @@
 For each filter, single runs (R=1) and batches (R=120), without and with h-frame predictions, K
 steps of trajectory 2: the median over repeats of the wall-clock time and of the process's CPU time
 (the machine is shared: a process waiting for a core inflates the wall time, not the CPU time),
-with the plain single-run NumPy PF of ``benchmarks/run.py`` as the baseline measured in this run.
+with the plain single-run NumPy PF of ``benchmarks/run.py`` as the baseline measured in this run,
+every run on one thread (``benchmarks/run.py`` also times a batch on every core).
 For the PF it also times the random numbers alone: the kernel's own draws (the same stream through
 :mod:`paperkit.filters.compiled_random`) and NumPy's (:meth:`BatchRNG.draws`).
 
@@ -25,7 +26,7 @@ import run as bench  # noqa: E402  (the baselines)
 
 import paperkit as pk  # noqa: E402
 from paperkit.filters import compiled_particle as cp  # noqa: E402
-from paperkit.filters import filter_class  # noqa: E402
+from paperkit.filters import filter_class, threads  # noqa: E402
 from paperkit.rng import BatchRNG, spawn_streams  # noqa: E402
 
 K = bench.K
@@ -95,6 +96,7 @@ def main(argv=None) -> int:
     ap.add_argument("--pf-batch-repeats", type=int, default=3)
     ap.add_argument("--batch", type=int, default=120)
     args = ap.parse_args(argv)
+    threads.set_threads(1)        # per core: both backends on one thread (paperkit's default is every core)
     model = pk.omni_robot()
     sim = pk.simulate(model, 2, runs=args.batch, seed=0)
     steps = K - 1
