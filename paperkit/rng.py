@@ -161,7 +161,10 @@ class BatchRNG:
             st[r] = (s["state"] >> 64, s["state"] & mask, s["inc"] >> 64, s["inc"] & mask)
         n, u = self._normal, self._uniform
         assert n._chunk == u._chunk
-        return st, n._buf[:, n._pos:n._end], u._buf[:, u._pos:u._end], n._chunk     # read, not written, by a kernel
+        # C-contiguous (a view when it is one: one run, or nothing served yet): numba compiles a kernel
+        # once more for every other layout; the kernels only read them
+        return (st, np.ascontiguousarray(n._buf[:, n._pos:n._end]), np.ascontiguousarray(u._buf[:, u._pos:u._end]),
+                n._chunk)
 
     def import_pcg64(self, states, normals, uniforms):
         """Continue from a kernel's :meth:`export_pcg64` result: the generators' states (runs, 4) and the

@@ -61,12 +61,20 @@ def test_frame_by_frame_equals_run_with_the_automatic_gate(sim, name):
     test_frame_by_frame_equals_run(sim, name, True, extra={"gate_threshold": "auto"})
 
 
+PF_FRAME_OPTIONS = [{}, {"resample_threshold": 0.5}, {"resampling": "systematic"},
+                    {"predict_noise": False, "floor": False}]
+
+
 @pytest.mark.skipif(not compiled.AVAILABLE, reason="numba is not installed")
 @pytest.mark.parametrize("gate", [False, True])
-def test_pf_frames_run_in_the_kernel_with_numpys_numbers(sim, gate, monkeypatch):
+@pytest.mark.parametrize("opts", PF_FRAME_OPTIONS, ids=["default", "weights-kept", "systematic", "no-noise-no-floor"])
+def test_pf_frames_run_in_the_kernel_with_numpys_numbers(sim, gate, opts, monkeypatch):
     """The PF tracker's frames and predictions run in the kernel (compiled_particle.advance and ahead,
     every frame) and give the NumPy frames' numbers on the same streams, a new track and a drop
-    included; with generators the kernel cannot draw from (GENERATE off) the NumPy frames run."""
+    included: resampling every frame (the default) or only below N_eff = N/2 (the weights carried from
+    frame to frame), systematic resampling (one uniform a frame), noise-free predictions without the
+    floor. With GENERATE off (the branch generators other than PCG64 take: export_pcg64 gives None)
+    the NumPy frames run, with the same numbers."""
     from paperkit.filters import compiled_particle as cp
     s, y = sim
     R, K = s.runs, y.shape[1]
@@ -78,7 +86,7 @@ def test_pf_frames_run_in_the_kernel_with_numpys_numbers(sim, gate, monkeypatch)
     def replay(backend, generate=True):
         monkeypatch.setattr(cp, "GENERATE", generate)
         trk = pk.Tracker("pf", MODEL, robots=R, gate=gate, horizons=(1, 3), backend=backend, particles=60,
-                         seed=BatchRNG([spawn_streams(4, r) for r in range(R)]))
+                         seed=BatchRNG([spawn_streams(4, r) for r in range(R)]), **opts)
         yy = y.copy()
         yy[2, :6] = np.nan                               # robot 2 is first seen at frame 6
         outs = []
@@ -93,6 +101,7 @@ def test_pf_frames_run_in_the_kernel_with_numpys_numbers(sim, gate, monkeypatch)
     got = replay("auto")
     assert calls.count("advance") == K - 1 and calls.count("ahead") == K, calls[:6]
     fallback = replay("auto", generate=False)
+    assert calls.count("advance") == 2 * (K - 1)          # called, and gave None: NumPy's frames ran
     for a, b, c in zip(ref, got, fallback):
         for out in (b, c):
             np.testing.assert_allclose(out.x, a.x, rtol=0, atol=1e-12, equal_nan=True)
@@ -104,17 +113,24 @@ def test_pf_frames_run_in_the_kernel_with_numpys_numbers(sim, gate, monkeypatch)
 
 @pytest.mark.skipif(not compiled.AVAILABLE, reason="numba is not installed")
 @pytest.mark.parametrize("ahead_inputs", ["hold", "zero"])
-def test_pf_run_with_held_or_zero_inputs_equals_numpy(sim, ahead_inputs):
+def test_pf_run_with_held_or_zero_inputs_equals_numpy(sim, ahead_inputs, monkeypatch):
     """run() with held or zero future inputs steps the loop frame by frame (the kernel's frames on the
-    compiled backend): the NumPy filter's numbers."""
+    compiled backend, every frame): the NumPy filter's x, P, predictions, rejections and NIS."""
+    from paperkit.filters import compiled_particle as cp
     s, y = sim
+    calls = []
+    real = cp.advance
+    monkeypatch.setattr(cp, "advance", lambda *a: calls.append(1) or real(*a))
     res = {b: pk.make_filter("pf", MODEL, gate=True, backend=b, particles=60).run(
         y, s.u, horizons=(1, 3), rng=BatchRNG([spawn_streams(6, r) for r in range(s.runs)]), ahead_inputs=ahead_inputs)
         for b in ("numpy", "numba")}
+    assert len(calls) == y.shape[1] - 1
     np.testing.assert_allclose(res["numba"].x, res["numpy"].x, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(res["numba"].P, res["numpy"].P, rtol=0, atol=1e-12)
     for h in (1, 3):
         np.testing.assert_allclose(res["numba"].pred[h], res["numpy"].pred[h], rtol=0, atol=1e-12, equal_nan=True)
     np.testing.assert_array_equal(res["numba"].rejected, res["numpy"].rejected)
+    np.testing.assert_allclose(res["numba"].nis, res["numpy"].nis, rtol=1e-12, equal_nan=True)
 
 
 def test_unseen_robot_starts_when_first_seen_and_reset_drop():

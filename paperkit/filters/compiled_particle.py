@@ -39,7 +39,8 @@ from .compiled_linalg import pairwise_sum, weighted_mean, weighted_moments
 from .compiled_random import TABLES, jit_inline, streams, unserved
 from .compiled_random import take_or_serve as _take
 
-__all__ = ["SCHEMES", "plan", "pf_block", "run", "draw_blocks", "exp_poly", "log_poly", "sin_poly", "cos_poly"]
+__all__ = ["SCHEMES", "plan", "pf_block", "pf_ahead", "run", "advance", "ahead", "draw_blocks", "exp_poly", "log_poly",
+           "sin_poly", "cos_poly"]
 
 #: resampling schemes the kernel implements (code passed to the kernel = position here)
 SCHEMES = ("residual", "stratified", "systematic", "multinomial", "residual_multinomial")
@@ -656,8 +657,9 @@ def _fixed(flt, x0, hs, tau):
 def advance(flt, st, y, u, have):
     """PF._advance of a tracker's frame in the kernel (one step of pf_block on a two-frame window: the
     time update with u (R, m), the gate and the update with y (R, p), the rows ``have`` marks False
-    not seen); ``(state, accept, d2)`` as the NumPy frame, or None when the runs' generators are not
-    PCG64 (the kernel draws their streams itself) and the NumPy frame must run."""
+    not seen); ``(state, accept, d2)`` as the NumPy frame (d2 NaN where a row is not seen, where
+    NumPy's is meaningless), or None when the runs' generators are not PCG64 (the kernel draws their
+    streams itself) and the NumPy frame must run."""
     from .particle import _components, _particles
     streams_ = st.rng.export_pcg64() if GENERATE else None
     if streams_ is None:
@@ -687,15 +689,20 @@ def ahead(flt, st, inputs):
     from .particle import _components
     if not inputs:
         return []
-    streams_ = st.rng.export_pcg64() if GENERATE else None
-    if streams_ is None:
-        return None
-    s, nleft, uleft, chunk = streams_
     R, N, n = st.particles.shape
+    noise = bool(flt.options["predict_noise"])
+    if noise:
+        streams_ = st.rng.export_pcg64() if GENERATE else None
+        if streams_ is None:
+            return None
+        s, nleft, uleft, chunk = streams_
+    else:                                       # nothing drawn: the streams stay where they are
+        s, nleft, uleft, chunk = np.zeros((R, 4), np.uint64), np.empty((R, 0)), np.empty((R, 0)), 0
     X = np.ascontiguousarray(_components(st.particles).transpose(1, 0, 2))
     out = np.empty((len(inputs), R, n))
     left = pf_ahead(X, np.ascontiguousarray(st.w), np.ascontiguousarray(np.stack(inputs), dtype=float),
                     tuple(compiled.model_params(flt.model).tolist()), np.ascontiguousarray(flt._LqT),
-                    flt._q_diag is not None, bool(flt.options["predict_noise"]), s, nleft, uleft, chunk, out)
-    st.rng.import_pcg64(s, *left)
+                    flt._q_diag is not None, noise, s, nleft, uleft, chunk, out)
+    if noise:
+        st.rng.import_pcg64(s, *left)
     return list(out)
