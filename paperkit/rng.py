@@ -74,9 +74,19 @@ class BatchRNG:
         seeds = list(seeds)
         if not seeds:
             raise ValueError("seeds: need at least one seed (one per run), got none")
-        self.generators = [np.random.default_rng(s) for s in seeds]
-        self._normal = _Buffer(self.generators, lambda g, out: g.standard_normal(out=out), chunk)
-        self._uniform = _Buffer(self.generators, lambda g, out: g.random(out=out), chunk)
+        self._serve([np.random.default_rng(s) for s in seeds], chunk)
+
+    @classmethod
+    def _over(cls, generators, chunk: int) -> "BatchRNG":
+        """A BatchRNG over these generators (empty buffers refilled by ``chunk``)."""
+        rng = cls.__new__(cls)
+        rng._serve(generators, chunk)
+        return rng
+
+    def _serve(self, generators, chunk: int) -> None:
+        self.generators = generators
+        self._normal = _Buffer(generators, lambda g, out: g.standard_normal(out=out), chunk)
+        self._uniform = _Buffer(generators, lambda g, out: g.random(out=out), chunk)
 
     @property
     def runs(self) -> int:
@@ -87,11 +97,7 @@ class BatchRNG:
         them directly (small buffers): what a run draws depends on its own generator only, so a
         batch still equals its single runs."""
         idx = np.flatnonzero(runs) if np.asarray(runs).dtype == bool else np.asarray(runs, int)
-        sub = BatchRNG.__new__(BatchRNG)
-        sub.generators = [self.generators[i] for i in idx]
-        sub._normal = _Buffer(sub.generators, lambda g, out: g.standard_normal(out=out), 1)
-        sub._uniform = _Buffer(sub.generators, lambda g, out: g.random(out=out), 1)
-        return sub
+        return BatchRNG._over([self.generators[i] for i in idx], 1)
 
     def split(self, blocks) -> list:
         """One BatchRNG per block ``(a, b)`` of runs (contiguous, in order, covering every run), for
@@ -106,14 +112,11 @@ class BatchRNG:
                              f"got {blocks}")
         parts = []
         for a, b in blocks:
-            sub = BatchRNG.__new__(BatchRNG)
-            sub.generators = [copy.deepcopy(g) for g in self.generators[a:b]]
+            sub = BatchRNG._over([copy.deepcopy(g) for g in self.generators[a:b]], self._normal._chunk)
             for kind in ("_normal", "_uniform"):
-                mine = getattr(self, kind)
-                buf = _Buffer(sub.generators, mine._draw, mine._chunk)
+                mine, buf = getattr(self, kind), getattr(sub, kind)
                 buf._buf = mine._buf[a:b, mine._pos:mine._end].copy()
                 buf._pos, buf._end = 0, buf._buf.shape[1]
-                setattr(sub, kind, buf)
             parts.append(sub)
         return parts
 

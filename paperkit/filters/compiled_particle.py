@@ -297,6 +297,18 @@ def _add_drawn(C, us, uo, m, counts):
             counts[lo] += 1
 
 
+@jit_inline
+def _move_ahead(src, uj, p, LqT, qdiag, predict_noise, gen, ns, npos, nend, nN, chunk, sr, x, tmp, dst):
+    """dst = the cloud src one frame ahead with the input uj: f plus the process noise of the next N·n
+    normals with ``predict_noise`` (drawn or served, :func:`_take`), else f alone; returns (npos, nend)."""
+    if predict_noise:
+        on, npos, nend = _take(gen, ns, npos, nend, nN, chunk, sr, True)
+        _propagate(src, uj, p, LqT, qdiag, ns, on, x, tmp, dst)
+    else:
+        _f_cloud(src, uj, p, x, tmp, dst)
+    return npos, nend
+
+
 @_jit
 def _counts(w, us, uo, scheme, counts, c):
     """Offspring counts of resampling.ancestors_flat (SCHEMES[scheme]) for the normalized weights w
@@ -546,11 +558,8 @@ def pf_block(k0, k1, y, u, x0, p, L0T, LqT, qdiag, Linv, lconst, floor, log_floo
                 src = Xr
                 for jh in range(1, nh + 1):
                     dst = Xa if jh % 2 == 1 else Xb
-                    if predict_noise:
-                        on, npos, nend = _take(gen, ns, npos, nend, nN, chunk, sr, True)
-                        _propagate(src, u[r, k + jh - 1], p, LqT, qdiag, ns, on, x, tmp, dst)
-                    else:
-                        _f_cloud(src, u[r, k + jh - 1], p, x, tmp, dst)
+                    npos, nend = _move_ahead(src, u[r, k + jh - 1], p, LqT, qdiag, predict_noise, gen, ns, npos, nend,
+                                             nN, chunk, sr, x, tmp, dst)
                     src = dst
                     for ih in range(hs.shape[0]):
                         if hs[ih] == jh:
@@ -631,11 +640,8 @@ def pf_ahead(X, w, ua, p, LqT, qdiag, predict_noise, st, nleft, uleft, chunk, ou
         src = Xa
         for j in range(H):
             dst = Xb if src is Xa else Xa
-            if predict_noise:
-                on, npos, nend = _take(True, ns, npos, nend, nN, chunk, sr, True)
-                _propagate(src, ua[j, r], p, LqT, qdiag, ns, on, x, tmp, dst)
-            else:
-                _f_cloud(src, ua[j, r], p, x, tmp, dst)
+            npos, nend = _move_ahead(src, ua[j, r], p, LqT, qdiag, predict_noise, True, ns, npos, nend, nN, chunk, sr,
+                                     x, tmp, dst)
             src = dst
             weighted_mean(dst, w[r], n, m)
             out[j, r] = m
@@ -643,15 +649,31 @@ def pf_ahead(X, w, ua, p, LqT, qdiag, predict_noise, st, nleft, uleft, chunk, ou
     return nout, uout
 
 
+def _model_args(flt):
+    """The robot's parameters, chol(Q)ᵀ and whether Q is diagonal: how the kernels move a cloud."""
+    return tuple(compiled.model_params(flt.model).tolist()), np.ascontiguousarray(flt._LqT), flt._q_diag is not None
+
+
 def _fixed(flt, x0, hs, tau):
     """pf_block's constant arguments for the PF ``flt`` (see :func:`run`)."""
     from .particle import LOG_FLOOR
-    m, N = flt.model, flt.N
-    return (x0, tuple(compiled.model_params(m).tolist()), np.ascontiguousarray(flt._L0T),
-            np.ascontiguousarray(flt._LqT), flt._q_diag is not None, np.ascontiguousarray(flt._lik.Linv_T.T),
+    p, LqT, qdiag = _model_args(flt)
+    return (x0, p, np.ascontiguousarray(flt._L0T), LqT, qdiag, np.ascontiguousarray(flt._lik.Linv_T.T),
             float(flt._lik.const), bool(flt.options["floor"]), LOG_FLOOR,
-            flt.options["resample_threshold"] * N * (1.0 - 1e-9), SCHEMES.index(flt.options["resampling"]),
-            flt.gate, tau, np.ascontiguousarray(m.R), hs, bool(flt.options["predict_noise"]))
+            flt.options["resample_threshold"] * flt.N * (1.0 - 1e-9), SCHEMES.index(flt.options["resampling"]),
+            flt.gate, tau, np.ascontiguousarray(flt.model.R), hs, bool(flt.options["predict_noise"]))
+
+
+def _streams(rng):
+    """``rng.export_pcg64()`` for a kernel that draws the runs' numbers itself, or None (GENERATE off,
+    or generators other than PCG64): then the NumPy frame runs."""
+    return rng.export_pcg64() if GENERATE else None
+
+
+def _cloud(st):
+    """The particles of a ParticleState as the kernels' clouds (R, n, N), C-contiguous."""
+    from .particle import _components
+    return np.ascontiguousarray(_components(st.particles).transpose(1, 0, 2))
 
 
 def advance(flt, st, y, u, have):
@@ -660,8 +682,8 @@ def advance(flt, st, y, u, have):
     not seen); ``(state, accept, d2)`` as the NumPy frame (d2 NaN where a row is not seen, where
     NumPy's is meaningless), or None when the runs' generators are not PCG64 (the kernel draws their
     streams itself) and the NumPy frame must run."""
-    from .particle import _components, _particles
-    streams_ = st.rng.export_pcg64() if GENERATE else None
+    from .particle import _particles
+    streams_ = _streams(st.rng)
     if streams_ is None:
         return None
     s, nleft, uleft, chunk = streams_
@@ -670,7 +692,7 @@ def advance(flt, st, y, u, have):
     yw[:, 1] = y if have is None else np.where(have[:, None], y, np.nan)
     uw = np.zeros((R, 2, u.shape[1]))
     uw[:, 0] = u
-    X = np.ascontiguousarray(_components(st.particles).transpose(1, 0, 2))       # (R, n, N)
+    X = _cloud(st)
     logw, w = st.logw.copy(), st.w.copy()
     hs, xs, Ps, pred, rejected, nis, _, tau = kernel_outputs(flt, yw, (), False)
     none = np.empty((1, 0))
@@ -686,23 +708,20 @@ def advance(flt, st, y, u, have):
 def ahead(flt, st, inputs):
     """PF.predict_mean_ahead in the kernel (:func:`pf_ahead`): ``[x̂ (R, n)]`` per input of ``inputs``
     (each (R, m)), or None when the runs' generators are not PCG64."""
-    from .particle import _components
     if not inputs:
         return []
     R, N, n = st.particles.shape
     noise = bool(flt.options["predict_noise"])
     if noise:
-        streams_ = st.rng.export_pcg64() if GENERATE else None
+        streams_ = _streams(st.rng)
         if streams_ is None:
             return None
         s, nleft, uleft, chunk = streams_
     else:                                       # nothing drawn: the streams stay where they are
         s, nleft, uleft, chunk = np.zeros((R, 4), np.uint64), np.empty((R, 0)), np.empty((R, 0)), 0
-    X = np.ascontiguousarray(_components(st.particles).transpose(1, 0, 2))
     out = np.empty((len(inputs), R, n))
-    left = pf_ahead(X, np.ascontiguousarray(st.w), np.ascontiguousarray(np.stack(inputs), dtype=float),
-                    tuple(compiled.model_params(flt.model).tolist()), np.ascontiguousarray(flt._LqT),
-                    flt._q_diag is not None, noise, s, nleft, uleft, chunk, out)
+    left = pf_ahead(_cloud(st), np.ascontiguousarray(st.w), np.ascontiguousarray(np.stack(inputs), dtype=float),
+                    *_model_args(flt), noise, s, nleft, uleft, chunk, out)
     if noise:
         st.rng.import_pcg64(s, *left)
     return list(out)
