@@ -68,6 +68,29 @@ def test_scalar_functions_equal_the_numpy_functions():
     np.testing.assert_allclose(cols.T, gen.f(X, U[7], **kw), rtol=1e-14, atol=1e-14)
 
 
+def test_rows_inplace_equals_f_on_each_point():
+    """f_rows_inplace (the sigma-point kernels' f on a point set, in place, sin θ and cos θ reused while
+    θ repeats) gives bit for bit f_into's numbers on every row: points sharing θ in a run, θ changing
+    back to an earlier value, a NaN θ (never equal to itself, so never reused) and the row after it;
+    compiled and as plain Python."""
+    rng = np.random.default_rng(3)
+    p = compiled.model_params(MODEL)
+    X = rng.normal(size=(13, 6)) * [2, 2, 4, 1, 1, 3]
+    X[4:7, 2] = X[0, 2]          # a lower factor's later columns leave θ as it is
+    X[8, 2] = X[7, 2]
+    X[9, 2] = X[3, 2]            # back to an earlier θ, after another
+    X[10, 2] = np.nan
+    X[11, 2] = np.nan
+    u = rng.uniform(-6, 6, size=3)
+    want = np.empty_like(X)
+    for i in range(X.shape[0]):
+        scalar.f_into(X[i], u, p, want[i])
+    for fn in (scalar.f_rows_inplace, compiled.f_rows_inplace):
+        got = X.copy()
+        fn(got, u, p)
+        np.testing.assert_array_equal(got, want)
+
+
 def test_wrap_equals_wrap_angle():
     """The kernels' scalar wrap equals linalg.wrap_angle bit for bit, at the edges too."""
     from paperkit.filters.linalg import wrap_angle

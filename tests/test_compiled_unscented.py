@@ -174,7 +174,7 @@ def test_ukf_time_update_reset_branch(aug):
         ref = flt.predict(UKFState(x=x[None], P=P[None], resets=np.zeros(1, int)), u[None])
         xm, Pm = np.empty(n), np.empty((n, n))
         failed = cu._ukf_time(x[None].copy(), P.copy(), u, p, gamma, wm, wc, MODEL.Q, flt._S0, np.empty((1, n, n)),
-                              np.empty(n), np.empty(n), np.empty((1, wm.size, n)), xm, Pm, False)
+                              np.empty((1, wm.size, n)), xm, Pm, False)
         assert failed == fails == bool(ref.resets[0])
         _close(ref.x[0], xm, "x⁻")
         _close(ref.P[0], Pm, "P⁻")
@@ -200,7 +200,7 @@ def test_srukf_pieces_and_failure_branches(data, aug):
             u = sim.u[5]
             xm_r, Sm_r, X_r, dX_r, f1 = flt._time(x[None], S[None], u[None])
             xm, Sm, Xs = np.empty((1, n)), np.empty((1, n, n)), np.empty((1, 2 * n + 1, n))
-            failed = cu.sr_time(x[None].copy(), S[None].copy(), 0, u, p, sc, wm, Sq, S0, np.empty(n), np.empty(n), Xs,
+            failed = cu.sr_time(x[None].copy(), S[None].copy(), 0, u, p, sc, wm, Sq, S0, Xs,
                                 Lw, Bw, np.empty(n), xm, Sm, 0, False)
             assert failed == bool(f1[0])
             seen.add(("time", failed))

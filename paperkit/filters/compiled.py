@@ -182,6 +182,7 @@ def kernel_result(horizons, xs, Ps, pred, rejected, nis, resets, store_covarianc
 
 f_into = _jit(gen.f_into)
 f_and_F_into = _jit(gen.f_and_F_into)
+f_rows_inplace = _jit(gen.f_rows_inplace, inline=True)
 
 
 _LOG2 = math.log(2.0)

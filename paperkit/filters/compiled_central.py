@@ -18,7 +18,7 @@ import math
 import numpy as np
 
 from ..generated import omni_robot_scalar as gen
-from .compiled import _jit, mmT, wrap
+from .compiled import _jit, f_rows_inplace, mmT, wrap
 from .compiled_linalg import cholesky, tria_into
 from .compiled_random import jit_inline
 
@@ -89,17 +89,18 @@ def _record_ahead(pred, hs, r, k, j, xa):
 
 
 @jit_inline
-def _points_f(x, S, h, u, p, pt, F):
-    """F[0] = f(x), F[1 + j] = f(x + h S[:, j]), F[1 + n + j] = f(x − h S[:, j])."""
+def _points_f(x, S, h, u, p, F):
+    """F[0] = f(x), F[1 + j] = f(x + h S[:, j]), F[1 + n + j] = f(x − h S[:, j]): the points are
+    written into F and f is applied there in place, in one call (the model's subexpressions of the
+    parameters and the input computed once, not per point)."""
     n = x.shape[0]
-    f_into(x, u, p, F[0])
-    for j in range(n):
-        for i in range(n):
-            pt[i] = x[i] + h * S[i, j]
-        f_into(pt, u, p, F[1 + j])
-        for i in range(n):
-            pt[i] = x[i] + -(h * S[i, j])
-        f_into(pt, u, p, F[1 + n + j])
+    for i in range(n):
+        xi = x[i]
+        F[0, i] = xi
+        for j in range(n):
+            F[1 + j, i] = xi + h * S[i, j]
+            F[1 + n + j, i] = xi + -(h * S[i, j])
+    f_rows_inplace(F, u, p)
 
 
 @_jit
@@ -145,11 +146,11 @@ def _posterior(x, S, nu, G, Syx, rest, upper, M, L, xo, So):
 
 
 @_jit
-def _cd_time_update(x, S, u, p, h, w0, wi, c1, c2, hSvT, pt, F, M, xo, So, mean_only):
+def _cd_time_update(x, S, u, p, h, w0, wi, c1, c2, hSvT, F, M, xo, So, mean_only):
     """CDKF time update (cdkf._time_update): xo, So = x̂⁻, S⁻ from x, S (lower), or xo alone if
     mean_only (the last h-frame step, whose factor nothing uses); M is scratch."""
     n = x.shape[0]
-    _points_f(x, S, h, u, p, pt, F)
+    _points_f(x, S, h, u, p, F)
     # augmented set (ReBEL order): X0 = F0, X⁺ = (F[1..n], F0 + h Sv), X⁻ = (F[n+1..2n], F0 − h Sv)
     for i in range(n):
         f0 = F[0, i]
@@ -257,7 +258,6 @@ def cd_run(y, u, x0, P0, S0, hSvT, hSwT, h, p, sqrt_form, gate, tau, hs, xs, Ps,
     S = np.empty((n, n))
     Sn = np.empty((n, n))
     P = np.empty((n, n))
-    pt = np.empty(n)
     F = np.empty((2 * n + 1, n))
     M = np.empty((n, 2 * Lx))
     Mu = np.empty((n, n + pm + Ly))
@@ -301,7 +301,7 @@ def cd_run(y, u, x0, P0, S0, hSvT, hSwT, h, p, sqrt_form, gate, tau, hs, xs, Ps,
                         if not (_finite(P) and cholesky(P, S)):        # cholesky_or_reset
                             S[:, :] = S0
                             res += 1
-                    _cd_time_update(x, S, u[r, k - 1], p, h, w0, wi, c1, c2, hSvT, pt, F, M, xn, Sn, False)
+                    _cd_time_update(x, S, u[r, k - 1], p, h, w0, wi, c1, c2, hSvT, F, M, xn, Sn, False)
                     x[:] = xn
                     res += _keep_factor(Sn, S, S0)
                     if not sqrt_form:
@@ -341,7 +341,7 @@ def cd_run(y, u, x0, P0, S0, hSvT, hSwT, h, p, sqrt_form, gate, tau, hs, xs, Ps,
                         Sa[:, :] = S0
                         r1 = 1
                     last = j == nh and j > 1        # the first step is the next prior: in full
-                    _cd_time_update(xa, Sa, u[r, k + j - 1], p, h, w0, wi, c1, c2, hSvT, pt, F, M, xn, Sn, last)
+                    _cd_time_update(xa, Sa, u[r, k + j - 1], p, h, w0, wi, c1, c2, hSvT, F, M, xn, Sn, last)
                     xa[:] = xn
                     if not last:
                         r1 += _keep_factor(Sn, Sa, S0)
@@ -359,11 +359,11 @@ def cd_run(y, u, x0, P0, S0, hSvT, hSwT, h, p, sqrt_form, gate, tau, hs, xs, Ps,
 
 
 @_jit
-def _dd_time_update(x, S, u, p, h, h2, c1, c2, Sv, second, upper, pt, F, M, L, xo, So, mean_only):
+def _dd_time_update(x, S, u, p, h, h2, c1, c2, Sv, second, upper, F, M, L, xo, So, mean_only):
     """DD1/DD2 time update (divided_difference.predict): xo = x̄, So = S̄ (before the guard), or xo
     alone if mean_only (DD2's last h-frame step, whose factor nothing uses)."""
     n = x.shape[0]
-    _points_f(x, S, h, u, p, pt, F)
+    _points_f(x, S, h, u, p, F)
     a0 = (h2 - n - n) / h2
     for i in range(n):
         ri = n - 1 - i if upper else i
@@ -431,7 +431,6 @@ def dd_run(y, u, x0, S0, Sv, Sw, h, p, second, upper, linear, gate, tau, hs, xs,
     S = np.empty((n, n))
     Sn = np.empty((n, n))
     L = np.empty((n, n))
-    pt = np.empty(n)
     tmp = np.empty(n)
     F = np.empty((2 * n + 1, n))
     M = np.empty((n, 3 * n if second else 2 * n))
@@ -463,7 +462,7 @@ def dd_run(y, u, x0, S0, Sv, Sw, h, p, second, upper, linear, gate, tau, hs, xs,
                     S[:, :] = S1
                     res += res1
                 else:
-                    _dd_time_update(x, S, u[r, k - 1], p, h, h2, c1, c2, Sv, second, upper, pt, F, M, L, xn, Sn,
+                    _dd_time_update(x, S, u[r, k - 1], p, h, h2, c1, c2, Sv, second, upper, F, M, L, xn, Sn,
                                     False)
                     x[:] = xn
                     res += _keep_factor(Sn, S, S0)
@@ -494,7 +493,7 @@ def dd_run(y, u, x0, S0, Sv, Sw, h, p, second, upper, linear, gate, tau, hs, xs,
                 for j in range(1, nh + 1):
                     if second:                  # the full time update iterated
                         last = j == nh and j > 1        # the first step is the next prior: in full
-                        _dd_time_update(xa, Sa, u[r, k + j - 1], p, h, h2, c1, c2, Sv, second, upper, pt, F, M,
+                        _dd_time_update(xa, Sa, u[r, k + j - 1], p, h, h2, c1, c2, Sv, second, upper, F, M,
                                         L, xn, Sn, last)
                         xa[:] = xn
                         if not last:

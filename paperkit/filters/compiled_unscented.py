@@ -56,7 +56,7 @@ import math
 
 import numpy as np
 
-from .compiled import _jit, f_into, inv3, kernel_outputs, kernel_result, logaddexp, quad3, wrap
+from .compiled import _jit, f_into, f_rows_inplace, inv3, kernel_outputs, kernel_result, logaddexp, quad3, wrap
 from .compiled_linalg import cholesky, cholupdate
 from .compiled_particle import draw_blocks, exp_poly, log_poly
 from .compiled_random import streams as _streams, take_or_serve as _take, unserved as _unserved
@@ -171,26 +171,18 @@ def _update1(S, v, sign):
 
 
 @_jit
-def _points_f(xb, i, Sb, si, uu, p, gamma, pt, fo, Xs, o):
+def _points_f(xb, i, Sb, si, uu, p, gamma, Xs, o):
     """Xs[o, j] = f(point j, uu) for the 2n+1 points x, x ± γ S[:, l] (ReBEL order) of x = xb[i],
-    S = Sb[si]."""
+    S = Sb[si]: the points are written into Xs[o] and f is applied there in place, in one call
+    (the model's subexpressions of the parameters and the input computed once, not per point)."""
     n = xb.shape[1]
     for a in range(n):
-        pt[a] = xb[i, a]
-    f_into(pt, uu, p, fo)
-    for a in range(n):
-        Xs[o, 0, a] = fo[a]
-    for l in range(n):
-        for a in range(n):
-            pt[a] = xb[i, a] + gamma * Sb[si, a, l]
-        f_into(pt, uu, p, fo)
-        for a in range(n):
-            Xs[o, 1 + l, a] = fo[a]
-        for a in range(n):
-            pt[a] = xb[i, a] + (-gamma) * Sb[si, a, l]
-        f_into(pt, uu, p, fo)
-        for a in range(n):
-            Xs[o, 1 + n + l, a] = fo[a]
+        xa = xb[i, a]
+        Xs[o, 0, a] = xa
+        for l in range(n):
+            Xs[o, 1 + l, a] = xa + gamma * Sb[si, a, l]
+            Xs[o, 1 + n + l, a] = xa + (-gamma) * Sb[si, a, l]
+    f_rows_inplace(Xs[o], uu, p)
 
 
 @_jit
@@ -229,7 +221,7 @@ def _log_floor(x):
 
 # --------------------------------------------------------------------------------------- UKF
 @_jit
-def _ukf_time(xv, P, uu, p, gamma, wm, wc, Q, S0, Sv, pt, fo, Xs, xo, Po, mean_only):
+def _ukf_time(xv, P, uu, p, gamma, wm, wc, Q, S0, Sv, Xs, xo, Po, mean_only):
     """The UKF fast-path time update of x = xv[0] (xv a (1, n) view) and P: xo, Po (unless
     mean_only); returns True when chol(P) failed and S = chol(P0) was used. Sv (1, n, n) and
     Xs (1, 2n+1, n) are scratch."""
@@ -240,7 +232,7 @@ def _ukf_time(xv, P, uu, p, gamma, wm, wc, Q, S0, Sv, pt, fo, Xs, xo, Po, mean_o
         failed = not _finite2(S)
     if failed:
         S[:, :] = S0
-    _points_f(xv, 0, Sv, 0, uu, p, gamma, pt, fo, Xs, 0)
+    _points_f(xv, 0, Sv, 0, uu, p, gamma, Xs, 0)
     npts = wm.shape[0]
     for a in range(n):
         s = 0.0
@@ -252,14 +244,29 @@ def _ukf_time(xv, P, uu, p, gamma, wm, wc, Q, S0, Sv, pt, fo, Xs, xo, Po, mean_o
     for j in range(npts):
         for a in range(n):
             Xs[0, j, a] -= xo[a]
+    # P⁻[a, b] = Σ_j Wc_j dX_ja dX_jb + Q_ab, two entries per pass over the points (two independent
+    # sums in flight instead of one chain of additions; each entry's sum in the same order)
     for a in range(n):
-        for b in range(a + 1):
+        b = 0
+        while b < a:
             s = 0.0
+            t = 0.0
             for j in range(npts):
-                s += wc[j] * Xs[0, j, a] * Xs[0, j, b]
+                wa = wc[j] * Xs[0, j, a]
+                s += wa * Xs[0, j, b]
+                t += wa * Xs[0, j, b + 1]
             s += Q[a, b]
+            t += Q[a, b + 1]
             Po[a, b] = s
             Po[b, a] = s
+            Po[a, b + 1] = t
+            Po[b + 1, a] = t
+            b += 2
+        if b == a:
+            s = 0.0
+            for j in range(npts):
+                s += wc[j] * Xs[0, j, a] * Xs[0, j, a]
+            Po[a, a] = s + Q[a, a]
     return failed
 
 
@@ -280,8 +287,6 @@ def ukf_run(y, u, x0, P0, S0, Q, Rm, p, gamma, wm, wc, gate, tau, hs, xs, Ps, pr
     xm = np.empty(n)
     Pm = np.empty((n, n))
     Sv = np.empty((1, n, n))
-    pt = np.empty(n)
-    fo = np.empty(n)
     uu = np.empty(u.shape[2])
     Xs = np.empty((1, npts, n))
     xa = np.empty(n)
@@ -344,7 +349,7 @@ def ukf_run(y, u, x0, P0, S0, Q, Rm, p, gamma, wm, wc, gate, tau, hs, xs, Ps, pr
                 break
             # the time update to step k + 1: the next prior and the first h-frame prediction
             _load(u, r, k, uu)
-            failed = _ukf_time(xv, P, uu, p, gamma, wm, wc, Q, S0, Sv, pt, fo, Xs, xm, Pm, False)
+            failed = _ukf_time(xv, P, uu, p, gamma, wm, wc, Q, S0, Sv, Xs, xm, Pm, False)
             if H:
                 for i in range(hs.shape[0]):
                     if hs[i] == 1:
@@ -357,7 +362,7 @@ def ukf_run(y, u, x0, P0, S0, Q, Rm, p, gamma, wm, wc, gate, tau, hs, xs, Ps, pr
                         if k + j > K - 1:
                             break
                         _load(u, r, k + j - 1, uu)
-                        _ukf_time(xav, Pa, uu, p, gamma, wm, wc, Q, S0, Sv, pt, fo, Xs, xb, Pb, j == H)
+                        _ukf_time(xav, Pa, uu, p, gamma, wm, wc, Q, S0, Sv, Xs, xb, Pb, j == H)
                         xa[:] = xb
                         Pa[:, :] = Pb
                         for i in range(hs.shape[0]):
@@ -390,13 +395,13 @@ def ukf_run(y, u, x0, P0, S0, Q, Rm, p, gamma, wm, wc, gate, tau, hs, xs, Ps, pr
 
 
 @_jit
-def sr_time(xb, Sb, i, uu, p, sc, wm, Sq, S0, pt, fo, Xs, Lw, Bw, v, xm, Sm, o, mean_only):
+def sr_time(xb, Sb, i, uu, p, sc, wm, Sq, S0, Xs, Lw, Bw, v, xm, Sm, o, mean_only):
     """The SR-UKF time update of (xb[i], Sb[i]) (compact form, see above): xm[o], Sm[o] and the
     propagated state points Xs[o] (2n+1, n), Xs[o, 0] = f(x, u). Returns True when S⁻ failed
     (Sm[o] = S0 then). Lw (n, n), Bw (n, 2n + [c₀ > 0]) scratch. mean_only: Xs and xm only."""
     n = xb.shape[1]
     gamma, sqrtWi, Wc0, c0, cq, sqrtc0 = sc[0], sc[1], sc[2], sc[6], sc[7], sc[8]
-    _points_f(xb, i, Sb, i, uu, p, gamma, pt, fo, Xs, o)
+    _points_f(xb, i, Sb, i, uu, p, gamma, Xs, o)
     npts = 2 * n + 1
     for a in range(n):
         s = 0.0
@@ -617,8 +622,6 @@ def srukf_run(y, u, x0, p, sc, wm, Wm, Wc, idx, Voff, Noff, Sq, Sr, S0, gate, ta
     XB = np.empty((1, n))
     SB = np.empty((1, n, n))
     XsA = np.empty((1, 2 * n + 1, n))
-    pt = np.empty(n)
-    fo = np.empty(n)
     uu = np.empty(u.shape[2])
     v = np.empty(n)
     ym = np.empty((1, 3))
@@ -672,7 +675,7 @@ def srukf_run(y, u, x0, p, sc, wm, Wm, Wc, idx, Voff, Noff, Sq, Sr, S0, gate, ta
             if k == K - 1:
                 break
             _load(u, r, k, uu)
-            failed = sr_time(X1, S1, 0, uu, p, sc, wm, Sq, S0, pt, fo, Xs, Lw, Bw, v, xm, Sm, 0, False)
+            failed = sr_time(X1, S1, 0, uu, p, sc, wm, Sq, S0, Xs, Lw, Bw, v, xm, Sm, 0, False)
             if H:
                 for i in range(hs.shape[0]):
                     if hs[i] == 1:
@@ -685,7 +688,7 @@ def srukf_run(y, u, x0, p, sc, wm, Wm, Wc, idx, Voff, Noff, Sq, Sr, S0, gate, ta
                         if k + j > K - 1:
                             break
                         _load(u, r, k + j - 1, uu)
-                        sr_time(XA, SA, 0, uu, p, sc, wm, Sq, S0, pt, fo, XsA, Lw, Bw, v, XB, SB, 0, j == H)
+                        sr_time(XA, SA, 0, uu, p, sc, wm, Sq, S0, XsA, Lw, Bw, v, XB, SB, 0, j == H)
                         _cp1(XB, 0, XA, 0)
                         _cp2(SB, 0, SA, 0)
                         for i in range(hs.shape[0]):
@@ -700,11 +703,11 @@ def srukf_run(y, u, x0, p, sc, wm, Wm, Wc, idx, Voff, Noff, Sq, Sr, S0, gate, ta
 # time update, the moment-matched predictive measurement density that gates, their measurement
 # updates, the weighted moments and the h-frame predictions (sppf.bank_moments, bank_mean_ahead).
 @_jit
-def _bank_prior(X, S, uu, p, sc, wm, Sq, S0, pt, fo, XsP, Lw, Bw, v, xm, Sm, tfail):
+def _bank_prior(X, S, uu, p, sc, wm, Sq, S0, XsP, Lw, Bw, v, xm, Sm, tfail):
     """Every member's SR-UKF time update; returns how many failed (resets)."""
     nf = 0
     for i in range(X.shape[0]):
-        tfail[i] = sr_time(X, S, i, uu, p, sc, wm, Sq, S0, pt, fo, XsP, Lw, Bw, v, xm, Sm, i, False)
+        tfail[i] = sr_time(X, S, i, uu, p, sc, wm, Sq, S0, XsP, Lw, Bw, v, xm, Sm, i, False)
         if tfail[i]:
             nf += 1
     return nf
@@ -811,7 +814,7 @@ def _bank_ahead(r, k, K, H, hs, wts, xm, Sm, XsP, u, uu, p, sc, wm, Sq, S0, pt, 
                 break
             _load(u, r, k + j - 1, uu)
             if predict_noise:
-                sr_time(XA, SA, 0, uu, p, sc, wm, Sq, S0, pt, fo, XsA, Lw, Bw, v, XB, SB, 0, j == H)
+                sr_time(XA, SA, 0, uu, p, sc, wm, Sq, S0, XsA, Lw, Bw, v, XB, SB, 0, j == H)
                 _cp1(XB, 0, XA, 0)
                 _cp2(SB, 0, SA, 0)
             else:
@@ -980,7 +983,7 @@ def sppf_block(k0, k1, y, u, p, sc, wm, Wm, Wc, idx, Voff, Noff, Sq, Sr, S0, P0,
                 uo, upos, uend = _take(gen, us, upos, uend, N, chunk, sr, False)
                 if not ready:
                     _load(u, r, k - 1, uu)
-                    _bank_prior(X, S, uu, p, sc, wm, Sq, S0, pt, fo, XsP, Lw, Bw, v, xm, Sm, tfail)
+                    _bank_prior(X, S, uu, p, sc, wm, Sq, S0, XsP, Lw, Bw, v, xm, Sm, tfail)
                 for i in range(N):
                     if tfail[i]:
                         nres += 1
@@ -1072,7 +1075,7 @@ def sppf_block(k0, k1, y, u, p, sc, wm, Wm, Wc, idx, Voff, Noff, Sq, Sr, S0, P0,
             # the next prior (the bank's time update with u_k): the next step's predict and the
             # first step of the h-frame predictions
             _load(u, r, k, uu)
-            _bank_prior(X, S, uu, p, sc, wm, Sq, S0, pt, fo, XsP, Lw, Bw, v, xm, Sm, tfail)
+            _bank_prior(X, S, uu, p, sc, wm, Sq, S0, XsP, Lw, Bw, v, xm, Sm, tfail)
             ready = k + 1 < k1
             if H:
                 _bank_ahead(r, k, K, H, hs, wr, xm, Sm, XsP, u, uu, p, sc, wm, Sq, S0, pt, fo, XsA, Lw, Bw, v, XA,
@@ -1734,7 +1737,7 @@ def gmsppf_block(k0, k1, y, u, p, sc, wm, Wm, Wc, idx, Voff, Noff, Sq, Sr, S0, x
                     uo, upos, uend = _take(gen, us, upos, uend, N, chunk, sr, False)
                 if not ready:
                     _load(u, r, k - 1, uu)
-                    _bank_prior(mu, S, uu, p, sc, wm, Sq, S0, pt, fo, XsP, Lw, Bw, v, xm, Sm, tfail)
+                    _bank_prior(mu, S, uu, p, sc, wm, Sq, S0, XsP, Lw, Bw, v, xm, Sm, tfail)
                 for g in range(G):
                     if tfail[g]:
                         nres += 1
@@ -1817,7 +1820,7 @@ def gmsppf_block(k0, k1, y, u, p, sc, wm, Wm, Wc, idx, Voff, Noff, Sq, Sr, S0, x
             if k == K - 1 or (k + 1 >= k1 and not (H and predict_noise)):
                 continue
             _load(u, r, k, uu)
-            _bank_prior(mu, S, uu, p, sc, wm, Sq, S0, pt, fo, XsP, Lw, Bw, v, xm, Sm, tfail)
+            _bank_prior(mu, S, uu, p, sc, wm, Sq, S0, XsP, Lw, Bw, v, xm, Sm, tfail)
             ready = k + 1 < k1
             if H:
                 _bank_ahead(r, k, K, H, hs, alpha, xm, Sm, XsP, u, uu, p, sc, wm, Sq, S0, pt, fo, XsA, Lw, Bw, v,

@@ -157,14 +157,18 @@ def _scalar_function(name: str, doc: str, matrix, uses_x: bool, uses_u: bool, ve
     return "\n".join(lines)
 
 
-def _scalar_cols_function(name: str, doc: str, matrix) -> str:
+def _scalar_cols_function(name: str, doc: str, matrix, rows: bool = False) -> str:
     """Source of a scalar function over many points with one input: ``X`` (n, M) holds a point per
-    column, ``out`` (rows, M) gets the (vector) result per column. The subexpressions of the
-    parameters and of ``u`` are computed once, before the loop over the columns, which holds only
-    what depends on the point (a loop compilers vectorize, given vectorizable sin and cos)."""
+    column, ``out`` (rows, M) gets the (vector) result per column; with ``rows``, ``X`` (M, n) holds
+    a point per row and gets its result in place (the sigma-point kernels' layout: a point's entries
+    are all read before its row is written). The subexpressions of the parameters and of ``u`` are
+    computed once, before the loop over the points, which holds only what depends on the point (a
+    loop compilers vectorize, given vectorizable sin and cos)."""
+    def at(arr, k):
+        return f"X[i, {k}]" if rows else f"{arr}[{k}, i]"
     printer = _ScalarPrinter({"fully_qualified_modules": False, "inline": True})
     repl, reduced = sp.cse(list(matrix), symbols=iter(sp.numbered_symbols("c")), optimizations="basic")
-    lines = [f"def {name}(X, u, p, out):", f'    """{doc}"""']
+    lines = [f"def {name}(X, u, p{'' if rows else ', out'}):", f'    """{doc}"""']
     free = set().union(*[e.free_symbols for e in reduced], *[e.free_symbols for _, e in repl])
     for i, s in enumerate(PARAMETER_SYMBOLS):
         if s in free:
@@ -172,21 +176,39 @@ def _scalar_cols_function(name: str, doc: str, matrix) -> str:
     for i, s in enumerate(INPUT):
         if s in free:
             lines.append(f"    {_INPUT_NAMES[i]} = u[{i}]")
-    per_point = set(STATE)
+    states = list(STATE)
+    deps = {x: {x} for x in states}   # per-point symbol → the states it depends on
     inner = []
+    keyed = {}                        # rows: state → the subexpressions that depend on that state alone
     for sym, expr in repl:
-        if expr.free_symbols & per_point:
-            per_point.add(sym)
-            inner.append(f"        {sym} = {printer.doprint(expr)}")
-        else:
+        on = set().union(*(deps[x] for x in expr.free_symbols if x in deps))
+        if not on:
             lines.append(f"    {sym} = {printer.doprint(expr)}")
-    lines.append("    for i in range(X.shape[1]):")
+            continue
+        deps[sym] = on
+        if rows and len(on) == 1:
+            keyed.setdefault(next(iter(on)), []).append((sym, expr))
+        else:
+            inner.append(f"        {sym} = {printer.doprint(expr)}")
+    # the sigma-point sets repeat a state's value from point to point (a lower factor's later columns
+    # leave the first states unchanged): what depends on that state alone (sin θ, cos θ) is recomputed
+    # only when it changes; the same numbers, since the functions are deterministic
+    for state, subs in keyed.items():
+        name_ = _STATE_NAMES[states.index(state)]
+        lines.append(f"    {name_}_last = math.nan")
+        lines.extend(f"    {sym} = 0.0" for sym, _ in subs)
+    lines.append(f"    for i in range(X.shape[{0 if rows else 1}]):")
     for i, s in enumerate(STATE):
         if s in free:
-            lines.append(f"        {_STATE_NAMES[i]} = X[{i}, i]")
+            lines.append(f"        {_STATE_NAMES[i]} = {at('X', i)}")
+    for state, subs in keyed.items():
+        name_ = _STATE_NAMES[states.index(state)]
+        lines.append(f"        if {name_} != {name_}_last:")
+        lines.extend(f"            {sym} = {printer.doprint(expr)}" for sym, expr in subs)
+        lines.append(f"            {name_}_last = {name_}")
     lines.extend(inner)
     for idx, expr in enumerate(reduced):
-        lines.append(f"        out[{idx}, i] = {printer.doprint(expr) if expr != 0 else '0.0'}")
+        lines.append(f"        {at('out', idx)} = {printer.doprint(expr) if expr != 0 else '0.0'}")
     return "\n".join(lines)
 
 
@@ -201,7 +223,8 @@ sympy {sp.__version__}; derivation source hash {source_hash()}.
 The model of :mod:`paperkit.generated.omni_robot` as scalar code on ONE state, for compiled kernels
 (numba compiles these functions; they also run as plain Python). ``x`` (6,), ``u`` (3,), ``p`` the
 robot parameters in :data:`PARAMS` order; results are written into the ``out`` arrays, every entry.
-``f_cols_into`` takes many points as the columns of ``X`` (6, M), for one input.
+``f_cols_into`` takes many points as the columns of ``X`` (6, M), for one input; ``f_rows_inplace``
+as the rows of ``X`` (M, 6), which it overwrites with their images.
 """
 
 import math
@@ -218,6 +241,8 @@ PARAMS = ({params})
                          [d.f, d.F], True, True, [True, False]),
         _scalar_cols_function("f_cols_into", "out[:, i] = f(X[:, i], u) for the points X (6, M) stored as columns, "
                               "one input u (3,).", d.f),
+        _scalar_cols_function("f_rows_inplace", "X[i] = f(X[i], u) in place for the points X (M, 6) stored "
+                              "as rows, one input u (3,).", d.f, rows=True),
     ]
     return header + "\n\n" + "\n\n\n".join(funcs) + "\n"
 
