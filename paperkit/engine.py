@@ -413,8 +413,9 @@ class open_backend:
         self.backend = None
 
     def __enter__(self):
+        from .filters.threads import cores
         executor, jobs, scheduler, tasks, dashboard = self.args
-        n = jobs or os.cpu_count() or 1
+        n = jobs or cores()
         if tasks:
             n = min(n, tasks)
         if executor == "dask":

@@ -9,6 +9,8 @@ runs on more than one thread (its batched time would no longer be one core's).
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import pytest
 
@@ -184,6 +186,24 @@ def test_thread_settings_are_checked(monkeypatch, restore_threads):
     assert threads.threads() == 3
     threads.set_threads(2)                    # set_threads wins over the environment
     assert threads.threads() == 2
+
+
+def test_every_core_means_the_same_everywhere(monkeypatch, restore_threads):
+    """One definition of "every core" (the process's CPU affinity, threads.cores) sets a run's default
+    threads, the engine's default workers and the kernels' warm-up processes: a process pinned to
+    fewer cores than the machine has uses those only."""
+    from paperkit import engine
+    monkeypatch.delenv(threads.THREADS_ENV, raising=False)
+    threads.set_threads(None)
+    monkeypatch.setattr(threads, "cores", lambda: 1)
+    monkeypatch.setattr(os, "cpu_count", lambda: 64)
+    assert threads.threads() == 1
+    with engine.open_backend("pool", None) as backend:
+        assert backend.slots() == 1                 # one core: tasks run in this process
+    seen = []
+    monkeypatch.setattr(compiled, "_warm_filter", seen.append)
+    compiled.warm()                                 # one process: every filter warmed here, in order
+    assert seen == list(filters.registered())
 
 
 def test_an_engine_task_runs_on_one_thread(restore_threads):

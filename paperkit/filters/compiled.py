@@ -425,10 +425,10 @@ def warm(jobs: int | None = None) -> float:
     import concurrent.futures as cf
     import multiprocessing as mp
     import time
-    from . import registered
+    from . import registered, threads
     t0 = time.perf_counter()
     names = list(registered())
-    jobs = min(len(names), os.cpu_count() or 1) if jobs is None else int(jobs)
+    jobs = min(len(names), threads.cores()) if jobs is None else int(jobs)
     if jobs <= 1:
         for name in names:
             _warm_filter(name)

@@ -16,7 +16,7 @@ import numpy as np
 
 from ..validation import check_int, fail
 
-__all__ = ["THREADS_ENV", "threads", "set_threads", "one_thread", "run_blocks", "run_in_threads"]
+__all__ = ["THREADS_ENV", "cores", "threads", "set_threads", "one_thread", "run_blocks", "run_in_threads"]
 
 #: the environment variable that sets :func:`threads` (default: every core this process may use)
 THREADS_ENV = "PAPERKIT_THREADS"
@@ -24,7 +24,9 @@ _threads_set: int | None = None
 _local = threading.local()              # a task's own limit (engine tasks run on one thread)
 
 
-def _cores() -> int:
+def cores() -> int:
+    """The cores this process may use (its CPU affinity; the count of CPUs where that is not known):
+    what "every core" means for the threads of a run, the engine's workers and the kernels' warm-up."""
     try:
         return len(os.sched_getaffinity(0))
     except (AttributeError, OSError):    # pragma: no cover - not Linux
@@ -42,7 +44,7 @@ def threads() -> int:
         return _threads_set
     env = os.environ.get(THREADS_ENV, "").strip()
     if not env:
-        return _cores()
+        return cores()
     if not (env.isdigit() and int(env) >= 1):
         fail(f"${THREADS_ENV}", env, "a whole number >= 1 (threads for a compiled run of several runs)")
     return int(env)
