@@ -26,7 +26,7 @@ from .params import NoiseParams
 from .rng import BatchRNG, spawn_streams
 from .validation import fail, is_bool, is_int
 
-__all__ = ["HORIZONS", "run_configs", "gate_sweep", "PointSetMoments", "point_set_moments",
+__all__ = ["HORIZONS", "WARM_STREAM", "warmed_run", "run_configs", "gate_sweep", "PointSetMoments", "point_set_moments",
            "offspring_counts", "offspring_variance", "FloorCases", "floor_cases",
            "SPPFData", "sppf_data", "weight_statistics", "optimal_proposal_cov", "SPPFDiagnostics",
            "sppf_diagnostics", "nis_decomposition", "diagnostics_summary", "ParticleSweep", "sweep_runs", "sppf_particle_sweep"]
@@ -34,10 +34,27 @@ __all__ = ["HORIZONS", "run_configs", "gate_sweep", "PointSetMoments", "point_se
 HORIZONS = (1, 4, 8)
 
 
+#: the stream of the untimed warm-up runs (never one of a run's own: spawn_streams(seed, r) has r < runs)
+WARM_STREAM = 10**6
+
+
+def warmed_run(flt, y, u, horizons=HORIZONS, **run_kw):
+    """``flt.run(y, u, horizons=horizons, **run_kw)`` after an untimed run of ``flt`` on the first frames of
+    the first run, on a stream of its own: a compiled kernel's first call in a process loads it from
+    numba's cache (0.1–0.2 s, more than a batched EKF run of a notebook), which the result's ``elapsed``,
+    the notebooks' cost columns, must not count."""
+    k = min(y.shape[1], max(horizons, default=0) + 2)
+    u = np.asarray(u)
+    warm = {key: v for key, v in run_kw.items() if key != "rng"}
+    flt.run(y[:1, :k], u[:k] if u.ndim == 2 else u[:1, :k], horizons=horizons,
+            rng=BatchRNG([spawn_streams(0, WARM_STREAM)]) if flt.uses_rng else None, **warm)
+    return flt.run(y, u, horizons=horizons, **run_kw)
+
+
 def run_configs(model, y, u, configs, gates=(False,), horizons=HORIZONS, **run_kw) -> dict:
     """Run every ``(label, name, options)`` of ``configs`` with each gate flag of ``gates`` on the same
-    data; returns {(label, gate): FilterResult}."""
-    return {(label, gate): make_filter(name, model, gate=gate, **opts).run(y, u, horizons=horizons, **run_kw)
+    data (each after an untimed warm-up, :func:`warmed_run`); returns {(label, gate): FilterResult}."""
+    return {(label, gate): warmed_run(make_filter(name, model, gate=gate, **opts), y, u, horizons, **run_kw)
             for label, name, opts in configs for gate in gates}
 
 

@@ -74,9 +74,9 @@ class Tracker:
         The filter's options (``pk.describe(name)``). With ``backend='auto'`` (the default) the EKF's
         frames and the EKF's and DD1's predictions run compiled where a kernel exists for the model
         (about a microsecond per track instead of the NumPy step's interpreter overhead), and so do
-        the PF's frames and predictions (measured: a third of the NumPy frame's time for one robot,
-        half for ten), the same
-        numbers to rounding; ``backend='numpy'`` keeps them on NumPy.
+        the UKF's frames and predictions and the PF's (measured: a third of the NumPy frame's time for
+        one robot, half for ten), the same numbers to rounding; ``backend='numpy'`` keeps them on
+        NumPy.
     """
 
     def __init__(self, name, model: StateSpaceModel, robots: int = 1, gate: bool = True, horizons=(4,),

@@ -214,6 +214,25 @@ def test_gaussian_tables_and_pairs(robot_runs):
     assert same["max Δx̂ vs KF"] == same["max ΔP vs KF"] == 0.0
 
 
+@pytest.mark.parametrize("name", ["ekf", "pf"])
+def test_warmed_run_times_the_run_alone_with_its_own_numbers(robot_runs, name, monkeypatch):
+    """warmed_run (the cost columns of notebooks 03 and 04) runs the filter once, untimed, on the first
+    frames of the first run and on a stream of its own, then the full run: the result is a plain run's,
+    draws included (a warm-up on the run's own streams would shift the PF's); its elapsed is the
+    second call's."""
+    from paperkit.filters.base import Filter
+    model, sim, _, _ = robot_runs
+    opts = {"particles": 40} if name == "pf" else {}
+    plain = pk.make_filter(name, model, gate=True, **opts).run(sim.y, sim.u, horizons=(1, 4), rng=3)
+    shapes, real = [], Filter.run
+    monkeypatch.setattr(Filter, "run", lambda self, y, *a, **k: shapes.append(y.shape) or real(self, y, *a, **k))
+    warmed = experiments.warmed_run(pk.make_filter(name, model, gate=True, **opts), sim.y, sim.u, (1, 4), rng=3)
+    assert shapes == [(1, 6, 3), sim.y.shape]          # the warm-up: max(horizons) + 2 frames of one run
+    np.testing.assert_array_equal(warmed.x, plain.x)
+    np.testing.assert_array_equal(warmed.pred[4], plain.pred[4])
+    np.testing.assert_array_equal(warmed.rejected, plain.rejected)
+
+
 def test_point_set_moments():
     """On a linear map every point set and the linearization give the exact moments; on the polar map
     the second-order sets get the mean far closer to Monte Carlo than the linearization does."""

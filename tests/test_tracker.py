@@ -49,8 +49,8 @@ def test_frame_by_frame_equals_run(sim, name, gate, extra=None):
             np.testing.assert_array_equal(out.accepted, np.isfinite(y[:, k]).all(-1) & ~ref.rejected[:, k])
             np.testing.assert_allclose(out.nis, ref.nis[:, k], rtol=1e-12, equal_nan=True)
     assert out.frame == K - 1 and cls.name == name
-    if name in ("ekf", "dd1", "pf") and compiled.AVAILABLE and not extra:
-        assert trk.filter.backend == "numba", "the tracker's EKF, DD1 and PF no longer run their frames compiled"
+    if name in ("ekf", "dd1", "ukf", "pf") and compiled.AVAILABLE and not extra:
+        assert trk.filter.backend == "numba", "the tracker's EKF, DD1, UKF and PF no longer run their frames compiled"
 
 
 @pytest.mark.parametrize("name", ["ekf", "srukf"])
@@ -131,6 +131,97 @@ def test_pf_run_with_held_or_zero_inputs_equals_numpy(sim, ahead_inputs, monkeyp
         np.testing.assert_allclose(res["numba"].pred[h], res["numpy"].pred[h], rtol=0, atol=1e-12, equal_nan=True)
     np.testing.assert_array_equal(res["numba"].rejected, res["numpy"].rejected)
     np.testing.assert_allclose(res["numba"].nis, res["numpy"].nis, rtol=1e-12, equal_nan=True)
+
+
+@pytest.mark.skipif(not compiled.AVAILABLE, reason="numba is not installed")
+@pytest.mark.parametrize("gate", [False, True])
+@pytest.mark.parametrize("augmented", [True, False])
+def test_ukf_frames_run_in_the_kernel_with_numpys_numbers(sim, gate, augmented, monkeypatch):
+    """The UKF tracker's frames and predictions run in the kernel (compiled_unscented.advance_ukf and
+    ahead_ukf, every frame), either form, and give the NumPy frames' numbers, a new track and a drop
+    included."""
+    from paperkit.filters import compiled_unscented as cu
+    s, y = sim
+    R, K = s.runs, y.shape[1]
+    calls = []
+    for name in ("advance_ukf", "ahead_ukf"):
+        real = getattr(cu, name)
+        monkeypatch.setattr(cu, name, lambda *a, _real=real, _name=name: calls.append(_name) or _real(*a))
+
+    def replay(backend):
+        trk = pk.Tracker("ukf", MODEL, robots=R, gate=gate, horizons=(1, 3), backend=backend, augmented=augmented)
+        yy = y.copy()
+        yy[2, :6] = np.nan                               # robot 2 is first seen at frame 6
+        outs = []
+        for k in range(K):
+            if k == 30:
+                trk.drop(1)
+            outs.append(trk.update(yy[:, k], None if k == 0 else np.broadcast_to(s.u[k - 1], (R, 3))))
+        return outs, trk
+
+    ref, _ = replay("numpy")
+    assert not calls
+    got, trk = replay("auto")
+    assert trk.filter.backend == "numba"
+    assert calls.count("advance_ukf") == K - 1 and calls.count("ahead_ukf") == K, calls[:6]
+    for a, b in zip(ref, got):
+        np.testing.assert_allclose(b.x, a.x, rtol=0, atol=1e-12, equal_nan=True)
+        for h in (1, 3):
+            np.testing.assert_allclose(b.pred[h], a.pred[h], rtol=0, atol=1e-12, equal_nan=True)
+        np.testing.assert_array_equal(b.accepted, a.accepted)
+        np.testing.assert_allclose(b.nis, a.nis, rtol=1e-12, equal_nan=True)
+
+
+@pytest.mark.skipif(not compiled.AVAILABLE, reason="numba is not installed")
+def test_ukf_frame_resets_a_covariance_cholesky_cannot_factor():
+    """A compiled UKF frame from a P that is not positive definite (or not finite) uses chol(P0) and
+    counts the reset, as the NumPy frame does; its x, P, NIS and decision equal the NumPy frame's, a
+    track without a measurement (NaN NIS, NumPy's 0) and one the gate refuses included."""
+    from paperkit.filters.ukf import UKFState
+    n = MODEL.n
+    x = np.tile([0.1, -0.3, 0.4, 0.2, 0.1, -0.5], (4, 1))
+    P = np.stack([-np.eye(n), np.full((n, n), np.nan), MODEL.P0 * 3, MODEL.P0])
+    y = x[:, :3] + [[0.01, -0.02, 0.03], [0.0, 0.0, 0.0], [0.05, 0.0, -0.1], [5.0, 5.0, 0.0]]
+    have = np.array([True, True, False, True])
+    u = np.tile([0.5, -1.0, 2.0], (4, 1))
+    out = {}
+    for backend in ("numpy", "numba"):
+        flt = pk.make_filter("ukf", MODEL, gate=True, backend=backend)
+        st = UKFState(x=x.copy(), P=P.copy(), resets=np.array([0, 2, 0, 0]))
+        out[backend] = flt.advance(st, np.where(have[:, None], y, np.nan), u, have)
+    (a, acc_a, d2_a), (b, acc_b, d2_b) = out["numpy"], out["numba"]
+    np.testing.assert_array_equal(b.resets, [1, 3, 0, 0])
+    np.testing.assert_array_equal(b.resets, a.resets)
+    np.testing.assert_allclose(b.x, a.x, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(b.P, a.P, rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(acc_b, acc_a)
+    np.testing.assert_array_equal(acc_b, [True, True, False, False])      # the last one: refused by the gate
+    np.testing.assert_allclose(d2_b[have], d2_a[have], rtol=1e-12)
+    assert np.isnan(d2_b[2]) and d2_a[2] == 0.0
+
+
+@pytest.mark.skipif(not compiled.AVAILABLE, reason="numba is not installed")
+@pytest.mark.parametrize("ahead_inputs", ["hold", "zero"])
+def test_ukf_run_with_held_or_zero_inputs_equals_numpy(sim, ahead_inputs, monkeypatch):
+    """run() with held or zero future inputs steps the loop frame by frame, the UKF's frames and its
+    predictions (from the rebuilt states of many steps at once) in the kernel on the compiled backend:
+    the NumPy filter's x, P, predictions, rejections, NIS and resets."""
+    from paperkit.filters import compiled_unscented as cu
+    s, y = sim
+    calls = []
+    for name in ("advance_ukf", "ahead_ukf"):
+        real = getattr(cu, name)
+        monkeypatch.setattr(cu, name, lambda *a, _real=real, _name=name: calls.append(_name) or _real(*a))
+    res = {b: pk.make_filter("ukf", MODEL, gate=True, backend=b).run(
+        y, s.u, horizons=(1, 3), store_covariance=True, ahead_inputs=ahead_inputs) for b in ("numpy", "numba")}
+    assert calls.count("advance_ukf") == y.shape[1] - 1 and calls.count("ahead_ukf") >= 1
+    np.testing.assert_allclose(res["numba"].x, res["numpy"].x, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(res["numba"].P, res["numpy"].P, rtol=0, atol=1e-12)
+    for h in (1, 3):
+        np.testing.assert_allclose(res["numba"].pred[h], res["numpy"].pred[h], rtol=0, atol=1e-12, equal_nan=True)
+    np.testing.assert_array_equal(res["numba"].rejected, res["numpy"].rejected)
+    np.testing.assert_allclose(res["numba"].nis, res["numpy"].nis, rtol=1e-12, equal_nan=True)
+    np.testing.assert_array_equal(res["numba"].resets, res["numpy"].resets)
 
 
 def test_unseen_robot_starts_when_first_seen_and_reset_drop():

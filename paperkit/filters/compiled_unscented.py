@@ -61,8 +61,9 @@ from .compiled_linalg import cholesky, cholupdate
 from .compiled_particle import draw_blocks, exp_poly, log_poly
 from .compiled_random import streams as _streams, take_or_serve as _take, unserved as _unserved
 
-__all__ = ["ukf_run", "srukf_run", "sppf_block", "gmsppf_block", "gmm_fit1", "run_ukf", "run_srukf", "run_sppf",
-           "run_gmsppf", "ukf_unavailable", "srukf_unavailable", "sppf_unavailable", "gmsppf_unavailable"]
+__all__ = ["ukf_run", "ukf_advance", "ukf_ahead", "srukf_run", "sppf_block", "gmsppf_block", "gmm_fit1", "run_ukf",
+           "advance_ukf", "ahead_ukf", "run_srukf", "run_sppf", "run_gmsppf", "ukf_unavailable", "srukf_unavailable",
+           "sppf_unavailable", "gmsppf_unavailable"]
 
 _LOG2PI = math.log(2.0 * math.pi)
 _TWO_PI = 2.0 * math.pi
@@ -270,6 +271,42 @@ def _ukf_time(xv, P, uu, p, gamma, wm, wc, Q, S0, Sv, Xs, xo, Po, mean_only):
     return failed
 
 
+@_jit(inline=True)
+def _ukf_correct(x, P, y0, y1, y2, Rm, gate, tau, Sy, Si, G, nu, Pw):
+    """The UKF's measurement update with the IF, in place on the prior x, P (the exact linear
+    transform: ŷ = x[:3], P_yy = P[:3, :3] + R, P_xy = P[:, :3]), skipped when (y0, y1, y2) has a
+    NaN. Returns (νᵀP_yy⁻¹ν, refused): NaN without a measurement; refused when the gate rejects it.
+    Sy, Si (3, 3), G (n, 3), nu (3,), Pw (n, n) are scratch."""
+    n = x.shape[0]
+    if not (math.isfinite(y0) and math.isfinite(y1) and math.isfinite(y2)):
+        return math.nan, False
+    nu[0] = y0 - x[0]
+    nu[1] = y1 - x[1]
+    nu[2] = wrap(y2 - x[2])
+    for a in range(3):
+        for b in range(3):
+            Sy[a, b] = P[a, b] + Rm[a, b]
+    inv3(Sy, Si)
+    d2 = quad3(Si, nu)
+    if gate and not d2 <= tau:
+        return d2, True
+    # K = P Hᵀ S⁻¹, x += K ν, P −= K H P, symmetrized
+    for a in range(n):
+        for b in range(3):
+            G[a, b] = P[a, 0] * Si[0, b] + P[a, 1] * Si[1, b] + P[a, 2] * Si[2, b]
+    for a in range(n):
+        x[a] += G[a, 0] * nu[0] + G[a, 1] * nu[1] + G[a, 2] * nu[2]
+    for a in range(n):
+        for b in range(n):
+            Pw[a, b] = P[a, b] - (G[a, 0] * P[0, b] + G[a, 1] * P[1, b] + G[a, 2] * P[2, b])
+    for a in range(n):
+        for b in range(a, n):
+            s = 0.5 * (Pw[a, b] + Pw[b, a])
+            P[a, b] = s
+            P[b, a] = s
+    return d2, False
+
+
 @_jit
 def ukf_run(y, u, x0, P0, S0, Q, Rm, p, gamma, wm, wc, gate, tau, hs, xs, Ps, pred, rejected, nis,
             resets, store_P):
@@ -311,34 +348,10 @@ def ukf_run(y, u, x0, P0, S0, Q, Rm, p, gamma, wm, wc, gate, tau, hs, xs, Ps, pr
                 P[:, :] = Pm
                 if failed:
                     nres += 1
-                y0, y1, y2 = y[r, k, 0], y[r, k, 1], y[r, k, 2]
-                if math.isfinite(y0) and math.isfinite(y1) and math.isfinite(y2):
-                    nu[0] = y0 - x[0]
-                    nu[1] = y1 - x[1]
-                    nu[2] = wrap(y2 - x[2])
-                    for a in range(3):
-                        for b in range(3):
-                            Sy[a, b] = P[a, b] + Rm[a, b]
-                    inv3(Sy, Si)
-                    d2 = quad3(Si, nu)
+                d2, refused = _ukf_correct(x, P, y[r, k, 0], y[r, k, 1], y[r, k, 2], Rm, gate, tau, Sy, Si, G, nu, Pm)
+                if not math.isnan(d2):
                     nis[r, k] = d2
-                    if gate and not d2 <= tau:
-                        rejected[r, k] = True
-                    else:
-                        # K = P Hᵀ S⁻¹, x += K ν, P −= K H P, symmetrized
-                        for a in range(n):
-                            for b in range(3):
-                                G[a, b] = P[a, 0] * Si[0, b] + P[a, 1] * Si[1, b] + P[a, 2] * Si[2, b]
-                        for a in range(n):
-                            x[a] += G[a, 0] * nu[0] + G[a, 1] * nu[1] + G[a, 2] * nu[2]
-                        for a in range(n):
-                            for b in range(n):
-                                Pm[a, b] = P[a, b] - (G[a, 0] * P[0, b] + G[a, 1] * P[1, b] + G[a, 2] * P[2, b])
-                        for a in range(n):
-                            for b in range(a, n):
-                                s = 0.5 * (Pm[a, b] + Pm[b, a])
-                                P[a, b] = s
-                                P[b, a] = s
+                rejected[r, k] = refused
             for a in range(n):
                 xs[r, k, a] = x[a]
             if store_P:
@@ -370,6 +383,67 @@ def ukf_run(y, u, x0, P0, S0, Q, Rm, p, gamma, wm, wc, gate, tau, hs, xs, Ps, pr
                                 for a in range(n):
                                     pred[i, r, k, a] = xa[a]
         resets[r] = nres
+
+
+@_jit
+def ukf_advance(x, P, y, u, S0, Q, Rm, p, gamma, wm, wc, gate, tau, d2, resets):
+    """One frame of every track, in place on x (R, n), P (R, n, n) and resets (R,) (:meth:`Filter.advance`,
+    for a tracker): the time update with u (R, m) (a P that Cholesky cannot factor: S = chol(P0),
+    counted), the IF and the measurement update with y (R, 3), NaN rows not seen. Writes d2 (R,) (NaN
+    without a measurement); returns the refused (R,) bool."""
+    R, n = x.shape
+    npts = wm.shape[0]
+    xr = np.empty(n)
+    xv = xr.reshape((1, n))
+    Pr = np.empty((n, n))
+    xm = np.empty(n)
+    Pm = np.empty((n, n))
+    Sv = np.empty((1, n, n))
+    uu = np.empty(u.shape[1])
+    Xs = np.empty((1, npts, n))
+    Sy = np.empty((3, 3))
+    Si = np.empty((3, 3))
+    G = np.empty((n, 3))
+    nu = np.empty(3)
+    refused = np.zeros(R, np.bool_)
+    for r in range(R):
+        xr[:] = x[r]
+        Pr[:, :] = P[r]
+        uu[:] = u[r]
+        if _ukf_time(xv, Pr, uu, p, gamma, wm, wc, Q, S0, Sv, Xs, xm, Pm, False):
+            resets[r] += 1
+        xr[:] = xm
+        Pr[:, :] = Pm
+        d2[r], refused[r] = _ukf_correct(xr, Pr, y[r, 0], y[r, 1], y[r, 2], Rm, gate, tau, Sy, Si, G, nu, Pm)
+        x[r] = xr
+        P[r] = Pr
+    return refused
+
+
+@_jit
+def ukf_ahead(x, P, inputs, S0, Q, p, gamma, wm, wc, out):
+    """out[j] = the mean after j + 1 time updates from (x (R, n), P (R, n, n)) with inputs[0], …,
+    inputs[j] (H, R, m): UKF.predict_mean_ahead (the last step's covariance is not computed)."""
+    H, R, _ = inputs.shape
+    n = x.shape[1]
+    npts = wm.shape[0]
+    xa = np.empty(n)
+    xv = xa.reshape((1, n))
+    Pa = np.empty((n, n))
+    xb = np.empty(n)
+    Pb = np.empty((n, n))
+    Sv = np.empty((1, n, n))
+    uu = np.empty(inputs.shape[2])
+    Xs = np.empty((1, npts, n))
+    for r in range(R):
+        xa[:] = x[r]
+        Pa[:, :] = P[r]
+        for j in range(H):
+            uu[:] = inputs[j, r]
+            _ukf_time(xv, Pa, uu, p, gamma, wm, wc, Q, S0, Sv, Xs, xb, Pb, j == H - 1)
+            xa[:] = xb
+            Pa[:, :] = Pb
+            out[j, r] = xa
 
 
 # --------------------------------------------------------------------------------------- SR-UKF
@@ -1863,13 +1937,51 @@ def srukf_unavailable(flt):
 
 
 def run_ukf(flt, y, u, horizons, x0, store_covariance):
-    from . import compiled
     m = flt.model
     hs, xs, Ps, pred, rejected, nis, resets, tau = kernel_outputs(flt, y, horizons, store_covariance)
-    ukf_run(_arg(y), _arg(u), _arg(x0), m.P0, flt._S0, m.Q, m.R, compiled.model_params(m),
-            float(flt.points.gamma), np.ascontiguousarray(flt.points.wm, dtype=float), np.ascontiguousarray(flt.points.wc, dtype=float),
-            flt.gate, tau, hs, xs, Ps, pred, rejected, nis, resets, store_covariance)
+    ukf_run(_arg(y), _arg(u), _arg(x0), m.P0, flt._S0, m.Q, m.R, *_ukf_constants(flt), flt.gate, tau, hs, xs, Ps,
+            pred, rejected, nis, resets, store_covariance)
     return kernel_result(horizons, xs, Ps, pred, rejected, nis, resets, store_covariance)
+
+
+def _ukf_constants(flt):
+    from . import compiled
+    pts = flt.points
+    return (compiled.model_params(flt.model), float(pts.gamma), np.ascontiguousarray(pts.wm, dtype=float),
+            np.ascontiguousarray(pts.wc, dtype=float))
+
+
+def advance_ukf(flt, state, y, u, have):
+    """UKF._advance of a tracker's frame in the kernel (:func:`ukf_advance`): ``(state, accept, d2)`` as
+    the NumPy frame (d2 NaN where a track has no measurement, where NumPy's is meaningless)."""
+    from .ukf import UKFState
+    m = flt.model
+    y = np.array(y, dtype=float) if have is None else np.where(have[:, None], y, np.nan)
+    x, P = _arg(np.array(state.x, dtype=float)), _arg(np.array(state.P, dtype=float))
+    resets = np.array(state.resets, dtype=np.int64)
+    d2 = np.empty(x.shape[0])
+    tau = np.inf if flt.threshold is None else float(flt.threshold)
+    p, gamma, wm, wc = _ukf_constants(flt)
+    refused = ukf_advance(x, P, _arg(y), _arg(u), flt._S0, m.Q, m.R, p, gamma, wm, wc, flt.gate, tau, d2, resets)
+    accept = np.isfinite(y).all(axis=1) & ~refused
+    return UKFState(x=x, P=P, resets=resets), accept, d2
+
+
+def ahead_ukf(flt, state, inputs):
+    """UKF.predict_mean_ahead in the kernel (:func:`ukf_ahead`): ``[x̂]`` per input of ``inputs``, for
+    states of any batch shape (a tracker's (R,), run()'s rebuilt (R, k))."""
+    m = flt.model
+    x = np.array(state.x, dtype=float)
+    batch = x.shape[:-1]
+    U = np.empty((len(inputs),) + batch + (m.m,))
+    for j, uj in enumerate(inputs):
+        U[j] = uj                                     # broadcast over the batch
+    out = np.empty((len(inputs), x[..., 0].size, m.n))
+    p, gamma, wm, wc = _ukf_constants(flt)
+    P = np.broadcast_to(state.P, batch + (m.n, m.n))
+    ukf_ahead(_arg(x.reshape(-1, m.n)), _arg(P.reshape(-1, m.n, m.n)), U.reshape(len(inputs), -1, m.m), flt._S0, m.Q,
+              p, gamma, wm, wc, out)
+    return list(out.reshape((len(inputs),) + batch + (m.n,)))
 
 
 def sr_constants(flt):

@@ -310,6 +310,24 @@ class UKF(_Unscented):
         from . import compiled_unscented
         return compiled_unscented.run_ukf(self, y, u, horizons, x0, store_covariance)
 
+    def _advance(self, state, y, u, have, gate_state):
+        """:meth:`Filter.advance`'s frame; on the compiled backend one call of
+        :func:`.compiled_unscented.ukf_advance` for every track (a tracker's frame, without the NumPy
+        step's interpreter overhead), the same numbers to rounding. The νᵀP_yy⁻¹ν of a track without a
+        measurement (meaningless) is NaN there, 0 on NumPy."""
+        if self.backend != "numba":
+            return super()._advance(state, y, u, have, gate_state)
+        from . import compiled_unscented
+        return compiled_unscented.advance_ukf(self, state, y, u, have)
+
+    def predict_mean_ahead(self, st, inputs):
+        """The h-step means (the time update iterated); on the compiled backend one call of
+        :func:`.compiled_unscented.ukf_ahead` (a tracker's predictions), the same numbers to rounding."""
+        if self.backend != "numba" or not inputs:
+            return super().predict_mean_ahead(st, inputs)
+        from . import compiled_unscented
+        return compiled_unscented.ahead_ukf(self, st, inputs)
+
 
 class SRUKF(_Unscented):
     """Square-root unscented Kalman filter (ReBEL ``srukf.m``); the same options as :class:`UKF`.
