@@ -331,7 +331,9 @@ def test_tracker_reacquires_a_locked_out_track_as_run_does(name):
         assert trk.filter.backend == "numba", "reacquire_after keeps the tracker's EKF frames on NumPy"
     np.testing.assert_array_equal(trk.reacquired, ref.reacquired)
     np.testing.assert_array_equal(rep.accepted[:, 1:], ~ref.rejected[:, 1:])
-    np.testing.assert_allclose(rep.x, ref.x, rtol=0, atol=1e-10)
+    # to rounding: the tracks sit at 1e6 m until their restart, where an ulp is 1e-10 m (the UKF's
+    # compiled frames round differently from run()'s NumPy loop there)
+    np.testing.assert_allclose(rep.x, ref.x, rtol=1e-13, atol=1e-10)
 
 
 def test_tracker_restart_count_leaves_out_tracks_not_started():
