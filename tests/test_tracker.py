@@ -16,6 +16,15 @@ SMOKE = study.settings_for("smoke")
 CONFIGS = [(n, g) for n in filters.registered() for g in (False, True)]
 
 
+def _counted(monkeypatch, module, names) -> list:
+    """The names of ``module``'s functions ``names`` in the order they are called (each still runs)."""
+    calls = []
+    for name in names:
+        real = getattr(module, name)
+        monkeypatch.setattr(module, name, lambda *a, _real=real, _name=name: calls.append(_name) or _real(*a))
+    return calls
+
+
 @pytest.fixture(scope="module")
 def sim():
     s = pk.simulate(MODEL, 4, runs=3, seed=5, steps=50, noise=NoiseParams(outlier_prob=0.05))
@@ -78,10 +87,7 @@ def test_pf_frames_run_in_the_kernel_with_numpys_numbers(sim, gate, opts, monkey
     from paperkit.filters import compiled_particle as cp
     s, y = sim
     R, K = s.runs, y.shape[1]
-    calls = []
-    for name in ("advance", "ahead"):
-        real = getattr(cp, name)
-        monkeypatch.setattr(cp, name, lambda *a, _real=real, _name=name: calls.append(_name) or _real(*a))
+    calls = _counted(monkeypatch, cp, ("advance", "ahead"))
 
     def replay(backend, generate=True):
         monkeypatch.setattr(cp, "GENERATE", generate)
@@ -143,10 +149,7 @@ def test_ukf_frames_run_in_the_kernel_with_numpys_numbers(sim, gate, augmented, 
     from paperkit.filters import compiled_unscented as cu
     s, y = sim
     R, K = s.runs, y.shape[1]
-    calls = []
-    for name in ("advance_ukf", "ahead_ukf"):
-        real = getattr(cu, name)
-        monkeypatch.setattr(cu, name, lambda *a, _real=real, _name=name: calls.append(_name) or _real(*a))
+    calls = _counted(monkeypatch, cu, ("advance_ukf", "ahead_ukf"))
 
     def replay(backend):
         trk = pk.Tracker("ukf", MODEL, robots=R, gate=gate, horizons=(1, 3), backend=backend, augmented=augmented)
@@ -208,10 +211,7 @@ def test_ukf_run_with_held_or_zero_inputs_equals_numpy(sim, ahead_inputs, monkey
     the NumPy filter's x, P, predictions, rejections, NIS and resets."""
     from paperkit.filters import compiled_unscented as cu
     s, y = sim
-    calls = []
-    for name in ("advance_ukf", "ahead_ukf"):
-        real = getattr(cu, name)
-        monkeypatch.setattr(cu, name, lambda *a, _real=real, _name=name: calls.append(_name) or _real(*a))
+    calls = _counted(monkeypatch, cu, ("advance_ukf", "ahead_ukf"))
     res = {b: pk.make_filter("ukf", MODEL, gate=True, backend=b).run(
         y, s.u, horizons=(1, 3), store_covariance=True, ahead_inputs=ahead_inputs) for b in ("numpy", "numba")}
     assert calls.count("advance_ukf") == y.shape[1] - 1 and calls.count("ahead_ukf") >= 1
