@@ -25,6 +25,18 @@ def _counted(monkeypatch, module, names) -> list:
     return calls
 
 
+def _same_frames(ref, got, horizons=(1, 3)):
+    """Frame after frame, the tracker outputs ``got`` equal ``ref``: x and the predictions to 1e-12 m,
+    the gate's decisions exactly, the NIS to 1e-12 relative (NaN where ``ref`` has NaN)."""
+    assert len(got) == len(ref)
+    for a, b in zip(ref, got):
+        np.testing.assert_allclose(b.x, a.x, rtol=0, atol=1e-12, equal_nan=True)
+        for h in horizons:
+            np.testing.assert_allclose(b.pred[h], a.pred[h], rtol=0, atol=1e-12, equal_nan=True)
+        np.testing.assert_array_equal(b.accepted, a.accepted)
+        np.testing.assert_allclose(b.nis, a.nis, rtol=1e-12, equal_nan=True)
+
+
 @pytest.fixture(scope="module")
 def sim():
     s = pk.simulate(MODEL, 4, runs=3, seed=5, steps=50, noise=NoiseParams(outlier_prob=0.05))
@@ -108,13 +120,8 @@ def test_pf_frames_run_in_the_kernel_with_numpys_numbers(sim, gate, opts, monkey
     assert calls.count("advance") == K - 1 and calls.count("ahead") == K, calls[:6]
     fallback = replay("auto", generate=False)
     assert calls.count("advance") == 2 * (K - 1)          # called, and gave None: NumPy's frames ran
-    for a, b, c in zip(ref, got, fallback):
-        for out in (b, c):
-            np.testing.assert_allclose(out.x, a.x, rtol=0, atol=1e-12, equal_nan=True)
-            for h in (1, 3):
-                np.testing.assert_allclose(out.pred[h], a.pred[h], rtol=0, atol=1e-12, equal_nan=True)
-            np.testing.assert_array_equal(out.accepted, a.accepted)
-            np.testing.assert_allclose(out.nis, a.nis, rtol=1e-12, equal_nan=True)
+    _same_frames(ref, got)
+    _same_frames(ref, fallback)
 
 
 @pytest.mark.skipif(not compiled.AVAILABLE, reason="numba is not installed")
@@ -167,12 +174,7 @@ def test_ukf_frames_run_in_the_kernel_with_numpys_numbers(sim, gate, augmented, 
     got, trk = replay("auto")
     assert trk.filter.backend == "numba"
     assert calls.count("advance_ukf") == K - 1 and calls.count("ahead_ukf") == K, calls[:6]
-    for a, b in zip(ref, got):
-        np.testing.assert_allclose(b.x, a.x, rtol=0, atol=1e-12, equal_nan=True)
-        for h in (1, 3):
-            np.testing.assert_allclose(b.pred[h], a.pred[h], rtol=0, atol=1e-12, equal_nan=True)
-        np.testing.assert_array_equal(b.accepted, a.accepted)
-        np.testing.assert_allclose(b.nis, a.nis, rtol=1e-12, equal_nan=True)
+    _same_frames(ref, got)
 
 
 @pytest.mark.skipif(not compiled.AVAILABLE, reason="numba is not installed")
