@@ -34,19 +34,21 @@ __all__ = ["HORIZONS", "WARM_STREAM", "warmed_run", "run_configs", "gate_sweep",
 HORIZONS = (1, 4, 8)
 
 
-#: the stream of the untimed warm-up runs (never one of a run's own: spawn_streams(seed, r) has r < runs)
+#: the key of the untimed warm-up runs' stream, spawn_streams(0, WARM_STREAM): no run draws from it
+#: (run() gives run r of a seed spawn_streams(seed, 1, r), the study spawn_streams(seed, FILTER_STREAM, …))
 WARM_STREAM = 10**6
 
 
 def warmed_run(flt, y, u, horizons=HORIZONS, **run_kw):
     """``flt.run(y, u, horizons=horizons, **run_kw)`` after an untimed run of ``flt`` on the first frames of
-    the first run, on a stream of its own: a compiled kernel's first call in a process loads it from
-    numba's cache (0.1–0.2 s, more than a batched EKF run of a notebook), which the result's ``elapsed``,
-    the notebooks' cost columns, must not count."""
-    k = min(y.shape[1], max(horizons, default=0) + 2)
-    u = np.asarray(u)
-    warm = {key: v for key, v in run_kw.items() if key != "rng"}
-    flt.run(y[:1, :k], u[:k] if u.ndim == 2 else u[:1, :k], horizons=horizons,
+    the first run (and its x0), on a stream of its own: a compiled kernel's first call in a process loads
+    it from numba's cache (0.1–0.2 s, more than a batched EKF run of a notebook), which the result's
+    ``elapsed``, the notebooks' cost columns, must not count. The arguments are checked as run()'s,
+    before either run."""
+    yc, uc, hs, x0 = flt._check_inputs(y, u, horizons, run_kw.get("x0"))
+    k = min(yc.shape[1], max(hs, default=0) + 2)
+    warm = {key: v for key, v in run_kw.items() if key not in ("rng", "x0")}
+    flt.run(yc[:1, :k], uc[:1, :k], horizons=hs, x0=None if x0 is None else x0[:1],
             rng=BatchRNG([spawn_streams(0, WARM_STREAM)]) if flt.uses_rng else None, **warm)
     return flt.run(y, u, horizons=horizons, **run_kw)
 

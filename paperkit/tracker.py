@@ -71,12 +71,12 @@ class Tracker:
     seed : int or BatchRNG
         The filters that sample draw from one stream per track (``spawn_streams(seed, i)``).
     **options
-        The filter's options (``pk.describe(name)``). With ``backend='auto'`` (the default) the EKF's
-        frames and the EKF's and DD1's predictions run compiled where a kernel exists for the model
-        (about a microsecond per track instead of the NumPy step's interpreter overhead), and so do
-        the UKF's frames and predictions and the PF's (measured: a third of the NumPy frame's time for
-        one robot, half for ten), the same numbers to rounding; ``backend='numpy'`` keeps them on
-        NumPy.
+        The filter's options (``pk.describe(name)``). With ``backend='auto'`` (the default) the frames
+        and predictions of the EKF, the UKF and the PF, and DD1's predictions, run compiled where a
+        kernel exists for the model, the same numbers to rounding: for the EKF and the UKF about a
+        microsecond per track instead of the NumPy step's interpreter overhead (a UKF + IF frame of one
+        robot measured 0.06 ms against NumPy's 0.26), for the PF a third of the NumPy frame's time for
+        one robot and half for ten; ``backend='numpy'`` keeps them on NumPy.
     """
 
     def __init__(self, name, model: StateSpaceModel, robots: int = 1, gate: bool = True, horizons=(4,),

@@ -71,16 +71,19 @@ def test_scalar_functions_equal_the_numpy_functions():
 def test_rows_inplace_equals_f_on_each_point():
     """f_rows_inplace (the sigma-point kernels' f on a point set, in place, sin θ and cos θ reused while
     θ repeats) gives bit for bit f_into's numbers on every row: points sharing θ in a run, θ changing
-    back to an earlier value, a NaN θ (never equal to itself, so never reused) and the row after it;
+    back to an earlier value, a NaN θ (never equal to itself, so never reused) and the row after it,
+    θ = 0.0 then −0.0 (equal as numbers, but sin keeps the sign: the zeros' signs are compared too);
     compiled and as plain Python."""
     rng = np.random.default_rng(3)
     p = compiled.model_params(MODEL)
-    X = rng.normal(size=(13, 6)) * [2, 2, 4, 1, 1, 3]
+    X = rng.normal(size=(16, 6)) * [2, 2, 4, 1, 1, 3]
     X[4:7, 2] = X[0, 2]          # a lower factor's later columns leave θ as it is
     X[8, 2] = X[7, 2]
     X[9, 2] = X[3, 2]            # back to an earlier θ, after another
     X[10, 2] = np.nan
     X[11, 2] = np.nan
+    X[13:, :] = 0.0              # at rest at the origin: the zeros' signs follow sin θ's
+    X[14, [0, 1, 2, 4]] = -0.0
     u = rng.uniform(-6, 6, size=3)
     want = np.empty_like(X)
     for i in range(X.shape[0]):
@@ -89,6 +92,7 @@ def test_rows_inplace_equals_f_on_each_point():
         got = X.copy()
         fn(got, u, p)
         np.testing.assert_array_equal(got, want)
+        np.testing.assert_array_equal(np.signbit(got), np.signbit(want))
 
 
 def test_wrap_equals_wrap_angle():

@@ -42,14 +42,15 @@ def started():
     return t
 
 
-def advance(name="ekf", backend="auto", have=None, row=None, gate=False):
-    """One Filter.advance frame of two runs after initialization, y's ``row`` made NaN."""
+def advance(name="ekf", backend="auto", have=None, row=None, gate=False, y=None, u=np.zeros((2, 3))):
+    """One Filter.advance frame of two runs after initialization with y (default: frame 1), y's
+    ``row`` made NaN, and u."""
     flt = pk.make_filter(name, M, gate=gate, backend=backend, **SMALL.get(name, {}))
     st = flt.initialize(np.tile(M.x0(Y[0, 0]), (2, 1)), BatchRNG([spawn_streams(3, r) for r in range(2)]))
-    y = Y[:, 1].copy()
+    y = Y[:, 1].copy() if y is None else y
     if row is not None:
         y[row] = np.nan
-    return flt.advance(st, y, np.zeros((2, 3)), have)
+    return flt.advance(st, y, u, have)
 
 
 X0 = np.zeros(6)
@@ -62,6 +63,15 @@ CASES = [
     *[(f"advance ekf ({b}): have marks a NaN row", lambda b=b: advance(backend=b, have=np.array([True, True]), row=0),
        ValueError, r"y: 1 row\(s\) not finite \(\[0\]\), but have marks them as having a measurement")
       for b in ("numba", "numpy")],
+    # ---- Filter.advance: y and u have one row per run of the state (the compiled frames index them per run)
+    *[(f"advance {f} ({b}): u of one row for two runs", lambda f=f, b=b: advance(f, b, u=np.zeros((1, 3))), ValueError,
+       r"u: expected shape \(3,\) or \(2, 3\), got \(1, 3\)")
+      for f, b in (("ekf", "numba"), ("ekf", "numpy"), ("ukf", "numba"), ("pf", "auto"))],
+    *[(f"advance {f} ({b}): y of three runs for two", lambda f=f, b=b: advance(f, b, y=np.zeros((3, 3))), ValueError,
+       r"y: expected shape \(2, 3\), got \(3, 3\)") for f, b in (("ekf", "numba"), ("ukf", "numba"))],
+    ("advance: y of one run, 1-D", lambda: advance(y=np.zeros(3)), ValueError, r"y: expected shape \(2, 3\), got \(3,\)"),
+    ("advance: NaN in u", lambda: advance(u=_set(np.zeros((2, 3)), (1, 2), np.nan)), ValueError,
+     r"u: expected finite values, got nan at index \(1, 2\)"),
     ("advance: have of 3 runs", lambda: advance(have=np.ones(3, bool)), ValueError,
      r"have=array\(\[ True,  True,  True\]\) is not allowed: expected None or a boolean array of shape \(2,\)"),
     ("advance (numba): have as 0/1", lambda: advance(backend="numba", have=np.array([1, 0])), ValueError,
@@ -230,3 +240,17 @@ def test_valid_forms_are_still_accepted():
     np.testing.assert_array_equal(run(u=np.broadcast_to(U, (2, 12, 3))).x, run().x)
     np.testing.assert_array_equal(run(horizons=(np.int64(2), 1)).pred[2], run(horizons=(2,)).pred[2])
     assert pk.Tracker("ekf", M, robots=2, horizons=4).horizons == (4,)
+
+
+@pytest.mark.parametrize("name, backend", [("ekf", "numba"), ("ekf", "numpy"), ("ukf", "numba"), ("pf", "auto")])
+def test_advance_takes_one_input_for_every_run(name, backend):
+    """Filter.advance with u (m,) is the frame with that input on every run ((R, m), broadcast before
+    the compiled frames read it per run): the same x (or particles), decisions and NIS."""
+    u = np.array([0.5, -1.0, 2.0])
+    one = advance(name, backend, gate=True, u=u)
+    every = advance(name, backend, gate=True, u=np.tile(u, (2, 1)))
+    for a, b in zip(vars(one[0]).values(), vars(every[0]).values()):
+        if isinstance(a, np.ndarray):
+            np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(one[1], every[1])
+    np.testing.assert_array_equal(one[2], every[2])

@@ -12,6 +12,7 @@ import paperkit as pk
 from paperkit import decoy, experiments, metrics, paper
 from paperkit import study as st
 from paperkit.presentation import plots, report, report_html, tables, tables_filters as tf
+from paperkit.rng import BatchRNG, spawn_streams
 from test_tables_claims import fake_results, good_head, good_pos, good_tc
 
 
@@ -218,19 +219,48 @@ def test_gaussian_tables_and_pairs(robot_runs):
 def test_warmed_run_times_the_run_alone_with_its_own_numbers(robot_runs, name, monkeypatch):
     """warmed_run (the cost columns of notebooks 03 and 04) runs the filter once, untimed, on the first
     frames of the first run and on a stream of its own, then the full run: the result is a plain run's,
-    draws included (a warm-up on the run's own streams would shift the PF's); its elapsed is the
-    second call's."""
+    draws included (the BatchRNG handed in is used by the full run alone: a warm-up on it would shift the
+    PF's draws), and it is the second call's result, elapsed included."""
     from paperkit.filters.base import Filter
     model, sim, _, _ = robot_runs
     opts = {"particles": 40} if name == "pf" else {}
-    plain = pk.make_filter(name, model, gate=True, **opts).run(sim.y, sim.u, horizons=(1, 4), rng=3)
-    shapes, real = [], Filter.run
-    monkeypatch.setattr(Filter, "run", lambda self, y, *a, **k: shapes.append(y.shape) or real(self, y, *a, **k))
-    warmed = experiments.warmed_run(pk.make_filter(name, model, gate=True, **opts), sim.y, sim.u, (1, 4), rng=3)
+    R = sim.y.shape[0]
+
+    def streams():
+        return BatchRNG([spawn_streams(3, r) for r in range(R)])
+
+    plain = pk.make_filter(name, model, gate=True, **opts).run(sim.y, sim.u, horizons=(1, 4), rng=streams())
+    shapes, results, real = [], [], Filter.run
+
+    def spy(self, y, *a, **k):
+        shapes.append(y.shape)
+        results.append(real(self, y, *a, **k))
+        return results[-1]
+
+    monkeypatch.setattr(Filter, "run", spy)
+    warmed = experiments.warmed_run(pk.make_filter(name, model, gate=True, **opts), sim.y, sim.u, (1, 4),
+                                    rng=streams())
     assert shapes == [(1, 6, 3), sim.y.shape]          # the warm-up: max(horizons) + 2 frames of one run
+    assert warmed is results[1]
     np.testing.assert_array_equal(warmed.x, plain.x)
     np.testing.assert_array_equal(warmed.pred[4], plain.pred[4])
     np.testing.assert_array_equal(warmed.rejected, plain.rejected)
+
+
+def test_warmed_run_takes_what_run_takes(robot_runs):
+    """warmed_run accepts run()'s forms (x0 per run, one run as (K, p), one horizon as an int) with run()'s
+    numbers, and rejects bad input with run()'s errors before either run."""
+    model, sim, _, _ = robot_runs
+    flt = pk.make_filter("ekf", model, gate=True)
+    x0 = np.tile(model.x0(sim.y[0, 0]), (sim.y.shape[0], 1)) + 0.01
+    np.testing.assert_array_equal(experiments.warmed_run(flt, sim.y, sim.u, (4,), x0=x0).x,
+                                  flt.run(sim.y, sim.u, horizons=(4,), x0=x0).x)
+    np.testing.assert_array_equal(experiments.warmed_run(flt, sim.y[0], sim.u, 4).pred[4],
+                                  flt.run(sim.y[0], sim.u, horizons=4).pred[4])
+    with pytest.raises(ValueError, match=r"x0: expected shape \(6,\) or \(\d+, 6\), got \(1, 5\)"):
+        experiments.warmed_run(flt, sim.y, sim.u, x0=np.zeros((1, 5)))
+    with pytest.raises(ValueError, match=r"horizons=0 is not allowed"):
+        experiments.warmed_run(flt, sim.y, sim.u, 0)
 
 
 def test_point_set_moments():

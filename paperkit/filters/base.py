@@ -374,8 +374,9 @@ class Filter:
         return y, u, horizons, x0
 
     def advance(self, state, y, u, have=None, gate_state=None):
-        """One frame of the loop: the time update with the input u (R, m), the gate and the measurement
-        update with y (R, p). ``have`` (R,) marks the runs that have a measurement (None: all; the
+        """One frame of the loop: the time update with the input u (R, m) (or (m,), the same for every
+        run), the gate and the measurement update with y (R, p), R the state's runs (ValueError
+        otherwise, before the frame). ``have`` (R,) marks the runs that have a measurement (None: all; the
         others only predict, and their rows of y are ignored); a run it marks must have a finite row of
         y (ValueError otherwise, before the frame). Returns ``(state, accept (R,),
         d2 (R,) or None)``: which measurements were used, and νᵀS⁻¹ν (None when the filter needed no
@@ -385,7 +386,23 @@ class Filter:
         if self.auto_gate and gate_state is None:
             raise ValueError(f"{self.name}: gate_state is required with gate_threshold='auto': expected "
                              "flt.new_gate_state(runs), kept from frame to frame")
+        y, u = self._check_frame(state, y, u)
         return self._advance(state, y, u, check_have(y, have), gate_state)
+
+    def _check_frame(self, state, y, u):
+        """:meth:`advance`'s y (R, p) and u (R, m) or (m,) (broadcast to (R, m)), R the runs of the state
+        (its ``resets`` (R,)); the compiled frames index them per run, unchecked."""
+        p, m = self.model.p, self.model.m
+        resets = getattr(state, "resets", None)
+        R = resets.shape[0] if isinstance(resets, np.ndarray) and resets.ndim == 1 else "runs"
+        if (type(y) is np.ndarray and type(u) is np.ndarray and y.dtype == u.dtype == np.float64
+                and y.shape == (R, p) and u.shape == (R, m) and np.isfinite(u).all()):
+            return y, u                          # a tracker's frame, checked there already: the short way
+        y = array_shape("y", real_array("y", y), (R, p))
+        u = finite("u", array_shape("u", real_array("u", u), (m,), (y.shape[0], m)))
+        if u.ndim == 1:
+            u = np.broadcast_to(u, (y.shape[0],) + u.shape)
+        return y, u
 
     def _advance(self, state, y, u, have, gate_state):
         """:meth:`advance` on checked arguments (``run()`` builds ``have`` from y's finite rows itself)."""

@@ -162,8 +162,9 @@ def _scalar_cols_function(name: str, doc: str, matrix, rows: bool = False) -> st
     column, ``out`` (rows, M) gets the (vector) result per column; with ``rows``, ``X`` (M, n) holds
     a point per row and gets its result in place (the sigma-point kernels' layout: a point's entries
     are all read before its row is written). The subexpressions of the parameters and of ``u`` are
-    computed once, before the loop over the points, which holds only what depends on the point (a
-    loop compilers vectorize, given vectorizable sin and cos)."""
+    computed once, before the loop over the points, which holds only what depends on the point (in
+    the column layout a loop compilers vectorize, given vectorizable sin and cos; in the row layout
+    what depends on one state alone is recomputed only when that state changes from point to point)."""
     def at(arr, k):
         return f"X[i, {k}]" if rows else f"{arr}[{k}, i]"
     printer = _ScalarPrinter({"fully_qualified_modules": False, "inline": True})
@@ -192,7 +193,8 @@ def _scalar_cols_function(name: str, doc: str, matrix, rows: bool = False) -> st
             inner.append(f"        {sym} = {printer.doprint(expr)}")
     # the sigma-point sets repeat a state's value from point to point (a lower factor's later columns
     # leave the first states unchanged): what depends on that state alone (sin θ, cos θ) is recomputed
-    # only when it changes; the same numbers, since the functions are deterministic
+    # only when it changes; the same numbers, since the functions are deterministic (a zero is always
+    # recomputed: 0.0 == -0.0, and sin keeps the sign of a zero)
     for state, subs in keyed.items():
         name_ = _STATE_NAMES[states.index(state)]
         lines.append(f"    {name_}_last = math.nan")
@@ -203,7 +205,7 @@ def _scalar_cols_function(name: str, doc: str, matrix, rows: bool = False) -> st
             lines.append(f"        {_STATE_NAMES[i]} = {at('X', i)}")
     for state, subs in keyed.items():
         name_ = _STATE_NAMES[states.index(state)]
-        lines.append(f"        if {name_} != {name_}_last:")
+        lines.append(f"        if {name_} != {name_}_last or {name_} == 0.0:")
         lines.extend(f"            {sym} = {printer.doprint(expr)}" for sym, expr in subs)
         lines.append(f"            {name_}_last = {name_}")
     lines.extend(inner)
