@@ -37,6 +37,32 @@ def _same_frames(ref, got, horizons=(1, 3)):
         np.testing.assert_allclose(b.nis, a.nis, rtol=1e-12, equal_nan=True)
 
 
+def _replay(trk, s, y):
+    """The tracker's outputs frame by frame over y (R, K, 3) with the inputs of s: robot 2 first seen at
+    frame 6, robot 1 dropped at frame 30."""
+    R = y.shape[0]
+    yy = y.copy()
+    yy[2, :6] = np.nan
+    outs = []
+    for k in range(y.shape[1]):
+        if k == 30:
+            trk.drop(1)
+        outs.append(trk.update(yy[:, k], None if k == 0 else np.broadcast_to(s.u[k - 1], (R, 3))))
+    return outs
+
+
+def _same_run(ref, got, horizons=(1, 3)):
+    """run() results ``got`` equal ``ref``: x, P and the predictions to 1e-12, the rejections and the
+    resets exactly, the NIS to 1e-12 relative."""
+    np.testing.assert_allclose(got.x, ref.x, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(got.P, ref.P, rtol=0, atol=1e-12)
+    for h in horizons:
+        np.testing.assert_allclose(got.pred[h], ref.pred[h], rtol=0, atol=1e-12, equal_nan=True)
+    np.testing.assert_array_equal(got.rejected, ref.rejected)
+    np.testing.assert_allclose(got.nis, ref.nis, rtol=1e-12, equal_nan=True)
+    np.testing.assert_array_equal(got.resets, ref.resets)
+
+
 @pytest.fixture(scope="module")
 def sim():
     s = pk.simulate(MODEL, 4, runs=3, seed=5, steps=50, noise=NoiseParams(outlier_prob=0.05))
@@ -103,16 +129,8 @@ def test_pf_frames_run_in_the_kernel_with_numpys_numbers(sim, gate, opts, monkey
 
     def replay(backend, generate=True):
         monkeypatch.setattr(cp, "GENERATE", generate)
-        trk = pk.Tracker("pf", MODEL, robots=R, gate=gate, horizons=(1, 3), backend=backend, particles=60,
-                         seed=BatchRNG([spawn_streams(4, r) for r in range(R)]), **opts)
-        yy = y.copy()
-        yy[2, :6] = np.nan                               # robot 2 is first seen at frame 6
-        outs = []
-        for k in range(K):
-            if k == 30:
-                trk.drop(1)
-            outs.append(trk.update(yy[:, k], None if k == 0 else np.broadcast_to(s.u[k - 1], (R, 3))))
-        return outs
+        return _replay(pk.Tracker("pf", MODEL, robots=R, gate=gate, horizons=(1, 3), backend=backend, particles=60,
+                                  seed=BatchRNG([spawn_streams(4, r) for r in range(R)]), **opts), s, y)
 
     ref = replay("numpy")
     assert not calls
@@ -138,12 +156,7 @@ def test_pf_run_with_held_or_zero_inputs_equals_numpy(sim, ahead_inputs, monkeyp
         y, s.u, horizons=(1, 3), rng=BatchRNG([spawn_streams(6, r) for r in range(s.runs)]), ahead_inputs=ahead_inputs)
         for b in ("numpy", "numba")}
     assert len(calls) == y.shape[1] - 1
-    np.testing.assert_allclose(res["numba"].x, res["numpy"].x, rtol=0, atol=1e-12)
-    np.testing.assert_allclose(res["numba"].P, res["numpy"].P, rtol=0, atol=1e-12)
-    for h in (1, 3):
-        np.testing.assert_allclose(res["numba"].pred[h], res["numpy"].pred[h], rtol=0, atol=1e-12, equal_nan=True)
-    np.testing.assert_array_equal(res["numba"].rejected, res["numpy"].rejected)
-    np.testing.assert_allclose(res["numba"].nis, res["numpy"].nis, rtol=1e-12, equal_nan=True)
+    _same_run(res["numpy"], res["numba"])
 
 
 @pytest.mark.skipif(not compiled.AVAILABLE, reason="numba is not installed")
@@ -160,14 +173,7 @@ def test_ukf_frames_run_in_the_kernel_with_numpys_numbers(sim, gate, augmented, 
 
     def replay(backend):
         trk = pk.Tracker("ukf", MODEL, robots=R, gate=gate, horizons=(1, 3), backend=backend, augmented=augmented)
-        yy = y.copy()
-        yy[2, :6] = np.nan                               # robot 2 is first seen at frame 6
-        outs = []
-        for k in range(K):
-            if k == 30:
-                trk.drop(1)
-            outs.append(trk.update(yy[:, k], None if k == 0 else np.broadcast_to(s.u[k - 1], (R, 3))))
-        return outs, trk
+        return _replay(trk, s, y), trk
 
     ref, _ = replay("numpy")
     assert not calls
@@ -217,13 +223,7 @@ def test_ukf_run_with_held_or_zero_inputs_equals_numpy(sim, ahead_inputs, monkey
     res = {b: pk.make_filter("ukf", MODEL, gate=True, backend=b).run(
         y, s.u, horizons=(1, 3), store_covariance=True, ahead_inputs=ahead_inputs) for b in ("numpy", "numba")}
     assert calls.count("advance_ukf") == y.shape[1] - 1 and calls.count("ahead_ukf") >= 1
-    np.testing.assert_allclose(res["numba"].x, res["numpy"].x, rtol=0, atol=1e-12)
-    np.testing.assert_allclose(res["numba"].P, res["numpy"].P, rtol=0, atol=1e-12)
-    for h in (1, 3):
-        np.testing.assert_allclose(res["numba"].pred[h], res["numpy"].pred[h], rtol=0, atol=1e-12, equal_nan=True)
-    np.testing.assert_array_equal(res["numba"].rejected, res["numpy"].rejected)
-    np.testing.assert_allclose(res["numba"].nis, res["numpy"].nis, rtol=1e-12, equal_nan=True)
-    np.testing.assert_array_equal(res["numba"].resets, res["numpy"].resets)
+    _same_run(res["numpy"], res["numba"])
 
 
 def test_unseen_robot_starts_when_first_seen_and_reset_drop():

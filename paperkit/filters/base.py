@@ -306,9 +306,7 @@ class Filter:
             from . import compiled
             n, m = self.model.n, self.model.m
             X = np.array(x, dtype=float).reshape(-1, n)
-            U = np.empty((len(inputs),) + x.shape[:-1] + (m,))
-            for j, u in enumerate(inputs):
-                U[j] = u                                  # broadcast over the runs
+            U = compiled.stack_inputs(inputs, x.shape[:-1], m)
             out = np.empty((len(inputs),) + X.shape)
             compiled.f_iterated(X, U.reshape(len(inputs), -1, m), self._params(), out)
             return list(out.reshape((len(inputs),) + x.shape))

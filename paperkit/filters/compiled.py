@@ -162,6 +162,21 @@ def model_params(model) -> np.ndarray:
     return np.array([kw[k] for k in gen.PARAMS], dtype=float)
 
 
+def frame_y(y, have):
+    """A frame's measurements (R, p) as the kernels read them: a float copy, NaN in the rows ``have``
+    marks False (not seen; None: every row seen)."""
+    return np.array(y, dtype=float) if have is None else np.where(have[:, None], y, np.nan)
+
+
+def stack_inputs(inputs, batch: tuple, m: int) -> np.ndarray:
+    """The inputs of h-frame predictions, each (m,) or batch + (m,), as one array (H,) + batch + (m,)
+    (each broadcast over the batch)."""
+    U = np.empty((len(inputs),) + tuple(batch) + (m,))
+    for j, u in enumerate(inputs):
+        U[j] = u
+    return U
+
+
 def kernel_outputs(flt, y, horizons, store_covariance):
     """The arrays every kernel fills for ``y`` (R, K, p): ``(hs, xs, Ps, pred, rejected, nis, resets,
     tau)`` — the horizons as int64, x (R, K, n), P (or an empty stand-in), pred (H, R, K, n) NaN where
@@ -284,17 +299,13 @@ def _ahead_f(x, u, k, H, hs, pred, r, p, xa, tmp):
 
 
 @_jit(inline=True)
-def _ekf_step(x, P, uk, yk, Q, Rm, p, gate, tau, xp, F, FP, S, Si, G, nu):
-    """One frame of the EKF with the IF, in place on x (6,) and P (6, 6): the time update with uk, then
-    the gate and the measurement update with yk, skipped when yk has a NaN. Returns (νᵀS⁻¹ν, refused):
-    NaN without a measurement; refused when the gate rejects it."""
+def correct_direct(x, P, yk, Rm, gate, tau, S, Si, G, nu, W):
+    """The measurement update with the IF of a measurement of x[:3] itself (H = [I 0], the heading
+    wrapped), in place on the prior x, P: the EKF's, and the UKF's (for this h the unscented transform
+    is exact: ŷ = x[:3], P_yy = P[:3, :3] + R, P_xy = P[:, :3]). Skipped when yk has a NaN. Returns
+    (νᵀS⁻¹ν, refused): NaN without a measurement; refused when the gate rejects it. S, Si (3, 3),
+    G (n, 3), nu (3,), W (n, n) are scratch."""
     n = x.shape[0]
-    # time update: x⁻ = f(x, u), P⁻ = F P Fᵀ + Q
-    f_and_F_into(x, uk, p, xp, F)
-    x[:] = xp
-    mm(F, P, FP)
-    mmT(FP, F, P)
-    P += Q
     if not (math.isfinite(yk[0]) and math.isfinite(yk[1]) and math.isfinite(yk[2])):
         return math.nan, False
     for i in range(3):
@@ -313,8 +324,8 @@ def _ekf_step(x, P, uk, yk, Q, Rm, p, gate, tau, xp, F, FP, S, Si, G, nu):
         x[i] += G[i, 0] * nu[0] + G[i, 1] * nu[1] + G[i, 2] * nu[2]
     for i in range(n):
         for j in range(n):
-            FP[i, j] = G[i, 0] * P[0, j] + G[i, 1] * P[1, j] + G[i, 2] * P[2, j]
-    P -= FP
+            W[i, j] = G[i, 0] * P[0, j] + G[i, 1] * P[1, j] + G[i, 2] * P[2, j]
+    P -= W
     for i in range(n):
         for j in range(i + 1, n):
             v = 0.5 * (P[i, j] + P[j, i])
@@ -324,10 +335,30 @@ def _ekf_step(x, P, uk, yk, Q, Rm, p, gate, tau, xp, F, FP, S, Si, G, nu):
 
 
 @_jit(inline=True)
+def _ekf_step(x, P, uk, yk, Q, Rm, p, gate, tau, xp, F, FP, S, Si, G, nu):
+    """One frame of the EKF with the IF, in place on x (6,) and P (6, 6): the time update with uk, then
+    the gate and the measurement update with yk (:func:`correct_direct`), skipped when yk has a NaN.
+    Returns (νᵀS⁻¹ν, refused): NaN without a measurement; refused when the gate rejects it."""
+    # time update: x⁻ = f(x, u), P⁻ = F P Fᵀ + Q
+    f_and_F_into(x, uk, p, xp, F)
+    x[:] = xp
+    mm(F, P, FP)
+    mmT(FP, F, P)
+    P += Q
+    return correct_direct(x, P, yk, Rm, gate, tau, S, Si, G, nu, FP)
+
+
+@_jit(inline=True)
+def correct_scratch(n):
+    """The scratch arrays of :func:`correct_direct`: S, Si, G, nu."""
+    return np.empty((3, 3)), np.empty((3, 3)), np.empty((n, 3)), np.empty(3)
+
+
+@_jit(inline=True)
 def _ekf_scratch(n):
     """The scratch arrays of _ekf_step: xp, F, FP, S, Si, G, nu."""
-    return (np.empty(n), np.empty((n, n)), np.empty((n, n)), np.empty((3, 3)), np.empty((3, 3)),
-            np.empty((n, 3)), np.empty(3))
+    S, Si, G, nu = correct_scratch(n)
+    return np.empty(n), np.empty((n, n)), np.empty((n, n)), S, Si, G, nu
 
 
 @_jit

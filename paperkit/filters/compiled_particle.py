@@ -651,7 +651,7 @@ def pf_ahead(X, w, ua, p, LqT, qdiag, predict_noise, st, nleft, uleft, chunk, ou
 
 def _model_args(flt):
     """The robot's parameters, chol(Q)ᵀ and whether Q is diagonal: how the kernels move a cloud."""
-    return tuple(compiled.model_params(flt.model).tolist()), np.ascontiguousarray(flt._LqT), flt._q_diag is not None
+    return tuple(flt._params().tolist()), np.ascontiguousarray(flt._LqT), flt._q_diag is not None
 
 
 def _fixed(flt, x0, hs, tau):
@@ -689,7 +689,7 @@ def advance(flt, st, y, u, have):
     s, nleft, uleft, chunk = streams_
     R, N, n = st.particles.shape
     yw = np.full((R, 2, 3), np.nan)
-    yw[:, 1] = y if have is None else np.where(have[:, None], y, np.nan)
+    yw[:, 1] = compiled.frame_y(y, have)
     uw = np.zeros((R, 2, u.shape[1]))
     uw[:, 0] = u
     X = _cloud(st)

@@ -56,7 +56,8 @@ import math
 
 import numpy as np
 
-from .compiled import _jit, f_into, f_rows_inplace, inv3, kernel_outputs, kernel_result, logaddexp, quad3, wrap
+from .compiled import (_jit, correct_direct, correct_scratch, f_rows_inplace, inv3, kernel_outputs, kernel_result,
+                       logaddexp, quad3, wrap)
 from .compiled_linalg import cholesky, cholupdate
 from .compiled_particle import draw_blocks, exp_poly, log_poly
 from .compiled_random import streams as _streams, take_or_serve as _take, unserved as _unserved
@@ -272,39 +273,11 @@ def _ukf_time(xv, P, uu, p, gamma, wm, wc, Q, S0, Sv, Xs, xo, Po, mean_only):
 
 
 @_jit(inline=True)
-def _ukf_correct(x, P, y0, y1, y2, Rm, gate, tau, Sy, Si, G, nu, Pw):
-    """The UKF's measurement update with the IF, in place on the prior x, P (the exact linear
-    transform: ŷ = x[:3], P_yy = P[:3, :3] + R, P_xy = P[:, :3]), skipped when (y0, y1, y2) has a
-    NaN. Returns (νᵀP_yy⁻¹ν, refused): NaN without a measurement; refused when the gate rejects it.
-    Sy, Si (3, 3), G (n, 3), nu (3,), Pw (n, n) are scratch."""
-    n = x.shape[0]
-    if not (math.isfinite(y0) and math.isfinite(y1) and math.isfinite(y2)):
-        return math.nan, False
-    nu[0] = y0 - x[0]
-    nu[1] = y1 - x[1]
-    nu[2] = wrap(y2 - x[2])
-    for a in range(3):
-        for b in range(3):
-            Sy[a, b] = P[a, b] + Rm[a, b]
-    inv3(Sy, Si)
-    d2 = quad3(Si, nu)
-    if gate and not d2 <= tau:
-        return d2, True
-    # K = P Hᵀ S⁻¹, x += K ν, P −= K H P, symmetrized
-    for a in range(n):
-        for b in range(3):
-            G[a, b] = P[a, 0] * Si[0, b] + P[a, 1] * Si[1, b] + P[a, 2] * Si[2, b]
-    for a in range(n):
-        x[a] += G[a, 0] * nu[0] + G[a, 1] * nu[1] + G[a, 2] * nu[2]
-    for a in range(n):
-        for b in range(n):
-            Pw[a, b] = P[a, b] - (G[a, 0] * P[0, b] + G[a, 1] * P[1, b] + G[a, 2] * P[2, b])
-    for a in range(n):
-        for b in range(a, n):
-            s = 0.5 * (Pw[a, b] + Pw[b, a])
-            P[a, b] = s
-            P[b, a] = s
-    return d2, False
+def _ukf_scratch(n, npts, m):
+    """The arrays of one track's UKF time update: x (n,), P, the updated xo, Po, Sv (1, n, n),
+    uu (m,) and the points Xs (1, npts, n)."""
+    return (np.empty(n), np.empty((n, n)), np.empty(n), np.empty((n, n)), np.empty((1, n, n)), np.empty(m),
+            np.empty((1, npts, n)))
 
 
 @_jit
@@ -317,24 +290,14 @@ def ukf_run(y, u, x0, P0, S0, Q, Rm, p, gamma, wm, wc, gate, tau, hs, xs, Ps, pr
     H = 0
     for i in range(hs.shape[0]):
         H = max(H, hs[i])
-    npts = wm.shape[0]
-    x = np.empty(n)
+    x, P, xm, Pm, Sv, uu, Xs = _ukf_scratch(n, wm.shape[0], u.shape[2])
     xv = x.reshape((1, n))
-    P = np.empty((n, n))
-    xm = np.empty(n)
-    Pm = np.empty((n, n))
-    Sv = np.empty((1, n, n))
-    uu = np.empty(u.shape[2])
-    Xs = np.empty((1, npts, n))
-    xa = np.empty(n)
+    xa = np.empty(n)                  # the h-frame predictions' mean and covariance
     xav = xa.reshape((1, n))
     Pa = np.empty((n, n))
     xb = np.empty(n)
     Pb = np.empty((n, n))
-    Sy = np.empty((3, 3))
-    Si = np.empty((3, 3))
-    G = np.empty((n, 3))
-    nu = np.empty(3)
+    Sy, Si, G, nu = correct_scratch(n)
     for r in range(R):
         for a in range(n):
             x[a] = x0[r, a]
@@ -348,7 +311,7 @@ def ukf_run(y, u, x0, P0, S0, Q, Rm, p, gamma, wm, wc, gate, tau, hs, xs, Ps, pr
                 P[:, :] = Pm
                 if failed:
                     nres += 1
-                d2, refused = _ukf_correct(x, P, y[r, k, 0], y[r, k, 1], y[r, k, 2], Rm, gate, tau, Sy, Si, G, nu, Pm)
+                d2, refused = correct_direct(x, P, y[r, k], Rm, gate, tau, Sy, Si, G, nu, Pm)
                 if not math.isnan(d2):
                     nis[r, k] = d2
                 rejected[r, k] = refused
@@ -392,19 +355,9 @@ def ukf_advance(x, P, y, u, S0, Q, Rm, p, gamma, wm, wc, gate, tau, d2, resets):
     counted), the IF and the measurement update with y (R, 3), NaN rows not seen. Writes d2 (R,) (NaN
     without a measurement); returns the refused (R,) bool."""
     R, n = x.shape
-    npts = wm.shape[0]
-    xr = np.empty(n)
+    xr, Pr, xm, Pm, Sv, uu, Xs = _ukf_scratch(n, wm.shape[0], u.shape[1])
     xv = xr.reshape((1, n))
-    Pr = np.empty((n, n))
-    xm = np.empty(n)
-    Pm = np.empty((n, n))
-    Sv = np.empty((1, n, n))
-    uu = np.empty(u.shape[1])
-    Xs = np.empty((1, npts, n))
-    Sy = np.empty((3, 3))
-    Si = np.empty((3, 3))
-    G = np.empty((n, 3))
-    nu = np.empty(3)
+    Sy, Si, G, nu = correct_scratch(n)
     refused = np.zeros(R, np.bool_)
     for r in range(R):
         xr[:] = x[r]
@@ -414,7 +367,7 @@ def ukf_advance(x, P, y, u, S0, Q, Rm, p, gamma, wm, wc, gate, tau, d2, resets):
             resets[r] += 1
         xr[:] = xm
         Pr[:, :] = Pm
-        d2[r], refused[r] = _ukf_correct(xr, Pr, y[r, 0], y[r, 1], y[r, 2], Rm, gate, tau, Sy, Si, G, nu, Pm)
+        d2[r], refused[r] = correct_direct(xr, Pr, y[r], Rm, gate, tau, Sy, Si, G, nu, Pm)
         x[r] = xr
         P[r] = Pr
     return refused
@@ -425,16 +378,8 @@ def ukf_ahead(x, P, inputs, S0, Q, p, gamma, wm, wc, out):
     """out[j] = the mean after j + 1 time updates from (x (R, n), P (R, n, n)) with inputs[0], …,
     inputs[j] (H, R, m): UKF.predict_mean_ahead (the last step's covariance is not computed)."""
     H, R, _ = inputs.shape
-    n = x.shape[1]
-    npts = wm.shape[0]
-    xa = np.empty(n)
-    xv = xa.reshape((1, n))
-    Pa = np.empty((n, n))
-    xb = np.empty(n)
-    Pb = np.empty((n, n))
-    Sv = np.empty((1, n, n))
-    uu = np.empty(inputs.shape[2])
-    Xs = np.empty((1, npts, n))
+    xa, Pa, xb, Pb, Sv, uu, Xs = _ukf_scratch(x.shape[1], wm.shape[0], inputs.shape[2])
+    xv = xa.reshape((1, x.shape[1]))
     for r in range(R):
         xa[:] = x[r]
         Pa[:, :] = P[r]
@@ -865,8 +810,8 @@ def _mixture_moments(wts, xm, Sm, est, Pe, store_P):
 
 
 @_jit
-def _bank_ahead(r, k, K, H, hs, wts, xm, Sm, XsP, u, uu, p, sc, wm, Sq, S0, pt, fo, XsA, Lw, Bw, v, XA, SA, XB, SB,
-                acc, predict_noise, pred):
+def _bank_ahead(r, k, K, H, hs, wts, xm, Sm, XsP, u, uu, p, sc, wm, Sq, S0, XsA, Lw, Bw, v, XA, SA, XB, SB, acc,
+                predict_noise, pred):
     """pred[·, r, k] = the weighted mean of the members after h time updates (sppf.bank_mean_ahead):
     from the next prior (xm, Sm; XsP[:, 0] = f(x_i, u_k)), each member's SR-UKF time update
     iterated, or (predict_noise False) its point through the noise-free f."""
@@ -892,11 +837,7 @@ def _bank_ahead(r, k, K, H, hs, wts, xm, Sm, XsP, u, uu, p, sc, wm, Sq, S0, pt, 
                 _cp1(XB, 0, XA, 0)
                 _cp2(SB, 0, SA, 0)
             else:
-                for a in range(n):
-                    pt[a] = XA[0, a]
-                f_into(pt, uu, p, fo)
-                for a in range(n):
-                    XA[0, a] = fo[a]
+                f_rows_inplace(XA, uu, p)
             for a in range(n):
                 acc[j, a] += wi * XA[0, a]
     for i in range(hs.shape[0]):
@@ -1017,8 +958,6 @@ def sppf_block(k0, k1, y, u, p, sc, wm, Wm, Wc, idx, Voff, Noff, Sq, Sr, S0, P0,
     XsA = np.empty((1, 2 * n + 1, n))
     acc = np.empty((H + 1, n))
     # scratch
-    pt = np.empty(n)
-    fo = np.empty(n)
     uu = np.empty(u.shape[2])
     v = np.empty(n)
     T = np.empty(p_)
@@ -1152,7 +1091,7 @@ def sppf_block(k0, k1, y, u, p, sc, wm, Wm, Wc, idx, Voff, Noff, Sq, Sr, S0, P0,
             _bank_prior(X, S, uu, p, sc, wm, Sq, S0, XsP, Lw, Bw, v, xm, Sm, tfail)
             ready = k + 1 < k1
             if H:
-                _bank_ahead(r, k, K, H, hs, wr, xm, Sm, XsP, u, uu, p, sc, wm, Sq, S0, pt, fo, XsA, Lw, Bw, v, XA,
+                _bank_ahead(r, k, K, H, hs, wr, xm, Sm, XsP, u, uu, p, sc, wm, Sq, S0, XsA, Lw, Bw, v, XA,
                             SA, XB, SB, acc, predict_noise, pred)
         resets[r] = nres
         if gen:
@@ -1763,8 +1702,6 @@ def gmsppf_block(k0, k1, y, u, p, sc, wm, Wm, Wc, idx, Voff, Noff, Sq, Sr, S0, x
     SB = np.empty((1, n, n))
     XsA = np.empty((1, 2 * n + 1, n))
     acc = np.empty((H + 1, n))
-    pt = np.empty(n)
-    fo = np.empty(n)
     uu = np.empty(u.shape[2])
     v = np.empty(n)
     T = np.empty(p_)
@@ -1897,7 +1834,7 @@ def gmsppf_block(k0, k1, y, u, p, sc, wm, Wm, Wc, idx, Voff, Noff, Sq, Sr, S0, x
             _bank_prior(mu, S, uu, p, sc, wm, Sq, S0, XsP, Lw, Bw, v, xm, Sm, tfail)
             ready = k + 1 < k1
             if H:
-                _bank_ahead(r, k, K, H, hs, alpha, xm, Sm, XsP, u, uu, p, sc, wm, Sq, S0, pt, fo, XsA, Lw, Bw, v,
+                _bank_ahead(r, k, K, H, hs, alpha, xm, Sm, XsP, u, uu, p, sc, wm, Sq, S0, XsA, Lw, Bw, v,
                             XA, SA, XB, SB, acc, predict_noise, pred)
         resets[r] = nres
         if gen:
@@ -1945,18 +1882,19 @@ def run_ukf(flt, y, u, horizons, x0, store_covariance):
 
 
 def _ukf_constants(flt):
-    from . import compiled
+    """ukf_run's constants of the UKF ``flt``: the robot's parameters (Filter._params), γ, Wm, Wc."""
     pts = flt.points
-    return (compiled.model_params(flt.model), float(pts.gamma), np.ascontiguousarray(pts.wm, dtype=float),
-            np.ascontiguousarray(pts.wc, dtype=float))
+    wm, wc = (np.ascontiguousarray(w, dtype=float) for w in (pts.wm, pts.wc))
+    return flt._params(), float(pts.gamma), wm, wc
 
 
 def advance_ukf(flt, state, y, u, have):
     """UKF._advance of a tracker's frame in the kernel (:func:`ukf_advance`): ``(state, accept, d2)`` as
     the NumPy frame (d2 NaN where a track has no measurement, where NumPy's is meaningless)."""
     from .ukf import UKFState
+    from .compiled import frame_y
     m = flt.model
-    y = np.array(y, dtype=float) if have is None else np.where(have[:, None], y, np.nan)
+    y = frame_y(y, have)
     x, P = _arg(np.array(state.x, dtype=float)), _arg(np.array(state.P, dtype=float))
     resets = np.array(state.resets, dtype=np.int64)
     d2 = np.empty(x.shape[0])
@@ -1970,12 +1908,11 @@ def advance_ukf(flt, state, y, u, have):
 def ahead_ukf(flt, state, inputs):
     """UKF.predict_mean_ahead in the kernel (:func:`ukf_ahead`): ``[x̂]`` per input of ``inputs``, for
     states of any batch shape (a tracker's (R,), run()'s rebuilt (R, k))."""
+    from .compiled import stack_inputs
     m = flt.model
     x = np.array(state.x, dtype=float)
     batch = x.shape[:-1]
-    U = np.empty((len(inputs),) + batch + (m.m,))
-    for j, uj in enumerate(inputs):
-        U[j] = uj                                     # broadcast over the batch
+    U = stack_inputs(inputs, batch, m.m)
     out = np.empty((len(inputs), x[..., 0].size, m.n))
     p, gamma, wm, wc = _ukf_constants(flt)
     P = np.broadcast_to(state.P, batch + (m.n, m.n))

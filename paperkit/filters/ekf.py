@@ -129,7 +129,7 @@ class EKF(Filter):
             return super()._advance(state, y, u, have, gate_state)
         from . import compiled
         m = self.model
-        y = np.array(y, dtype=float) if have is None else np.where(have[:, None], y, np.nan)
+        y = compiled.frame_y(y, have)
         x, P = np.array(state.x, dtype=float), np.array(state.P, dtype=float)
         d2 = np.empty(x.shape[0])
         tau = np.inf if self.threshold is None else float(self.threshold)
