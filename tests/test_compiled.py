@@ -496,3 +496,19 @@ def test_f_iterated_kernel_equals_numpy_on_the_batched_predictions(data, name, a
     for h in (1, 4, 8):
         np.testing.assert_allclose(out["numba"].pred[h], out["numpy"].pred[h], rtol=1e-12, atol=1e-12, equal_nan=True)
         assert np.isfinite(out["numba"].pred[h]).any()
+
+
+def test_logaddexp_equals_numpy():
+    """The kernels' logaddexp equals np.logaddexp bit for bit, both orders of its arguments: pairs far
+    apart (45 and more), near zero, equal pairs, ±inf and NaN."""
+    from paperkit.filters import compiled
+    rng = np.random.default_rng(3)
+    x = np.concatenate([rng.uniform(-300, 60, 3000), rng.uniform(-2e-3, 2e-3, 500), [0.0, -0.0, 1e-3, np.inf, -np.inf,
+                                                                                     np.nan, -228.0]])
+    y = np.concatenate([rng.uniform(-300, 60, 3000), np.full(500, np.log(1e-99)), [np.log(1e-99)] * 6 + [-228.0]])
+    y[:200] = x[:200] - 45.0 + rng.uniform(-1e-9, 1e-9, 200)      # at the short cut's edge
+    for a, b in ((x, y), (y, x)):
+        got = np.array([compiled.logaddexp(float(p), float(q)) for p, q in zip(a, b)])
+        ref = np.logaddexp(a, b)
+        np.testing.assert_array_equal(got.view(np.int64)[~np.isnan(ref)], ref.view(np.int64)[~np.isnan(ref)])
+        np.testing.assert_array_equal(np.isnan(got), np.isnan(ref))

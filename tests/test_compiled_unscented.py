@@ -298,8 +298,53 @@ def test_gmm_fit1_equals_gmm_fit(floor):
             _close(r_[0], got, "warm-started EM", tol=1e-12)
     lp = np.empty(N)
     cu._gmm_logpdf(XT, a[0].copy(), m[0].copy(), S[0].copy(), fl, np.empty((n, n)), np.empty((G, N)), np.empty((G, N)),
+                   np.empty((G, N)),
                    np.empty(N), np.empty(N), np.empty(N), lp)
     _close(gmm.gmm_logpdf(X, a, m, S, floor=floor)[0], lp, "log density", tol=1e-13)
+
+
+@pytest.mark.parametrize("floor", [1e-99, 0.0])
+@pytest.mark.parametrize("alpha", [(0.5, 0.25, 0.25), (0.2, 0.3, 0.6)])
+def test_gmm_fit_known_equals_gmm_fit1(floor, alpha):
+    """EM given the warm start's mixture terms at the points it was computed on (the GMSPPF's refit of its
+    weighed particles, resampled: XrT = XT[:, src]) gives gmm_fit1's numbers bit for bit: when the
+    weights are already normalized (every term gathered: alpha sums to 1 exactly) and when they are not
+    (the component densities gathered, the rest recomputed); terms of another start are not used."""
+    from paperkit.filters import compiled_unscented as cu
+    from paperkit.filters import gmm
+    X = _gmm_points(seed=2, N=90)
+    N, n, G = X.shape[1], 6, 3
+    XT = np.ascontiguousarray(X[0].T)
+    _, m, S = gmm.gmm_fit(X, G=G, tol=1e-3, max_iter=10, check_cov=True, floor=1e-99)
+    a0, m0, S0 = np.array(alpha), m[0].copy(), S[0].copy()
+    lcomp, lc, e = (np.empty((G, N)) for _ in range(3))
+    mm, s, f = (np.empty(N) for _ in range(3))
+    cu._gmm_logpdf(XT, a0, m0, S0, floor, np.empty((n, n)), lcomp, lc, e, mm, s, f, np.empty(N))
+    src = np.random.default_rng(5).integers(0, N, N)
+    XrT = np.ascontiguousarray(XT[:, src])
+    w = np.random.default_rng(6).random(N)
+
+    def fit(known, src_, weighted, start=(a0, m0, S0)):
+        out = np.empty(G), np.empty((G, n)), np.empty((G, n, n))
+        pts = XrT if src_ is src else XT
+        args = (pts, w.copy(), weighted, G, *(v.copy() for v in start), True, 1e-6, 10, True, floor, *out)
+        if known:
+            cu.gmm_fit_known(*args, True, src_, lcomp, e, mm, s, f)
+        else:
+            cu.gmm_fit1(*args)
+        return out
+
+    for weighted, src_ in ((False, src), (True, np.arange(N))):
+        ref = fit(False, src_, weighted)
+        for r_, got in zip(ref, fit(True, src_, weighted)):
+            np.testing.assert_array_equal(got, r_, err_msg=f"weighted={weighted}")
+    # a singular incoming factor: EM starts that component from the pooled factor instead, so the
+    # terms of the given start (infinite there) are not EM's and must not be used
+    S0[1, 2, 2] = 0.0
+    cu._gmm_logpdf(XT, a0, m0, S0, floor, np.empty((n, n)), lcomp, lc, e, mm, s, f, np.empty(N))
+    ref = fit(False, src, False)
+    for r_, got in zip(ref, fit(True, src, False)):
+        np.testing.assert_array_equal(got, r_, err_msg="a start EM replaces")
 
 
 def test_gmsppf_kernel_is_the_default(monkeypatch):
@@ -380,3 +425,22 @@ def test_gmsppf_kernel_equals_numpy_without_singular_refits(data, opts):
         res[backend] = flt.run(y[:2, :80], sim.u[:80], horizons=(1, 3),
                                rng=BatchRNG([spawn_streams(6, r) for r in range(2)]))
     _equal(res["numpy"], res["numba"])
+
+
+def test_log_floor_is_logaddexp():
+    """The kernels' log(e^x + 1e-99) equals np.logaddexp(x, log 1e-99) to the ulp across the range a
+    log density takes, the short cut for x far above the floor included (where it returns x itself),
+    and near zero, at the floor, below it, and at ±inf and NaN."""
+    from paperkit.filters import compiled_unscented as cu
+    rng = np.random.default_rng(0)
+    lf = np.log(1e-99)
+    x = np.concatenate([rng.uniform(-300, 60, 4000), rng.uniform(-1e-2, 1e-2, 500), lf + rng.uniform(-50, 50, 500),
+                        lf + 45 + rng.uniform(-1e-6, 1e-6, 100), [0.0, -0.0, 1e-3, -1e-3, lf, np.inf, -np.inf, np.nan]])
+    got = np.array([cu._log_floor(v) for v in x])
+    ref = np.logaddexp(x, lf)
+    np.testing.assert_array_equal(np.isnan(got), np.isnan(ref))
+    ok = ~np.isnan(ref)
+    assert np.all((got[ok] == ref[ok]) | (np.abs(got[ok] - ref[ok]) <= 2 * np.spacing(np.abs(ref[ok])))), \
+        x[ok][got[ok] != ref[ok]][:5]
+    far = (x - lf > 45) & (np.abs(x) >= 1e-3)
+    np.testing.assert_array_equal(got[far], x[far])

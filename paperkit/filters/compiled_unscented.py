@@ -214,6 +214,8 @@ def _log_floor(x):
     """np.logaddexp(x, log 1e-99), skipping log1p(e) where it cannot change x (e < half an ulp)."""
     t = x - _LOG_FLOOR
     if t > 0.0:
+        if t > 45.0 and abs(x) >= 1e-3:
+            return x                                # e ≤ exp(-45) ≈ 2.9e-20 < 5e-17 · 1e-3: as below, without exp
         e = math.exp(-t)
         if e < 5e-17 * abs(x):
             return x
@@ -1239,15 +1241,17 @@ def _comp_logpdf6(XT, mu, g, Sinv, c, out):
 
 
 @_jit
-def _mixture(XT, alpha, mu, S, floor, Sinv, lc, e, m, s, f):
-    """gmm._mixture_terms of the points: e (G, N), m, s, f (N,); floor ≤ 0: none."""
+def _mixture(XT, alpha, mu, S, floor, Sinv, lcomp, have_comp, lc, e, m, s, f):
+    """gmm._mixture_terms of the points: e (G, N), m, s, f (N,); floor ≤ 0: none. lcomp (G, N) holds
+    the components' log densities log N_g(x_i), computed here unless have_comp."""
     G = alpha.shape[0]
     N = XT.shape[1]
     for g in range(G):
-        _comp_logpdf(XT, mu, S, g, Sinv, lc[g])
+        if not have_comp:
+            _comp_logpdf(XT, mu, S, g, Sinv, lcomp[g])
         la = math.log(alpha[g]) if alpha[g] > 0.0 else -np.inf
         for i in range(N):
-            lc[g, i] += la                          # joint = log α_g + log N_g
+            lc[g, i] = lcomp[g, i] + la             # joint = log α_g + log N_g
     logF = math.log(floor) if floor > 0.0 else 0.0
     # every loop below runs over the points alone, so that it vectorizes (an inner loop over the G
     # components does not): the largest term m (f marks a NaN term until it holds the floor's exp)
@@ -1284,9 +1288,10 @@ def _mixture(XT, alpha, mu, S, floor, Sinv, lc, e, m, s, f):
 
 
 @_jit
-def _gmm_logpdf(XT, alpha, mu, S, floor, Sinv, lc, e, m, s, f, out):
-    """gmm.gmm_logpdf: out[i] = log Σ_g α_g (N_g(x_i) + floor)."""
-    _mixture(XT, alpha, mu, S, floor, Sinv, lc, e, m, s, f)
+def _gmm_logpdf(XT, alpha, mu, S, floor, Sinv, lcomp, lc, e, m, s, f, out):
+    """gmm.gmm_logpdf: out[i] = log Σ_g α_g (N_g(x_i) + floor); leaves the mixture's terms in lcomp,
+    lc, e, m, s, f (:func:`_mixture`)."""
+    _mixture(XT, alpha, mu, S, floor, Sinv, lcomp, False, lc, e, m, s, f)
     for i in range(XT.shape[1]):
         out[i] = m[i] + log_poly(s[i])
 
@@ -1437,6 +1442,30 @@ def gmm_fit1(XT, wts, weighted, G, a0, m0, S0, has_init, tol, max_iter, check_co
     """gmm.gmm_fit of ONE run's points XT (n, N): weights wts (N,) if weighted (else uniform), warm
     start (a0, m0, S0) if has_init (else the weighted k-means); writes alpha (G,), mu (G, n),
     S (G, n, n). Allocates its scratch."""
+    none1, none2 = np.empty(0), np.empty((0, 0))
+    gmm_fit_known(XT, wts, weighted, G, a0, m0, S0, has_init, tol, max_iter, check_cov, floor, alpha, mu, S,
+                  False, np.empty(0, np.int64), none2, none2, none1, none1, none1)
+
+
+@_jit
+def _same(a, b):
+    """a == b elementwise for arrays of one shape (False at a NaN)."""
+    fa, fb = a.ravel(), b.ravel()
+    for i in range(fa.shape[0]):
+        if not fa[i] == fb[i]:
+            return False
+    return True
+
+
+@_jit
+def gmm_fit_known(XT, wts, weighted, G, a0, m0, S0, has_init, tol, max_iter, check_cov, floor, alpha, mu, S,
+                  known, src, klcomp, ke, km, ks, kf):
+    """gmm_fit1, given (if known) the warm start's mixture terms (:func:`_mixture`) at other points:
+    klcomp, ke (G, M), km, ks, kf (M,) of (a0, m0, S0), where point i of XT is point src[i] of those
+    (the GMSPPF refits the particles it has just weighed by that mixture, or copies of them). EM's
+    first E-step then gathers them instead of computing them again, where its start is that mixture
+    (the same numbers: a point's terms depend on it and the mixture alone): all of them when the
+    normalized a0 is a0 itself, the components' log densities when only m0 and S0 are."""
     n, N = XT.shape
     w = np.empty(N)
     if weighted:
@@ -1513,8 +1542,25 @@ def gmm_fit1(XT, wts, weighted, G, a0, m0, S0, has_init, tol, max_iter, check_co
     mu_new = np.empty((G, n))
     Snew = np.empty((G, n, n))
     ll_old = -np.inf
+    lcomp = np.empty((G, N))
     for it in range(max_iter):
-        _mixture(XT, a_, m_, S_, floor, Sinv, lc, e, mm, s, f)
+        if it == 0 and known and has_init and _same(m_, m0) and _same(S_, S0):
+            if _same(a_, a0):
+                for g in range(G):
+                    for i in range(N):
+                        e[g, i] = ke[g, src[i]]
+                for i in range(N):
+                    j = src[i]
+                    mm[i] = km[j]
+                    s[i] = ks[j]
+                    f[i] = kf[j]
+            else:
+                for g in range(G):
+                    for i in range(N):
+                        lcomp[g, i] = klcomp[g, src[i]]
+                _mixture(XT, a_, m_, S_, floor, Sinv, lcomp, True, lc, e, mm, s, f)
+        else:
+            _mixture(XT, a_, m_, S_, floor, Sinv, lcomp, False, lc, e, mm, s, f)
         for i in range(N):
             s[i] += f[i]                            # the evidence (+ floor)
             tr[i] = log_poly(s[i])                  # (apart from the sum, so that it vectorizes)
@@ -1685,6 +1731,7 @@ def gmsppf_block(k0, k1, y, u, p, sc, wm, Wm, Wc, idx, Voff, Noff, Sq, Sr, S0, x
     lw = np.empty(N)
     wn = np.empty(N)
     lpq = np.empty(N)
+    lq = np.empty((G, N))
     lc = np.empty((G, N))
     e = np.empty((G, N))
     mm = np.empty(N)
@@ -1695,6 +1742,7 @@ def gmsppf_block(k0, k1, y, u, p, sc, wm, Wm, Wc, idx, Voff, Noff, Sq, Sr, S0, x
     cdfN = np.empty(N)
     counts = np.empty(N, np.int64)
     anc = np.empty(N, np.int64)
+    ident = np.arange(N)
     # h-frame predictions of one component
     XA = np.empty((1, n))
     SA = np.empty((1, n, n))
@@ -1797,10 +1845,10 @@ def gmsppf_block(k0, k1, y, u, p, sc, wm, Wm, Wc, idx, Voff, Noff, Sq, Sr, S0, x
                     for i in range(N):
                         ll = _loglik(y0 - XT[0, i], y1 - XT[1, i], y2 - XT[2, i], LinvT, lconst)
                         lw[i] = _log_floor(ll) if floor > 0.0 else ll
-                    _gmm_logpdf(XT, alpha, xm, Sm, floor, Sinv, lc, e, mm, s_, f_, lpq)
+                    _gmm_logpdf(XT, alpha, xm, Sm, floor, Sinv, lq, lc, e, mm, s_, f_, lpq)
                     for i in range(N):
                         lw[i] += lpq[i]
-                    _gmm_logpdf(XT, apost, mp, Spr, floor, Sinv, lc, e, mm, s_, f_, lpq)
+                    _gmm_logpdf(XT, apost, mp, Spr, floor, Sinv, lq, lc, e, mm, s_, f_, lpq)
                     for i in range(N):
                         lw[i] -= lpq[i]
                     _normalize_logw(lw, wn)
@@ -1808,13 +1856,15 @@ def gmsppf_block(k0, k1, y, u, p, sc, wm, Wm, Wc, idx, Voff, Noff, Sq, Sr, S0, x
                     _weighted_points_T(wn, XT, est, Pe, store_P)
                     # 3. refit the mixture, warm-started at the posterior mixture
                     if weighted:
-                        gmm_fit1(XT, wn, True, G, apost, mp, Spr, True, tol, max_iter, True, floor, alpha, mu, S)
+                        gmm_fit_known(XT, wn, True, G, apost, mp, Spr, True, tol, max_iter, True, floor, alpha,
+                                      mu, S, True, ident, lq, e, mm, s_, f_)
                     else:
                         _residual_ancestors(wn, us, uo, Nw, cdfN, counts, anc)
                         for i in range(N):
                             for a in range(n):
                                 XrT[a, i] = XT[a, anc[i]]
-                        gmm_fit1(XrT, wn, False, G, apost, mp, Spr, True, tol, max_iter, True, floor, alpha, mu, S)
+                        gmm_fit_known(XrT, wn, False, G, apost, mp, Spr, True, tol, max_iter, True, floor,
+                                      alpha, mu, S, True, anc, lq, e, mm, s_, f_)
                 else:
                     # predict only: the time-updated components and their weights
                     for g in range(G):
