@@ -439,7 +439,8 @@ def test_log_floor_is_logaddexp():
     got = np.array([cu._log_floor(v) for v in x])
     ref = np.logaddexp(x, lf)
     np.testing.assert_array_equal(np.isnan(got), np.isnan(ref))
-    ok = ~np.isnan(ref)
+    ok = np.isfinite(ref)
+    np.testing.assert_array_equal(got[~ok], ref[~ok])                    # ±inf, NaN where NumPy's are
     assert np.all((got[ok] == ref[ok]) | (np.abs(got[ok] - ref[ok]) <= 2 * np.spacing(np.abs(ref[ok])))), \
         x[ok][got[ok] != ref[ok]][:5]
     far = (x - lf > 45) & (np.abs(x) >= 1e-3)

@@ -146,7 +146,7 @@ def tria_lb(L, B):
             L[i, j] = 0.0
 
 
-@_jit
+@_jit(inline=True)
 def _finite2(A):
     for i in range(A.shape[0]):
         for j in range(A.shape[1]):
@@ -155,7 +155,7 @@ def _finite2(A):
     return True
 
 
-@_jit
+@_jit(inline=True)
 def _finite1(v):
     for i in range(v.shape[0]):
         if not math.isfinite(v[i]):
@@ -163,7 +163,7 @@ def _finite1(v):
     return True
 
 
-@_jit
+@_jit(inline=True)
 def _update1(S, v, sign):
     """linalg.cholupdate of one vector v (consumed): False where it fails (a non-finite input, or a
     downdate that would not be positive definite); S then holds garbage."""
@@ -172,7 +172,7 @@ def _update1(S, v, sign):
     return cholupdate(S, v, sign)
 
 
-@_jit
+@_jit(inline=True)
 def _points_f(xb, i, Sb, si, uu, p, gamma, Xs, o):
     """Xs[o, j] = f(point j, uu) for the 2n+1 points x, x ± γ S[:, l] (ReBEL order) of x = xb[i],
     S = Sb[si]: the points are written into Xs[o] and f is applied there in place, in one call
@@ -187,21 +187,21 @@ def _points_f(xb, i, Sb, si, uu, p, gamma, Xs, o):
     f_rows_inplace(Xs[o], uu, p)
 
 
-@_jit
+@_jit(inline=True)
 def _load(src, r, k, dst):
     """dst = src[r, k] (a 3-D array's row, without a view)."""
     for a in range(dst.shape[0]):
         dst[a] = src[r, k, a]
 
 
-@_jit
+@_jit(inline=True)
 def _cp1(src, i, dst, o):
     """dst[o] = src[i] for banks of vectors."""
     for a in range(src.shape[1]):
         dst[o, a] = src[i, a]
 
 
-@_jit
+@_jit(inline=True)
 def _cp2(src, i, dst, o):
     """dst[o] = src[i] for banks of matrices."""
     for a in range(src.shape[1]):
@@ -415,7 +415,7 @@ def ukf_ahead(x, P, inputs, S0, Q, p, gamma, wm, wc, out):
 # (the additive form redraws its points from S0, so it stays exact).
 
 
-@_jit
+@_jit(inline=True)
 def sr_time(xb, Sb, i, uu, p, sc, wm, Sq, S0, Xs, Lw, Bw, v, xm, Sm, o, mean_only):
     """The SR-UKF time update of (xb[i], Sb[i]) (compact form, see above): xm[o], Sm[o] and the
     propagated state points Xs[o] (2n+1, n), Xs[o, 0] = f(x, u). Returns True when S⁻ failed
@@ -458,7 +458,7 @@ def sr_time(xb, Sb, i, uu, p, sc, wm, Sq, S0, Xs, Lw, Bw, v, xm, Sm, o, mean_onl
     return failed
 
 
-@_jit
+@_jit(inline=True)
 def sr_moments(xm, Sm, i, Sr, Lc, Bc, ym, Sy, Pxy, o):
     """ŷ, Sy, Pxy of the prior (xm[i], Sm[i]) in the compact form (see above) into ym[o], Sy[o],
     Pxy[o]. Lc (p, p), Bc (p, n) scratch."""
@@ -550,7 +550,7 @@ def sr_moments_literal(Xs, i, sc, Wm, Wc, idx, Voff, Noff, Sr, ym, Sy, Pxy, o):
     return failed
 
 
-@_jit
+@_jit(inline=True)
 def sr_update(xm, Sm, Pxy, Sy, i, nu, S0, T, Kg, U, v, Lw, xp, Sp, o):
     """Posterior (xp[o], Sp[o]) from the prior xm[i], Sm[i] with Pxy[i], Sy[i] and the innovation nu
     (ukf.SRUKF._update); returns True when the downdate failed (Sp[o] = S0 then; xp[o] is the
