@@ -509,6 +509,7 @@ def test_logaddexp_equals_numpy():
     y[:200] = x[:200] - 45.0 + rng.uniform(-1e-9, 1e-9, 200)      # at the short cut's edge
     for a, b in ((x, y), (y, x)):
         got = np.array([compiled.logaddexp(float(p), float(q)) for p, q in zip(a, b)])
-        ref = np.logaddexp(a, b)
+        with np.errstate(invalid="ignore"):                              # NumPy's own warning at inf, NaN
+            ref = np.logaddexp(a, b)
         np.testing.assert_array_equal(got.view(np.int64)[~np.isnan(ref)], ref.view(np.int64)[~np.isnan(ref)])
         np.testing.assert_array_equal(np.isnan(got), np.isnan(ref))

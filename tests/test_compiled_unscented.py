@@ -437,7 +437,8 @@ def test_log_floor_is_logaddexp():
     x = np.concatenate([rng.uniform(-300, 60, 4000), rng.uniform(-1e-2, 1e-2, 500), lf + rng.uniform(-50, 50, 500),
                         lf + 45 + rng.uniform(-1e-6, 1e-6, 100), [0.0, -0.0, 1e-3, -1e-3, lf, np.inf, -np.inf, np.nan]])
     got = np.array([cu._log_floor(v) for v in x])
-    ref = np.logaddexp(x, lf)
+    with np.errstate(invalid="ignore"):                                  # NumPy's own warning at inf, NaN
+        ref = np.logaddexp(x, lf)
     np.testing.assert_array_equal(np.isnan(got), np.isnan(ref))
     ok = np.isfinite(ref)
     np.testing.assert_array_equal(got[~ok], ref[~ok])                    # ±inf, NaN where NumPy's are
