@@ -167,7 +167,7 @@ def _study_wall(profile: str) -> float:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--quick", action="store_true", help="fewer repeats and a smaller batch for the slow filters")
+    ap.add_argument("--quick", action="store_true", help="fewer repeats, and the particle filters on a batch of a sixth (both backends)")
     ap.add_argument("--filters", default=",".join(FILTERS))
     ap.add_argument("--batch", type=int, default=120)
     ap.add_argument("--study", action="store_true", help="also time the whole paper-profile study from an empty cache")
@@ -207,7 +207,10 @@ def main(argv=None) -> int:
                     flt = pk.make_filter(name, model, gate=gate, backend=backend)
                 except ValueError:           # no kernel for this configuration: NumPy's row only
                     continue
-                R_big = args.batch if not (slow and args.quick and backend == "numpy") else max(1, args.batch // 6)
+                # --quick: the particle filters' batch smaller on BOTH backends, so that their ratio compares
+                # like with like (NumPy's cost per run-step falls as the batch grows: the SPPF's 227 µs at
+                # R = 20 against 181 at R = 120 in one run)
+                R_big = args.batch if not (slow and args.quick) else max(1, args.batch // 6)
                 flt.run(sim.y[:1, :20], sim.u[:20], horizons=())              # compile / warm up
                 r1 = _median_time(lambda: flt.run(sim.y[:1], sim.u, horizons=()), 2 if slow and backend == "numpy" else rep)
                 batch = lambda: flt.run(sim.y[:R_big], sim.u, horizons=())  # noqa: E731
@@ -222,7 +225,7 @@ def main(argv=None) -> int:
                              "Rbatch_us": usb, "Rbatch_wall_1thread_us": 1e6 * rb_wall / ((K - 1) * R_big),
                              "threads": T if usw is not None else 1, "Rbatch_wall_us": usw})
                 print(f"{name:8s} {'yes' if gate else 'no':3s} {backend:7s} {us1:9.2f} {usb:11.3f} "
-                      f"{'' if usw is None else f'{usw:26.3f}'}")
+                      f"{'' if usw is None else f'{usw:26.3f}'}" + ("" if R_big == args.batch else f"  (R={R_big})"))
     by = {(r["filter"], r["gate"], r["backend"]): r for r in rows}
 
     def best(name, gate=False):
