@@ -312,7 +312,8 @@ def table_title(h: int) -> str:
 
 
 def write_all(results) -> dict:
-    """Write every table under report/tables/; returns {name: rows}."""
+    """Write every table of the study under report/tables/; returns {name: rows}. (The errata table
+    is notebook 00's, which derives them: one writer, one layout.)"""
     from .report import write_table
     s = results.settings
     params = s.as_dict()
@@ -342,7 +343,6 @@ def write_all(results) -> dict:
                 "(mean ± 95% CI over runs).")
     put(assumptions_table(), "assumptions", "Values the paper does not give, as used here.",
         ["name", "value", "unit", "rationale"])
-    put(errata_table(), "errata", "The paper's printed equations against the derivation.")
     put(paper_rank_check(), "paper_rank_check",
         "Cells where the paper's printed rank disagrees with its own printed values.")
     return written
