@@ -1448,24 +1448,15 @@ def gmm_fit1(XT, wts, weighted, G, a0, m0, S0, has_init, tol, max_iter, check_co
 
 
 @_jit
-def _same(a, b):
-    """a == b elementwise for arrays of one shape (False at a NaN)."""
-    fa, fb = a.ravel(), b.ravel()
-    for i in range(fa.shape[0]):
-        if not fa[i] == fb[i]:
-            return False
-    return True
-
-
-@_jit
 def gmm_fit_known(XT, wts, weighted, G, a0, m0, S0, has_init, tol, max_iter, check_cov, floor, alpha, mu, S,
                   known, src, klcomp, ke, km, ks, kf):
     """gmm_fit1, given (if known) the warm start's mixture terms (:func:`_mixture`) at other points:
     klcomp, ke (G, M), km, ks, kf (M,) of (a0, m0, S0), where point i of XT is point src[i] of those
     (the GMSPPF refits the particles it has just weighed by that mixture, or copies of them). EM's
     first E-step then gathers them instead of computing them again, where its start is that mixture
-    (the same numbers: a point's terms depend on it and the mixture alone): all of them when the
-    normalized a0 is a0 itself, the components' log densities when only m0 and S0 are."""
+    (the same numbers: a point's terms depend on it and the mixture alone): all of them when a0 sums
+    to 1 exactly (its normalized copy is a0 itself), the components' log densities when only the
+    factors are S0's (no column's sign flipped, none singular; the means are m0's copy)."""
     n, N = XT.shape
     w = np.empty(N)
     if weighted:
@@ -1508,10 +1499,13 @@ def gmm_fit_known(XT, wts, weighted, G, a0, m0, S0, has_init, tol, max_iter, che
     a_ = np.empty(G)
     m_ = np.empty((G, n))
     S_ = np.empty((G, n, n))
+    start_S0 = has_init                             # EM starts from S0's factors as they are
+    start_a0 = False                                # ... and from a0's weights as they are
     if has_init:
         t = 0.0
         for g in range(G):
             t += a0[g]
+        start_a0 = t == 1.0
         for g in range(G):
             a_[g] = a0[g] / t
             for a in range(n):
@@ -1519,10 +1513,12 @@ def gmm_fit_known(XT, wts, weighted, G, a0, m0, S0, has_init, tol, max_iter, che
             dmin = np.inf
             for b in range(n):
                 sg = -1.0 if S0[g, b, b] < 0.0 else 1.0
+                start_S0 = start_S0 and sg > 0.0
                 for a in range(n):
                     S_res[g, a, b] = S0[g, a, b] * sg
                 dmin = min(dmin, abs(S0[g, b, b]))
             if dmin == 0.0:                         # a singular incoming factor: the pooled one
+                start_S0 = False
                 S_res[g] = Lp[0]
             S_[g] = S_res[g]
     else:
@@ -1544,8 +1540,8 @@ def gmm_fit_known(XT, wts, weighted, G, a0, m0, S0, has_init, tol, max_iter, che
     ll_old = -np.inf
     lcomp = np.empty((G, N))
     for it in range(max_iter):
-        if it == 0 and known and has_init and _same(m_, m0) and _same(S_, S0):
-            if _same(a_, a0):
+        if it == 0 and known and start_S0:
+            if start_a0:
                 for g in range(G):
                     for i in range(N):
                         e[g, i] = ke[g, src[i]]
