@@ -173,8 +173,8 @@ def test_ukf_time_update_reset_branch(aug):
     for P, fails in ((-np.eye(n), True), (np.full((n, n), np.nan), True), (MODEL.P0 * 3, False)):
         ref = flt.predict(UKFState(x=x[None], P=P[None], resets=np.zeros(1, int)), u[None])
         xm, Pm = np.empty(n), np.empty((n, n))
-        failed = cu._ukf_time(x[None].copy(), P.copy(), u, p, gamma, wm, wc, MODEL.Q, flt._S0, np.empty((1, n, n)),
-                              np.empty((1, wm.size, n)), xm, Pm, False)
+        failed = cu._ukf_time(x.copy(), P.copy(), u, p, gamma, wm, wc, MODEL.Q, flt._S0, np.empty((n, n)),
+                              np.empty((wm.size, n)), xm, Pm, False)
         assert failed == fails == bool(ref.resets[0])
         _close(ref.x[0], xm, "x⁻")
         _close(ref.P[0], Pm, "P⁻")

@@ -74,15 +74,21 @@ if AVAILABLE and not os.environ.get("NUMBA_CACHE_DIR"):
     _drop_stale_caches()
 
 
-def _jit(fn=None, *, inline: bool = False, reassoc: bool = False):
+def _jit(fn=None, *, inline: bool = False, reassoc: bool = False, refcount: bool = True):
     """The kernels' ``numba.njit``: cached on disk, without the GIL, NumPy's error model (a division by
     zero gives inf or NaN, as in the NumPy filters). ``inline``: inlined into its callers by numba, for
     small functions called per number or per point, where a call would pass its arrays with two atomic
     reference-count updates each. ``reassoc``: fastmath 'reassoc', so that LLVM may sum in vector
     lanes, a different rounding order from a serial loop's, as NumPy's own (pairwise, BLAS) sums are.
+    ``refcount=False``: compiled without numba's reference counting (its ``_nrt`` option), for the
+    kernels' loops and per-step helpers, which allocate nothing (numba refuses to compile an allocation
+    there): in a refcounted function every array argument, and every variable an inlined helper binds
+    to one, costs two atomic updates: without them the sigma-point kernels run 5–17% faster.
+    What such a function calls is compiled with its own choice (a rare path may allocate in a
+    refcounted helper); it must not return an array.
     ``_jit(inline=True)`` returns the decorator. Without numba: ``fn`` itself."""
     if fn is None:
-        return lambda f: _jit(f, inline=inline, reassoc=reassoc)
+        return lambda f: _jit(f, inline=inline, reassoc=reassoc, refcount=refcount)
     if not AVAILABLE:
         return fn
     flags = dict(cache=True, nogil=True, error_model="numpy")
@@ -90,6 +96,7 @@ def _jit(fn=None, *, inline: bool = False, reassoc: bool = False):
         flags["inline"] = "always"
     if reassoc:
         flags["fastmath"] = {"reassoc"}
+    flags["_nrt"] = refcount        # explicit: a callee otherwise inherits its first caller's choice
     return numba.njit(**flags)(fn)
 
 
@@ -203,6 +210,22 @@ f_rows_inplace = _jit(gen.f_rows_inplace, inline=True)
 _LOG2 = math.log(2.0)
 
 
+@_jit(inline=True)
+def cp1(src, dst):
+    """dst = src for vectors, element by element: a slice copy needs numba's reference counting,
+    which the refcount-free loops (``_jit(refcount=False)``) do without."""
+    for a in range(dst.shape[0]):
+        dst[a] = src[a]
+
+
+@_jit(inline=True)
+def cp2(src, dst):
+    """dst = src for matrices, element by element (see cp1)."""
+    for a in range(dst.shape[0]):
+        for b in range(dst.shape[1]):
+            dst[a, b] = src[a, b]
+
+
 @_jit
 def logaddexp(x, y):
     """np.logaddexp for two floats (NumPy's branches)."""
@@ -225,7 +248,7 @@ def wrap(a):
     return math.pi if r <= -math.pi else r
 
 
-@_jit
+@_jit(refcount=False)
 def inv3(S, out):
     """out = S⁻¹ for a 3×3 S by its adjugate; returns det(S). ``out`` may be ``S``: every entry is read first."""
     a00, a01, a02 = S[0, 0], S[0, 1], S[0, 2]
@@ -247,7 +270,7 @@ def inv3(S, out):
     return det
 
 
-@_jit
+@_jit(refcount=False)
 def quad3(Si, nu):
     """νᵀ S⁻¹ ν for a 3-vector ν and the inverse Si = S⁻¹ of :func:`inv3` (the gate's d²)."""
     d2 = 0.0
@@ -257,7 +280,7 @@ def quad3(Si, nu):
     return d2
 
 
-@_jit
+@_jit(refcount=False)
 def mm(A, B, out):
     """out = A B for small matrices (loops: no BLAS call overhead at 6×6)."""
     n, m = A.shape
@@ -270,7 +293,7 @@ def mm(A, B, out):
             out[i, j] = s
 
 
-@_jit
+@_jit(refcount=False)
 def mmT(A, B, out):
     """out = A Bᵀ for small matrices."""
     n, m = A.shape

@@ -18,7 +18,7 @@ import math
 import numpy as np
 
 from ..generated import omni_robot_scalar as gen
-from .compiled import _jit, f_rows_inplace, mmT, wrap
+from .compiled import _jit, cp1, cp2, f_rows_inplace, mmT, wrap
 from .compiled_linalg import cholesky, tria_into
 from .compiled_random import jit_inline
 
@@ -55,9 +55,9 @@ def _outer(S, P, sym):
 def _keep_factor(Sn, S, S0):
     """S = Sn, or S0 if Sn is not finite (linalg.reset_nonfinite); returns the resets (0 or 1)."""
     if _finite(Sn):
-        S[:, :] = Sn
+        cp2(Sn, S)
         return 0
-    S[:, :] = S0
+    cp2(S0, S)
     return 1
 
 
@@ -85,7 +85,7 @@ def _record_ahead(pred, hs, r, k, j, xa):
     """pred[i, r, k] = xa for the horizons hs[i] == j."""
     for ih in range(hs.shape[0]):
         if hs[ih] == j:
-            pred[ih, r, k] = xa
+            cp1(xa, pred[ih, r, k])
 
 
 @jit_inline
@@ -103,7 +103,7 @@ def _points_f(x, S, h, u, p, F):
     f_rows_inplace(F, u, p)
 
 
-@_jit
+@_jit(refcount=False)
 def _tri(M, upper, L, So):
     """So = the factor of M Mᵀ in the filter's convention: lower (tria), or upper as Kalmtool's triag
     (divided_difference._triag_upper: tria of the rows reversed, both axes reversed), for which M
@@ -118,7 +118,7 @@ def _tri(M, upper, L, So):
         tria_into(M, So)
 
 
-@_jit
+@_jit(refcount=False)
 def _posterior(x, S, nu, G, Syx, rest, upper, M, L, xo, So):
     """xo = x⁻ + Kν and So = tri([S⁻ − K Syx, K rest]) with Syx the first n columns of ``Syx``
     (the measurement update of both families, before the guard: cdkf._measurement_update with
@@ -145,7 +145,7 @@ def _posterior(x, S, nu, G, Syx, rest, upper, M, L, xo, So):
     _tri(M, upper, L, So)
 
 
-@_jit
+@_jit(refcount=False)
 def _cd_time_update(x, S, u, p, h, w0, wi, c1, c2, hSvT, F, M, xo, So, mean_only):
     """CDKF time update (cdkf._time_update): xo, So = x̂⁻, S⁻ from x, S (lower), or xo alone if
     mean_only (the last h-frame step, whose factor nothing uses); M is scratch."""
@@ -177,7 +177,7 @@ def _cd_time_update(x, S, u, p, h, w0, wi, c1, c2, hSvT, F, M, xo, So, mean_only
         tria_into(M, So)
 
 
-@_jit
+@_jit(refcount=False)
 def _cd_moments(x, S, h, wi, c1, c2, hSwT, yh, C, rest, CD, Sy):
     """CDKF measurement moments (cdkf._measurement_moments) for h(x) = x[:p]: ŷ, the first-order
     columns C (p, n + p), rest = [C_w, D] (the noise part of C and the second-order columns D,
@@ -241,6 +241,22 @@ def cd_run(y, u, x0, P0, S0, hSvT, hSwT, h, p, sqrt_form, gate, tau, hs, xs, Ps,
     where that fails) or the SR-CDKF (S carried) on every run: y (R, K, p), u (R, K, m), x0 (R, n),
     S0 = chol(P0), hSvT = h chol(Q)ᵀ, hSwT = h chol(R)ᵀ; writes xs, Ps (if store_P), pred, rejected,
     nis, resets."""
+    pm = y.shape[2]
+    n = x0.shape[1]
+    Lx = 2 * n
+    Ly = n + pm
+    _cd_loops(y, u, x0, P0, S0, hSvT, hSwT, h, p, sqrt_form, gate, tau, hs, xs, Ps, store_P, pred, rejected, nis,
+              resets, np.empty(n), np.empty(n), np.empty((n, n)), np.empty((n, n)), np.empty((n, n)),
+              np.empty((2 * n + 1, n)), np.empty((n, 2 * Lx)), np.empty((n, n + pm + Ly)), np.empty(pm),
+              np.empty((pm, Ly)), np.empty((pm, pm + Ly)), np.empty((n, n)), np.empty((pm, 2 * Ly)),
+              np.empty((pm, pm)), np.empty((n, pm)), np.empty(pm), np.empty(pm), np.empty(pm), np.empty(pm),
+              np.empty(n), np.empty((n, n)), np.empty((n, n)), np.empty(n), np.empty((n, n)), np.empty((n, n)))
+
+
+@_jit(refcount=False)
+def _cd_loops(y, u, x0, P0, S0, hSvT, hSwT, h, p, sqrt_form, gate, tau, hs, xs, Ps, store_P, pred, rejected, nis,
+              resets, x, xn, S, Sn, P, F, M, Mu, yh, C, rest, L, CD, Sy, G, nu, t, b, z, xa, Sa, Pa, x1, S1, P1):
+    """cd_run's loops over runs and time, on the scratch arrays it allocates."""
     R, K, pm = y.shape
     n = x0.shape[1]
     H = 0
@@ -253,37 +269,12 @@ def cd_run(y, u, x0, P0, S0, hSvT, hSwT, h, p, sqrt_form, gate, tau, hs, xs, Ps,
     c1 = 1.0 / (2.0 * h)
     c2 = math.sqrt(h2 - 1.0) / (2.0 * h2)
     Ly = n + pm
-    x = np.empty(n)
-    xn = np.empty(n)
-    S = np.empty((n, n))
-    Sn = np.empty((n, n))
-    P = np.empty((n, n))
-    F = np.empty((2 * n + 1, n))
-    M = np.empty((n, 2 * Lx))
-    Mu = np.empty((n, n + pm + Ly))
-    yh = np.empty(pm)
-    C = np.empty((pm, Ly))
-    rest = np.empty((pm, pm + Ly))
-    L = np.empty((n, n))
-    CD = np.empty((pm, 2 * Ly))
-    Sy = np.empty((pm, pm))
-    G = np.empty((n, pm))
-    nu = np.empty(pm)
-    t = np.empty(pm)
-    b = np.empty(pm)
-    z = np.empty(pm)
-    xa = np.empty(n)
-    Sa = np.empty((n, n))
-    Pa = np.empty((n, n))
-    x1 = np.empty(n)               # the first h-frame step: the next time update, computed already
-    S1 = np.empty((n, n))
-    P1 = np.empty((n, n))
     for r in range(R):
-        x[:] = x0[r]
+        cp1(x0[r], x)
         if sqrt_form:
-            S[:, :] = S0
+            cp2(S0, S)
         else:
-            P[:, :] = P0
+            cp2(P0, P)
         res = 0
         have1 = False
         res1 = 0
@@ -291,18 +282,18 @@ def cd_run(y, u, x0, P0, S0, hSvT, hSwT, h, p, sqrt_form, gate, tau, hs, xs, Ps,
             if k:
                 # time update (the first h-frame step of step k − 1 is the same computation, bit for bit)
                 if have1:
-                    x[:] = x1
-                    S[:, :] = S1
+                    cp1(x1, x)
+                    cp2(S1, S)
                     if not sqrt_form:
-                        P[:, :] = P1
+                        cp2(P1, P)
                     res += res1
                 else:
                     if not sqrt_form:
                         if not (_finite(P) and cholesky(P, S)):        # cholesky_or_reset
-                            S[:, :] = S0
+                            cp2(S0, S)
                             res += 1
                     _cd_time_update(x, S, u[r, k - 1], p, h, w0, wi, c1, c2, hSvT, F, M, xn, Sn, False)
-                    x[:] = xn
+                    cp1(xn, x)
                     res += _keep_factor(Sn, S, S0)
                     if not sqrt_form:
                         _outer(S, P, True)
@@ -316,49 +307,49 @@ def cd_run(y, u, x0, P0, S0, hSvT, hSwT, h, p, sqrt_form, gate, tau, hs, xs, Ps,
                     else:
                         _gain(S, C, Sy, G, t, b, z)
                         _posterior(x, S, nu, G, C, rest, False, Mu, L, xn, Sn)
-                        x[:] = xn
+                        cp1(xn, x)
                         res += _keep_factor(Sn, S, S0)
                         if not sqrt_form:
                             _outer(S, P, True)
             # record
-            xs[r, k] = x
+            cp1(x, xs[r, k])
             if store_P:
                 if sqrt_form:
                     _outer(S, Ps[r, k], False)
                 else:
-                    Ps[r, k] = P
+                    cp2(P, Ps[r, k])
             if H:
                 nh = min(k + H, K - 1) - k
-                xa[:] = x
+                cp1(x, xa)
                 if sqrt_form:
-                    Sa[:, :] = S
+                    cp2(S, Sa)
                 else:
-                    Pa[:, :] = P
+                    cp2(P, Pa)
                 have1 = False
                 for j in range(1, nh + 1):
                     r1 = 0
                     if not sqrt_form and not (_finite(Pa) and cholesky(Pa, Sa)):
-                        Sa[:, :] = S0
+                        cp2(S0, Sa)
                         r1 = 1
                     last = j == nh and j > 1        # the first step is the next prior: in full
                     _cd_time_update(xa, Sa, u[r, k + j - 1], p, h, w0, wi, c1, c2, hSvT, F, M, xn, Sn, last)
-                    xa[:] = xn
+                    cp1(xn, xa)
                     if not last:
                         r1 += _keep_factor(Sn, Sa, S0)
                         if not sqrt_form:
                             _outer(Sa, Pa, True)
                     if j == 1:
-                        x1[:] = xa
-                        S1[:, :] = Sa
+                        cp1(xa, x1)
+                        cp2(Sa, S1)
                         if not sqrt_form:
-                            P1[:, :] = Pa
+                            cp2(Pa, P1)
                         res1 = r1
                         have1 = True
                     _record_ahead(pred, hs, r, k, j, xa)
         resets[r] = res
 
 
-@_jit
+@_jit(refcount=False)
 def _dd_time_update(x, S, u, p, h, h2, c1, c2, Sv, second, upper, F, M, L, xo, So, mean_only):
     """DD1/DD2 time update (divided_difference.predict): xo = x̄, So = S̄ (before the guard), or xo
     alone if mean_only (DD2's last h-frame step, whose factor nothing uses)."""
@@ -381,7 +372,7 @@ def _dd_time_update(x, S, u, p, h, h2, c1, c2, Sv, second, upper, F, M, L, xo, S
         _tri(M, upper, L, So)
 
 
-@_jit
+@_jit(refcount=False)
 def _dd_moments(x, S, h, h2, c1, c2, Sw, second, linear, yh, Syx, CD, Sy):
     """DD1/DD2 measurement moments (divided_difference.moments) for h(x) = x[:p]: ŷ, the first-order
     columns Syx (p, n) and CD = [Syx, Sw, (DD2, not linear: Syx2)], Sy = tria(CD) (lower); CD's
@@ -417,6 +408,22 @@ def dd_run(y, u, x0, S0, Sv, Sw, h, p, second, upper, linear, gate, tau, hs, xs,
     ``linear``: H S̄x as the measurement's divided differences): y (R, K, p), u (R, K, m),
     x0 (R, n), S0 the factor of P0 in that convention, Sv = chol(Q), Sw = chol(R); writes xs, Ps (if
     store_P), pred, rejected, nis, resets."""
+    pm = y.shape[2]
+    n = x0.shape[1]
+    nrest = pm + (n if second and not linear else 0)
+    mcols = 3 * n if second else 2 * n         # (a conditional inside a call of > 30 arguments: numba refuses it)
+    _dd_loops(y, u, x0, S0, Sv, Sw, h, p, second, upper, linear, gate, tau, hs, xs, Ps, store_P, pred, rejected, nis,
+              resets, np.empty(n), np.empty(n), np.empty((n, n)), np.empty((n, n)), np.empty((n, n)), np.empty(n),
+              np.empty((2 * n + 1, n)), np.empty((n, mcols)), np.empty((n, n + nrest)), np.empty(pm),
+              np.empty((pm, n)), np.empty((pm, n + nrest)), np.empty((pm, nrest)), np.empty((pm, pm)),
+              np.empty((n, pm)), np.empty(pm), np.empty(pm), np.empty(pm), np.empty(pm), np.empty(n),
+              np.empty((n, n)), np.empty(n), np.empty((n, n)))
+
+
+@_jit(refcount=False)
+def _dd_loops(y, u, x0, S0, Sv, Sw, h, p, second, upper, linear, gate, tau, hs, xs, Ps, store_P, pred, rejected, nis,
+              resets, x, xn, S, Sn, L, tmp, F, M, Mu, yh, Syx, CD, rest, Sy, G, nu, t, b, z, xa, Sa, x1, S1):
+    """dd_run's loops over runs and time, on the scratch arrays it allocates."""
     R, K, pm = y.shape
     n = x0.shape[1]
     H = 0
@@ -426,45 +433,22 @@ def dd_run(y, u, x0, S0, Sv, Sw, h, p, second, upper, linear, gate, tau, hs, xs,
     c1 = 1.0 / (2.0 * h)
     c2 = math.sqrt(h2 - 1.0) / (2.0 * h2)
     nrest = pm + (n if second and not linear else 0)
-    x = np.empty(n)
-    xn = np.empty(n)
-    S = np.empty((n, n))
-    Sn = np.empty((n, n))
-    L = np.empty((n, n))
-    tmp = np.empty(n)
-    F = np.empty((2 * n + 1, n))
-    M = np.empty((n, 3 * n if second else 2 * n))
-    Mu = np.empty((n, n + nrest))
-    yh = np.empty(pm)
-    Syx = np.empty((pm, n))
-    CD = np.empty((pm, n + nrest))
-    rest = np.empty((pm, nrest))
-    Sy = np.empty((pm, pm))
-    G = np.empty((n, pm))
-    nu = np.empty(pm)
-    t = np.empty(pm)
-    b = np.empty(pm)
-    z = np.empty(pm)
-    xa = np.empty(n)
-    Sa = np.empty((n, n))
-    x1 = np.empty(n)               # DD2's first h-frame step: the next time update, computed already
-    S1 = np.empty((n, n))
     for r in range(R):
-        x[:] = x0[r]
-        S[:, :] = S0
+        cp1(x0[r], x)
+        cp2(S0, S)
         res = 0
         have1 = False
         res1 = 0
         for k in range(K):
             if k:
                 if have1:                       # bit for bit the computation below
-                    x[:] = x1
-                    S[:, :] = S1
+                    cp1(x1, x)
+                    cp2(S1, S)
                     res += res1
                 else:
                     _dd_time_update(x, S, u[r, k - 1], p, h, h2, c1, c2, Sv, second, upper, F, M, L, xn, Sn,
                                     False)
-                    x[:] = xn
+                    cp1(xn, x)
                     res += _keep_factor(Sn, S, S0)
                 _dd_moments(x, S, h, h2, c1, c2, Sw, second, linear, yh, Syx, CD, Sy)
                 for a in range(pm):
@@ -479,33 +463,33 @@ def dd_run(y, u, x0, S0, Sv, Sw, h, p, second, upper, linear, gate, tau, hs, xs,
                     else:
                         _gain(S, Syx, Sy, G, t, b, z)
                         _posterior(x, S, nu, G, Syx, rest, upper, Mu, L, xn, Sn)
-                        x[:] = xn
+                        cp1(xn, x)
                         res += _keep_factor(Sn, S, S0)
             # record
-            xs[r, k] = x
+            cp1(x, xs[r, k])
             if store_P:
                 _outer(S, Ps[r, k], False)
             if H:
                 nh = min(k + H, K - 1) - k
-                xa[:] = x
-                Sa[:, :] = S
+                cp1(x, xa)
+                cp2(S, Sa)
                 have1 = False
                 for j in range(1, nh + 1):
                     if second:                  # the full time update iterated
                         last = j == nh and j > 1        # the first step is the next prior: in full
                         _dd_time_update(xa, Sa, u[r, k + j - 1], p, h, h2, c1, c2, Sv, second, upper, F, M,
                                         L, xn, Sn, last)
-                        xa[:] = xn
+                        cp1(xn, xa)
                         if not last:
                             r1 = _keep_factor(Sn, Sa, S0)
                             if j == 1:
-                                x1[:] = xa
-                                S1[:, :] = Sa
+                                cp1(xa, x1)
+                                cp2(Sa, S1)
                                 res1 = r1
                                 have1 = True
                     else:                       # DD1: f iterated on the mean
                         f_into(xa, u[r, k + j - 1], p, tmp)
-                        xa[:] = tmp
+                        cp1(tmp, xa)
                     _record_ahead(pred, hs, r, k, j, xa)
         resets[r] = res
 

@@ -17,13 +17,13 @@ from .compiled import _jit
 
 #: :func:`~.compiled._jit` with the sums free to be reordered (SIMD lanes): for weighted moments over
 #: many points, whose NumPy reference (BLAS) has no fixed summation order either
-_jit_reassoc = _jit(reassoc=True)
+_jit_reassoc = _jit(reassoc=True, refcount=False)
 
 __all__ = ["cholesky", "cholupdate", "tria", "tria_into", "solve_lower", "solve_upper_T", "chol_inverse",
            "pairwise_sum", "weighted_mean", "weighted_moments"]
 
 
-@_jit
+@_jit(refcount=False)
 def cholesky(P, L):
     """L = lower Cholesky factor of P (reads the lower triangle); False if P is not positive definite
     (the pivot test LAPACK uses: a pivot ≤ 0 or not finite), L then holds garbage."""
@@ -46,7 +46,8 @@ def cholesky(P, L):
     return True
 
 
-@_jit
+
+@_jit(refcount=False)
 def cholupdate(S, v, sign):
     """In place: S Sᵀ + sign·v vᵀ for a lower factor S (non-negative diagonal) and one vector v
     (consumed), by Givens (update) or hyperbolic (downdate) rotations, column after column: the
@@ -131,7 +132,7 @@ def tria_into(M, S):
             S[i, j] = sg * M[i, j] if i >= j else 0.0
 
 
-@_jit
+@_jit(refcount=False)
 def solve_lower(L, b, out):
     """out = L⁻¹ b for a lower-triangular L and a vector b (forward substitution)."""
     n = L.shape[0]
@@ -142,7 +143,7 @@ def solve_lower(L, b, out):
         out[i] = s / L[i, i]
 
 
-@_jit
+@_jit(refcount=False)
 def solve_upper_T(L, b, out):
     """out = L⁻ᵀ b for a lower-triangular L (back substitution on Lᵀ)."""
     n = L.shape[0]
@@ -169,7 +170,7 @@ def chol_inverse(L, out):
             out[i, j] = col[i]
 
 
-@_jit
+@_jit(refcount=False)
 def _pairwise_leaf(a, lo, n):
     if n < 8:
         s = 0.0

@@ -258,7 +258,7 @@ def plan(k0, k1, N, n, K, H, predict_noise, scheme):
     return calls
 
 
-@_jit
+@_jit(refcount=False)
 def _propagate(X, u, p, LqT, qdiag, ns, off, x, tmp, out):
     """out[:, i] = f(X[:, i], u) + the noise of the normals ε = ns[off + i·n + j] (ε @ chol(Q)ᵀ;
     ε_j σ_j when Q is diagonal), as PF._propagate; the cloud is component-major (n, N)."""
@@ -309,7 +309,7 @@ def _move_ahead(src, uj, p, LqT, qdiag, predict_noise, gen, ns, npos, nend, nN, 
     return npos, nend
 
 
-@_jit
+@_jit(refcount=False)
 def _counts(w, us, uo, scheme, counts, c):
     """Offspring counts of resampling.ancestors_flat (SCHEMES[scheme]) for the normalized weights w
     (renormalized here, as there) and the uniforms us[uo:]."""

@@ -39,9 +39,13 @@ step's prediction, which the kernels reuse.
 The triangularization ``tria`` is a Householder LQ on the rows of M (no Q is formed, nothing is
 allocated): the same factor as linalg.tria's QR to rounding.
 
-Performance notes. The helpers take whole arrays and an index (``xb, i`` for ``xb[i]``) and copy
-through small scratch arrays instead of passing array views: in numba each view costs an atomic
-reference-count increment and decrement, which took a fifth of the SPPF's time. The exps and logs of
+Performance notes. The loops over runs and time (``_ukf_loops``, ``_srukf_loops``) and the
+per-step helpers are compiled without numba's reference counting (``_jit(refcount=False)``; the
+kernel each is called from allocates their scratch): with it, every array a function takes, and
+every variable an inlined helper binds to one, cost two atomic updates per call (a quarter of the
+UKF's and SR-UKF's samples in perf; without them they run 17% and 14% faster). The helpers take whole arrays and an index (``xb, i`` for ``xb[i]``)
+and copy through small scratch arrays instead of passing array views, for the same reason where
+they are still refcounted. The exps and logs of
 the mixture densities (EM included) and the exps of the weights' normalization are
 :func:`~paperkit.filters.compiled_particle.exp_poly` and ``log_poly``, in loops over the points
 alone: libm's do not vectorize, and took about 40% of the GMSPPF kernel's time. They are within
@@ -56,8 +60,8 @@ import math
 
 import numpy as np
 
-from .compiled import (_jit, correct_direct, correct_scratch, f_rows_inplace, inv3, kernel_outputs, kernel_result,
-                       logaddexp, quad3, wrap)
+from .compiled import (_jit, correct_direct, correct_scratch, cp1, cp2, f_rows_inplace, inv3, kernel_outputs,
+                       kernel_result, logaddexp, quad3, wrap)
 from .compiled_linalg import cholesky, cholupdate
 from .compiled_particle import draw_blocks, exp_poly, log_poly
 from .compiled_random import streams as _streams, take_or_serve as _take, unserved as _unserved
@@ -75,10 +79,10 @@ _LOGE2 = math.log(2.0)
 
 # --------------------------------------------------------------------------------------- helpers
 #: :func:`~.compiled._jit` with reassociation, for the weighted sums over the points
-_jit_sums = _jit(reassoc=True)
+_jit_sums = _jit(reassoc=True, refcount=False)
 
 
-@_jit
+@_jit(refcount=False)
 def tria_rows(A, S):
     """S = lower factor (non-negative diagonal) of A Aᵀ for A (n, m), m ≥ n, by Householder
     reflections from the right (A = L Q); A is overwritten. linalg.tria to rounding."""
@@ -112,7 +116,7 @@ def tria_rows(A, S):
             S[j, i] = A[j, i] if i <= j else 0.0
 
 
-@_jit
+@_jit(refcount=False)
 def tria_lb(L, B):
     """In place: L = lower factor (non-negative diagonal) of L Lᵀ + B Bᵀ for a lower-triangular
     L (n, n) and B (n, q), i.e. tria([L B]), by the reflections of tria_rows, which in row i touch
@@ -224,30 +228,35 @@ def _log_floor(x):
 
 
 # --------------------------------------------------------------------------------------- UKF
-@_jit
-def _ukf_time(xv, P, uu, p, gamma, wm, wc, Q, S0, Sv, Xs, xo, Po, mean_only):
-    """The UKF fast-path time update of x = xv[0] (xv a (1, n) view) and P: xo, Po (unless
-    mean_only); returns True when chol(P) failed and S = chol(P0) was used. Sv (1, n, n) and
-    Xs (1, 2n+1, n) are scratch."""
-    n = xv.shape[1]
-    S = Sv[0]
+@_jit(refcount=False)
+def _ukf_time(x, P, uu, p, gamma, wm, wc, Q, S0, S, Xs, xo, Po, mean_only):
+    """The UKF fast-path time update of x (n,) and P: xo, Po (unless mean_only); returns True when
+    chol(P) failed and S = chol(P0) was used. S (n, n) and the points Xs (2n+1, n) are scratch."""
+    n = x.shape[0]
     failed = not cholesky(P, S)
     if not failed:
         failed = not _finite2(S)
     if failed:
-        S[:, :] = S0
-    _points_f(xv, 0, Sv, 0, uu, p, gamma, Xs, 0)
+        cp2(S0, S)
+    # the 2n+1 points x, x ± γ S[:, l] (ReBEL order), then f on them in place
+    for a in range(n):
+        xa = x[a]
+        Xs[0, a] = xa
+        for l in range(n):
+            Xs[1 + l, a] = xa + gamma * S[a, l]
+            Xs[1 + n + l, a] = xa + (-gamma) * S[a, l]
+    f_rows_inplace(Xs, uu, p)
     npts = wm.shape[0]
     for a in range(n):
         s = 0.0
         for j in range(npts):
-            s += wm[j] * Xs[0, j, a]
+            s += wm[j] * Xs[j, a]
         xo[a] = s
     if mean_only:
         return failed
     for j in range(npts):
         for a in range(n):
-            Xs[0, j, a] -= xo[a]
+            Xs[j, a] -= xo[a]
     # P⁻[a, b] = Σ_j Wc_j dX_ja dX_jb + Q_ab, two entries per pass over the points (two independent
     # sums in flight instead of one chain of additions; each entry's sum in the same order)
     for a in range(n):
@@ -256,9 +265,9 @@ def _ukf_time(xv, P, uu, p, gamma, wm, wc, Q, S0, Sv, Xs, xo, Po, mean_only):
             s = 0.0
             t = 0.0
             for j in range(npts):
-                wa = wc[j] * Xs[0, j, a]
-                s += wa * Xs[0, j, b]
-                t += wa * Xs[0, j, b + 1]
+                wa = wc[j] * Xs[j, a]
+                s += wa * Xs[j, b]
+                t += wa * Xs[j, b + 1]
             s += Q[a, b]
             t += Q[a, b + 1]
             Po[a, b] = s
@@ -269,17 +278,17 @@ def _ukf_time(xv, P, uu, p, gamma, wm, wc, Q, S0, Sv, Xs, xo, Po, mean_only):
         if b == a:
             s = 0.0
             for j in range(npts):
-                s += wc[j] * Xs[0, j, a] * Xs[0, j, a]
+                s += wc[j] * Xs[j, a] * Xs[j, a]
             Po[a, a] = s + Q[a, a]
     return failed
 
 
 @_jit(inline=True)
 def _ukf_scratch(n, npts, m):
-    """The arrays of one track's UKF time update: x (n,), P, the updated xo, Po, Sv (1, n, n),
-    uu (m,) and the points Xs (1, npts, n)."""
-    return (np.empty(n), np.empty((n, n)), np.empty(n), np.empty((n, n)), np.empty((1, n, n)), np.empty(m),
-            np.empty((1, npts, n)))
+    """The arrays of one track's UKF time update: x (n,), P, the updated xo, Po, S (n, n),
+    uu (m,) and the points Xs (npts, n)."""
+    return (np.empty(n), np.empty((n, n)), np.empty(n), np.empty((n, n)), np.empty((n, n)), np.empty(m),
+            np.empty((npts, n)))
 
 
 @_jit
@@ -287,33 +296,39 @@ def ukf_run(y, u, x0, P0, S0, Q, Rm, p, gamma, wm, wc, gate, tau, hs, xs, Ps, pr
             resets, store_P):
     """The UKF (fast path) on every run: y (R, K, 3), u (R, K, 3), x0 (R, n); writes xs, Ps (if
     store_P), pred (len(hs), R, K, n) where k + h < K, rejected, nis, resets (R,)."""
+    n = x0.shape[1]
+    x, P, xm, Pm, S, uu, Xs = _ukf_scratch(n, wm.shape[0], u.shape[2])
+    Sy, Si, G, nu = correct_scratch(n)
+    _ukf_loops(y, u, x0, P0, S0, Q, Rm, p, gamma, wm, wc, gate, tau, hs, xs, Ps, pred, rejected, nis, resets,
+               store_P, x, P, xm, Pm, S, uu, Xs, np.empty(n), np.empty((n, n)), np.empty(n), np.empty((n, n)),
+               np.empty(y.shape[2]), Sy, Si, G, nu)
+
+
+@_jit(refcount=False)
+def _ukf_loops(y, u, x0, P0, S0, Q, Rm, p, gamma, wm, wc, gate, tau, hs, xs, Ps, pred, rejected, nis, resets,
+               store_P, x, P, xm, Pm, S, uu, Xs, xa, Pa, xb, Pb, yk, Sy, Si, G, nu):
+    """ukf_run's loops over runs and time, on the scratch arrays it allocates: the prior x, P, the next
+    prior xm, Pm, the h-frame predictions' xa, Pa and xb, Pb, the frame's measurement yk."""
     R, K, _ = y.shape
     n = x0.shape[1]
     H = 0
     for i in range(hs.shape[0]):
         H = max(H, hs[i])
-    x, P, xm, Pm, Sv, uu, Xs = _ukf_scratch(n, wm.shape[0], u.shape[2])
-    xv = x.reshape((1, n))
-    xa = np.empty(n)                  # the h-frame predictions' mean and covariance
-    xav = xa.reshape((1, n))
-    Pa = np.empty((n, n))
-    xb = np.empty(n)
-    Pb = np.empty((n, n))
-    Sy, Si, G, nu = correct_scratch(n)
     for r in range(R):
         for a in range(n):
             x[a] = x0[r, a]
-        P[:, :] = P0
+        cp2(P0, P)
         nres = 0
         failed = False
         for k in range(K):
             if k > 0:
                 # the prior of step k was computed at the end of step k − 1
-                x[:] = xm
-                P[:, :] = Pm
+                cp1(xm, x)
+                cp2(Pm, P)
                 if failed:
                     nres += 1
-                d2, refused = correct_direct(x, P, y[r, k], Rm, gate, tau, Sy, Si, G, nu, Pm)
+                _load(y, r, k, yk)
+                d2, refused = correct_direct(x, P, yk, Rm, gate, tau, Sy, Si, G, nu, Pm)
                 if not math.isnan(d2):
                     nis[r, k] = d2
                 rejected[r, k] = refused
@@ -327,22 +342,22 @@ def ukf_run(y, u, x0, P0, S0, Q, Rm, p, gamma, wm, wc, gate, tau, hs, xs, Ps, pr
                 break
             # the time update to step k + 1: the next prior and the first h-frame prediction
             _load(u, r, k, uu)
-            failed = _ukf_time(xv, P, uu, p, gamma, wm, wc, Q, S0, Sv, Xs, xm, Pm, False)
+            failed = _ukf_time(x, P, uu, p, gamma, wm, wc, Q, S0, S, Xs, xm, Pm, False)
             if H:
                 for i in range(hs.shape[0]):
                     if hs[i] == 1:
                         for a in range(n):
                             pred[i, r, k, a] = xm[a]
                 if H > 1 and k + 2 <= K - 1:
-                    xa[:] = xm
-                    Pa[:, :] = Pm
+                    cp1(xm, xa)
+                    cp2(Pm, Pa)
                     for j in range(2, H + 1):
                         if k + j > K - 1:
                             break
                         _load(u, r, k + j - 1, uu)
-                        _ukf_time(xav, Pa, uu, p, gamma, wm, wc, Q, S0, Sv, Xs, xb, Pb, j == H)
-                        xa[:] = xb
-                        Pa[:, :] = Pb
+                        _ukf_time(xa, Pa, uu, p, gamma, wm, wc, Q, S0, S, Xs, xb, Pb, j == H)
+                        cp1(xb, xa)
+                        cp2(Pb, Pa)
                         for i in range(hs.shape[0]):
                             if hs[i] == j:
                                 for a in range(n):
@@ -357,15 +372,14 @@ def ukf_advance(x, P, y, u, S0, Q, Rm, p, gamma, wm, wc, gate, tau, d2, resets):
     counted), the IF and the measurement update with y (R, 3), NaN rows not seen. Writes d2 (R,) (NaN
     without a measurement); returns the refused (R,) bool."""
     R, n = x.shape
-    xr, Pr, xm, Pm, Sv, uu, Xs = _ukf_scratch(n, wm.shape[0], u.shape[1])
-    xv = xr.reshape((1, n))
+    xr, Pr, xm, Pm, S, uu, Xs = _ukf_scratch(n, wm.shape[0], u.shape[1])
     Sy, Si, G, nu = correct_scratch(n)
     refused = np.zeros(R, np.bool_)
     for r in range(R):
         xr[:] = x[r]
         Pr[:, :] = P[r]
         uu[:] = u[r]
-        if _ukf_time(xv, Pr, uu, p, gamma, wm, wc, Q, S0, Sv, Xs, xm, Pm, False):
+        if _ukf_time(xr, Pr, uu, p, gamma, wm, wc, Q, S0, S, Xs, xm, Pm, False):
             resets[r] += 1
         xr[:] = xm
         Pr[:, :] = Pm
@@ -380,14 +394,13 @@ def ukf_ahead(x, P, inputs, S0, Q, p, gamma, wm, wc, out):
     """out[j] = the mean after j + 1 time updates from (x (R, n), P (R, n, n)) with inputs[0], …,
     inputs[j] (H, R, m): UKF.predict_mean_ahead (the last step's covariance is not computed)."""
     H, R, _ = inputs.shape
-    xa, Pa, xb, Pb, Sv, uu, Xs = _ukf_scratch(x.shape[1], wm.shape[0], inputs.shape[2])
-    xv = xa.reshape((1, x.shape[1]))
+    xa, Pa, xb, Pb, S, uu, Xs = _ukf_scratch(x.shape[1], wm.shape[0], inputs.shape[2])
     for r in range(R):
         xa[:] = x[r]
         Pa[:, :] = P[r]
         for j in range(H):
             uu[:] = inputs[j, r]
-            _ukf_time(xv, Pa, uu, p, gamma, wm, wc, Q, S0, Sv, Xs, xb, Pb, j == H - 1)
+            _ukf_time(xa, Pa, uu, p, gamma, wm, wc, Q, S0, S, Xs, xb, Pb, j == H - 1)
             xa[:] = xb
             Pa[:, :] = Pb
             out[j, r] = xa
@@ -599,7 +612,7 @@ def sr_update(xm, Sm, Pxy, Sy, i, nu, S0, T, Kg, U, v, Lw, xp, Sp, o):
     return not ok
 
 
-@_jit
+@_jit(refcount=False)
 def _maha_lower(Sy, i, nu, z):
     """νᵀ (Sy[i] Sy[i]ᵀ)⁻¹ ν by forward substitution."""
     p = nu.shape[0]
@@ -624,38 +637,37 @@ def _sr_scratch(sc, n, p):
 def srukf_run(y, u, x0, p, sc, wm, Wm, Wc, idx, Voff, Noff, Sq, Sr, S0, gate, tau, hs, xs, Ps, pred,
               rejected, nis, resets, store_P):
     """The SR-UKF on every run (shapes as ukf_run)."""
+    n = x0.shape[1]
+    Lw, Bw, Lc, Bc = _sr_scratch(sc, n, 3)
+    _srukf_loops(y, u, x0, p, sc, wm, Wm, Wc, idx, Voff, Noff, Sq, Sr, S0, gate, tau, hs, xs, Ps, pred,
+                 rejected, nis, resets, store_P, Lw, Bw, Lc, Bc,
+                 # the state (x, S), the prior, the posterior: banks of one
+                 np.empty((1, n)), np.empty((1, n, n)), np.empty((1, n)), np.empty((1, n, n)),
+                 np.empty((1, 2 * n + 1, n)), np.empty((1, n)), np.empty((1, n, n)),
+                 # the h-frame predictions: input and output, never the same array (passing one array as
+                 # both made LLVM crash at interpreter exit)
+                 np.empty((1, n)), np.empty((1, n, n)), np.empty((1, n)), np.empty((1, n, n)),
+                 np.empty((1, 2 * n + 1, n)),
+                 np.empty(u.shape[2]), np.empty(n), np.empty((1, 3)), np.empty((1, 3, 3)), np.empty((1, n, 3)),
+                 np.empty(3), np.empty((n, 3)), np.empty((n, 3)), np.empty(3))
+
+
+@_jit(refcount=False)
+def _srukf_loops(y, u, x0, p, sc, wm, Wm, Wc, idx, Voff, Noff, Sq, Sr, S0, gate, tau, hs, xs, Ps, pred,
+                 rejected, nis, resets, store_P, Lw, Bw, Lc, Bc, X1, S1, xm, Sm, Xs, xp, Sp, XA, SA, XB, SB,
+                 XsA, uu, v, ym, Sy, Pxy, T, Kg, U, nu):
+    """srukf_run's loops over runs and time, on the scratch arrays it allocates."""
     R, K, _ = y.shape
     n = x0.shape[1]
     H = 0
     for i in range(hs.shape[0]):
         H = max(H, hs[i])
     aug = sc[5] != 0.0
-    Lw, Bw, Lc, Bc = _sr_scratch(sc, n, 3)
-    X1 = np.empty((1, n))          # the state (x, S), the prior, the posterior: banks of one
-    S1 = np.empty((1, n, n))
-    xm = np.empty((1, n))
-    Sm = np.empty((1, n, n))
-    Xs = np.empty((1, 2 * n + 1, n))
-    xp = np.empty((1, n))
-    Sp = np.empty((1, n, n))
-    XA = np.empty((1, n))          # the h-frame predictions: input and output, never the same array
-    SA = np.empty((1, n, n))       # (passing one array as both made LLVM crash at interpreter exit)
-    XB = np.empty((1, n))
-    SB = np.empty((1, n, n))
-    XsA = np.empty((1, 2 * n + 1, n))
-    uu = np.empty(u.shape[2])
-    v = np.empty(n)
-    ym = np.empty((1, 3))
-    Sy = np.empty((1, 3, 3))
-    Pxy = np.empty((1, n, 3))
-    T = np.empty(3)
-    Kg = np.empty((n, 3))
-    U = np.empty((n, 3))
-    nu = np.empty(3)
     for r in range(R):
         for a in range(n):
             X1[0, a] = x0[r, a]
-        S1[0] = S0
+            for b in range(n):
+                S1[0, a, b] = S0[a, b]
         nres = 0
         failed = False
         for k in range(K):
@@ -723,7 +735,7 @@ def srukf_run(y, u, x0, p, sc, wm, Wm, Wc, idx, Voff, Noff, Sq, Sr, S0, gate, ta
 # A bank of M SR-UKFs with weights (the SPPF's particles, the GMSPPF's mixture components): their
 # time update, the moment-matched predictive measurement density that gates, their measurement
 # updates, the weighted moments and the h-frame predictions (sppf.bank_moments, bank_mean_ahead).
-@_jit
+@_jit(refcount=False)
 def _bank_prior(X, S, uu, p, sc, wm, Sq, S0, XsP, Lw, Bw, v, xm, Sm, tfail):
     """Every member's SR-UKF time update; returns how many failed (resets)."""
     nf = 0
@@ -734,7 +746,7 @@ def _bank_prior(X, S, uu, p, sc, wm, Sq, S0, XsP, Lw, Bw, v, xm, Sm, tfail):
     return nf
 
 
-@_jit
+@_jit(refcount=False)
 def _bank_gate(wts, xm, Sm, XsP, tfail, sc, Wm, Wc, idx, Voff, Noff, Sr, Lc, Bc, ym, Sy, Pxy, fsy, y0, y1, y2,
                nu, yh, Smix):
     """Every member's ŷ, Sy, Pxy, and d² = νᵀ S⁻¹ ν of the mixture Σ_i w_i N(ŷ_i, Sy_i Sy_iᵀ) moment-
@@ -772,7 +784,7 @@ def _bank_gate(wts, xm, Sm, XsP, tfail, sc, Wm, Wc, idx, Voff, Noff, Sr, Lc, Bc,
     return quad3(Smix, nu)
 
 
-@_jit
+@_jit(refcount=False)
 def _bank_update(xm, Sm, Pxy, Sy, ym, fsy, y0, y1, y2, S0, nu, T, Kg, U3, v, Lw, mp, Spr):
     """Every member's SR-UKF measurement update into (mp, Spr); returns the resets (a failed
     posterior or Sy downdate)."""
@@ -787,7 +799,7 @@ def _bank_update(xm, Sm, Pxy, Sy, ym, fsy, y0, y1, y2, S0, nu, T, Kg, U3, v, Lw,
     return nr
 
 
-@_jit
+@_jit(refcount=False)
 def _mixture_moments(wts, xm, Sm, est, Pe, store_P):
     """Mean and covariance of Σ_i w_i N(xm_i, Sm_i Sm_iᵀ) (sppf.mixture_moments)."""
     M, n = xm.shape
@@ -811,7 +823,7 @@ def _mixture_moments(wts, xm, Sm, est, Pe, store_P):
                 Pe[b, a] = s + t
 
 
-@_jit
+@_jit(refcount=False)
 def _bank_ahead(r, k, K, H, hs, wts, xm, Sm, XsP, u, uu, p, sc, wm, Sq, S0, XsA, Lw, Bw, v, XA, SA, XB, SB, acc,
                 predict_noise, pred):
     """pred[·, r, k] = the weighted mean of the members after h time updates (sppf.bank_mean_ahead):
@@ -848,7 +860,7 @@ def _bank_ahead(r, k, K, H, hs, wts, xm, Sm, XsP, u, uu, p, sc, wm, Sq, S0, XsA,
                 pred[i, r, k, a] = acc[hs[i], a]
 
 
-@_jit
+@_jit(refcount=False)
 def _normalize_logw(lw, wn):
     """resampling.normalize_log_weights of one row: wn = the weights; returns dlog (−inf when every
     entry is −inf or one is NaN: then wn is uniform)."""
@@ -876,7 +888,7 @@ def _normalize_logw(lw, wn):
 
 
 # --------------------------------------------------------------------------------------- SPPF
-@_jit
+@_jit(refcount=False)
 def _residual_ancestors(w, us, uo, Nw, c, counts, anc):
     """resampling.resample(w, ·, 'residual') of one run with its N uniforms us[uo:uo + N]: ⌊N w_i⌋
     copies, the remainder stratified over the residual weights; anc (N,) sorted ancestors."""
@@ -1101,7 +1113,7 @@ def sppf_block(k0, k1, y, u, p, sc, wm, Wm, Wc, idx, Voff, Noff, Sq, Sr, S0, P0,
     return nout, uout
 
 
-@_jit
+@_jit(refcount=False)
 def _loglik(d0, d1, d2, LinvT, lconst):
     """GaussianLikelihood: log N(wrap(d); 0, R) of the residual d = y − h(x), R's inverse factor
     LinvT (the heading wrapped to [−π, π] as there)."""
@@ -1113,7 +1125,7 @@ def _loglik(d0, d1, d2, LinvT, lconst):
     return lconst - 0.5 * q
 
 
-@_jit
+@_jit(refcount=False)
 def _weighted_points(wts, X, est, Pe, store_P):
     """est = Σ_i w_i X_i and (store_P) Pe = Σ_i w_i (X_i − est)(X_i − est)ᵀ (particle.weighted_cov)."""
     N, n = X.shape
@@ -1143,7 +1155,7 @@ _DEAD_MASS = 1e-10
 _KMEANS_ITERS = 5
 
 
-@_jit
+@_jit(refcount=False)
 def _chol_gmm(P, L, g):
     """gmm._chol of P (n, n) into L[g]: a non-positive or non-finite pivot fails (returns False)
     and is replaced by 1 with a zero column below, as the NumPy code continues."""
@@ -1168,7 +1180,7 @@ def _chol_gmm(P, L, g):
     return ok
 
 
-@_jit
+@_jit(refcount=False)
 def _tril_inv_g(S, g, inv):
     """inv = S[g]⁻¹ for a lower-triangular S[g] (gmm._tril_inv: row by row)."""
     n = inv.shape[0]
@@ -1183,7 +1195,7 @@ def _tril_inv_g(S, g, inv):
             inv[j, c] = row / S[g, j, j]
 
 
-@_jit
+@_jit(refcount=False)
 def _logdet_g(S, g):
     n = S.shape[1]
     s = 0.0
@@ -1192,7 +1204,7 @@ def _logdet_g(S, g):
     return s
 
 
-@_jit
+@_jit(refcount=False)
 def _comp_logpdf(XT, mu, S, g, Sinv, out):
     """out[i] = log N(x_i; mu[g], S[g] S[g]ᵀ) for the points XT (n, N) (gmm._logpdf_from_dev)."""
     n, N = XT.shape
@@ -1211,7 +1223,7 @@ def _comp_logpdf(XT, mu, S, g, Sinv, out):
         out[i] = -0.5 * q - c
 
 
-@_jit
+@_jit(refcount=False)
 def _comp_logpdf6(XT, mu, g, Sinv, c, out):
     """_comp_logpdf for n = 6 with every sum written out: no inner loops, so the loop over the
     points runs in SIMD lanes (the robot's case)."""
@@ -1240,7 +1252,7 @@ def _comp_logpdf6(XT, mu, g, Sinv, c, out):
         out[i] = -0.5 * (z0 * z0 + z1 * z1 + z2 * z2 + z3 * z3 + z4 * z4 + z5 * z5) - c
 
 
-@_jit
+@_jit(refcount=False)
 def _mixture(XT, alpha, mu, S, floor, Sinv, lcomp, have_comp, lc, e, m, s, f):
     """gmm._mixture_terms of the points: e (G, N), m, s, f (N,); floor ≤ 0: none. lcomp (G, N) holds
     the components' log densities log N_g(x_i), computed here unless have_comp."""
@@ -1287,7 +1299,7 @@ def _mixture(XT, alpha, mu, S, floor, Sinv, lcomp, have_comp, lc, e, m, s, f):
             s[i] += ev
 
 
-@_jit
+@_jit(refcount=False)
 def _gmm_logpdf(XT, alpha, mu, S, floor, Sinv, lcomp, lc, e, m, s, f, out):
     """gmm.gmm_logpdf: out[i] = log Σ_g α_g (N_g(x_i) + floor); leaves the mixture's terms in lcomp,
     lc, e, m, s, f (:func:`_mixture`)."""
@@ -1326,7 +1338,7 @@ def _wsums(XT, wr, g, out):
     return ms
 
 
-@_jit
+@_jit(refcount=False)
 def _wmoments(XT, wr, g, mu, P):
     """gmm._weighted_moments of component g with the weights wr[g] (N,): mass; mu[g], P (n, n)."""
     n = XT.shape[0]
@@ -1338,7 +1350,7 @@ def _wmoments(XT, wr, g, mu, P):
     return mass
 
 
-@_jit
+@_jit(refcount=False)
 def _wcov(XT, wr, g, mu, safe, P):
     """P = Σ_i wr[g, i] (x_i − mu[g])(x_i − mu[g])ᵀ / safe, symmetrized."""
     n, N = XT.shape
@@ -1408,7 +1420,7 @@ def _wcov6(XT, w, m0, m1, m2, m3, m4, m5, safe, P):
             k += 1
 
 
-@_jit
+@_jit(refcount=False)
 def _collapsed(S, g, ok, mass, scale, check_cov):
     """gmm._collapsed for component g."""
     n = S.shape[1]
@@ -1428,7 +1440,7 @@ def _collapsed(S, g, ok, mass, scale, check_cov):
     return check_cov and rmin < _SQRT_EPS
 
 
-@_jit
+@_jit(refcount=False)
 def _dist2(ZT, C, g, i):
     s = 0.0
     for a in range(ZT.shape[0]):
@@ -1888,7 +1900,7 @@ def gmsppf_block(k0, k1, y, u, p, sc, wm, Wm, Wc, idx, Voff, Noff, Sq, Sr, S0, x
     return nout, uout
 
 
-@_jit
+@_jit(refcount=False)
 def _weighted_points_T(wts, XT, est, Pe, store_P):
     """_weighted_points for component-major points XT (n, N)."""
     n = XT.shape[0]
