@@ -210,15 +210,16 @@ f_rows_inplace = _jit(gen.f_rows_inplace, inline=True)
 _LOG2 = math.log(2.0)
 
 
-@_jit(inline=True)
+@_jit(refcount=False)
 def cp1(src, dst):
     """dst = src for vectors, element by element: a slice copy needs numba's reference counting,
-    which the refcount-free loops (``_jit(refcount=False)``) do without."""
+    which the refcount-free loops (``_jit(refcount=False)``) do without. (Not inlined by numba, whose
+    inlining of its many call sites added seconds of compilation; LLVM inlines it.)"""
     for a in range(dst.shape[0]):
         dst[a] = src[a]
 
 
-@_jit(inline=True)
+@_jit(refcount=False)
 def cp2(src, dst):
     """dst = src for matrices, element by element (see cp1)."""
     for a in range(dst.shape[0]):

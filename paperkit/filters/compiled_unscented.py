@@ -150,7 +150,7 @@ def tria_lb(L, B):
             L[i, j] = 0.0
 
 
-@_jit(inline=True)
+@_jit(refcount=False)
 def _finite2(A):
     for i in range(A.shape[0]):
         for j in range(A.shape[1]):
@@ -159,7 +159,7 @@ def _finite2(A):
     return True
 
 
-@_jit(inline=True)
+@_jit(refcount=False)
 def _finite1(v):
     for i in range(v.shape[0]):
         if not math.isfinite(v[i]):
@@ -191,21 +191,21 @@ def _points_f(xb, i, Sb, si, uu, p, gamma, Xs, o):
     f_rows_inplace(Xs[o], uu, p)
 
 
-@_jit(inline=True)
+@_jit(refcount=False)
 def _load(src, r, k, dst):
     """dst = src[r, k] (a 3-D array's row, without a view)."""
     for a in range(dst.shape[0]):
         dst[a] = src[r, k, a]
 
 
-@_jit(inline=True)
+@_jit(refcount=False)
 def _cp1(src, i, dst, o):
     """dst[o] = src[i] for banks of vectors."""
     for a in range(src.shape[1]):
         dst[o, a] = src[i, a]
 
 
-@_jit(inline=True)
+@_jit(refcount=False)
 def _cp2(src, i, dst, o):
     """dst[o] = src[i] for banks of matrices."""
     for a in range(src.shape[1]):
