@@ -190,7 +190,9 @@ def main(argv=None) -> int:
 
     base, base_wall = {}, {}
     for label, make in (("filterpy-ekf", filterpy_ekf), ("filterpy-ukf", filterpy_ukf), ("numpy-pf600", numpy_pf)):
-        t, w = _median_time(make(model, sim), max(1, rep // 2 if label != "filterpy-ekf" else rep), wall=True)
+        # every baseline on the full repeats: a single run of each takes 0.05-0.2 s, and a ratio's noise is
+        # its baseline's as much as ours (times taken once moved by 15-25% between runs on this machine)
+        t, w = _median_time(make(model, sim), rep, wall=True)
         base[label], base_wall[label] = 1e6 * t / (K - 1), 1e6 * w / (K - 1)
         print(f"  baseline {label:14s} {base[label]:9.1f} µs/step (single run; wall {base_wall[label]:.1f})")
     print()
