@@ -46,7 +46,6 @@ def cholesky(P, L):
     return True
 
 
-
 @_jit(refcount=False)
 def cholupdate(S, v, sign):
     """In place: S Sᵀ + sign·v vᵀ for a lower factor S (non-negative diagonal) and one vector v

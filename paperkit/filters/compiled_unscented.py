@@ -40,18 +40,19 @@ The triangularization ``tria`` is a Householder LQ on the rows of M (no Q is for
 allocated): the same factor as linalg.tria's QR to rounding.
 
 Performance notes. The loops over runs and time (``_ukf_loops``, ``_srukf_loops``) and the
-per-step helpers are compiled without numba's reference counting (``_jit(refcount=False)``; the
-kernel each is called from allocates their scratch): with it, every array a function takes, and
-every variable an inlined helper binds to one, cost two atomic updates per call (a quarter of the
-UKF's and SR-UKF's samples in perf; without them they run 17% and 14% faster). The helpers take whole arrays and an index (``xb, i`` for ``xb[i]``)
-and copy through small scratch arrays instead of passing array views, for the same reason where
-they are still refcounted. The exps and logs of
+per-step helpers are compiled without numba's reference counting (``_jit(refcount=False)``); the
+kernels that call the loops allocate their scratch. With reference counting, every array a function
+takes, and every variable an inlined helper binds to one, costs two atomic updates per call: a
+quarter of the UKF's and SR-UKF's samples in perf, which run 17% and 14% faster without them. The
+bank helpers take whole arrays and an index (``xb, i`` for ``xb[i]``) and copy through small scratch
+arrays rather than pass array views, which the refcounted kernels would count. The exps and logs of
 the mixture densities (EM included) and the exps of the weights' normalization are
 :func:`~paperkit.filters.compiled_particle.exp_poly` and ``log_poly``, in loops over the points
 alone: libm's do not vectorize, and took about 40% of the GMSPPF kernel's time. They are within
 1 ulp of libm's, as NumPy's own SIMD exp and log are, so the kernels still equal the NumPy filters
-to rounding (where rounding is not amplified: :data:`GMSPPF_ROUNDING`). The GMSPPF's weighted sums over the points (the EM's M-step, the estimate) may be
-reassociated (``_jit_sums``), so that they too vectorize: about 15% of the kernel's time.
+to rounding (where rounding is not amplified: :data:`GMSPPF_ROUNDING`). The GMSPPF's weighted
+sums over the points (the EM's M-step, the estimate) may be reassociated (``_jit_sums``), so that
+they too vectorize: about 15% of the kernel's time.
 """
 
 from __future__ import annotations
