@@ -51,16 +51,21 @@ endef
 # cores; a test process is single-threaded: PAPERKIT_THREADS=1 keeps a compiled run() on many runs on
 # one thread, and tests/test_threads.py sets the threads it tests): the notebooks' log is printed when both have ended. The
 # notebooks run in a process group of their own (set -m), which the trap stops as a whole on Ctrl-C
-# or an error (stopping only the running pytest would let the loop start the next notebook)
+# or an error (stopping only the running pytest would let the loop start the next notebook).
+# TESTS_BESIDE run in the notebooks' process after the notebooks, to balance the two (from a fresh
+# clone the library tests took 180 s beside about 130 s of notebooks; tests/test_study_dask.py takes 30 s)
+TESTS_BESIDE := tests/test_study_dask.py
 test: export PAPERKIT_THREADS := 1
 test: $(STAMP)  ## run every test: the library, and beside it the notebooks under nbval (smoke profile)
 	@out=$$(mktemp -d); log=$$out/notebooks.log; \
-	  set -m; ( $(call run_notebooks,$$out) ) > $$log 2>&1 & nbjob=$$!; set +m; \
+	  set -m; ( ( $(call run_notebooks,$$out) ); nb=$$?; \
+	    echo "library tests run after the notebooks: $(TESTS_BESIDE)"; \
+	    PAPERKIT_PROFILE=smoke $(PY) -m pytest -q -rs $(TESTS_BESIDE); t=$$?; [ $$nb -eq 0 ] && [ $$t -eq 0 ] ) > $$log 2>&1 & nbjob=$$!; set +m; \
 	  trap 'kill -TERM -- -$$nbjob 2>/dev/null && echo "make test: notebooks stopped (their log: $$log)"' EXIT INT TERM; \
-	  PAPERKIT_PROFILE=smoke $(PY) -m pytest -q -rs tests; lib=$$?; \
+	  PAPERKIT_PROFILE=smoke $(PY) -m pytest -q -rs tests $(addprefix --ignore=,$(TESTS_BESIDE)); lib=$$?; \
 	  wait $$nbjob; nbrc=$$?; trap - EXIT INT TERM; \
-	  echo "notebooks (smoke profile, run beside the library tests; their outputs are in $$out)"; cat $$log; \
-	  if [ $$lib -ne 0 ] || [ $$nbrc -ne 0 ]; then echo "make test: failed (library tests: exit $$lib, notebooks: exit $$nbrc)"; exit 1; fi
+	  echo "notebooks (smoke profile, run beside the library tests; their outputs are in $$out), then $(TESTS_BESIDE)"; cat $$log; \
+	  if [ $$lib -ne 0 ] || [ $$nbrc -ne 0 ]; then echo "make test: failed (library tests: exit $$lib, notebooks and $(TESTS_BESIDE): exit $$nbrc)"; exit 1; fi
 
 test-lib: $(STAMP)  ## the library tests alone
 	PAPERKIT_PROFILE=smoke $(PY) -m pytest -q -rs tests
