@@ -298,18 +298,19 @@ def ukf_run(y, u, x0, P0, S0, Q, Rm, p, gamma, wm, wc, gate, tau, hs, xs, Ps, pr
     """The UKF (fast path) on every run: y (R, K, 3), u (R, K, 3), x0 (R, n); writes xs, Ps (if
     store_P), pred (len(hs), R, K, n) where k + h < K, rejected, nis, resets (R,)."""
     n = x0.shape[1]
-    x, P, xm, Pm, S, uu, Xs = _ukf_scratch(n, wm.shape[0], u.shape[2])
+    x, P, xm, Pm, S, _, Xs = _ukf_scratch(n, wm.shape[0], u.shape[2])
     Sy, Si, G, nu = correct_scratch(n)
     _ukf_loops(y, u, x0, P0, S0, Q, Rm, p, gamma, wm, wc, gate, tau, hs, xs, Ps, pred, rejected, nis, resets,
-               store_P, x, P, xm, Pm, S, uu, Xs, np.empty(n), np.empty((n, n)), np.empty(n), np.empty((n, n)),
-               np.empty(y.shape[2]), Sy, Si, G, nu)
+               store_P, x, P, xm, Pm, S, Xs, np.empty(n), np.empty((n, n)), np.empty(n), np.empty((n, n)),
+               Sy, Si, G, nu)
 
 
 @_jit(refcount=False)
 def _ukf_loops(y, u, x0, P0, S0, Q, Rm, p, gamma, wm, wc, gate, tau, hs, xs, Ps, pred, rejected, nis, resets,
-               store_P, x, P, xm, Pm, S, uu, Xs, xa, Pa, xb, Pb, yk, Sy, Si, G, nu):
+               store_P, x, P, xm, Pm, S, Xs, xa, Pa, xb, Pb, Sy, Si, G, nu):
     """ukf_run's loops over runs and time, on the scratch arrays it allocates: the prior x, P, the next
-    prior xm, Pm, the h-frame predictions' xa, Pa and xb, Pb, the frame's measurement yk."""
+    prior xm, Pm, the h-frame predictions' xa, Pa and xb, Pb (the frames' y and u are read through
+    views, which cost nothing without reference counting)."""
     R, K, _ = y.shape
     n = x0.shape[1]
     H = 0
@@ -328,8 +329,7 @@ def _ukf_loops(y, u, x0, P0, S0, Q, Rm, p, gamma, wm, wc, gate, tau, hs, xs, Ps,
                 cp2(Pm, P)
                 if failed:
                     nres += 1
-                _load(y, r, k, yk)
-                d2, refused = correct_direct(x, P, yk, Rm, gate, tau, Sy, Si, G, nu, Pm)
+                d2, refused = correct_direct(x, P, y[r, k], Rm, gate, tau, Sy, Si, G, nu, Pm)
                 if not math.isnan(d2):
                     nis[r, k] = d2
                 rejected[r, k] = refused
@@ -342,8 +342,7 @@ def _ukf_loops(y, u, x0, P0, S0, Q, Rm, p, gamma, wm, wc, gate, tau, hs, xs, Ps,
             if k == K - 1:
                 break
             # the time update to step k + 1: the next prior and the first h-frame prediction
-            _load(u, r, k, uu)
-            failed = _ukf_time(x, P, uu, p, gamma, wm, wc, Q, S0, S, Xs, xm, Pm, False)
+            failed = _ukf_time(x, P, u[r, k], p, gamma, wm, wc, Q, S0, S, Xs, xm, Pm, False)
             if H:
                 for i in range(hs.shape[0]):
                     if hs[i] == 1:
@@ -355,8 +354,7 @@ def _ukf_loops(y, u, x0, P0, S0, Q, Rm, p, gamma, wm, wc, gate, tau, hs, xs, Ps,
                     for j in range(2, H + 1):
                         if k + j > K - 1:
                             break
-                        _load(u, r, k + j - 1, uu)
-                        _ukf_time(xa, Pa, uu, p, gamma, wm, wc, Q, S0, S, Xs, xb, Pb, j == H)
+                        _ukf_time(xa, Pa, u[r, k + j - 1], p, gamma, wm, wc, Q, S0, S, Xs, xb, Pb, j == H)
                         cp1(xb, xa)
                         cp2(Pb, Pa)
                         for i in range(hs.shape[0]):
@@ -649,14 +647,14 @@ def srukf_run(y, u, x0, p, sc, wm, Wm, Wc, idx, Voff, Noff, Sq, Sr, S0, gate, ta
                  # both made LLVM crash at interpreter exit)
                  np.empty((1, n)), np.empty((1, n, n)), np.empty((1, n)), np.empty((1, n, n)),
                  np.empty((1, 2 * n + 1, n)),
-                 np.empty(u.shape[2]), np.empty(n), np.empty((1, 3)), np.empty((1, 3, 3)), np.empty((1, n, 3)),
+                 np.empty(n), np.empty((1, 3)), np.empty((1, 3, 3)), np.empty((1, n, 3)),
                  np.empty(3), np.empty((n, 3)), np.empty((n, 3)), np.empty(3))
 
 
 @_jit(refcount=False)
 def _srukf_loops(y, u, x0, p, sc, wm, Wm, Wc, idx, Voff, Noff, Sq, Sr, S0, gate, tau, hs, xs, Ps, pred,
                  rejected, nis, resets, store_P, Lw, Bw, Lc, Bc, X1, S1, xm, Sm, Xs, xp, Sp, XA, SA, XB, SB,
-                 XsA, uu, v, ym, Sy, Pxy, T, Kg, U, nu):
+                 XsA, v, ym, Sy, Pxy, T, Kg, U, nu):
     """srukf_run's loops over runs and time, on the scratch arrays it allocates."""
     R, K, _ = y.shape
     n = x0.shape[1]
@@ -708,8 +706,7 @@ def _srukf_loops(y, u, x0, p, sc, wm, Wm, Wc, idx, Voff, Noff, Sq, Sr, S0, gate,
                         Ps[r, k, a, b] = s
             if k == K - 1:
                 break
-            _load(u, r, k, uu)
-            failed = sr_time(X1, S1, 0, uu, p, sc, wm, Sq, S0, Xs, Lw, Bw, v, xm, Sm, 0, False)
+            failed = sr_time(X1, S1, 0, u[r, k], p, sc, wm, Sq, S0, Xs, Lw, Bw, v, xm, Sm, 0, False)
             if H:
                 for i in range(hs.shape[0]):
                     if hs[i] == 1:
@@ -721,8 +718,7 @@ def _srukf_loops(y, u, x0, p, sc, wm, Wm, Wc, idx, Voff, Noff, Sq, Sr, S0, gate,
                     for j in range(2, H + 1):
                         if k + j > K - 1:
                             break
-                        _load(u, r, k + j - 1, uu)
-                        sr_time(XA, SA, 0, uu, p, sc, wm, Sq, S0, XsA, Lw, Bw, v, XB, SB, 0, j == H)
+                        sr_time(XA, SA, 0, u[r, k + j - 1], p, sc, wm, Sq, S0, XsA, Lw, Bw, v, XB, SB, 0, j == H)
                         _cp1(XB, 0, XA, 0)
                         _cp2(SB, 0, SA, 0)
                         for i in range(hs.shape[0]):
