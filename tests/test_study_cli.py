@@ -137,8 +137,39 @@ def _valid_cells(cache: Path, s) -> int:
                for n, g in s.configs())
 
 
-def _start(cache: Path, *extra):
+#: seconds every cell of the signalled studies sleeps before it computes: the compiled smoke study's
+#: 19 cells take about a second in all, so a study signalled after its second cell could already have
+#: finished (it did, in one fresh clone: exit 0 where 130 was expected); with the pause, a paper-scale
+#: cell's length, the study is still running when the signal comes, on any machine
+CELL_PAUSE = 0.5
+
+# loaded by every Python process of the signalled study (its pool's and its Dask cluster's workers
+# too) from PYTHONPATH: study.run_cell, by its own name so that it pickles by reference, pauses first
+_PAUSE_HOOK = f'''
+import functools, time
+import paperkit.study as _study
+_run_cell = _study.run_cell
+
+@functools.wraps(_run_cell)
+def run_cell(*args, **kwargs):
+    time.sleep({CELL_PAUSE})
+    return _run_cell(*args, **kwargs)
+
+_study.run_cell = run_cell
+'''
+
+
+@pytest.fixture(scope="module")
+def pause_hook(tmp_path_factory) -> Path:
+    """A folder with a sitecustomize.py that makes every cell pause :data:`CELL_PAUSE` seconds."""
+    d = tmp_path_factory.mktemp("pause_hook")
+    (d / "sitecustomize.py").write_text(_PAUSE_HOOK)
+    return d
+
+
+def _start(cache: Path, hook: Path, *extra):
     env = dict(os.environ, PYTHONUNBUFFERED="1", OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1")
+    env["PYTHONPATH"] = os.pathsep.join(p for p in (str(hook), os.environ.get("PYTHONPATH")) if p)
     env.pop(engine.SCHEDULER_ENV, None)
     return subprocess.Popen([sys.executable, "-m", "paperkit", "study", "--profile", "smoke", "--cache", str(cache),
                              "--no-timing", *extra], cwd=ROOT, env=env, stdout=subprocess.PIPE,
@@ -162,11 +193,11 @@ def _alive(procs):
     ("pool", "sigterm", 143),       # kill PID
     ("dask", "ctrl-c", 130),
 ])
-def test_interrupt_stops_within_a_second(executor, how, code, tmp_path):
+def test_interrupt_stops_within_a_second(executor, how, code, tmp_path, pause_hook):
     """With 2 of 19 cells cached: the study stops at once, keeps them, says so, exits 130 (143 for
     SIGTERM), leaves no worker behind; the cells it reports cached are valid files."""
     s = st.settings_for("smoke")
-    proc = _start(tmp_path, "--executor", executor)
+    proc = _start(tmp_path, pause_hook, "--executor", executor)
     try:
         _wait_for(lambda: _valid_cells(tmp_path, s) >= 2 or proc.poll() is not None, 90, "2 cached cells")
         kids = psutil.Process(proc.pid).children(recursive=True)
@@ -193,9 +224,9 @@ def test_interrupt_stops_within_a_second(executor, how, code, tmp_path):
 
 
 @pytest.mark.parametrize("executor", ["pool", "dask"])
-def test_kill_9_leaves_no_orphan_workers(executor, tmp_path):
+def test_kill_9_leaves_no_orphan_workers(executor, tmp_path, pause_hook):
     """kill -9 of the main process: its workers exit by themselves within a few seconds."""
-    proc = _start(tmp_path, "--executor", executor, "--jobs", "2")
+    proc = _start(tmp_path, pause_hook, "--executor", executor, "--jobs", "2")
     kids = []
     try:
         def workers():
