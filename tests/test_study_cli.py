@@ -14,6 +14,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pause_hook as pause_hook_module
 import psutil
 import pytest
 
@@ -137,39 +138,15 @@ def _valid_cells(cache: Path, s) -> int:
                for n, g in s.configs())
 
 
-#: seconds every cell of the signalled studies sleeps before it computes: the compiled smoke study's
-#: 19 cells take about a second in all, so a study signalled after its second cell could already have
-#: finished (it did, in one fresh clone: exit 0 where 130 was expected); with the pause, a paper-scale
-#: cell's length, the study is still running when the signal comes, on any machine
-CELL_PAUSE = 0.5
-
-# loaded by every Python process of the signalled study (its pool's and its Dask cluster's workers
-# too) from PYTHONPATH: study.run_cell, by its own name so that it pickles by reference, pauses first
-_PAUSE_HOOK = f'''
-import functools, time
-import paperkit.study as _study
-_run_cell = _study.run_cell
-
-@functools.wraps(_run_cell)
-def run_cell(*args, **kwargs):
-    time.sleep({CELL_PAUSE})
-    return _run_cell(*args, **kwargs)
-
-_study.run_cell = run_cell
-'''
-
-
 @pytest.fixture(scope="module")
 def pause_hook(tmp_path_factory) -> Path:
-    """A folder with a sitecustomize.py that makes every cell pause :data:`CELL_PAUSE` seconds."""
-    d = tmp_path_factory.mktemp("pause_hook")
-    (d / "sitecustomize.py").write_text(_PAUSE_HOOK)
-    return d
+    """The folder of a sitecustomize.py that makes every cell of the study pause first (pause_hook.py)."""
+    return pause_hook_module.folder(tmp_path_factory.mktemp("pause_hook"))
 
 
 def _start(cache: Path, hook: Path, *extra):
     env = dict(os.environ, PYTHONUNBUFFERED="1", OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1")
-    env["PYTHONPATH"] = os.pathsep.join(p for p in (str(hook), os.environ.get("PYTHONPATH")) if p)
+    env["PYTHONPATH"] = pause_hook_module.pythonpath(hook)
     env.pop(engine.SCHEDULER_ENV, None)
     return subprocess.Popen([sys.executable, "-m", "paperkit", "study", "--profile", "smoke", "--cache", str(cache),
                              "--no-timing", *extra], cwd=ROOT, env=env, stdout=subprocess.PIPE,
@@ -226,15 +203,24 @@ def test_interrupt_stops_within_a_second(executor, how, code, tmp_path, pause_ho
 @pytest.mark.parametrize("executor", ["pool", "dask"])
 def test_kill_9_leaves_no_orphan_workers(executor, tmp_path, pause_hook):
     """kill -9 of the main process: its workers exit by themselves within a few seconds."""
+    s = st.settings_for("smoke")
     proc = _start(tmp_path, pause_hook, "--executor", executor, "--jobs", "2")
     kids = []
     try:
         def workers():
-            return [k for k in psutil.Process(proc.pid).children(recursive=True)
-                    if "resource_tracker" not in " ".join(k.cmdline())]
-        _wait_for(lambda: len(workers()) >= 2 or proc.poll() is not None, 60, "two workers")
+            out = []
+            for k in psutil.Process(proc.pid).children(recursive=True):
+                try:                 # a short-lived child (git, for a cell's commit stamp) may be gone
+                    if "resource_tracker" not in " ".join(k.cmdline()):
+                        out.append(k)
+                except (psutil.ZombieProcess, psutil.NoSuchProcess):
+                    pass
+            return out
+        # a cached cell: the workers have started (a Dask worker's start-up takes seconds) and compute
+        _wait_for(lambda: (len(workers()) >= 2 and _valid_cells(tmp_path, s) >= 1) or proc.poll() is not None,
+                  90, "two workers and a cached cell")
+        assert proc.poll() is None, "the study ended before it could be killed"
         kids = workers()
-        time.sleep(0.5)                                 # a cell is running in each
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait(timeout=10)
         _wait_for(lambda: not _alive(kids), 10, f"the orphaned workers {[k.pid for k in _alive(kids)]} to exit")

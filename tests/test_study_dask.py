@@ -14,6 +14,7 @@ import warnings
 from pathlib import Path
 
 import numpy as np
+import pause_hook
 import psutil
 import pytest
 
@@ -53,17 +54,20 @@ def _same_as_pool(cells, pool_cells):
                 np.testing.assert_array_equal(data[k], ref[k], err_msg=f"{cfg} {k}")
 
 
-def test_local_cluster_is_bit_identical_to_the_pool_and_survives_a_dead_worker(pool_cells, tmp_path, capfd):
+def test_local_cluster_is_bit_identical_to_the_pool_and_survives_a_dead_worker(pool_cells, tmp_path, capfd,
+                                                                             monkeypatch):
     """--executor dask with 2 worker processes (a LocalCluster on 127.0.0.1), one of them killed (-9)
     while it computes a cell: the scheduler retries that cell elsewhere, the study finishes, and every
-    cell of the smoke study equals the pool's, bit for bit. The progress line counts done, running, failed."""
+    cell of the smoke study equals the pool's, bit for bit. The progress line counts done, running, failed.
+    The workers' cells pause first (pause_hook.py, through PYTHONPATH, which the spawned workers inherit),
+    so that the kill finds a worker inside a cell, not between two of the compiled smoke study's short ones."""
+    monkeypatch.setenv("PYTHONPATH", pause_hook.pythonpath(pause_hook.folder(tmp_path / "pause_hook")))
     s = st.settings_for("smoke")
     before = {p.pid for p in psutil.Process().children()}
     t, box = _run_in_thread(s=s, cache=tmp_path, jobs=2, executor="dask", progress=True)
 
     def workers():          # the LocalCluster's worker processes (their nannies run in this process)
-        return [p for p in psutil.Process().children() if p.pid not in before
-                and "spawn_main" in " ".join(p.cmdline())]
+        return [p for p in psutil.Process().children() if p.pid not in before and "spawn_main" in _cmdline(p)]
     _wait(lambda: _cached(tmp_path, s) >= 1 or not t.is_alive(), 120)
     assert len(workers()) == 2, box
     victim = workers()[0]
@@ -77,6 +81,15 @@ def test_local_cluster_is_bit_identical_to_the_pool_and_survives_a_dead_worker(p
     err = capfd.readouterr().err
     assert "Dask LocalCluster on this machine, 2 workers (2 threads)" in err
     assert "19/19 done, 0 running, 0 failed" in err and "2 running" in err
+
+
+def _cmdline(p) -> str:
+    """p's command line, or "" for a child that has just ended (this process runs git to stamp each
+    cell it stores: a zombie for a moment)."""
+    try:
+        return " ".join(p.cmdline())
+    except (psutil.ZombieProcess, psutil.NoSuchProcess):
+        return ""
 
 
 def _cached(cache, s):
@@ -164,26 +177,31 @@ def _run_in_thread(**kwargs):
     return t, box
 
 
-def test_dead_pool_worker_has_its_task_retried(tmp_path, monkeypatch):
-    """kill -9 of a pool worker: the broken pool is replaced, its cells are resubmitted, the study finishes,
-    with the cells of an undisturbed run."""
-    monkeypatch.setenv("PAPERKIT_BACKEND", "numpy")     # the GMSPPF's NumPy cell: long enough to kill a worker in
-    before = {p.pid for p in psutil.Process().children()}
-    s = st.settings_for("smoke", filters=("gmsppf", "ekf"))
-    t, box = _run_in_thread(s=s, cache=tmp_path, jobs=2, executor="pool")
+def test_dead_pool_worker_has_its_task_retried(tmp_path, monkeypatch, capfd):
+    """kill -9 of a pool worker while it computes a cell: the broken pool is replaced, its cells are
+    resubmitted (the progress line counts the retry), the study finishes, with the cells of an undisturbed run.
+    Each cell announces its worker and pauses first, so the kill cannot come after the study has ended
+    (a fixed sleep before it could: the compiled smoke cells end in a third of a second)."""
+    marks = tmp_path / "running"
+    marks.mkdir()
+    real = st.run_cell
 
-    def workers():
-        return [p for p in psutil.Process().children() if p.pid not in before
-                and "resource_tracker" not in " ".join(p.cmdline())]
-    end = time.monotonic() + 60
-    while len(workers()) < 2:
-        assert time.monotonic() < end and t.is_alive(), box
-        time.sleep(0.05)
-    time.sleep(0.5)
-    workers()[0].kill()
+    def announced(s_, name, gate):                     # the pool's workers are forked: they run this
+        (marks / str(os.getpid())).touch()
+        time.sleep(1.0)
+        return real(s_, name, gate)
+
+    monkeypatch.setattr(st, "run_cell", announced)
+    s = st.settings_for("smoke", filters=("gmsppf", "ekf"))
+    t, box = _run_in_thread(s=s, cache=tmp_path / "cache", jobs=2, executor="pool", progress=True)
+    _wait(lambda: any(marks.iterdir()) or not t.is_alive(), 60)
+    assert t.is_alive(), box
+    psutil.Process(int(next(marks.iterdir()).name)).kill()     # in its cell's pause
     t.join(120)
+    monkeypatch.setattr(st, "run_cell", real)
     assert "exc" not in box, box.get("exc")
     assert box["res"].counts["computed"] == 4
+    assert "retried" in capfd.readouterr().err
     ref = st.run_study(s, cache=tmp_path / "undisturbed", jobs=1, timing=False, progress=False)
     _same_as_pool(box["res"].cells, ref.cells)
 
