@@ -145,12 +145,23 @@ def pause_hook(tmp_path_factory) -> Path:
 
 
 def _start(cache: Path, hook: Path, *extra):
+    """The study as a terminal's job: its own session, and SIGINT at its default. A test process started
+    by a script's background job (``cmd &``) has SIGINT ignored, which a child inherits, and Python then
+    leaves Ctrl-C ignored (a fresh clone's make test, started so, failed both Ctrl-C tests: the study
+    ran to the end and exited 0); a handler of this process's own is reset to the default in the child."""
     env = dict(os.environ, PYTHONUNBUFFERED="1", OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1")
     env["PYTHONPATH"] = pause_hook_module.pythonpath(hook)
     env.pop(engine.SCHEDULER_ENV, None)
-    return subprocess.Popen([sys.executable, "-m", "paperkit", "study", "--profile", "smoke", "--cache", str(cache),
-                             "--no-timing", *extra], cwd=ROOT, env=env, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    ignored = signal.getsignal(signal.SIGINT) == signal.SIG_IGN
+    if ignored:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        return subprocess.Popen([sys.executable, "-m", "paperkit", "study", "--profile", "smoke", "--cache",
+                                 str(cache), "--no-timing", *extra], cwd=ROOT, env=env, stdout=subprocess.PIPE,
+                                stderr=subprocess.PIPE, text=True, start_new_session=True)
+    finally:
+        if ignored:
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def _wait_for(cond, timeout, what):
