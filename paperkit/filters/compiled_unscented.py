@@ -192,6 +192,10 @@ def _points_f(xb, i, Sb, si, uu, p, gamma, Xs, o):
     f_rows_inplace(Xs[o], uu, p)
 
 
+# Index-style copies, for the refcounted particle block kernels (sppf_block, gmsppf_block), where a
+# view (src[i]) costs two reference-count updates; refcount-free code copies views with
+# compiled.cp1 / cp2 instead, and reads a frame's u[r, k] as a view.
+
 @_jit(refcount=False)
 def _load(src, r, k, dst):
     """dst = src[r, k] (a 3-D array's row, without a view)."""
@@ -663,16 +667,14 @@ def _srukf_loops(y, u, x0, p, sc, wm, Wm, Wc, idx, Voff, Noff, Sq, Sr, S0, gate,
         H = max(H, hs[i])
     aug = sc[5] != 0.0
     for r in range(R):
-        for a in range(n):
-            X1[0, a] = x0[r, a]
-            for b in range(n):
-                S1[0, a, b] = S0[a, b]
+        cp1(x0[r], X1[0])
+        cp2(S0, S1[0])
         nres = 0
         failed = False
         for k in range(K):
             if k > 0:
-                _cp1(xm, 0, X1, 0)
-                _cp2(Sm, 0, S1, 0)
+                cp1(xm[0], X1[0])
+                cp2(Sm[0], S1[0])
                 if failed:
                     nres += 1
                 y0, y1, y2 = y[r, k, 0], y[r, k, 1], y[r, k, 2]
@@ -693,8 +695,8 @@ def _srukf_loops(y, u, x0, p, sc, wm, Wm, Wc, idx, Voff, Noff, Sq, Sr, S0, gate,
                         fup = sr_update(xm, Sm, Pxy, Sy, 0, nu, S0, T, Kg, U, v, Lw, xp, Sp, 0)
                         if fup or fsy:
                             nres += 1
-                        _cp1(xp, 0, X1, 0)
-                        _cp2(Sp, 0, S1, 0)
+                        cp1(xp[0], X1[0])
+                        cp2(Sp[0], S1[0])
             for a in range(n):
                 xs[r, k, a] = X1[0, a]
             if store_P:
@@ -713,14 +715,14 @@ def _srukf_loops(y, u, x0, p, sc, wm, Wm, Wc, idx, Voff, Noff, Sq, Sr, S0, gate,
                         for a in range(n):
                             pred[i, r, k, a] = xm[0, a]
                 if H > 1 and k + 2 <= K - 1:
-                    _cp1(xm, 0, XA, 0)
-                    _cp2(Sm, 0, SA, 0)
+                    cp1(xm[0], XA[0])
+                    cp2(Sm[0], SA[0])
                     for j in range(2, H + 1):
                         if k + j > K - 1:
                             break
                         sr_time(XA, SA, 0, u[r, k + j - 1], p, sc, wm, Sq, S0, XsA, Lw, Bw, v, XB, SB, 0, j == H)
-                        _cp1(XB, 0, XA, 0)
-                        _cp2(SB, 0, SA, 0)
+                        cp1(XB[0], XA[0])
+                        cp2(SB[0], SA[0])
                         for i in range(hs.shape[0]):
                             if hs[i] == j:
                                 for a in range(n):
@@ -821,7 +823,7 @@ def _mixture_moments(wts, xm, Sm, est, Pe, store_P):
 
 
 @_jit(refcount=False)
-def _bank_ahead(r, k, K, H, hs, wts, xm, Sm, XsP, u, uu, p, sc, wm, Sq, S0, XsA, Lw, Bw, v, XA, SA, XB, SB, acc,
+def _bank_ahead(r, k, K, H, hs, wts, xm, Sm, XsP, u, p, sc, wm, Sq, S0, XsA, Lw, Bw, v, XA, SA, XB, SB, acc,
                 predict_noise, pred):
     """pred[·, r, k] = the weighted mean of the members after h time updates (sppf.bank_mean_ahead):
     from the next prior (xm, Sm; XsP[:, 0] = f(x_i, u_k)), each member's SR-UKF time update
@@ -833,8 +835,8 @@ def _bank_ahead(r, k, K, H, hs, wts, xm, Sm, XsP, u, uu, p, sc, wm, Sq, S0, XsA,
         if predict_noise:
             for a in range(n):
                 acc[1, a] += wi * xm[i, a]
-            _cp1(xm, i, XA, 0)
-            _cp2(Sm, i, SA, 0)
+            cp1(xm[i], XA[0])
+            cp2(Sm[i], SA[0])
         else:
             for a in range(n):
                 acc[1, a] += wi * XsP[i, 0, a]
@@ -842,13 +844,13 @@ def _bank_ahead(r, k, K, H, hs, wts, xm, Sm, XsP, u, uu, p, sc, wm, Sq, S0, XsA,
         for j in range(2, H + 1):
             if k + j > K - 1:
                 break
-            _load(u, r, k + j - 1, uu)
+            uk = u[r, k + j - 1]
             if predict_noise:
-                sr_time(XA, SA, 0, uu, p, sc, wm, Sq, S0, XsA, Lw, Bw, v, XB, SB, 0, j == H)
-                _cp1(XB, 0, XA, 0)
-                _cp2(SB, 0, SA, 0)
+                sr_time(XA, SA, 0, uk, p, sc, wm, Sq, S0, XsA, Lw, Bw, v, XB, SB, 0, j == H)
+                cp1(XB[0], XA[0])
+                cp2(SB[0], SA[0])
             else:
-                f_rows_inplace(XA, uu, p)
+                f_rows_inplace(XA, uk, p)
             for a in range(n):
                 acc[j, a] += wi * XA[0, a]
     for i in range(hs.shape[0]):
@@ -1102,7 +1104,7 @@ def sppf_block(k0, k1, y, u, p, sc, wm, Wm, Wc, idx, Voff, Noff, Sq, Sr, S0, P0,
             _bank_prior(X, S, uu, p, sc, wm, Sq, S0, XsP, Lw, Bw, v, xm, Sm, tfail)
             ready = k + 1 < k1
             if H:
-                _bank_ahead(r, k, K, H, hs, wr, xm, Sm, XsP, u, uu, p, sc, wm, Sq, S0, XsA, Lw, Bw, v, XA,
+                _bank_ahead(r, k, K, H, hs, wr, xm, Sm, XsP, u, p, sc, wm, Sq, S0, XsA, Lw, Bw, v, XA,
                             SA, XB, SB, acc, predict_noise, pred)
         resets[r] = nres
         if gen:
@@ -1889,7 +1891,7 @@ def gmsppf_block(k0, k1, y, u, p, sc, wm, Wm, Wc, idx, Voff, Noff, Sq, Sr, S0, x
             _bank_prior(mu, S, uu, p, sc, wm, Sq, S0, XsP, Lw, Bw, v, xm, Sm, tfail)
             ready = k + 1 < k1
             if H:
-                _bank_ahead(r, k, K, H, hs, alpha, xm, Sm, XsP, u, uu, p, sc, wm, Sq, S0, XsA, Lw, Bw, v,
+                _bank_ahead(r, k, K, H, hs, alpha, xm, Sm, XsP, u, p, sc, wm, Sq, S0, XsA, Lw, Bw, v,
                             XA, SA, XB, SB, acc, predict_noise, pred)
         resets[r] = nres
         if gen:
