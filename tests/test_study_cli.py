@@ -14,7 +14,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-import pause_hook as pause_hook_module
+import study_process as sp
 import psutil
 import pytest
 
@@ -133,15 +133,10 @@ def test_settings_reject_a_negative_seed():
 
 
 # ---- signals --------------------------------------------------------------------------------
-def _valid_cells(cache: Path, s) -> int:
-    return sum(st.load_cell(st._cache_file(cache, s, n, g, "rmse"), st.cell_key(s, n, g)) is not None
-               for n, g in s.configs())
-
-
 @pytest.fixture(scope="module")
 def pause_hook(tmp_path_factory) -> Path:
-    """The folder of a sitecustomize.py that makes every cell of the study pause first (pause_hook.py)."""
-    return pause_hook_module.folder(tmp_path_factory.mktemp("pause_hook"))
+    """The folder of a sitecustomize.py that makes every cell of the study pause first (study_process.py)."""
+    return sp.pause_folder(tmp_path_factory.mktemp("pause_hook"))
 
 
 def _start(cache: Path, hook: Path, *extra):
@@ -150,7 +145,7 @@ def _start(cache: Path, hook: Path, *extra):
     leaves Ctrl-C ignored (a fresh clone's make test, started so, failed both Ctrl-C tests: the study
     ran to the end and exited 0); a handler of this process's own is reset to the default in the child."""
     env = dict(os.environ, PYTHONUNBUFFERED="1", OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1")
-    env["PYTHONPATH"] = pause_hook_module.pythonpath(hook)
+    env["PYTHONPATH"] = sp.pythonpath(hook)
     env.pop(engine.SCHEDULER_ENV, None)
     ignored = signal.getsignal(signal.SIGINT) == signal.SIG_IGN
     if ignored:
@@ -162,14 +157,6 @@ def _start(cache: Path, hook: Path, *extra):
     finally:
         if ignored:
             signal.signal(signal.SIGINT, signal.SIG_IGN)
-
-
-def _wait_for(cond, timeout, what):
-    end = time.monotonic() + timeout
-    while not cond():
-        if time.monotonic() > end:
-            raise AssertionError(f"timed out waiting for {what}")
-        time.sleep(0.05)
 
 
 def _alive(procs):
@@ -187,7 +174,7 @@ def test_interrupt_stops_within_a_second(executor, how, code, tmp_path, pause_ho
     s = st.settings_for("smoke")
     proc = _start(tmp_path, pause_hook, "--executor", executor)
     try:
-        _wait_for(lambda: _valid_cells(tmp_path, s) >= 2 or proc.poll() is not None, 90, "2 cached cells")
+        sp.wait_for(lambda: sp.valid_cells(tmp_path, s) >= 2 or proc.poll() is not None, 90, "2 cached cells")
         kids = psutil.Process(proc.pid).children(recursive=True)
         t0 = time.monotonic()
         if how == "ctrl-c":
@@ -206,9 +193,9 @@ def test_interrupt_stops_within_a_second(executor, how, code, tmp_path, pause_ho
     assert m, err[-2000:]
     assert "Traceback" not in err, err[-3000:]
     n = int(m.group(1))
-    assert 2 <= n < 19 and n == _valid_cells(tmp_path, s)
+    assert 2 <= n < 19 and n == sp.valid_cells(tmp_path, s)
     assert not list(tmp_path.rglob("*.tmp*")), "a half-written file was left"
-    _wait_for(lambda: not _alive(kids), 5, "the workers to exit")
+    sp.wait_for(lambda: not _alive(kids), 5, "the workers to exit")
 
 
 @pytest.mark.parametrize("executor", ["pool", "dask"])
@@ -219,22 +206,16 @@ def test_kill_9_leaves_no_orphan_workers(executor, tmp_path, pause_hook):
     kids = []
     try:
         def workers():
-            out = []
-            for k in psutil.Process(proc.pid).children(recursive=True):
-                try:                 # a short-lived child (git, for a cell's commit stamp) may be gone
-                    if "resource_tracker" not in " ".join(k.cmdline()):
-                        out.append(k)
-                except (psutil.ZombieProcess, psutil.NoSuchProcess):
-                    pass
-            return out
+            return [k for k in psutil.Process(proc.pid).children(recursive=True)
+                    if (c := sp.cmdline(k)) and "resource_tracker" not in c]
         # a cached cell: the workers have started (a Dask worker's start-up takes seconds) and compute
-        _wait_for(lambda: (len(workers()) >= 2 and _valid_cells(tmp_path, s) >= 1) or proc.poll() is not None,
+        sp.wait_for(lambda: (len(workers()) >= 2 and sp.valid_cells(tmp_path, s) >= 1) or proc.poll() is not None,
                   90, "two workers and a cached cell")
         assert proc.poll() is None, "the study ended before it could be killed"
         kids = workers()
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait(timeout=10)
-        _wait_for(lambda: not _alive(kids), 10, f"the orphaned workers {[k.pid for k in _alive(kids)]} to exit")
+        sp.wait_for(lambda: not _alive(kids), 10, f"the orphaned workers {[k.pid for k in _alive(kids)]} to exit")
     finally:
         if proc.poll() is None:
             proc.kill()
@@ -257,7 +238,7 @@ def test_failed_cells_do_not_stop_the_others(tmp_path, monkeypatch):
     with pytest.raises(engine.TasksFailed, match="2 of 4 cells failed.*broken filter") as exc:
         st.run_study(s, cache=tmp_path, jobs=2, timing=False, progress=False)
     assert sorted(label for label, _ in exc.value.failures) == ["dd1", "dd1 +IF"]
-    assert _valid_cells(tmp_path, s) == 2
+    assert sp.valid_cells(tmp_path, s) == 2
     np.testing.assert_array_equal(
         st.load_cell(st._cache_file(tmp_path, s, "ekf", True, "rmse"), st.cell_key(s, "ekf", True))["pos_4"],
         real(s, "ekf", True)["pos_4"])

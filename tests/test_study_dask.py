@@ -14,7 +14,7 @@ import warnings
 from pathlib import Path
 
 import numpy as np
-import pause_hook
+import study_process as sp
 import psutil
 import pytest
 
@@ -59,16 +59,16 @@ def test_local_cluster_is_bit_identical_to_the_pool_and_survives_a_dead_worker(p
     """--executor dask with 2 worker processes (a LocalCluster on 127.0.0.1), one of them killed (-9)
     while it computes a cell: the scheduler retries that cell elsewhere, the study finishes, and every
     cell of the smoke study equals the pool's, bit for bit. The progress line counts done, running, failed.
-    The workers' cells pause first (pause_hook.py, through PYTHONPATH, which the spawned workers inherit),
+    The workers' cells pause first (study_process.py, through PYTHONPATH, which the spawned workers inherit),
     so that the kill finds a worker inside a cell, not between two of the compiled smoke study's short ones."""
-    monkeypatch.setenv("PYTHONPATH", pause_hook.pythonpath(pause_hook.folder(tmp_path / "pause_hook")))
+    monkeypatch.setenv("PYTHONPATH", sp.pythonpath(sp.pause_folder(tmp_path / "pause_hook")))
     s = st.settings_for("smoke")
     before = {p.pid for p in psutil.Process().children()}
     t, box = _run_in_thread(s=s, cache=tmp_path, jobs=2, executor="dask", progress=True)
 
     def workers():          # the LocalCluster's worker processes (their nannies run in this process)
-        return [p for p in psutil.Process().children() if p.pid not in before and "spawn_main" in _cmdline(p)]
-    _wait(lambda: _cached(tmp_path, s) >= 1 or not t.is_alive(), 120)
+        return [p for p in psutil.Process().children() if p.pid not in before and "spawn_main" in sp.cmdline(p)]
+    sp.wait_for(lambda: sp.valid_cells(tmp_path, s) >= 1 or not t.is_alive(), 120)
     assert len(workers()) == 2, box
     victim = workers()[0]
     victim.kill()                                   # it was computing the next cell
@@ -81,27 +81,6 @@ def test_local_cluster_is_bit_identical_to_the_pool_and_survives_a_dead_worker(p
     err = capfd.readouterr().err
     assert "Dask LocalCluster on this machine, 2 workers (2 threads)" in err
     assert "19/19 done, 0 running, 0 failed" in err and "2 running" in err
-
-
-def _cmdline(p) -> str:
-    """p's command line, or "" for a child that has just ended (this process runs git to stamp each
-    cell it stores: a zombie for a moment)."""
-    try:
-        return " ".join(p.cmdline())
-    except (psutil.ZombieProcess, psutil.NoSuchProcess):
-        return ""
-
-
-def _cached(cache, s):
-    return sum(st.load_cell(st._cache_file(cache, s, n, g, "rmse"), st.cell_key(s, n, g)) is not None
-               for n, g in s.configs())
-
-
-def _wait(cond, timeout):
-    end = time.monotonic() + timeout
-    while not cond():
-        assert time.monotonic() < end, "timed out"
-        time.sleep(0.05)
 
 
 def _free_port():
@@ -194,7 +173,7 @@ def test_dead_pool_worker_has_its_task_retried(tmp_path, monkeypatch, capfd):
     monkeypatch.setattr(st, "run_cell", announced)
     s = st.settings_for("smoke", filters=("gmsppf", "ekf"))
     t, box = _run_in_thread(s=s, cache=tmp_path / "cache", jobs=2, executor="pool", progress=True)
-    _wait(lambda: any(marks.iterdir()) or not t.is_alive(), 60)
+    sp.wait_for(lambda: any(marks.iterdir()) or not t.is_alive(), 60)
     assert t.is_alive(), box
     psutil.Process(int(next(marks.iterdir()).name)).kill()     # in its cell's pause
     t.join(120)
