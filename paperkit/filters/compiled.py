@@ -307,19 +307,21 @@ def mmT(A, B, out):
             out[i, j] = s
 
 
-@_jit
+@_jit(refcount=False)
 def _ahead_f(x, u, k, H, hs, pred, r, p, xa, tmp):
     """pred[i, r, k] = f iterated hs[i] times from x with u[k], u[k+1], … (only where k + h < K)."""
     K = u.shape[0]
-    xa[:] = x
+    n = x.shape[0]
+    cp1(x, xa)
     for j in range(1, H + 1):
         if k + j > K - 1:
             break
         f_into(xa, u[k + j - 1], p, tmp)
-        xa[:] = tmp
+        cp1(tmp, xa)
         for i in range(hs.shape[0]):
             if hs[i] == j:
-                pred[i, r, k, :] = xa
+                for a in range(n):
+                    pred[i, r, k, a] = xa[a]
 
 
 @_jit(inline=True)
@@ -365,10 +367,12 @@ def _ekf_step(x, P, uk, yk, Q, Rm, p, gate, tau, xp, F, FP, S, Si, G, nu):
     Returns (νᵀS⁻¹ν, refused): NaN without a measurement; refused when the gate rejects it."""
     # time update: x⁻ = f(x, u), P⁻ = F P Fᵀ + Q
     f_and_F_into(x, uk, p, xp, F)
-    x[:] = xp
+    cp1(xp, x)
     mm(F, P, FP)
     mmT(FP, F, P)
-    P += Q
+    for a in range(x.shape[0]):
+        for b in range(x.shape[0]):
+            P[a, b] += Q[a, b]
     return correct_direct(x, P, yk, Rm, gate, tau, S, Si, G, nu, FP)
 
 
@@ -390,32 +394,38 @@ def ekf_run(y, u, x0, P0, Q, Rm, p, gate, tau, hs, xs, Ps, pred, rejected, nis, 
     """The EKF (paper Algorithm 1, eq. MESE) with the IF on every run: y (R, K, 3), u (R, K, 3),
     x0 (R, 6); writes xs (R, K, 6), Ps (R, K, 6, 6) if store_P, pred (len(hs), R, K, 6),
     rejected (R, K), nis (R, K)."""
+    n = x0.shape[1]
+    xp, F, FP, S, Si, G, nu = _ekf_scratch(n)
+    _ekf_loops(y, u, x0, P0, Q, Rm, p, gate, tau, hs, xs, Ps, pred, rejected, nis, store_P, np.empty(n),
+               np.empty((n, n)), xp, F, FP, S, Si, G, nu, np.empty(n), np.empty(n))
+
+
+@_jit(refcount=False)
+def _ekf_loops(y, u, x0, P0, Q, Rm, p, gate, tau, hs, xs, Ps, pred, rejected, nis, store_P, x, P, xp, F, FP, S,
+               Si, G, nu, xa, tmp):
+    """ekf_run's loops over runs and time, on the scratch arrays it allocates (the frames' y and u are
+    read through views, which cost nothing without reference counting)."""
     R, K, _ = y.shape
     n = x0.shape[1]
     H = 0
     for i in range(hs.shape[0]):
         H = max(H, hs[i])
-    x = np.empty(n)
-    P = np.empty((n, n))
-    xp, F, FP, S, Si, G, nu = _ekf_scratch(n)
-    xa = np.empty(n)
-    tmp = np.empty(n)
     for r in range(R):
-        x[:] = x0[r]
-        P[:, :] = P0
-        xs[r, 0] = x
-        if store_P:
-            Ps[r, 0] = P
-        if H:
-            _ahead_f(x, u[r], 0, H, hs, pred, r, p, xa, tmp)
-        for k in range(1, K):
-            d2, refused = _ekf_step(x, P, u[r, k - 1], y[r, k], Q, Rm, p, gate, tau, xp, F, FP, S, Si, G, nu)
-            if not math.isnan(d2):
-                nis[r, k] = d2
-            rejected[r, k] = refused
-            xs[r, k] = x
+        for k in range(K):
+            if k == 0:
+                cp1(x0[r], x)
+                cp2(P0, P)
+            else:
+                d2, refused = _ekf_step(x, P, u[r, k - 1], y[r, k], Q, Rm, p, gate, tau, xp, F, FP, S, Si, G, nu)
+                if not math.isnan(d2):
+                    nis[r, k] = d2
+                rejected[r, k] = refused
+            for a in range(n):
+                xs[r, k, a] = x[a]
             if store_P:
-                Ps[r, k] = P
+                for a in range(n):
+                    for b in range(n):
+                        Ps[r, k, a, b] = P[a, b]
             if H:
                 _ahead_f(x, u[r], k, H, hs, pred, r, p, xa, tmp)
 
