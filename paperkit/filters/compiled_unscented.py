@@ -1837,18 +1837,7 @@ def gmsppf_block(k0, k1, y, u, p, sc, wm, Wm, Wc, idx, Voff, Noff, Sq, Sr, S0, x
                         cdf[g] = t
                     for g in range(G):
                         cdf[g] = cdf[g] / t
-                    for i in range(N):
-                        ui = ug[i]
-                        lab = 0
-                        for g in range(G):
-                            if ui >= cdf[g]:
-                                lab += 1
-                        lab = min(lab, G - 1)
-                        for a in range(n):
-                            s = 0.0
-                            for c in range(a + 1):
-                                s += ns[on + i * n + c] * Spr[lab, a, c]
-                            XT[a, i] = s + mp[lab, a]
+                    _sample_mixture(ns, on, ug, cdf, Spr, mp, XT)
                     for i in range(N):
                         ll = _loglik(y0 - XT[0, i], y1 - XT[1, i], y2 - XT[2, i], LinvT, lconst)
                         lw[i] = _log_floor(ll) if floor > 0.0 else ll
@@ -1897,6 +1886,41 @@ def gmsppf_block(k0, k1, y, u, p, sc, wm, Wm, Wc, idx, Voff, Noff, Sq, Sr, S0, x
         if gen:
             nout, uout = _unserved(r, R, ns, npos, nend, us, upos, uend, nout, uout)
     return nout, uout
+
+
+@_jit(refcount=False)
+def _sample_mixture(ns, on, ug, cdf, Spr, mp, XT):
+    """gmm_sample's points XT (n, N): particle i from the component its uniform ug[i] picks in the
+    cumulative weights cdf (G,), x = mp[g] + Spr[g] ε with the normals ε = ns[on + i·n + c]."""
+    G = cdf.shape[0]
+    n, N = XT.shape
+    for i in range(N):
+        ui = ug[i]
+        g = 0
+        for j in range(G):
+            if ui >= cdf[j]:
+                g += 1
+        g = min(g, G - 1)
+        o = on + i * n
+        if n == 6:
+            # the sums below written out (each from 0.0, in the loop's order: the same rounding): the
+            # triangular loops' short, varying trip counts cost more than the products
+            z0, z1, z2, z3, z4, z5 = ns[o], ns[o + 1], ns[o + 2], ns[o + 3], ns[o + 4], ns[o + 5]
+            XT[0, i] = (0.0 + z0 * Spr[g, 0, 0]) + mp[g, 0]
+            XT[1, i] = ((0.0 + z0 * Spr[g, 1, 0]) + z1 * Spr[g, 1, 1]) + mp[g, 1]
+            XT[2, i] = (((0.0 + z0 * Spr[g, 2, 0]) + z1 * Spr[g, 2, 1]) + z2 * Spr[g, 2, 2]) + mp[g, 2]
+            XT[3, i] = ((((0.0 + z0 * Spr[g, 3, 0]) + z1 * Spr[g, 3, 1]) + z2 * Spr[g, 3, 2])
+                        + z3 * Spr[g, 3, 3]) + mp[g, 3]
+            XT[4, i] = (((((0.0 + z0 * Spr[g, 4, 0]) + z1 * Spr[g, 4, 1]) + z2 * Spr[g, 4, 2])
+                         + z3 * Spr[g, 4, 3]) + z4 * Spr[g, 4, 4]) + mp[g, 4]
+            XT[5, i] = ((((((0.0 + z0 * Spr[g, 5, 0]) + z1 * Spr[g, 5, 1]) + z2 * Spr[g, 5, 2])
+                          + z3 * Spr[g, 5, 3]) + z4 * Spr[g, 5, 4]) + z5 * Spr[g, 5, 5]) + mp[g, 5]
+        else:
+            for a in range(n):
+                t = 0.0
+                for c in range(a + 1):
+                    t += ns[o + c] * Spr[g, a, c]
+                XT[a, i] = t + mp[g, a]
 
 
 @_jit(refcount=False)
