@@ -83,7 +83,8 @@ def _jit(fn=None, *, inline: bool = False, reassoc: bool = False, refcount: bool
     ``refcount=False``: compiled without numba's reference counting (its ``_nrt`` option), for the
     kernels' loops and per-step helpers, which allocate nothing (numba refuses to compile an allocation
     there): in a refcounted function every array argument, and every variable an inlined helper binds
-    to one, costs two atomic updates: without them the sigma-point kernels run 5–17% faster.
+    to one, costs two atomic updates: without them the sigma-point kernels run 5–17% faster, and the
+    EKF's 30%.
     What such a function calls is compiled with its own choice (a rare path may allocate in a
     refcounted helper); it must not return an array.
     ``_jit(inline=True)`` returns the decorator. Without numba: ``fn`` itself."""

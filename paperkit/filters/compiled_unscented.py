@@ -1891,7 +1891,8 @@ def gmsppf_block(k0, k1, y, u, p, sc, wm, Wm, Wc, idx, Voff, Noff, Sq, Sr, S0, x
 @_jit(refcount=False)
 def _sample_mixture(ns, on, ug, cdf, Spr, mp, XT):
     """gmm_sample's points XT (n, N): particle i from the component its uniform ug[i] picks in the
-    cumulative weights cdf (G,), x = mp[g] + Spr[g] ε with the normals ε = ns[on + i·n + c]."""
+    cumulative weights cdf (G,), x = mp[g] + Spr[g] ε with the normals ε = ns[on + i·n + c] and the
+    lower-triangular factor Spr[g] (only that triangle is read)."""
     G = cdf.shape[0]
     n, N = XT.shape
     for i in range(N):
