@@ -251,6 +251,9 @@ def _ukf_time(x, P, uu, p, gamma, wm, wc, Q, S0, S, Xs, xo, Po, mean_only):
             Xs[1 + l, a] = xa + gamma * S[a, l]
             Xs[1 + n + l, a] = xa + (-gamma) * S[a, l]
     f_rows_inplace(Xs, uu, p)
+    if n == 6:
+        _mean_cov6(Xs, wm, wc, Q, xo, Po, mean_only)
+        return failed
     npts = wm.shape[0]
     for a in range(n):
         s = 0.0
@@ -286,6 +289,75 @@ def _ukf_time(x, P, uu, p, gamma, wm, wc, Q, S0, S, Xs, xo, Po, mean_only):
                 s += wc[j] * Xs[j, a] * Xs[j, a]
             Po[a, a] = s + Q[a, a]
     return failed
+
+
+@_jit(refcount=False)
+def _mean_cov6(Xs, wm, wc, Q, xo, Po, mean_only):
+    """_ukf_time's x⁻ = Σ_j Wm_j X_j and P⁻ = Σ_j Wc_j dX_j dX_jᵀ + Q for n = 6, each sum over the points
+    in the same order as the loops there (so the same rounding), but all of them in one pass, as
+    independent accumulators: the loops' short chains of additions cost more than the products (the
+    time update 430 -> 336 ns). Xs becomes the deviations dX unless mean_only."""
+    npts = wm.shape[0]
+    m0 = m1 = m2 = m3 = m4 = m5 = 0.0
+    for j in range(npts):
+        w = wm[j]
+        m0 += w * Xs[j, 0]
+        m1 += w * Xs[j, 1]
+        m2 += w * Xs[j, 2]
+        m3 += w * Xs[j, 3]
+        m4 += w * Xs[j, 4]
+        m5 += w * Xs[j, 5]
+    xo[0], xo[1], xo[2], xo[3], xo[4], xo[5] = m0, m1, m2, m3, m4, m5
+    if mean_only:
+        return
+    p00 = p10 = p11 = p20 = p21 = p22 = 0.0
+    p30 = p31 = p32 = p33 = p40 = p41 = p42 = p43 = p44 = 0.0
+    p50 = p51 = p52 = p53 = p54 = p55 = 0.0
+    for j in range(npts):
+        d0 = Xs[j, 0] - m0
+        d1 = Xs[j, 1] - m1
+        d2 = Xs[j, 2] - m2
+        d3 = Xs[j, 3] - m3
+        d4 = Xs[j, 4] - m4
+        d5 = Xs[j, 5] - m5
+        Xs[j, 0], Xs[j, 1], Xs[j, 2], Xs[j, 3], Xs[j, 4], Xs[j, 5] = d0, d1, d2, d3, d4, d5
+        w = wc[j]
+        e0 = w * d0
+        e1 = w * d1
+        e2 = w * d2
+        e3 = w * d3
+        e4 = w * d4
+        e5 = w * d5
+        p00 += e0 * d0
+        p10 += e1 * d0
+        p11 += e1 * d1
+        p20 += e2 * d0
+        p21 += e2 * d1
+        p22 += e2 * d2
+        p30 += e3 * d0
+        p31 += e3 * d1
+        p32 += e3 * d2
+        p33 += e3 * d3
+        p40 += e4 * d0
+        p41 += e4 * d1
+        p42 += e4 * d2
+        p43 += e4 * d3
+        p44 += e4 * d4
+        p50 += e5 * d0
+        p51 += e5 * d1
+        p52 += e5 * d2
+        p53 += e5 * d3
+        p54 += e5 * d4
+        p55 += e5 * d5
+    vals = (p00, p10, p11, p20, p21, p22, p30, p31, p32, p33, p40, p41, p42, p43, p44,
+            p50, p51, p52, p53, p54, p55)
+    k = 0
+    for a in range(6):
+        for b in range(a + 1):
+            v = vals[k] + Q[a, b]
+            Po[a, b] = v
+            Po[b, a] = v
+            k += 1
 
 
 @_jit(inline=True)
