@@ -291,6 +291,25 @@ def _ukf_time(x, P, uu, p, gamma, wm, wc, Q, S0, S, Xs, xo, Po, mean_only):
     return failed
 
 
+@_jit(inline=True)
+def _outer6(acc, w, d0, d1, d2, d3, d4, d5):
+    """acc + the lower triangle of (w d) dᵀ for d (6,), row by row (00, 10, 11, 20, …, 55): the 21
+    accumulators of a weighted covariance for n = 6, one point's terms, as (w·d_a)·d_b."""
+    e0 = w * d0
+    e1 = w * d1
+    e2 = w * d2
+    e3 = w * d3
+    e4 = w * d4
+    e5 = w * d5
+    return (acc[0] + e0 * d0,
+            acc[1] + e1 * d0, acc[2] + e1 * d1,
+            acc[3] + e2 * d0, acc[4] + e2 * d1, acc[5] + e2 * d2,
+            acc[6] + e3 * d0, acc[7] + e3 * d1, acc[8] + e3 * d2, acc[9] + e3 * d3,
+            acc[10] + e4 * d0, acc[11] + e4 * d1, acc[12] + e4 * d2, acc[13] + e4 * d3, acc[14] + e4 * d4,
+            acc[15] + e5 * d0, acc[16] + e5 * d1, acc[17] + e5 * d2, acc[18] + e5 * d3, acc[19] + e5 * d4,
+            acc[20] + e5 * d5)
+
+
 @_jit(refcount=False)
 def _mean_cov6(Xs, wm, wc, Q, xo, Po, mean_only):
     """_ukf_time's x⁻ = Σ_j Wm_j X_j and P⁻ = Σ_j Wc_j dX_j dX_jᵀ + Q for n = 6, each sum over the points
@@ -310,9 +329,7 @@ def _mean_cov6(Xs, wm, wc, Q, xo, Po, mean_only):
     xo[0], xo[1], xo[2], xo[3], xo[4], xo[5] = m0, m1, m2, m3, m4, m5
     if mean_only:
         return
-    p00 = p10 = p11 = p20 = p21 = p22 = 0.0
-    p30 = p31 = p32 = p33 = p40 = p41 = p42 = p43 = p44 = 0.0
-    p50 = p51 = p52 = p53 = p54 = p55 = 0.0
+    acc = (0.0,) * 21
     for j in range(npts):
         d0 = Xs[j, 0] - m0
         d1 = Xs[j, 1] - m1
@@ -321,40 +338,11 @@ def _mean_cov6(Xs, wm, wc, Q, xo, Po, mean_only):
         d4 = Xs[j, 4] - m4
         d5 = Xs[j, 5] - m5
         Xs[j, 0], Xs[j, 1], Xs[j, 2], Xs[j, 3], Xs[j, 4], Xs[j, 5] = d0, d1, d2, d3, d4, d5
-        w = wc[j]
-        e0 = w * d0
-        e1 = w * d1
-        e2 = w * d2
-        e3 = w * d3
-        e4 = w * d4
-        e5 = w * d5
-        p00 += e0 * d0
-        p10 += e1 * d0
-        p11 += e1 * d1
-        p20 += e2 * d0
-        p21 += e2 * d1
-        p22 += e2 * d2
-        p30 += e3 * d0
-        p31 += e3 * d1
-        p32 += e3 * d2
-        p33 += e3 * d3
-        p40 += e4 * d0
-        p41 += e4 * d1
-        p42 += e4 * d2
-        p43 += e4 * d3
-        p44 += e4 * d4
-        p50 += e5 * d0
-        p51 += e5 * d1
-        p52 += e5 * d2
-        p53 += e5 * d3
-        p54 += e5 * d4
-        p55 += e5 * d5
-    vals = (p00, p10, p11, p20, p21, p22, p30, p31, p32, p33, p40, p41, p42, p43, p44,
-            p50, p51, p52, p53, p54, p55)
+        acc = _outer6(acc, wc[j], d0, d1, d2, d3, d4, d5)
     k = 0
     for a in range(6):
         for b in range(a + 1):
-            v = vals[k] + Q[a, b]
+            v = acc[k] + Q[a, b]
             Po[a, b] = v
             Po[b, a] = v
             k += 1
@@ -1443,50 +1431,13 @@ def _wcov6(XT, w, m0, m1, m2, m3, m4, m5, safe, P):
     of 21 passes, each a chain of dependent additions)."""
     N = XT.shape[1]
     x0, x1, x2, x3, x4, x5 = XT[0], XT[1], XT[2], XT[3], XT[4], XT[5]
-    p00 = p10 = p11 = p20 = p21 = p22 = 0.0
-    p30 = p31 = p32 = p33 = p40 = p41 = p42 = p43 = p44 = 0.0
-    p50 = p51 = p52 = p53 = p54 = p55 = 0.0
+    acc = (0.0,) * 21
     for i in range(N):
-        d0 = x0[i] - m0
-        d1 = x1[i] - m1
-        d2 = x2[i] - m2
-        d3 = x3[i] - m3
-        d4 = x4[i] - m4
-        d5 = x5[i] - m5
-        wi = w[i]
-        e0 = d0 * wi
-        e1 = d1 * wi
-        e2 = d2 * wi
-        e3 = d3 * wi
-        e4 = d4 * wi
-        e5 = d5 * wi
-        p00 += e0 * d0
-        p10 += e1 * d0
-        p11 += e1 * d1
-        p20 += e2 * d0
-        p21 += e2 * d1
-        p22 += e2 * d2
-        p30 += e3 * d0
-        p31 += e3 * d1
-        p32 += e3 * d2
-        p33 += e3 * d3
-        p40 += e4 * d0
-        p41 += e4 * d1
-        p42 += e4 * d2
-        p43 += e4 * d3
-        p44 += e4 * d4
-        p50 += e5 * d0
-        p51 += e5 * d1
-        p52 += e5 * d2
-        p53 += e5 * d3
-        p54 += e5 * d4
-        p55 += e5 * d5
-    vals = (p00, p10, p11, p20, p21, p22, p30, p31, p32, p33, p40, p41, p42, p43, p44,
-            p50, p51, p52, p53, p54, p55)
+        acc = _outer6(acc, w[i], x0[i] - m0, x1[i] - m1, x2[i] - m2, x3[i] - m3, x4[i] - m4, x5[i] - m5)
     k = 0
     for a in range(6):
         for b in range(a + 1):
-            P[a, b] = vals[k] / safe
+            P[a, b] = acc[k] / safe
             P[b, a] = P[a, b]
             k += 1
 
