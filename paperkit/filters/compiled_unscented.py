@@ -1796,7 +1796,12 @@ def gmsppf_block(k0, k1, y, u, p, sc, wm, Wm, Wc, idx, Voff, Noff, Sq, Sr, S0, x
     ubuf = np.empty(max(uleft.shape[1], N - 1 + max(chunk, N)) if gen else 0)
     nout = np.empty((0, 0))
     uout = np.empty((0, 0))
-    ug = np.empty(N)
+    ug = np.zeros(N)
+    # the initial particles as a one-component mixture N(x0, L0 L0ᵀ) (_sample_mixture)
+    one = np.ones(1)
+    L1 = np.empty((1, n, n))
+    cp2(L0, L1[0])
+    x1 = np.empty((1, n))
     for r in range(R):
         alpha = Ab[r]
         mu = Mb[r]
@@ -1809,12 +1814,8 @@ def gmsppf_block(k0, k1, y, u, p, sc, wm, Wm, Wc, idx, Voff, Noff, Sq, Sr, S0, x
             if k == 0:
                 # N particles from N(x0, P0) and a G-component EM fit from the k-means start
                 on, npos, nend = _take(gen, ns, npos, nend, nN, chunk, sr, True)
-                for i in range(N):
-                    for a in range(n):
-                        s = 0.0
-                        for c in range(a + 1):
-                            s += ns[on + i * n + c] * L0[a, c]
-                        XT[a, i] = x0[r, a] + s
+                cp1(x0[r], x1[0])
+                _sample_mixture(ns, on, ug, one, L1, x1, XT)       # one component: every ug picks it
                 gmm_fit1(XT, wn, False, G, apost, mp, Spr, False, tol, max_iter, True, floor, alpha, mu, S)
                 _mixture_moments(alpha, mu, S, est, Pe, store_P)
             else:
