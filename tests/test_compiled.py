@@ -70,10 +70,12 @@ def test_scalar_functions_equal_the_numpy_functions():
 
 def test_rows_inplace_equals_f_on_each_point():
     """f_rows_inplace (the sigma-point kernels' f on a point set, in place, sin θ and cos θ reused while
-    θ repeats) gives bit for bit f_into's numbers on every row: points sharing θ in a run, θ changing
-    back to an earlier value, a NaN θ (never equal to itself, so never reused) and the row after it,
-    θ = 0.0 then −0.0 (equal as numbers, but sin keeps the sign: the zeros' signs are compared too);
-    compiled and as plain Python."""
+    θ repeats, and when θ comes back to the first row's) gives bit for bit f_into's numbers on every
+    row: points sharing θ in a run, θ back to the first row's after others (the centre's, reused) and
+    to another earlier value, a NaN θ (never equal to itself, so never reused) and the row after it,
+    θ = 0.0 then −0.0 (equal as numbers, but sin keeps the sign: the zeros' signs are compared too),
+    also with a zero θ in the first row (a −0.0 later must not reuse its sin); compiled and as plain
+    Python."""
     rng = np.random.default_rng(3)
     p = compiled.model_params(MODEL)
     X = rng.normal(size=(16, 6)) * [2, 2, 4, 1, 1, 3]
@@ -85,14 +87,15 @@ def test_rows_inplace_equals_f_on_each_point():
     X[13:, :] = 0.0              # at rest at the origin: the zeros' signs follow sin θ's
     X[14, [0, 1, 2, 4]] = -0.0
     u = rng.uniform(-6, 6, size=3)
-    want = np.empty_like(X)
-    for i in range(X.shape[0]):
-        scalar.f_into(X[i], u, p, want[i])
-    for fn in (scalar.f_rows_inplace, compiled.f_rows_inplace):
-        got = X.copy()
-        fn(got, u, p)
-        np.testing.assert_array_equal(got, want)
-        np.testing.assert_array_equal(np.signbit(got), np.signbit(want))
+    for pts in (X, np.roll(X, -13, axis=0), np.roll(X, -14, axis=0)):   # first θ 0.0, then −0.0
+        want = np.empty_like(pts)
+        for i in range(pts.shape[0]):
+            scalar.f_into(pts[i], u, p, want[i])
+        for fn in (scalar.f_rows_inplace, compiled.f_rows_inplace):
+            got = pts.copy()
+            fn(got, u, p)
+            np.testing.assert_array_equal(got, want)
+            np.testing.assert_array_equal(np.signbit(got), np.signbit(want))
 
 
 def test_wrap_equals_wrap_angle():

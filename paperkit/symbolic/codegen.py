@@ -192,13 +192,16 @@ def _scalar_cols_function(name: str, doc: str, matrix, rows: bool = False) -> st
         else:
             inner.append(f"        {sym} = {printer.doprint(expr)}")
     # the sigma-point sets repeat a state's value from point to point (a lower factor's later columns
-    # leave the first states unchanged): what depends on that state alone (sin θ, cos θ) is recomputed
-    # only when it changes; the same numbers, since the functions are deterministic (a zero is always
-    # recomputed: 0.0 == -0.0, and sin keeps the sign of a zero)
+    # leave the first states unchanged, so x ± γ S[:, l] keeps the centre's θ): what depends on that
+    # state alone (sin θ, cos θ) is recomputed only when it differs from the previous point's and from
+    # the first point's (the centre's); the same numbers, since the functions are deterministic (a zero
+    # is always recomputed: 0.0 == -0.0, and sin keeps the sign of a zero)
     for state, subs in keyed.items():
         name_ = _STATE_NAMES[states.index(state)]
         lines.append(f"    {name_}_last = math.nan")
+        lines.append(f"    {name_}_first = math.nan")
         lines.extend(f"    {sym} = 0.0" for sym, _ in subs)
+        lines.extend(f"    {sym}_first = 0.0" for sym, _ in subs)
     lines.append(f"    for i in range(X.shape[{0 if rows else 1}]):")
     for i, s in enumerate(STATE):
         if s in free:
@@ -206,8 +209,14 @@ def _scalar_cols_function(name: str, doc: str, matrix, rows: bool = False) -> st
     for state, subs in keyed.items():
         name_ = _STATE_NAMES[states.index(state)]
         lines.append(f"        if {name_} != {name_}_last or {name_} == 0.0:")
-        lines.extend(f"            {sym} = {printer.doprint(expr)}" for sym, expr in subs)
+        lines.append(f"            if {name_} == {name_}_first and {name_} != 0.0:")
+        lines.extend(f"                {sym} = {sym}_first" for sym, _ in subs)
+        lines.append("            else:")
+        lines.extend(f"                {sym} = {printer.doprint(expr)}" for sym, expr in subs)
         lines.append(f"            {name_}_last = {name_}")
+        lines.append("            if i == 0:")
+        lines.append(f"                {name_}_first = {name_}")
+        lines.extend(f"                {sym}_first = {sym}" for sym, _ in subs)
     lines.extend(inner)
     for idx, expr in enumerate(reduced):
         lines.append(f"        {at('out', idx)} = {printer.doprint(expr) if expr != 0 else '0.0'}")
