@@ -2,7 +2,9 @@
 against baselines measured in the same run (FilterPy's EKF and UKF, a hand-written NumPy PF).
 
 Times are medians over repeats of the process's CPU time, in µs per run-step (one filter step of one Monte Carlo run);
-ratios are against the baselines of *this* run, since the machine is shared and noisy. The goals are
+ratios are against the baselines of *this* run, since the machine is shared and noisy. The goals of the
+particle filters (PF-600 against a plain NumPy PF, SPPF and GMSPPF against their NumPy implementations)
+are ratios of interleaved pairs, with a 95% interval (:func:`paired_times`). The goals are
 judged per core. A compiled batch also runs on every core (its runs in blocks, one per thread:
 paperkit's default for a call on many runs), timed by the wall clock against the baselines' wall time
 on their one core, and printed beside. No assertion is made: this is a measurement, not a test.
@@ -24,8 +26,17 @@ import numpy as np
 
 import paperkit as pk
 from paperkit.filters import FILTERS, filter_class, threads
+from paperkit.study import tc_ratio_ci
 
 K = pk.PAPER["steps"]
+#: the SPPF's and GMSPPF's compiled-vs-NumPy goal ("vs today's implementation") is timed in PAIRS
+#: interleaved pairs (NumPy, then compiled) on the batch's first SEGMENT frames: a NumPy GMSPPF batch of
+#: 120 runs over all 601 frames takes 40 s, so it was timed once, and that one time moved its ratio
+#: between 4.7x and 6.3x from run to run (a NumPy baseline of 515-683 µs a run-step); per run-step, the
+#: first 120 steps cost what the whole trajectory does (the compiled GMSPPF's 116 µs against 115, once)
+PAIRED = ("sppf", "gmsppf")
+SEGMENT = 121
+PAIRS = 5
 
 
 def _median_time(fn, repeats: int, wall: bool = False):
@@ -39,6 +50,21 @@ def _median_time(fn, repeats: int, wall: bool = False):
         cpu.append(time.process_time() - t0)
         clock.append(time.perf_counter() - w0)
     return (statistics.median(cpu), statistics.median(clock)) if wall else statistics.median(cpu)
+
+
+def paired_times(slow, fast, pairs: int) -> dict:
+    """CPU and wall seconds of ``pairs`` calls of each of two functions, interleaved: each pair times
+    ``slow`` and then ``fast``, so that a change of the machine's load between pairs falls on both
+    (their ratio: :func:`paperkit.study.tc_ratio_ci`, paired). On one thread."""
+    out = {k: np.empty(pairs) for k in ("slow", "fast", "slow_wall", "fast_wall")}
+    threads.set_threads(1)
+    for i in range(pairs):
+        for key, fn in (("slow", slow), ("fast", fast)):
+            t0, w0 = time.process_time(), time.perf_counter()
+            fn()
+            out[key][i], out[key + "_wall"][i] = time.process_time() - t0, time.perf_counter() - w0
+    threads.set_threads(None)
+    return out
 
 
 def filterpy_ekf(model, sim):
@@ -198,6 +224,7 @@ def main(argv=None) -> int:
     print()
 
     T = threads.threads()
+    pairs = {}
     print(f"{'filter':8s} {'IF':3s} {'backend':7s} {'R=1 µs':>9s} {'R=%d µs' % args.batch:>11s} "
           f"{'R=%d, %d threads, wall µs' % (args.batch, T):>26s}")
     for name in names:
@@ -215,19 +242,34 @@ def main(argv=None) -> int:
                 R_big = args.batch if not (slow and args.quick) else max(1, args.batch // 6)
                 flt.run(sim.y[:1, :20], sim.u[:20], horizons=())              # compile / warm up
                 r1 = _median_time(lambda: flt.run(sim.y[:1], sim.u, horizons=()), 2 if slow and backend == "numpy" else rep)
-                batch = lambda: flt.run(sim.y[:R_big], sim.u, horizons=())  # noqa: E731
-                rb_rep = 1 if slow and backend == "numpy" else max(2, rep // 2)
-                threads.set_threads(1)                    # one core: CPU time per run-step
-                rb, rb_wall = _median_time(batch, rb_rep, wall=True)
-                threads.set_threads(None)                 # every core (a NumPy filter runs on one either way)
-                rbw = _median_time(batch, rb_rep, wall=True)[1] if backend == "numba" and T > 1 else None
-                us1, usb = 1e6 * r1 / (K - 1), 1e6 * rb / ((K - 1) * R_big)
-                usw = None if rbw is None else 1e6 * rbw / ((K - 1) * R_big)
+                note = "" if R_big == args.batch else f"  (R={R_big})"
+                if backend == "numpy" and name in PAIRED:
+                    # the batch timed in pairs with the compiled filter, on the first SEGMENT frames
+                    fast = pk.make_filter(name, model, gate=gate, backend="numba")
+                    fast.run(sim.y[:1, :20], sim.u[:20], horizons=())
+                    y, u = sim.y[:R_big, :SEGMENT], sim.u[:SEGMENT]
+                    pt = paired_times(lambda: flt.run(y, u, horizons=()), lambda: fast.run(y, u, horizons=()),  # noqa: B023
+                                      max(3, PAIRS - 2) if args.quick else PAIRS)
+                    steps = SEGMENT - 1
+                    pairs[name, gate] = {k: 1e6 * pt[k] / (steps * R_big) for k in ("slow", "fast")}
+                    rb, rb_wall, rbw = np.median(pt["slow"]), np.median(pt["slow_wall"]), None
+                    note += f"  (first {SEGMENT} frames, {pt['slow'].size} pairs with numba)"
+                else:
+                    batch = lambda: flt.run(sim.y[:R_big], sim.u, horizons=())  # noqa: E731
+                    rb_rep = 1 if slow and backend == "numpy" else max(2, rep // 2)
+                    threads.set_threads(1)                    # one core: CPU time per run-step
+                    rb, rb_wall = _median_time(batch, rb_rep, wall=True)
+                    threads.set_threads(None)                 # every core (a NumPy filter runs on one either way)
+                    rbw = _median_time(batch, rb_rep, wall=True)[1] if backend == "numba" and T > 1 else None
+                    steps = K - 1
+                us1, usb = 1e6 * r1 / (K - 1), 1e6 * rb / (steps * R_big)
+                usw = None if rbw is None else 1e6 * rbw / (steps * R_big)
                 rows.append({"filter": name, "gate": gate, "backend": backend, "R1_us": us1, "Rbatch": R_big,
-                             "Rbatch_us": usb, "Rbatch_wall_1thread_us": 1e6 * rb_wall / ((K - 1) * R_big),
+                             "Rbatch_steps": steps, "Rbatch_us": usb,
+                             "Rbatch_wall_1thread_us": 1e6 * rb_wall / (steps * R_big),
                              "threads": T if usw is not None else 1, "Rbatch_wall_us": usw})
                 print(f"{name:8s} {'yes' if gate else 'no':3s} {backend:7s} {us1:9.2f} {usb:11.3f} "
-                      f"{'' if usw is None else f'{usw:26.3f}'}" + ("" if R_big == args.batch else f"  (R={R_big})"))
+                      f"{'' if usw is None else f'{usw:26.3f}'}" + note)
     by = {(r["filter"], r["gate"], r["backend"]): r for r in rows}
 
     def best(name, gate=False):
@@ -235,15 +277,22 @@ def main(argv=None) -> int:
 
     goals = []
 
-    def goal(what, ours, baseline, target, threaded=None):
+    def goal(what, ours, baseline, target, threaded=None, paired=None):
         """The goal is judged per core (ours and the baseline each on one core, CPU time): the
         implementations compared, not the machine's cores. ``threaded``: (our wall µs on every core, the
-        baseline's wall µs, on its one core) for a batch, or None: what a call on many runs gives, beside it."""
+        baseline's wall µs, on its one core) for a batch, or None: what a call on many runs gives, beside it.
+        ``paired``: {"slow": the baseline's µs, "fast": ours} per pair of :func:`paired_times`, whose ratio
+        (the geometric mean of the pairs') and 95% interval replace the ratio of medians; the goal is met
+        by the ratio, and met beyond the timing noise when the whole interval is."""
         if ours is None:
             return
         ratio = baseline / ours
         row = {"what": what, "ours_us": ours, "baseline_us": baseline, "ratio": ratio, "goal": target,
                "met": ratio >= target}
+        if paired is not None:
+            r, lo, hi = tc_ratio_ci(paired["slow"], paired["fast"])
+            row.update(ratio=r, ratio_ci=[lo, hi], met=r >= target, met_95=lo >= target, pairs=int(paired["slow"].size),
+                       pairs_us={"baseline": paired["slow"].tolist(), "ours": paired["fast"].tolist()})
         if threaded is not None and threaded[0] is not None:
             row.update(threads=T, ours_wall_us=threaded[0], baseline_wall_us=threaded[1],
                        ratio_all_cores=threaded[1] / threaded[0])
@@ -259,12 +308,24 @@ def main(argv=None) -> int:
     if best("ukf"):
         goal("UKF, one run, vs FilterPy's UKF", best("ukf")["R1_us"], base["filterpy-ukf"], 30)
     if best("pf"):
-        goal(f"PF-600 batched R={best('pf')['Rbatch']}, per run-step, vs a plain NumPy SIR PF",
-             best("pf")["Rbatch_us"], base["numpy-pf600"], 4, (wall("pf"), base_wall["numpy-pf600"]))
-    for n in ("sppf", "gmsppf"):
-        if (n, False, "numba") in by and (n, False, "numpy") in by:
-            goal(f"{n.upper()} per run-step (batched), compiled vs NumPy", by[(n, False, "numba")]["Rbatch_us"],
-                 by[(n, False, "numpy")]["Rbatch_us"], 5, (wall(n), by[(n, False, "numpy")]["Rbatch_wall_1thread_us"]))
+        # the baseline's single runs and our batch in interleaved pairs (the ratio of two medians measured
+        # minutes apart read 4.3x against a goal of 4x)
+        R_pf, pf = best("pf")["Rbatch"], pk.make_filter("pf", model, backend=best("pf")["backend"])
+        pf.run(sim.y[:1, :20], sim.u[:20], horizons=())
+        # (a pair: 5 of the baseline's runs of 0.1-0.2 s, one of them interrupted moves them less, and our batch)
+        base_run, n_base = numpy_pf(model, sim), 5
+        pt = paired_times(lambda: [base_run() for _ in range(n_base)], lambda: pf.run(sim.y[:R_pf], sim.u, horizons=()),
+                          PAIRS + 2)
+        pt = {"slow": 1e6 * pt["slow"] / (n_base * (K - 1)), "fast": 1e6 * pt["fast"] / ((K - 1) * R_pf)}
+        goal(f"PF-600 batched R={R_pf}, per run-step, vs a plain NumPy SIR PF", float(np.median(pt["fast"])),
+             float(np.median(pt["slow"])), 4, (wall("pf"), base_wall["numpy-pf600"]), paired=pt)
+    for n in PAIRED:
+        for gate in (False, True):
+            if (n, gate) in pairs and (n, gate, "numba") in by:
+                pt = pairs[n, gate]
+                goal(f"{n.upper()}{' + IF' if gate else ''} per run-step (batched), compiled vs NumPy",
+                     float(np.median(pt["fast"])), float(np.median(pt["slow"])), 5,
+                     (wall(n, gate), by[(n, gate, "numpy")]["Rbatch_wall_1thread_us"]), paired=pt)
     print("\ntracker latency (pk.Tracker.update per frame, median; 33.3 ms frame):")
     latency = tracker_latency(model, sim, frames=100 if args.quick else 300)
     for r in latency:
@@ -274,8 +335,17 @@ def main(argv=None) -> int:
     print("\ngoals (ratios against baselines of this run):")
     for g in goals:
         on = (f"; {g['ratio_all_cores']:.1f}x on {T} threads" if "threads" in g else "")
-        print(f"  {g['what']:62s} {g['ratio']:7.1f}x  (goal >= {g['goal']}x: {'met' if g['met'] else 'NOT met'}"
+        ci = ""
+        if "ratio_ci" in g:
+            lo, hi = g["ratio_ci"]
+            ci = f" [{lo:.1f}, {hi:.1f}], {g['pairs']} pairs"
+            on += ("; its 95% interval above the goal" if g["met_95"] else
+                   "; inside the timing noise: its 95% interval reaches below the goal")
+        print(f"  {g['what']:62s} {g['ratio']:7.1f}x{ci}  (goal >= {g['goal']}x: {'met' if g['met'] else 'NOT met'}"
               f"{on})")
+    if any("ratio_ci" in g for g in goals):
+        print(f"  (PF, SPPF, GMSPPF: ours and the baseline timed in interleaved pairs, the SPPF's and GMSPPF's "
+              f"batches on the first {SEGMENT} frames; the ratio is the pairs' geometric mean, with its 95% interval)")
     if any("threads" in g for g in goals):
         print(f"  (goals per core; on {T} threads: a batch's wall time on every core against the baseline's on its one)")
     if study_wall is not None:
