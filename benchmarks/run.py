@@ -243,9 +243,13 @@ def main(argv=None) -> int:
                 flt.run(sim.y[:1, :20], sim.u[:20], horizons=())              # compile / warm up
                 r1 = _median_time(lambda: flt.run(sim.y[:1], sim.u, horizons=()), 2 if slow and backend == "numpy" else rep)
                 note = "" if R_big == args.batch else f"  (R={R_big})"
-                if backend == "numpy" and name in PAIRED:
+                try:
+                    fast = pk.make_filter(name, model, gate=gate, backend="numba") \
+                        if backend == "numpy" and name in PAIRED else None
+                except ValueError:           # no kernel here: the NumPy batch timed alone, no goal
+                    fast = None
+                if fast is not None:
                     # the batch timed in pairs with the compiled filter, on the first SEGMENT frames
-                    fast = pk.make_filter(name, model, gate=gate, backend="numba")
                     fast.run(sim.y[:1, :20], sim.u[:20], horizons=())
                     y, u = sim.y[:R_big, :SEGMENT], sim.u[:SEGMENT]
                     pt = paired_times(lambda: flt.run(y, u, horizons=()), lambda: fast.run(y, u, horizons=()),  # noqa: B023
