@@ -164,7 +164,8 @@ def _scalar_cols_function(name: str, doc: str, matrix, rows: bool = False) -> st
     are all read before its row is written). The subexpressions of the parameters and of ``u`` are
     computed once, before the loop over the points, which holds only what depends on the point (in
     the column layout a loop compilers vectorize, given vectorizable sin and cos; in the row layout
-    what depends on one state alone is recomputed only when that state changes from point to point)."""
+    what depends on one state alone is recomputed only when that state differs from the previous
+    point's and the first point's)."""
     def at(arr, k):
         return f"X[i, {k}]" if rows else f"{arr}[{k}, i]"
     printer = _ScalarPrinter({"fully_qualified_modules": False, "inline": True})
