@@ -53,8 +53,9 @@ endef
 # notebooks run in a process group of their own (set -m), which the trap stops as a whole on Ctrl-C
 # or an error (stopping only the running pytest would let the loop start the next notebook).
 # TESTS_BESIDE run in the notebooks' process after the notebooks, to balance the two (from a fresh
-# clone the library tests took 180 s beside about 130 s of notebooks; tests/test_study_dask.py takes 30 s)
-TESTS_BESIDE := tests/test_study_dask.py
+# clone the library tests took 160 s beside about 90 s of notebooks; tests/test_study_dask.py takes 35 s,
+# tests/test_bench.py, a smoke run of `make bench`, 10 s)
+TESTS_BESIDE := tests/test_study_dask.py tests/test_bench.py
 test: export PAPERKIT_THREADS := 1
 test: $(STAMP)  ## run every test: the library, and beside it the notebooks under nbval (smoke profile)
 	@out=$$(mktemp -d); log=$$out/notebooks.log; \

@@ -67,6 +67,17 @@ def paired_times(slow, fast, pairs: int) -> dict:
     return out
 
 
+def paired_goal(paired: dict, target: float) -> dict:
+    """A goal's ratio from ``paired`` = {"slow": the baseline's µs, "fast": ours}, one each per pair of
+    :func:`paired_times`: the geometric mean of the pairs' ratios with its 95% interval
+    (:func:`paperkit.study.tc_ratio_ci`), "met" when the ratio reaches ``target``, "met_95" (met beyond
+    the timing noise) when the interval's lower end does."""
+    r, lo, hi = tc_ratio_ci(paired["slow"], paired["fast"])
+    return {"ratio": r, "ratio_ci": [lo, hi], "met": r >= target, "met_95": lo >= target,
+            "pairs": int(np.size(paired["slow"])),
+            "pairs_us": {"baseline": np.asarray(paired["slow"]).tolist(), "ours": np.asarray(paired["fast"]).tolist()}}
+
+
 def filterpy_ekf(model, sim):
     from filterpy.kalman import ExtendedKalmanFilter
     H = model.H
@@ -285,18 +296,15 @@ def main(argv=None) -> int:
         """The goal is judged per core (ours and the baseline each on one core, CPU time): the
         implementations compared, not the machine's cores. ``threaded``: (our wall µs on every core, the
         baseline's wall µs, on its one core) for a batch, or None: what a call on many runs gives, beside it.
-        ``paired``: {"slow": the baseline's µs, "fast": ours} per pair of :func:`paired_times`, whose ratio
-        (the geometric mean of the pairs') and 95% interval replace the ratio of medians; the goal is met
-        by the ratio, and met beyond the timing noise when the whole interval is."""
+        ``paired``: {"slow": the baseline's µs, "fast": ours} per pair of :func:`paired_times`, whose
+        :func:`paired_goal` replaces the ratio of medians."""
         if ours is None:
             return
         ratio = baseline / ours
         row = {"what": what, "ours_us": ours, "baseline_us": baseline, "ratio": ratio, "goal": target,
                "met": ratio >= target}
         if paired is not None:
-            r, lo, hi = tc_ratio_ci(paired["slow"], paired["fast"])
-            row.update(ratio=r, ratio_ci=[lo, hi], met=r >= target, met_95=lo >= target, pairs=int(paired["slow"].size),
-                       pairs_us={"baseline": paired["slow"].tolist(), "ours": paired["fast"].tolist()})
+            row.update(paired_goal(paired, target))
         if threaded is not None and threaded[0] is not None:
             row.update(threads=T, ours_wall_us=threaded[0], baseline_wall_us=threaded[1],
                        ratio_all_cores=threaded[1] / threaded[0])
