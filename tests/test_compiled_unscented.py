@@ -446,3 +446,55 @@ def test_log_floor_is_logaddexp():
         x[ok][got[ok] != ref[ok]][:5]
     far = (x - lf > 45) & (np.abs(x) >= 1e-3)
     np.testing.assert_array_equal(got[far], x[far])
+
+
+def test_n6_specializations_equal_their_generic_twins():
+    """The kernels run only the omni robot (n = 6), so of each pair below the n = 6 specialization is the
+    path every filter takes and its generic twin (any n) runs nowhere else: on the same inputs they
+    agree bit for bit where the specialization keeps the twin's order of operations (the UKF's time
+    update moments, _mean_cov6 / _mean_cov, with and without the covariance; a mixture sample,
+    _draw6 / _draw, which reads only the factor's lower triangle), and to 1e-13 where it reassociates
+    its sums (the weighted mass and sums, the weighted covariance, the component log densities)."""
+    from paperkit.filters import compiled_unscented as cu
+    rng = np.random.default_rng(11)
+    n, npts, N, G = 6, 13, 600, 3
+    wm = np.r_[-2.0, np.full(npts - 1, 3.0 / (npts - 1))]          # a UKF's weights: W0 < 0
+    wc = wm + np.r_[0.4, np.zeros(npts - 1)]
+    Xs = rng.normal(size=(npts, n)) * [3, 3, 2, 1, 1, 4] + [10, -5, 1, 0, 0, 0]
+    A = rng.normal(size=(n, n))
+    Q = A @ A.T * 1e-3
+    for mean_only in (False, True):
+        got = {}
+        for fn in (cu._mean_cov6, cu._mean_cov):
+            X, xo, Po = Xs.copy(), np.full(n, np.nan), np.full((n, n), np.nan)
+            fn(X, wm, wc, Q, xo, Po, mean_only)
+            got[fn] = (X, xo, Po)
+        for a, b in zip(got[cu._mean_cov6], got[cu._mean_cov]):
+            np.testing.assert_array_equal(a, b)
+    Spr = rng.normal(size=(G, n, n))                  # the upper triangles are garbage: never read
+    mp = rng.normal(size=(G, n))
+    ns = rng.normal(size=7 + 50 * n)
+    drawn = {fn: np.full((n, 50), np.nan) for fn in (cu._draw6, cu._draw)}
+    for fn, XT in drawn.items():
+        for i in range(50):
+            fn(ns, 7 + i * n, Spr, i % G, mp, XT, i)
+    np.testing.assert_array_equal(drawn[cu._draw6], drawn[cu._draw])
+    np.testing.assert_allclose(drawn[cu._draw][:, 4], np.tril(Spr[1]) @ ns[7 + 4 * n:7 + 5 * n] + mp[1], rtol=1e-14)
+
+    XT = rng.normal(size=(n, N)) * 2 + 1
+    wr = rng.random(size=(G, N))
+    mu = rng.normal(size=(G, n))
+    Sinv = np.tril(rng.normal(size=(n, n))) + 3 * np.eye(n)
+    for g in range(G):
+        sums = {fn: np.zeros((G, n)) for fn in (cu._wsums6, cu._wsums_n)}
+        mass = {fn: fn(XT, wr, g, out) for fn, out in sums.items()}
+        assert mass[cu._wsums6] == pytest.approx(mass[cu._wsums_n], rel=1e-13)
+        np.testing.assert_allclose(sums[cu._wsums6], sums[cu._wsums_n], rtol=1e-13)
+        P6, Pn = np.full((n, n), np.nan), np.full((n, n), np.nan)
+        cu._wcov6(XT, wr[g], *mu[g], 1.7, P6)
+        cu._wcov_n(XT, wr, g, mu, 1.7, Pn)
+        np.testing.assert_allclose(P6, Pn, rtol=1e-13, atol=1e-13 * np.abs(Pn).max())
+        l6, ln = np.full(N, np.nan), np.full(N, np.nan)
+        cu._comp_logpdf6(XT, mu, g, Sinv, 0.3, l6)
+        cu._comp_logpdf_n(XT, mu, g, Sinv, 0.3, ln)
+        np.testing.assert_allclose(l6, ln, rtol=1e-13)

@@ -312,7 +312,6 @@ def mmT(A, B, out):
 def _ahead_f(x, u, k, H, hs, pred, r, p, xa, tmp):
     """pred[i, r, k] = f iterated hs[i] times from x with u[k], u[k+1], … (only where k + h < K)."""
     K = u.shape[0]
-    n = x.shape[0]
     cp1(x, xa)
     for j in range(1, H + 1):
         if k + j > K - 1:
@@ -321,8 +320,7 @@ def _ahead_f(x, u, k, H, hs, pred, r, p, xa, tmp):
         cp1(tmp, xa)
         for i in range(hs.shape[0]):
             if hs[i] == j:
-                for a in range(n):
-                    pred[i, r, k, a] = xa[a]
+                cp1(xa, pred[i, r, k])
 
 
 @_jit(inline=True)
@@ -407,7 +405,6 @@ def _ekf_loops(y, u, x0, P0, Q, Rm, p, gate, tau, hs, xs, Ps, pred, rejected, ni
     """ekf_run's loops over runs and time, on the scratch arrays it allocates (the frames' y and u are
     read through views, which cost nothing without reference counting)."""
     R, K, _ = y.shape
-    n = x0.shape[1]
     H = 0
     for i in range(hs.shape[0]):
         H = max(H, hs[i])
@@ -421,12 +418,9 @@ def _ekf_loops(y, u, x0, P0, Q, Rm, p, gate, tau, hs, xs, Ps, pred, rejected, ni
                 if not math.isnan(d2):
                     nis[r, k] = d2
                 rejected[r, k] = refused
-            for a in range(n):
-                xs[r, k, a] = x[a]
+            cp1(x, xs[r, k])
             if store_P:
-                for a in range(n):
-                    for b in range(n):
-                        Ps[r, k, a, b] = P[a, b]
+                cp2(P, Ps[r, k])
             if H:
                 _ahead_f(x, u[r], k, H, hs, pred, r, p, xa, tmp)
 

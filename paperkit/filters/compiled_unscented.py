@@ -253,15 +253,23 @@ def _ukf_time(x, P, uu, p, gamma, wm, wc, Q, S0, S, Xs, xo, Po, mean_only):
     f_rows_inplace(Xs, uu, p)
     if n == 6:
         _mean_cov6(Xs, wm, wc, Q, xo, Po, mean_only)
-        return failed
-    npts = wm.shape[0]
+    else:
+        _mean_cov(Xs, wm, wc, Q, xo, Po, mean_only)
+    return failed
+
+
+@_jit(refcount=False)
+def _mean_cov(Xs, wm, wc, Q, xo, Po, mean_only):
+    """_ukf_time's x⁻ = Σ_j Wm_j X_j and P⁻ = Σ_j Wc_j dX_j dX_jᵀ + Q of the points Xs (2n+1, n), which
+    become the deviations dX unless mean_only (any n; :func:`_mean_cov6` for n = 6)."""
+    npts, n = Xs.shape
     for a in range(n):
         s = 0.0
         for j in range(npts):
             s += wm[j] * Xs[j, a]
         xo[a] = s
     if mean_only:
-        return failed
+        return
     for j in range(npts):
         for a in range(n):
             Xs[j, a] -= xo[a]
@@ -288,7 +296,6 @@ def _ukf_time(x, P, uu, p, gamma, wm, wc, Q, S0, S, Xs, xo, Po, mean_only):
             for j in range(npts):
                 s += wc[j] * Xs[j, a] * Xs[j, a]
             Po[a, a] = s + Q[a, a]
-    return failed
 
 
 @_jit(inline=True)
@@ -312,8 +319,8 @@ def _outer6(acc, w, d0, d1, d2, d3, d4, d5):
 
 @_jit(refcount=False)
 def _mean_cov6(Xs, wm, wc, Q, xo, Po, mean_only):
-    """_ukf_time's x⁻ = Σ_j Wm_j X_j and P⁻ = Σ_j Wc_j dX_j dX_jᵀ + Q for n = 6, each sum over the points
-    in the same order as the loops there (so the same rounding), but all of them in one pass, as
+    """:func:`_mean_cov` for n = 6, each sum over the points in the same order as its loops (so the
+    same rounding, bit for bit: tests/test_compiled_unscented.py), but all of them in one pass, as
     independent accumulators: the loops' short chains of additions cost more than the products (the
     time update 430 -> 336 ns). Xs becomes the deviations dX unless mean_only."""
     npts = wm.shape[0]
@@ -1271,7 +1278,14 @@ def _comp_logpdf(XT, mu, S, g, Sinv, out):
     c = _logdet_g(S, g) + 0.5 * n * _LOG2PI
     if n == 6:
         _comp_logpdf6(XT, mu, g, Sinv, c, out)
-        return
+    else:
+        _comp_logpdf_n(XT, mu, g, Sinv, c, out)
+
+
+@_jit(refcount=False)
+def _comp_logpdf_n(XT, mu, g, Sinv, c, out):
+    """out[i] = −½ ‖Sinv (x_i − mu[g])‖² − c for the points XT (n, N), Sinv lower triangular (any n)."""
+    n, N = XT.shape
     for i in range(N):
         q = 0.0
         for a in range(n):
@@ -1284,8 +1298,8 @@ def _comp_logpdf(XT, mu, S, g, Sinv, out):
 
 @_jit(refcount=False)
 def _comp_logpdf6(XT, mu, g, Sinv, c, out):
-    """_comp_logpdf for n = 6 with every sum written out: no inner loops, so the loop over the
-    points runs in SIMD lanes (the robot's case)."""
+    """:func:`_comp_logpdf_n` for n = 6 with every sum written out: no inner loops, so the loop over
+    the points runs in SIMD lanes (the robot's case; the sums reassociated, so equal to rounding)."""
     N = XT.shape[1]
     s00 = Sinv[0, 0]
     s10, s11 = Sinv[1, 0], Sinv[1, 1]
@@ -1369,23 +1383,45 @@ def _gmm_logpdf(XT, alpha, mu, S, floor, Sinv, lcomp, lc, e, m, s, f, out):
 
 @_jit_sums
 def _wsums(XT, wr, g, out):
-    """Σ_i wr[g, i] (returned) and out[g] = Σ_i wr[g, i] x_i, in one pass for n = 6."""
+    """Σ_i wr[g, i] (returned) and out[g] = Σ_i wr[g, i] x_i (:func:`_wsums6` for n = 6)."""
+    if XT.shape[0] == 6:
+        return _wsums6(XT, wr, g, out)
+    return _wsums_n(XT, wr, g, out)
+
+
+@_jit_sums
+def _wsums_n(XT, wr, g, out):
+    """_wsums for any n, one sum at a time."""
     n, N = XT.shape
-    if n == 6:
-        x0, x1, x2, x3, x4, x5 = XT[0], XT[1], XT[2], XT[3], XT[4], XT[5]
-        w = wr[g]
-        ms = t0 = t1 = t2 = t3 = t4 = t5 = 0.0
+    ms = 0.0
+    for i in range(N):
+        ms += wr[g, i]
+    for a in range(n):
+        t = 0.0
         for i in range(N):
-            wi = w[i]
-            ms += wi
-            t0 += wi * x0[i]
-            t1 += wi * x1[i]
-            t2 += wi * x2[i]
-            t3 += wi * x3[i]
-            t4 += wi * x4[i]
-            t5 += wi * x5[i]
-        out[g, 0], out[g, 1], out[g, 2], out[g, 3], out[g, 4], out[g, 5] = t0, t1, t2, t3, t4, t5
-        return ms
+            t += wr[g, i] * XT[a, i]
+        out[g, a] = t
+    return ms
+
+
+@_jit_sums
+def _wsums6(XT, wr, g, out):
+    """_wsums for n = 6: the 7 sums in one pass."""
+    N = XT.shape[1]
+    x0, x1, x2, x3, x4, x5 = XT[0], XT[1], XT[2], XT[3], XT[4], XT[5]
+    w = wr[g]
+    ms = t0 = t1 = t2 = t3 = t4 = t5 = 0.0
+    for i in range(N):
+        wi = w[i]
+        ms += wi
+        t0 += wi * x0[i]
+        t1 += wi * x1[i]
+        t2 += wi * x2[i]
+        t3 += wi * x3[i]
+        t4 += wi * x4[i]
+        t5 += wi * x5[i]
+    out[g, 0], out[g, 1], out[g, 2], out[g, 3], out[g, 4], out[g, 5] = t0, t1, t2, t3, t4, t5
+    return ms
     ms = 0.0
     for i in range(N):
         ms += wr[g, i]
@@ -1412,10 +1448,16 @@ def _wmoments(XT, wr, g, mu, P):
 @_jit(refcount=False)
 def _wcov(XT, wr, g, mu, safe, P):
     """P = Σ_i wr[g, i] (x_i − mu[g])(x_i − mu[g])ᵀ / safe, symmetrized."""
-    n, N = XT.shape
-    if n == 6:
+    if XT.shape[0] == 6:
         _wcov6(XT, wr[g], mu[g, 0], mu[g, 1], mu[g, 2], mu[g, 3], mu[g, 4], mu[g, 5], safe, P)
-        return
+    else:
+        _wcov_n(XT, wr, g, mu, safe, P)
+
+
+@_jit(refcount=False)
+def _wcov_n(XT, wr, g, mu, safe, P):
+    """_wcov for any n, entry by entry."""
+    n, N = XT.shape
     for a in range(n):
         for b in range(a + 1):
             t = 0.0
@@ -1926,26 +1968,37 @@ def _sample_mixture(ns, on, ug, cdf, Spr, mp, XT):
             if ui >= cdf[j]:
                 g += 1
         g = min(g, G - 1)
-        o = on + i * n
         if n == 6:
-            # the sums below written out (each from 0.0, in the loop's order: the same rounding): the
-            # triangular loops' short, varying trip counts cost more than the products
-            z0, z1, z2, z3, z4, z5 = ns[o], ns[o + 1], ns[o + 2], ns[o + 3], ns[o + 4], ns[o + 5]
-            XT[0, i] = (0.0 + z0 * Spr[g, 0, 0]) + mp[g, 0]
-            XT[1, i] = ((0.0 + z0 * Spr[g, 1, 0]) + z1 * Spr[g, 1, 1]) + mp[g, 1]
-            XT[2, i] = (((0.0 + z0 * Spr[g, 2, 0]) + z1 * Spr[g, 2, 1]) + z2 * Spr[g, 2, 2]) + mp[g, 2]
-            XT[3, i] = ((((0.0 + z0 * Spr[g, 3, 0]) + z1 * Spr[g, 3, 1]) + z2 * Spr[g, 3, 2])
-                        + z3 * Spr[g, 3, 3]) + mp[g, 3]
-            XT[4, i] = (((((0.0 + z0 * Spr[g, 4, 0]) + z1 * Spr[g, 4, 1]) + z2 * Spr[g, 4, 2])
-                         + z3 * Spr[g, 4, 3]) + z4 * Spr[g, 4, 4]) + mp[g, 4]
-            XT[5, i] = ((((((0.0 + z0 * Spr[g, 5, 0]) + z1 * Spr[g, 5, 1]) + z2 * Spr[g, 5, 2])
-                          + z3 * Spr[g, 5, 3]) + z4 * Spr[g, 5, 4]) + z5 * Spr[g, 5, 5]) + mp[g, 5]
+            _draw6(ns, on + i * n, Spr, g, mp, XT, i)
         else:
-            for a in range(n):
-                t = 0.0
-                for c in range(a + 1):
-                    t += ns[o + c] * Spr[g, a, c]
-                XT[a, i] = t + mp[g, a]
+            _draw(ns, on + i * n, Spr, g, mp, XT, i)
+
+
+@_jit(inline=True)
+def _draw(ns, o, Spr, g, mp, XT, i):
+    """XT[:, i] = mp[g] + Spr[g] ε for the normals ε = ns[o:o + n] (Spr[g] lower triangular; any n)."""
+    n = XT.shape[0]
+    for a in range(n):
+        t = 0.0
+        for c in range(a + 1):
+            t += ns[o + c] * Spr[g, a, c]
+        XT[a, i] = t + mp[g, a]
+
+
+@_jit(inline=True)
+def _draw6(ns, o, Spr, g, mp, XT, i):
+    """:func:`_draw` for n = 6, its sums written out (each from 0.0, in the loop's order: the same
+    rounding, bit for bit): the triangular loops' short, varying trip counts cost more than the products."""
+    z0, z1, z2, z3, z4, z5 = ns[o], ns[o + 1], ns[o + 2], ns[o + 3], ns[o + 4], ns[o + 5]
+    XT[0, i] = (0.0 + z0 * Spr[g, 0, 0]) + mp[g, 0]
+    XT[1, i] = ((0.0 + z0 * Spr[g, 1, 0]) + z1 * Spr[g, 1, 1]) + mp[g, 1]
+    XT[2, i] = (((0.0 + z0 * Spr[g, 2, 0]) + z1 * Spr[g, 2, 1]) + z2 * Spr[g, 2, 2]) + mp[g, 2]
+    XT[3, i] = ((((0.0 + z0 * Spr[g, 3, 0]) + z1 * Spr[g, 3, 1]) + z2 * Spr[g, 3, 2])
+                + z3 * Spr[g, 3, 3]) + mp[g, 3]
+    XT[4, i] = (((((0.0 + z0 * Spr[g, 4, 0]) + z1 * Spr[g, 4, 1]) + z2 * Spr[g, 4, 2])
+                 + z3 * Spr[g, 4, 3]) + z4 * Spr[g, 4, 4]) + mp[g, 4]
+    XT[5, i] = ((((((0.0 + z0 * Spr[g, 5, 0]) + z1 * Spr[g, 5, 1]) + z2 * Spr[g, 5, 2])
+                  + z3 * Spr[g, 5, 3]) + z4 * Spr[g, 5, 4]) + z5 * Spr[g, 5, 5]) + mp[g, 5]
 
 
 @_jit(refcount=False)
