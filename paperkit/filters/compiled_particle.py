@@ -259,6 +259,13 @@ def plan(k0, k1, N, n, K, H, predict_noise, scheme):
 
 
 @_jit(refcount=False)
+def _move_quiet(X, u, p, x, tmp, out):
+    """out = f of the cloud X (n, N), no noise: :func:`_f_cloud` as a function of its own, since
+    inlined into pf_block its loop stayed scalar (a third of the speed)."""
+    _f_cloud(X, u, p, x, tmp, out)
+
+
+@_jit(refcount=False)
 def _propagate(X, u, p, LqT, qdiag, ns, off, x, tmp, out):
     """out[:, i] = f(X[:, i], u) + the noise of the normals ε = ns[off + i·n + j] (ε @ chol(Q)ᵀ;
     ε_j σ_j when Q is diagonal), as PF._propagate; the cloud is component-major (n, N)."""
@@ -305,7 +312,7 @@ def _move_ahead(src, uj, p, LqT, qdiag, predict_noise, gen, ns, npos, nend, nN, 
         on, npos, nend = _take(gen, ns, npos, nend, nN, chunk, sr, True)
         _propagate(src, uj, p, LqT, qdiag, ns, on, x, tmp, dst)
     else:
-        _f_cloud(src, uj, p, x, tmp, dst)
+        _move_quiet(src, uj, p, x, tmp, dst)
     return npos, nend
 
 
