@@ -395,11 +395,25 @@ def _overhead(results, name, paper_pct: dict, says: str) -> dict:
         small += o < 25
     if not resolved:
         return _out("not testable", "; ".join(parts), "not testable at this resolution: at every horizon the 95% "
-                    "interval of the overhead contains 0 and is wider than the paper's effect", nums, says)
+                    "interval of the overhead contains 0 and is wider than the paper's effect." + _why_cheap(results, name),
+                    nums, says)
     verdict = "reproduced" if agree == resolved else "partly" if (agree or small == resolved) else "not reproduced"
     return _out(verdict, "; ".join(parts),
                 f"{resolved} of {len(hs)} horizons resolved by the timing repeats; of those, {agree} within a factor 2 "
-                f"of the paper's and {small} below 25%.", nums, says)
+                f"of the paper's and {small} below 25%." + _why_cheap(results, name), nums, says)
+
+
+def _why_cheap(results, name) -> str:
+    """Why the IF costs next to nothing in these kernels: the Mahalanobis distance it tests is computed on
+    every measured frame with or without it (the NIS), so it adds one comparison, and skips the
+    measurement update on the frames it rejects (their share, from the cell, when recorded)."""
+    rejected = results.cells[(name, True)].get("rejected")
+    share = "" if rejected is None else f" ({100 * float(np.mean(rejected)):.1f}% of the frames here)"
+    return (f" Here the {L[name]} computes the innovation's Mahalanobis distance on every measured frame, with the IF or "
+            "without it (it is the NIS of the consistency checks): the IF adds only its comparison with the threshold, "
+            f"and skips the measurement update on the frames it rejects{share}, so an overhead near zero, or below it, "
+            "is what this implementation predicts; the work the paper's percentage measures, computing that distance, "
+            "is paid here by both configurations.")
 
 
 def if_overhead_ekf(results, predictions=None) -> dict:

@@ -271,6 +271,30 @@ def test_if_overhead_inside_the_timing_noise_is_not_testable():
     assert cheap["verdict"] == "partly" and "0 within a factor 2" in cheap["reason"], cheap
 
 
+def test_if_overhead_reason_says_why_the_gate_is_cheap_here():
+    """The overhead claims explain a near-zero (or negative) overhead: the distance the IF tests is computed
+    with or without it, so it adds a comparison and skips the update on the frames it rejects, whose share
+    comes from the gated cell (2.5% here; the ungated cell's 0% beside it), in both verdict branches.
+    Would catch the share read from the ungated cell, a fraction printed as a percentage, or the
+    explanation missing from the 'not testable' branch."""
+    rng = np.random.default_rng(2)
+
+    def results(noise):
+        res = fake_results(lambda n, g, h: 0.01, lambda n, g, h: 0.1,
+                           lambda n, g, h: 1.0 + noise * rng.standard_normal(10), filters=("ekf",))
+        for gate, share in ((True, 0.025), (False, 0.0)):
+            c = res.cells[("ekf", gate)]
+            c["rejected"] = np.full(len(c["pos_1"]), share)
+        return res
+    for noise, verdict in ((0.001, "partly"), (0.3, "not testable")):
+        out = claims.if_overhead_ekf(results(noise))
+        assert out["verdict"] == verdict, out
+        assert "comparison with the threshold" in out["reason"] and "(2.5% of the frames here)" in out["reason"], out
+    bare = claims.if_overhead_ekf(fake_results(lambda n, g, h: 0.01, lambda n, g, h: 0.1,
+                                               lambda n, g, h: np.full(10, 1.0), filters=("ekf",)))
+    assert "comparison with the threshold" in bare["reason"] and "of the frames here" not in bare["reason"]
+
+
 # ---- the statistical rules: ties, effect sizes, timings, smoothness ------------------------------
 def tied_results(pf_gap=0.0):
     """Every Gaussian filter + IF at 0.44 m with run-to-run noise of 0.025 m (intervals overlap by far),
