@@ -77,11 +77,12 @@ test-notebooks: $(STAMP)  ## the notebooks alone, under nbval (smoke profile)
 report: $(STAMP)  ## rebuild every output: run the notebooks in order (PROFILE=paper) with papermill
 	@mkdir -p report/notebooks figures
 	@for f in report/notebooks/*.ipynb; do [ ! -e "$$f" ] || [ -e "notebooks/$$(basename $$f)" ] || rm -v "$$f"; done
-	@for nb in $(NOTEBOOKS); do \
-	  echo "== $$nb"; \
+	@start=$$(date +%s); for nb in $(NOTEBOOKS); do \
+	  echo "== $$nb"; t0=$$(date +%s); \
 	  PAPERKIT_PROFILE=$(PROFILE) $(PY) -m papermill --cwd notebooks -k python3 --no-progress-bar \
 	    "$$nb" "report/notebooks/$$(basename $$nb)" || exit 1; \
-	done
+	  echo "   $$(basename $$nb .ipynb): $$(( $$(date +%s) - t0 )) s"; \
+	done; echo "make report: every notebook ran in $$(( $$(date +%s) - start )) s"
 
 study: $(STAMP)  ## run the simulation study alone (PROFILE=paper|smoke; cached, resumable)
 	$(PY) -m paperkit study --profile $(PROFILE)
