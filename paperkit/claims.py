@@ -324,8 +324,26 @@ def pf_5x_ekf_if(results, predictions=None) -> dict:
     verdict = ("reproduced", "partly", "not reproduced")[band(r)]
     return _out(verdict, find,
                 f"the claim is about the single-run Tc; at 1 frame our ratio is {r:.1f}, a factor {f:.1f} from the "
-                f"text's {text:g} (reproduced within {PF_RATIO_REPRODUCED:g}, partly within {PF_RATIO_PARTLY:g}).",
-                nums, says)
+                f"text's {text:g} (reproduced within {PF_RATIO_REPRODUCED:g}, partly within {PF_RATIO_PARTLY:g})."
+                + (_why_pf_costs(results, nums) if band(r) else ""), nums, says)
+
+
+def _why_pf_costs(results, nums) -> str:
+    """Why the compiled PF costs two orders of magnitude more than the EKF + IF: its work is per particle,
+    and its h-frame prediction moves the whole cloud (with fresh process noise under ``predict_noise``)."""
+    s, hs = results.settings, results.settings.horizons
+    noisy = REGISTRY["pf"].OPTIONS["predict_noise"].default
+    if {str(results.timings[k].get("backend", "")) for k in (("pf", False), ("ekf", True))} != {"numba"}:
+        return ""                   # NumPy's single runs cost per-call overhead, not arithmetic
+    first, last = nums[f"ratio_{hs[0]}"], nums[f"ratio_{hs[-1]}"]
+    grows = (f" and grows with the horizon ({first:.0f}× at {hs[0]} frame(s), {last:.0f}× at {hs[-1]})"
+             if len(hs) > 1 and last > first else "")
+    return (f" Here each filter costs its arithmetic (compiled kernels): per frame the PF moves its {s.particles} particles "
+            "through f with process noise and weighs them, and its h-frame prediction moves the whole cloud h frames "
+            "ahead" + (" with fresh noise" if noisy else "") + ", where the EKF + IF updates one mean and covariance and "
+            f"iterates f on one mean, so the ratio is of the order of the number of particles{grows}. The paper's "
+            "ratio fits timings dominated by a fixed cost per call (Matlab 7), which a vectorized PF pays about as "
+            "often per frame as the EKF.")
 
 
 def sppf_gmsppf_costliest(results, predictions=None) -> dict:
@@ -404,9 +422,12 @@ def _overhead(results, name, paper_pct: dict, says: str) -> dict:
 
 
 def _why_cheap(results, name) -> str:
-    """Why the IF costs next to nothing in these kernels: the Mahalanobis distance it tests is computed on
-    every measured frame with or without it (the NIS), so it adds one comparison, and skips the
-    measurement update on the frames it rejects (their share, from the cell, when recorded)."""
+    """Why the IF costs next to nothing in the compiled kernels (when both configurations were timed on
+    them): the Mahalanobis distance it tests is computed on every measured frame with or without it (the
+    NIS), so it adds one comparison, and skips the measurement update on the frames it rejects (their
+    share, from the cell, when recorded)."""
+    if {str(results.timings[(name, g)].get("backend", "")) for g in (True, False)} != {"numba"}:
+        return ""                   # checked in the kernels; the NumPy filters' timings are per-call overhead
     rejected = results.cells[(name, True)].get("rejected")
     share = "" if rejected is None else f" ({100 * float(np.mean(rejected)):.1f}% of the frames here)"
     return (f" Here the {L[name]} computes the innovation's Mahalanobis distance on every measured frame, with the IF or "

@@ -285,14 +285,45 @@ def test_if_overhead_reason_says_why_the_gate_is_cheap_here():
         for gate, share in ((True, 0.025), (False, 0.0)):
             c = res.cells[("ekf", gate)]
             c["rejected"] = np.full(len(c["pos_1"]), share)
+            res.timings[("ekf", gate)]["backend"] = np.array("numba")
         return res
     for noise, verdict in ((0.001, "partly"), (0.3, "not testable")):
         out = claims.if_overhead_ekf(results(noise))
         assert out["verdict"] == verdict, out
         assert "comparison with the threshold" in out["reason"] and "(2.5% of the frames here)" in out["reason"], out
-    bare = claims.if_overhead_ekf(fake_results(lambda n, g, h: 0.01, lambda n, g, h: 0.1,
-                                               lambda n, g, h: np.full(10, 1.0), filters=("ekf",)))
-    assert "comparison with the threshold" in bare["reason"] and "of the frames here" not in bare["reason"]
+    bare = fake_results(lambda n, g, h: 0.01, lambda n, g, h: 0.1, lambda n, g, h: np.full(10, 1.0), filters=("ekf",))
+    for gate in (True, False):
+        bare.timings[("ekf", gate)]["backend"] = np.array("numba")
+    out = claims.if_overhead_ekf(bare)
+    assert "comparison with the threshold" in out["reason"] and "of the frames here" not in out["reason"]
+    numpy_timed = results(0.001)
+    numpy_timed.timings[("ekf", False)]["backend"] = np.array("numpy")
+    assert "comparison with the threshold" not in claims.if_overhead_ekf(numpy_timed)["reason"]
+
+
+def test_pf_cost_ratio_far_from_the_papers_is_explained_per_particle():
+    """A PF/EKF + IF ratio far from the text's 5, timed on the kernels, is explained by the PF's work per
+    particle (its N from the settings) and, when the ratio rises with the horizon, says so with both ends;
+    a ratio within the verdict's band, or timings from NumPy (per-call overhead), get no such text.
+    Would catch the explanation attached to a reproduced ratio, a fixed 'grows' for a falling ratio, or
+    the particle count not taken from the settings."""
+    def results(ratio_at, backend="numba"):
+        res = fake_results(lambda n, g, h: 0.01, lambda n, g, h: 0.1,
+                           lambda n, g, h: np.full(10, ratio_at(h) if n == "pf" else 1.0) * (1 + 1e-4 * np.arange(10)),
+                           filters=("ekf", "pf"))
+        for k in res.timings:
+            res.timings[k]["backend"] = np.array(backend)
+        return res
+    far = claims.pf_5x_ekf_if(results(lambda h: 100.0 * h))
+    n = st.settings_for("smoke").particles
+    assert far["verdict"] == "not reproduced", far
+    assert f"moves its {n} particles" in far["reason"] and "grows with the horizon (100× at 1 frame(s), 800× at 8)" \
+        in far["reason"], far["reason"]
+    falling = claims.pf_5x_ekf_if(results(lambda h: 100.0 / h))
+    assert "of the order of the number of particles" in falling["reason"] and "grows" not in falling["reason"]
+    near = claims.pf_5x_ekf_if(results(lambda h: 5.0))
+    assert near["verdict"] == "reproduced" and "particles" not in near["reason"], near
+    assert "particles" not in claims.pf_5x_ekf_if(results(lambda h: 100.0, backend="numpy"))["reason"]
 
 
 # ---- the statistical rules: ties, effect sizes, timings, smoothness ------------------------------
