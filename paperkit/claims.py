@@ -325,19 +325,21 @@ def pf_5x_ekf_if(results, predictions=None) -> dict:
     return _out(verdict, find,
                 f"the claim is about the single-run Tc; at 1 frame our ratio is {r:.1f}, a factor {f:.1f} from the "
                 f"text's {text:g} (reproduced within {PF_RATIO_REPRODUCED:g}, partly within {PF_RATIO_PARTLY:g})."
-                + (_why_pf_costs(results, nums) if band(r) else ""), nums, says)
+                + (_why_pf_costs(results, nums) if r > text * PF_RATIO_PARTLY else ""), nums, says)
 
 
 def _why_pf_costs(results, nums) -> str:
-    """Why the compiled PF costs two orders of magnitude more than the EKF + IF: its work is per particle,
-    and its h-frame prediction moves the whole cloud (with fresh process noise under ``predict_noise``)."""
+    """Why the compiled PF costs far more than the text's ratio (attached only to a ratio above its 'partly'
+    band): its work is per particle, and its h-frame prediction moves the whole cloud (with fresh process
+    noise under ``predict_noise``); 'grows with the horizon' only where the ratio rises from each horizon to
+    the next beyond the timing noise (the intervals apart)."""
     s, hs = results.settings, results.settings.horizons
     noisy = REGISTRY["pf"].OPTIONS["predict_noise"].default
     if {str(results.timings[k].get("backend", "")) for k in (("pf", False), ("ekf", True))} != {"numba"}:
         return ""                   # NumPy's single runs cost per-call overhead, not arithmetic
-    first, last = nums[f"ratio_{hs[0]}"], nums[f"ratio_{hs[-1]}"]
-    grows = (f" and grows with the horizon ({first:.0f}× at {hs[0]} frame(s), {last:.0f}× at {hs[-1]})"
-             if len(hs) > 1 and last > first else "")
+    rises = len(hs) > 1 and all(nums[f"ratio_ci_{a}"][1] < nums[f"ratio_ci_{b}"][0] for a, b in zip(hs, hs[1:]))
+    grows = (f" and grows with the horizon ({nums[f'ratio_{hs[0]}']:.0f}× at {hs[0]} frame(s), "
+             f"{nums[f'ratio_{hs[-1]}']:.0f}× at {hs[-1]})" if rises else "")
     return (f" Here each filter costs its arithmetic (compiled kernels): per frame the PF moves its {s.particles} particles "
             "through f with process noise and weighs them, and its h-frame prediction moves the whole cloud h frames "
             "ahead" + (" with fresh noise" if noisy else "") + ", where the EKF + IF updates one mean and covariance and "
@@ -418,18 +420,20 @@ def _overhead(results, name, paper_pct: dict, says: str) -> dict:
     verdict = "reproduced" if agree == resolved else "partly" if (agree or small == resolved) else "not reproduced"
     return _out(verdict, "; ".join(parts),
                 f"{resolved} of {len(hs)} horizons resolved by the timing repeats; of those, {agree} within a factor 2 "
-                f"of the paper's and {small} below 25%." + _why_cheap(results, name), nums, says)
+                f"of the paper's and {small} below 25%." + (_why_cheap(results, name) if small == resolved else ""),
+                nums, says)
 
 
 def _why_cheap(results, name) -> str:
     """Why the IF costs next to nothing in the compiled kernels (when both configurations were timed on
-    them): the Mahalanobis distance it tests is computed on every measured frame with or without it (the
-    NIS), so it adds one comparison, and skips the measurement update on the frames it rejects (their
-    share, from the cell, when recorded)."""
+    them; attached where every resolved overhead is small, or none is resolved): the Mahalanobis distance
+    it tests is computed on every measured frame with or without it (the NIS), so it adds one comparison,
+    and skips the measurement update on the frames it rejects (their share over the study's frames, from
+    the gated cell, when recorded)."""
     if {str(results.timings[(name, g)].get("backend", "")) for g in (True, False)} != {"numba"}:
         return ""                   # checked in the kernels; the NumPy filters' timings are per-call overhead
     rejected = results.cells[(name, True)].get("rejected")
-    share = "" if rejected is None else f" ({100 * float(np.mean(rejected)):.1f}% of the frames here)"
+    share = "" if rejected is None else f" ({100 * float(np.mean(rejected)):.1f}% of the study's frames)"
     return (f" Here the {L[name]} computes the innovation's Mahalanobis distance on every measured frame, with the IF or "
             "without it (it is the NIS of the consistency checks): the IF adds only its comparison with the threshold, "
             f"and skips the measurement update on the frames it rejects{share}, so an overhead near zero, or below it, "

@@ -274,9 +274,10 @@ def test_if_overhead_inside_the_timing_noise_is_not_testable():
 def test_if_overhead_reason_says_why_the_gate_is_cheap_here():
     """The overhead claims explain a near-zero (or negative) overhead: the distance the IF tests is computed
     with or without it, so it adds a comparison and skips the update on the frames it rejects, whose share
-    comes from the gated cell (2.5% here; the ungated cell's 0% beside it), in both verdict branches.
-    Would catch the share read from the ungated cell, a fraction printed as a percentage, or the
-    explanation missing from the 'not testable' branch."""
+    comes from the gated cell (2.5% here; the ungated cell's 0% beside it), in both verdict branches, and
+    not beside a resolved large overhead, which it would contradict. Would catch the share read from the
+    ungated cell, a fraction printed as a percentage, the explanation missing from the 'not testable'
+    branch, or attached to a 'not reproduced' 60% overhead."""
     rng = np.random.default_rng(2)
 
     def results(noise):
@@ -290,23 +291,29 @@ def test_if_overhead_reason_says_why_the_gate_is_cheap_here():
     for noise, verdict in ((0.001, "partly"), (0.3, "not testable")):
         out = claims.if_overhead_ekf(results(noise))
         assert out["verdict"] == verdict, out
-        assert "comparison with the threshold" in out["reason"] and "(2.5% of the frames here)" in out["reason"], out
+        assert "comparison with the threshold" in out["reason"] and "(2.5% of the study's frames)" in out["reason"], out
     bare = fake_results(lambda n, g, h: 0.01, lambda n, g, h: 0.1, lambda n, g, h: np.full(10, 1.0), filters=("ekf",))
     for gate in (True, False):
         bare.timings[("ekf", gate)]["backend"] = np.array("numba")
     out = claims.if_overhead_ekf(bare)
-    assert "comparison with the threshold" in out["reason"] and "of the frames here" not in out["reason"]
+    assert "comparison with the threshold" in out["reason"] and "of the study's frames" not in out["reason"]
     numpy_timed = results(0.001)
     numpy_timed.timings[("ekf", False)]["backend"] = np.array("numpy")
     assert "comparison with the threshold" not in claims.if_overhead_ekf(numpy_timed)["reason"]
+    costly = results(0.001)                         # a resolved overhead of 60%: the text would contradict it
+    for k in ("tc_1", "tc_4", "tc_8"):
+        costly.timings[("ekf", True)][k] = costly.timings[("ekf", True)][k] * 1.6
+    out = claims.if_overhead_ekf(costly)
+    assert out["verdict"] == "not reproduced" and "comparison with the threshold" not in out["reason"], out
 
 
 def test_pf_cost_ratio_far_from_the_papers_is_explained_per_particle():
-    """A PF/EKF + IF ratio far from the text's 5, timed on the kernels, is explained by the PF's work per
-    particle (its N from the settings) and, when the ratio rises with the horizon, says so with both ends;
+    """A PF/EKF + IF ratio far above the text's 5 (beyond its 'partly' band), timed on the kernels, is
+    explained by the PF's work per particle (its N from the settings) and, when the ratio rises from each
+    horizon to the next beyond the noise, says so with both ends;
     a ratio within the verdict's band, or timings from NumPy (per-call overhead), get no such text.
-    Would catch the explanation attached to a reproduced ratio, a fixed 'grows' for a falling ratio, or
-    the particle count not taken from the settings."""
+    Would catch the explanation attached to a ratio near or below the text's (5x reproduced, 12x partly, 1x), a
+    'grows' for a falling or non-monotone ratio, or the particle count not taken from the settings."""
     def results(ratio_at, backend="numba"):
         res = fake_results(lambda n, g, h: 0.01, lambda n, g, h: 0.1,
                            lambda n, g, h: np.full(10, ratio_at(h) if n == "pf" else 1.0) * (1 + 1e-4 * np.arange(10)),
@@ -321,8 +328,11 @@ def test_pf_cost_ratio_far_from_the_papers_is_explained_per_particle():
         in far["reason"], far["reason"]
     falling = claims.pf_5x_ekf_if(results(lambda h: 100.0 / h))
     assert "of the order of the number of particles" in falling["reason"] and "grows" not in falling["reason"]
-    near = claims.pf_5x_ekf_if(results(lambda h: 5.0))
-    assert near["verdict"] == "reproduced" and "particles" not in near["reason"], near
+    bumpy = claims.pf_5x_ekf_if(results(lambda h: {1: 100.0, 4: 300.0, 8: 200.0}[h]))     # up, then down
+    assert "of the order of the number of particles" in bumpy["reason"] and "grows" not in bumpy["reason"]
+    for ratio, verdict in ((5.0, "reproduced"), (12.0, "partly"), (1.0, "not reproduced")):
+        out = claims.pf_5x_ekf_if(results(lambda h: ratio))     # near, in the 'partly' band, below: no such text
+        assert out["verdict"] == verdict and "particles" not in out["reason"], out
     assert "particles" not in claims.pf_5x_ekf_if(results(lambda h: 100.0, backend="numpy"))["reason"]
 
 
