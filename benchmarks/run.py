@@ -2,9 +2,9 @@
 against baselines measured in the same run (FilterPy's EKF and UKF, a hand-written NumPy PF).
 
 Times are medians over repeats of the process's CPU time, in µs per run-step (one filter step of one Monte Carlo run);
-ratios are against the baselines of *this* run, since the machine is shared and noisy. The goals of the
-particle filters (PF-600 against a plain NumPy PF, SPPF and GMSPPF against their NumPy implementations)
-are ratios of interleaved pairs, with a 95% interval (:func:`paired_times`). The goals are
+ratios are against the baselines of *this* run, since the machine is shared and noisy. Every goal (the EKF
+and UKF against FilterPy, PF-600 against a plain NumPy PF, SPPF and GMSPPF against their NumPy
+implementations) is a ratio of interleaved pairs, with a 95% interval (:func:`paired_times`). The goals are
 judged per core. A compiled batch also runs on every core (its runs in blocks, one per thread:
 paperkit's default for a call on many runs), timed by the wall clock against the baselines' wall time
 on their one core, and printed beside. No assertion is made: this is a measurement, not a test.
@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import platform
 import statistics
 import sys
@@ -37,6 +38,10 @@ K = pk.PAPER["steps"]
 PAIRED = ("sppf", "gmsppf")
 SEGMENT = 121
 PAIRS = 5
+#: the goals against FilterPy pair one FilterPy run with our single runs repeated to at least SINGLE_S
+#: seconds (PAIRS + 2 pairs): timed as two medians minutes apart, one slow window moved the EKF's
+#: single-run ratio from 120x to 43x
+SINGLE_S = 0.005
 
 
 def _median_time(fn, repeats: int, wall: bool = False):
@@ -313,12 +318,31 @@ def main(argv=None) -> int:
     def wall(n, gate=False):
         return (by.get((n, gate, "numba")) or {}).get("Rbatch_wall_us")
 
+    n_pairs = max(3, PAIRS - 2) if args.quick else PAIRS + 2
+
+    def against_filterpy(what, name, baseline, target, batch=False, threaded=None):
+        """A goal against a FilterPy filter's single run, timed in interleaved pairs: the baseline's run,
+        then ours: one batch of every run (``batch``), or single runs repeated to SINGLE_S seconds (one
+        of 0.3 ms is too short to time alone); both per (run-)step."""
+        row = best(name)
+        flt = pk.make_filter(name, model, backend=row["backend"])
+        flt.run(sim.y[:1, :20], sim.u[:20], horizons=())
+        if batch:
+            runs = args.batch
+            ours = lambda: flt.run(sim.y, sim.u, horizons=())  # noqa: E731
+        else:
+            runs = max(1, math.ceil(SINGLE_S / (1e-6 * row["R1_us"] * (K - 1))))
+            ours = lambda: [flt.run(sim.y[:1], sim.u, horizons=()) for _ in range(runs)]  # noqa: E731
+        pt = paired_times(baseline(model, sim), ours, n_pairs)
+        pt = {"slow": 1e6 * pt["slow"] / (K - 1), "fast": 1e6 * pt["fast"] / (runs * (K - 1))}
+        goal(what, float(np.median(pt["fast"])), float(np.median(pt["slow"])), target, threaded, paired=pt)
+
     if best("ekf"):
-        goal("EKF, one run, per step, vs FilterPy's EKF", best("ekf")["R1_us"], base["filterpy-ekf"], 10)
-        goal(f"EKF batched R={args.batch}, per run-step, vs the FilterPy step", best("ekf")["Rbatch_us"],
-             base["filterpy-ekf"], 60, (wall("ekf"), base_wall["filterpy-ekf"]))
+        against_filterpy("EKF, one run, per step, vs FilterPy's EKF", "ekf", filterpy_ekf, 10)
+        against_filterpy(f"EKF batched R={args.batch}, per run-step, vs the FilterPy step", "ekf", filterpy_ekf, 60,
+                         batch=True, threaded=(wall("ekf"), base_wall["filterpy-ekf"]))
     if best("ukf"):
-        goal("UKF, one run, vs FilterPy's UKF", best("ukf")["R1_us"], base["filterpy-ukf"], 30)
+        against_filterpy("UKF, one run, vs FilterPy's UKF", "ukf", filterpy_ukf, 30)
     if best("pf"):
         # the baseline's single runs and our batch in interleaved pairs (the ratio of two medians measured
         # minutes apart read 4.3x against a goal of 4x)
@@ -356,8 +380,9 @@ def main(argv=None) -> int:
         print(f"  {g['what']:62s} {g['ratio']:7.1f}x{ci}  (goal >= {g['goal']}x: {'met' if g['met'] else 'NOT met'}"
               f"{on})")
     if any("ratio_ci" in g for g in goals):
-        print(f"  (PF, SPPF, GMSPPF: ours and the baseline timed in interleaved pairs, the SPPF's and GMSPPF's "
-              f"batches on the first {SEGMENT} frames; the ratio is the pairs' geometric mean, with its 95% interval)")
+        print(f"  (every goal: ours and the baseline timed in interleaved pairs, the SPPF's and GMSPPF's "
+              f"batches on the first {SEGMENT} frames, our single runs repeated to {1e3 * SINGLE_S:g} ms a pair; "
+              "the ratio is the pairs' geometric mean, with its 95% interval)")
     if any("threads" in g for g in goals):
         print(f"  (goals per core; on {T} threads: a batch's wall time on every core against the baseline's on its one)")
     if study_wall is not None:

@@ -1,8 +1,8 @@
 """`make bench` runs end to end and writes what its goals rest on (a smoke run: no speed is asserted).
 
-A tiny batch (--quick, 2 runs) of the EKF and the SPPF: the EKF's goals against FilterPy, and the
-SPPF's compiled-vs-NumPy goal timed in interleaved pairs on the first SEGMENT frames, with and without
-the IF. Checked: the JSON's rows and goals, the paired goals' interval around their ratio, their pair
+A tiny batch (--quick, 2 runs) of the EKF and the SPPF: the EKF's goals against FilterPy (one run, and
+the batch), and the SPPF's compiled-vs-NumPy goal on the first SEGMENT frames, with and without the IF,
+every goal timed in interleaved pairs. Checked: the JSON's rows and goals, the paired goals' interval around their ratio, their pair
 counts and per-pair times, and that "met" and "met beyond the noise" follow from the ratio and the
 interval's lower end.
 """
@@ -54,8 +54,17 @@ def test_paired_goals_carry_their_interval_and_pairs(result, bench):
         logs = [math.log(b / o) for b, o in zip(g["pairs_us"]["baseline"], g["pairs_us"]["ours"])]
         assert g["ratio"] == pytest.approx(math.exp(sum(logs) / n), rel=1e-12)
         assert g["met"] == (g["ratio"] >= g["goal"]) and g["met_95"] == (lo >= g["goal"])
-    ekf = [g for w, g in goals.items() if w.startswith("EKF")]
-    assert len(ekf) == 2 and all("ratio_ci" not in g and g["ratio"] > 0 for g in ekf)
+    ekf = [g for w, g in goals.items() if w.startswith("EKF")]     # one run, and the batch, against FilterPy
+    assert len(ekf) == 2
+    for g in ekf:
+        lo, hi = g["ratio_ci"]
+        n = max(3, bench.PAIRS - 2)
+        assert g["pairs"] == n and lo <= g["ratio"] <= hi and g["ratio"] > 0, g
+        assert g["ours_us"] == pytest.approx(sorted(g["pairs_us"]["ours"])[n // 2], rel=1e-12), g
+    single = next(g for g in ekf if "one run" in g["what"])
+    batched = next(g for g in ekf if "batched" in g["what"])
+    # both against FilterPy's single run per step (pairs of their own): their baselines agree to the noise
+    assert 0.2 < single["baseline_us"] / batched["baseline_us"] < 5
 
 
 def test_paired_goal_is_met_by_the_ratio_and_beyond_the_noise_by_the_interval(bench):
