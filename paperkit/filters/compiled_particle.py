@@ -230,10 +230,11 @@ def _with_poly_trig(fn):
 _f_cols = jit_inline(_with_poly_trig(gen.f_cols_into))
 
 
-@jit_inline
+@_jit(refcount=False)
 def _f_cloud(X, u, p, x, tmp, out):
     """out[:, i] = f(X[:, i], u) for the cloud (n, N), vectorized; the particles whose heading the
-    polynomial sin/cos do not cover are recomputed with libm's."""
+    polynomial sin/cos do not cover are recomputed with libm's. A function of its own, called once per
+    cloud: inlined into a large kernel (pf_block) its loop compiled scalar, a third of the speed."""
     n, N = X.shape
     _f_cols(X, u, p, out)
     for i in range(N):
@@ -256,13 +257,6 @@ def plan(k0, k1, N, n, K, H, predict_noise, scheme):
         if H and predict_noise:
             calls.extend([(0, N * n)] * (min(k + H, K - 1) - k))
     return calls
-
-
-@_jit(refcount=False)
-def _move_quiet(X, u, p, x, tmp, out):
-    """out = f of the cloud X (n, N), no noise: :func:`_f_cloud` as a function of its own, since
-    inlined into pf_block its loop stayed scalar (a third of the speed)."""
-    _f_cloud(X, u, p, x, tmp, out)
 
 
 @_jit(refcount=False)
@@ -312,7 +306,7 @@ def _move_ahead(src, uj, p, LqT, qdiag, predict_noise, gen, ns, npos, nend, nN, 
         on, npos, nend = _take(gen, ns, npos, nend, nN, chunk, sr, True)
         _propagate(src, uj, p, LqT, qdiag, ns, on, x, tmp, dst)
     else:
-        _move_quiet(src, uj, p, x, tmp, dst)
+        _f_cloud(src, uj, p, x, tmp, dst)
     return npos, nend
 
 

@@ -1422,15 +1422,6 @@ def _wsums6(XT, wr, g, out):
         t5 += wi * x5[i]
     out[g, 0], out[g, 1], out[g, 2], out[g, 3], out[g, 4], out[g, 5] = t0, t1, t2, t3, t4, t5
     return ms
-    ms = 0.0
-    for i in range(N):
-        ms += wr[g, i]
-    for a in range(n):
-        t = 0.0
-        for i in range(N):
-            t += wr[g, i] * XT[a, i]
-        out[g, a] = t
-    return ms
 
 
 @_jit(refcount=False)
