@@ -328,6 +328,12 @@ def pf_5x_ekf_if(results, predictions=None) -> dict:
                 + (_why_pf_costs(results, nums) if r > text * PF_RATIO_PARTLY else ""), nums, says)
 
 
+def _on_kernels(results, configs) -> bool:
+    """Whether every configuration of ``configs`` was timed on the compiled kernels, where a filter costs
+    its arithmetic (the explanations below hold there; NumPy's single runs cost per-call overhead)."""
+    return {str(results.timings[c].get("backend", "")) for c in configs} == {"numba"}
+
+
 def _why_pf_costs(results, nums) -> str:
     """Why the compiled PF costs far more than the text's ratio (attached only to a ratio above its 'partly'
     band): its work is per particle, and its h-frame prediction moves the whole cloud (with fresh process
@@ -335,8 +341,8 @@ def _why_pf_costs(results, nums) -> str:
     the next beyond the timing noise (the intervals apart)."""
     s, hs = results.settings, results.settings.horizons
     noisy = REGISTRY["pf"].OPTIONS["predict_noise"].default
-    if {str(results.timings[k].get("backend", "")) for k in (("pf", False), ("ekf", True))} != {"numba"}:
-        return ""                   # NumPy's single runs cost per-call overhead, not arithmetic
+    if not _on_kernels(results, (("pf", False), ("ekf", True))):
+        return ""
     rises = len(hs) > 1 and all(nums[f"ratio_ci_{a}"][1] < nums[f"ratio_ci_{b}"][0] for a, b in zip(hs, hs[1:]))
     grows = (f" and grows with the horizon ({nums[f'ratio_{hs[0]}']:.0f}× at {hs[0]} frame(s), "
              f"{nums[f'ratio_{hs[-1]}']:.0f}× at {hs[-1]})" if rises else "")
@@ -430,8 +436,8 @@ def _why_cheap(results, name) -> str:
     it tests is computed on every measured frame with or without it (the NIS), so it adds one comparison,
     and skips the measurement update on the frames it rejects (their share over the study's frames, from
     the gated cell, when recorded)."""
-    if {str(results.timings[(name, g)].get("backend", "")) for g in (True, False)} != {"numba"}:
-        return ""                   # checked in the kernels; the NumPy filters' timings are per-call overhead
+    if not _on_kernels(results, ((name, True), (name, False))):
+        return ""
     rejected = results.cells[(name, True)].get("rejected")
     share = "" if rejected is None else f" ({100 * float(np.mean(rejected)):.1f}% of the study's frames)"
     return (f" Here the {L[name]} computes the innovation's Mahalanobis distance on every measured frame, with the IF or "
