@@ -241,6 +241,17 @@ def main(argv=None) -> int:
 
     T = threads.threads()
     pairs = {}
+    built = {}
+
+    def warmed(name, gate=False, backend="numba"):
+        """The filter of a row or a goal, built and warmed up once (a kernel's first call loads it from
+        numba's cache); ValueError where the configuration has no kernel."""
+        if (name, gate, backend) not in built:
+            flt = pk.make_filter(name, model, gate=gate, backend=backend)
+            flt.run(sim.y[:1, :20], sim.u[:20], horizons=())
+            built[name, gate, backend] = flt
+        return built[name, gate, backend]
+
     print(f"{'filter':8s} {'IF':3s} {'backend':7s} {'R=1 µs':>9s} {'R=%d µs' % args.batch:>11s} "
           f"{'R=%d, %d threads, wall µs' % (args.batch, T):>26s}")
     for name in names:
@@ -249,24 +260,21 @@ def main(argv=None) -> int:
         for gate in (False, True):
             for backend in ("numpy", "numba"):
                 try:
-                    flt = pk.make_filter(name, model, gate=gate, backend=backend)
+                    flt = warmed(name, gate, backend)
                 except ValueError:           # no kernel for this configuration: NumPy's row only
                     continue
                 # --quick: the particle filters' batch smaller on BOTH backends, so that their ratio compares
                 # like with like (NumPy's cost per run-step falls as the batch grows: the SPPF's 227 µs at
                 # R = 20 against 181 at R = 120 in one run)
                 R_big = args.batch if not (slow and args.quick) else max(1, args.batch // 6)
-                flt.run(sim.y[:1, :20], sim.u[:20], horizons=())              # compile / warm up
                 r1 = _median_time(lambda: flt.run(sim.y[:1], sim.u, horizons=()), 2 if slow and backend == "numpy" else rep)
                 note = "" if R_big == args.batch else f"  (R={R_big})"
                 try:
-                    fast = pk.make_filter(name, model, gate=gate, backend="numba") \
-                        if backend == "numpy" and name in PAIRED else None
+                    fast = warmed(name, gate) if backend == "numpy" and name in PAIRED else None
                 except ValueError:           # no kernel here: the NumPy batch timed alone, no goal
                     fast = None
                 if fast is not None:
                     # the batch timed in pairs with the compiled filter, on the first SEGMENT frames
-                    fast.run(sim.y[:1, :20], sim.u[:20], horizons=())
                     y, u = sim.y[:R_big, :SEGMENT], sim.u[:SEGMENT]
                     pt = paired_times(lambda: flt.run(y, u, horizons=()), lambda: fast.run(y, u, horizons=()),  # noqa: B023
                                       max(3, PAIRS - 2) if args.quick else PAIRS)
@@ -297,19 +305,14 @@ def main(argv=None) -> int:
 
     goals = []
 
-    def goal(what, ours, baseline, target, threaded=None, paired=None):
-        """The goal is judged per core (ours and the baseline each on one core, CPU time): the
-        implementations compared, not the machine's cores. ``threaded``: (our wall µs on every core, the
-        baseline's wall µs, on its one core) for a batch, or None: what a call on many runs gives, beside it.
-        ``paired``: {"slow": the baseline's µs, "fast": ours} per pair of :func:`paired_times`, whose
-        :func:`paired_goal` replaces the ratio of medians."""
-        if ours is None:
-            return
-        ratio = baseline / ours
-        row = {"what": what, "ours_us": ours, "baseline_us": baseline, "ratio": ratio, "goal": target,
-               "met": ratio >= target}
-        if paired is not None:
-            row.update(paired_goal(paired, target))
+    def goal(what, paired, target, threaded=None):
+        """A goal from ``paired`` = {"slow": the baseline's µs, "fast": ours} per pair of
+        :func:`paired_times` (:func:`paired_goal`; ours_us and baseline_us their medians), judged per core
+        (ours and the baseline each on one core, CPU time): the implementations compared, not the
+        machine's cores. ``threaded``: (our wall µs on every core, the baseline's wall µs, on its one core)
+        for a batch, or None: what a call on many runs gives, beside it."""
+        row = {"what": what, "ours_us": float(np.median(paired["fast"])), "baseline_us": float(np.median(paired["slow"])),
+               "goal": target, **paired_goal(paired, target)}
         if threaded is not None and threaded[0] is not None:
             row.update(threads=T, ours_wall_us=threaded[0], baseline_wall_us=threaded[1],
                        ratio_all_cores=threaded[1] / threaded[0])
@@ -320,48 +323,40 @@ def main(argv=None) -> int:
 
     n_pairs = max(3, PAIRS - 2) if args.quick else PAIRS + 2
 
-    def against_filterpy(what, name, baseline, target, batch=False, threaded=None):
-        """A goal against a FilterPy filter's single run, timed in interleaved pairs: the baseline's run,
-        then ours: one batch of every run (``batch``), or single runs repeated to SINGLE_S seconds (one
-        of 0.3 ms is too short to time alone); both per (run-)step."""
+    def against(what, name, baseline, target, base_runs=1, batch=None, rounds=n_pairs, threaded=None):
+        """A goal against single runs of ``baseline`` (``base_runs`` of them a pair), timed in ``rounds``
+        interleaved pairs with ours: a batch of ``batch`` runs, or single runs repeated to SINGLE_S seconds (one of
+        0.3 ms is too short to time alone); both per (run-)step, on our row's backend."""
         row = best(name)
-        flt = pk.make_filter(name, model, backend=row["backend"])
-        flt.run(sim.y[:1, :20], sim.u[:20], horizons=())
+        flt = warmed(name, False, row["backend"])
         if batch:
-            runs = args.batch
-            ours = lambda: flt.run(sim.y, sim.u, horizons=())  # noqa: E731
+            runs = batch
+            ours = lambda: flt.run(sim.y[:batch], sim.u, horizons=())  # noqa: E731
         else:
             runs = max(1, math.ceil(SINGLE_S / (1e-6 * row["R1_us"] * (K - 1))))
             ours = lambda: [flt.run(sim.y[:1], sim.u, horizons=()) for _ in range(runs)]  # noqa: E731
-        pt = paired_times(baseline(model, sim), ours, n_pairs)
-        pt = {"slow": 1e6 * pt["slow"] / (K - 1), "fast": 1e6 * pt["fast"] / (runs * (K - 1))}
-        goal(what, float(np.median(pt["fast"])), float(np.median(pt["slow"])), target, threaded, paired=pt)
+        pt = paired_times(lambda: [baseline() for _ in range(base_runs)], ours, rounds)
+        goal(what, {"slow": 1e6 * pt["slow"] / (base_runs * (K - 1)), "fast": 1e6 * pt["fast"] / (runs * (K - 1))},
+             target, threaded)
 
     if best("ekf"):
-        against_filterpy("EKF, one run, per step, vs FilterPy's EKF", "ekf", filterpy_ekf, 10)
-        against_filterpy(f"EKF batched R={args.batch}, per run-step, vs the FilterPy step", "ekf", filterpy_ekf, 60,
-                         batch=True, threaded=(wall("ekf"), base_wall["filterpy-ekf"]))
+        fp_ekf = filterpy_ekf(model, sim)
+        against("EKF, one run, per step, vs FilterPy's EKF", "ekf", fp_ekf, 10)
+        against(f"EKF batched R={args.batch}, per run-step, vs the FilterPy step", "ekf", fp_ekf, 60, batch=args.batch,
+                threaded=(wall("ekf"), base_wall["filterpy-ekf"]))
     if best("ukf"):
-        against_filterpy("UKF, one run, vs FilterPy's UKF", "ukf", filterpy_ukf, 30)
+        against("UKF, one run, vs FilterPy's UKF", "ukf", filterpy_ukf(model, sim), 30)
     if best("pf"):
-        # the baseline's single runs and our batch in interleaved pairs (the ratio of two medians measured
-        # minutes apart read 4.3x against a goal of 4x)
-        R_pf, pf = best("pf")["Rbatch"], pk.make_filter("pf", model, backend=best("pf")["backend"])
-        pf.run(sim.y[:1, :20], sim.u[:20], horizons=())
-        # (a pair: 5 of the baseline's runs of 0.1-0.2 s, one of them interrupted moves them less, and our batch)
-        base_run, n_base = numpy_pf(model, sim), 5
-        pt = paired_times(lambda: [base_run() for _ in range(n_base)], lambda: pf.run(sim.y[:R_pf], sim.u, horizons=()),
-                          PAIRS + 2)
-        pt = {"slow": 1e6 * pt["slow"] / (n_base * (K - 1)), "fast": 1e6 * pt["fast"] / ((K - 1) * R_pf)}
-        goal(f"PF-600 batched R={R_pf}, per run-step, vs a plain NumPy SIR PF", float(np.median(pt["fast"])),
-             float(np.median(pt["slow"])), 4, (wall("pf"), base_wall["numpy-pf600"]), paired=pt)
+        # a pair: 5 of the baseline's runs of 0.1-0.2 s (one of them interrupted moves them less), then our
+        # batch (the ratio of two medians measured minutes apart read 4.3x against a goal of 4x)
+        R_pf = best("pf")["Rbatch"]
+        against(f"PF-600 batched R={R_pf}, per run-step, vs a plain NumPy SIR PF", "pf", numpy_pf(model, sim), 4,
+                base_runs=5, batch=R_pf, rounds=PAIRS + 2, threaded=(wall("pf"), base_wall["numpy-pf600"]))
     for n in PAIRED:
         for gate in (False, True):
             if (n, gate) in pairs and (n, gate, "numba") in by:
-                pt = pairs[n, gate]
-                goal(f"{n.upper()}{' + IF' if gate else ''} per run-step (batched), compiled vs NumPy",
-                     float(np.median(pt["fast"])), float(np.median(pt["slow"])), 5,
-                     (wall(n, gate), by[(n, gate, "numpy")]["Rbatch_wall_1thread_us"]), paired=pt)
+                goal(f"{n.upper()}{' + IF' if gate else ''} per run-step (batched), compiled vs NumPy", pairs[n, gate], 5,
+                     (wall(n, gate), by[(n, gate, "numpy")]["Rbatch_wall_1thread_us"]))
     print("\ntracker latency (pk.Tracker.update per frame, median; 33.3 ms frame):")
     latency = tracker_latency(model, sim, frames=100 if args.quick else 300)
     for r in latency:
